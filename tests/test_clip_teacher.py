@@ -40,6 +40,20 @@ def test_captions_only_assert_what_the_crop_shows(bank):
     assert all(any(n in c for n in names) for c in captions)
 
 
+def test_captions_always_name_the_thin_classes_a_crop_shows():
+    """Issue 12: a caption never leaves out a person, pole or traffic sign that is in the crop."""
+    writer = T.CaptionWriter((), (), min_pixels=2, min_fraction=0.0)
+    labels = np.array([[4, 4, 5, 5], [10, 10, 5, 5], [0, 0, 1, 1]], np.uint8)  # pole, sign, road, bg, building
+    counts = writer.crop_counts(labels, np.full_like(labels, 255), np.full_like(labels, 255))
+    for seed in range(50):
+        _, facts = writer.caption(np.random.default_rng(seed), counts, labels.size)
+        assert {4, 10} <= set(facts)          # both thin classes, every time
+        assert set(facts) <= {0, 1, 4, 5, 10}  # and nothing that is not there
+    no_thin = np.array([[5, 5], [0, 1]], np.uint8)
+    counts = writer.crop_counts(no_thin, np.full_like(no_thin, 255), np.full_like(no_thin, 255))
+    assert len(writer.caption(np.random.default_rng(0), counts, no_thin.size)[1]) >= 1
+
+
 def test_crop_facts_by_hand():
     writer = T.CaptionWriter(("red", "blue"), ("van",), min_pixels=2, min_fraction=0.0)
     labels = np.array([[8, 8, 5], [8, 5, 5]], np.uint8)      # 3 car pixels, 3 road pixels

@@ -52,10 +52,13 @@ TEACHERS = {
                                          "(stand-in for FC-CLIP's frozen convolutional CLIP)"},
 }
 NUM_CLASSES = len(DSEC11_NAMES)
-CROP_SIZE = 48  # the towers' input size (vision_cfg.image_size of both configs)
+CROP_SIZE = 64  # the towers' input size (vision_cfg.image_size of both configs): 8 x 8 patches of 8 px
 # Classes that are small in driving scenes: crops are centred on them more often and a caption
 # that mentions only one class picks them with a higher weight.
 RARE_CLASSES = (2, 3, 4, 9, 10)  # fence, person, pole, wall, traffic-sign
+# Thin classes: a 2-4 px pole never dominates an 8-px patch, so a caption that leaves one out
+# teaches the tower to ignore it. Captions always name the thin classes a crop shows.
+THIN_CLASSES = (3, 4, 10)  # person, pole, traffic-sign
 CAPTION_WEIGHT = np.array([1, 1, 2, 4, 4, 1, 1.5, 1, 1.5, 2, 4], float)
 
 
@@ -206,16 +209,25 @@ class CaptionWriter:
             facts.append(NUM_CLASSES + c * self.K + k)
         return noun, facts
 
-    def caption(self, rng, counts, area: int):
-        """``(text, fact ids)`` for one crop: 1-3 of its classes, rare ones more often."""
+    def caption(self, rng, counts, area: int, always_name=THIN_CLASSES):
+        """``(text, fact ids)`` for one crop: 1-3 of its classes, rare ones more often.
+
+        Every class of ``always_name`` that the crop shows is named (first, so the 24-token
+        context never truncates it); the rest of the 1-3 mentions are drawn by ``CAPTION_WEIGHT``.
+        """
         thr = max(self.min_pixels, self.min_fraction * area)
         cls = counts[0]
         present = np.flatnonzero(cls >= thr)
         if len(present) == 0:
             present = np.array([int(np.argmax(cls))])
-        n = min(len(present), int(rng.choice([1, 1, 1, 2, 2, 3])))
-        w = CAPTION_WEIGHT[present]
-        chosen = rng.choice(present, size=n, replace=False, p=w / w.sum())
+        must = [c for c in present if c in tuple(always_name)]
+        rest = np.array([c for c in present if c not in must], dtype=np.int64)
+        n = min(len(rest), max(0, int(rng.choice([1, 1, 1, 2, 2, 3])) - len(must)))
+        if not must:
+            n = max(n, 1)
+        w = CAPTION_WEIGHT[rest] if len(rest) else np.ones(0)
+        extra = rng.choice(rest, size=n, replace=False, p=w / w.sum()) if n else []
+        chosen = list(rng.permutation(must)) + list(extra)
         phrases, facts = [], []
         for c in chosen:
             p, f = self.mention(rng, int(c), counts, thr)
@@ -272,8 +284,9 @@ def rare_pixel_index(bank: FrameBank, classes=RARE_CLASSES, per_frame: int = 16,
     return out
 
 
-def make_batch(rng, bank: FrameBank, writer: CaptionWriter, rare_pixels, batch_size: int, **box_kw):
-    """One training batch: crops ``(B, 3, 48, 48)`` in [0, 1], captions, caption facts, crop facts."""
+def make_batch(rng, bank: FrameBank, writer: CaptionWriter, rare_pixels, batch_size: int,
+               crop_size: int = CROP_SIZE, **box_kw):
+    """One training batch: crops ``(B, 3, crop_size, crop_size)`` in [0, 1], captions, caption facts, crop facts."""
     from torchvision.ops import roi_align
     frames, boxes = sample_boxes(rng, bank, batch_size, rare_pixels, **box_kw)
     captions, cap_facts = [], np.zeros((batch_size, writer.num_facts), bool)
@@ -289,7 +302,7 @@ def make_batch(rng, bank: FrameBank, writer: CaptionWriter, rare_pixels, batch_s
     imgs = torch.from_numpy(bank.rgb[frames]).permute(0, 3, 1, 2).float().div_(255)
     rois = torch.cat([torch.arange(batch_size, dtype=torch.float32)[:, None],
                       torch.from_numpy(boxes).float()], 1)
-    crops = roi_align(imgs, rois, output_size=CROP_SIZE, spatial_scale=1.0, sampling_ratio=2, aligned=True)
+    crops = roi_align(imgs, rois, output_size=crop_size, spatial_scale=1.0, sampling_ratio=2, aligned=True)
     flip = torch.from_numpy(rng.random(batch_size) < 0.5)
     crops[flip] = crops[flip].flip(-1)
     return crops, captions, torch.from_numpy(cap_facts), torch.from_numpy(crop_facts)
@@ -351,9 +364,11 @@ READOUTS = {
     "maskclip-win48": (dict(mode="maskclip", window=48, stride=12), {}),
     "tokens-win32": (dict(mode="tokens", window=32, stride=8), {}),
     "maskclip-win32": (dict(mode="maskclip", window=32, stride=8), {}),
+    "tokens-win64": (dict(mode="tokens", window=64, stride=16), {}),
+    "maskclip-win64": (dict(mode="maskclip", window=64, stride=16), {}),
 }
 """The densification variants compared in the model card. ``whole``: the frame in one pass at its
-own size (a 14 x 20 patch grid); ``winN``: N-pixel sliding windows, each resized to the tower's 48 px."""
+own size (a 14 x 20 patch grid); ``winN``: N-pixel sliding windows, each resized to the tower's 64 px."""
 
 
 @torch.no_grad()
@@ -439,7 +454,7 @@ class TrainConfig:
     warmup_steps: int = 100
     min_size: int = 16
     max_size: int = 112
-    object_fraction: float = 0.5
+    object_fraction: float = 0.25
     seed: int = 0
     threads: int = 1
     ckpt_every_s: float = 180.0
@@ -538,13 +553,14 @@ def train_teacher(cfg: TrainConfig, bank: FrameBank | None = None, log=print) ->
         if now - t_eval > cfg.eval_every_s:
             model.eval()
             temb = class_text_embeddings(model, tokenizer)
-            ro = {k: READOUTS[k] for k in ("tokens-whole", "maskclip-whole")}
+            ro = {k: READOUTS[k] for k in ("tokens-whole", "maskclip-whole",
+                                           "tokens-win48" if text_emb_needed == "tokens" else "maskclip-win48")}
             res = evaluate_readouts(model, temb, val.rgb, val.labels, ro)
             history.append({"step": step, "elapsed_s": elapsed, "loss": loss_avg,
                             **{k: round(v["miou"], 2) for k, v in res.items()}})
             log(f"{cfg.name} VAL step {step}: " + ", ".join(f"{k} mIoU {v['miou']:.1f}" for k, v in res.items())
                 + " | iou " + " ".join(f"{x:.0f}" if x is not None else "-" for x in res[
-                    "tokens-whole" if text_emb_needed == "tokens" else "maskclip-whole"]["iou"]))
+                    list(res)[-1]]["iou"]))
             model.train()
             t_eval = time.time()
             t_last = time.time()  # evaluation time is not training time
@@ -626,9 +642,9 @@ def card_tables(results: dict) -> str:
 
 CARD_READOUTS = {
     "openess-synthetic-vit": ("tokens-whole", "maskclip-whole", "maskclip-value-whole", "maskclip+-whole",
-                              "tokens-win48", "maskclip-win48", "maskclip-win32"),
-    "openess-synthetic-dense": ("tokens-whole", "maskclip-whole", "tokens-win48", "tokens-win32",
-                                "maskclip-win48"),
+                              "tokens-win64", "maskclip-win64", "tokens-win48", "maskclip-win48", "maskclip-win32"),
+    "openess-synthetic-dense": ("tokens-whole", "maskclip-whole", "tokens-win64", "tokens-win48", "tokens-win32",
+                                "maskclip-win48", "maskclip-win32"),
 }
 """Which densification variants the model card measures for each teacher."""
 
@@ -663,7 +679,7 @@ def write_card(results: dict, path=None, notes: str = "") -> Path:
                   f"(112 x 160), {cfg['val_frames']} held out for validation; square crops of {cfg['min_size']}-"
                   f"{cfg['max_size']} px resized to {CROP_SIZE}, {cfg['object_fraction']:.0%} centred on a rare class",
                   "* validation during training (held-out teacher frames, mIoU): " + "; ".join(
-                      f"step {h['step']}: " + ", ".join(f"{k} {v}" for k, v in h.items() if k.endswith("whole"))
+                      f"step {h['step']}: " + ", ".join(f"{k} {v}" for k, v in h.items() if k in READOUTS)
                       for h in meta["history"]), ""]
     lines += ["## Zero-shot quality on the bundled test split (`test.h5`, 80 frames, 112 x 160)", "",
               "Pseudo-label of a pixel = the class (DSEC-11, the paper's vocabulary x 85 templates) whose",
