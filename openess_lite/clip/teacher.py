@@ -52,7 +52,7 @@ TEACHERS = {
                                          "(stand-in for FC-CLIP's frozen convolutional CLIP)"},
 }
 NUM_CLASSES = len(DSEC11_NAMES)
-CROP_SIZE = 64  # the towers' input size (vision_cfg.image_size of both configs): 8 x 8 patches of 8 px
+CROP_SIZE = 48  # the towers' input size (vision_cfg.image_size of both configs); 64 once the retrained teachers land (issue 12)
 # Classes that are small in driving scenes: crops are centred on them more often and a caption
 # that mentions only one class picks them with a higher weight.
 RARE_CLASSES = (2, 3, 4, 9, 10)  # fence, person, pole, wall, traffic-sign
