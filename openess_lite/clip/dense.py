@@ -313,6 +313,17 @@ def _sliding(model, x, mode, window, stride, win_input, return_keys, batch_size)
     return (feats, paste(keys)) if return_keys else feats
 
 
+def pixel_text_cosine(features: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
+    """Cosine similarity of every pixel's feature with every text embedding: ``(B, C, h, w)`` in [-1, 1].
+
+    ``features (B, D, h, w)`` and ``text_embeddings (C, D)``, any scale (both are normalised here).
+    The one copy of this computation: zero-shot prediction, pseudo-labels and the playground use it.
+    """
+    f = F.normalize(features.float(), dim=1)
+    t = F.normalize(text_embeddings.float().to(f.device), dim=1)
+    return torch.einsum("bdhw,cd->bchw", f, t)
+
+
 def dense_logits(features: torch.Tensor, text_embeddings: torch.Tensor, *, temperature: float = 100.0,
                  prompt_denoise: float | None = None, keys: torch.Tensor | None = None,
                  key_smoothing: float | None = None) -> torch.Tensor:
@@ -341,9 +352,7 @@ def dense_logits(features: torch.Tensor, text_embeddings: torch.Tensor, *, tempe
         raise ValueError(f"features must be (B, D, h, w), got {tuple(features.shape)}")
     if text_embeddings.ndim != 2 or text_embeddings.shape[1] != features.shape[1]:
         raise ValueError(f"text_embeddings must be (C, {features.shape[1]}), got {tuple(text_embeddings.shape)}")
-    f = F.normalize(features.float(), dim=1)
-    t = F.normalize(text_embeddings.float().to(f.device), dim=1)
-    out = torch.einsum("bdhw,cd->bchw", f, t) * temperature
+    out = pixel_text_cosine(features, text_embeddings) * temperature
     B, C, h, w = out.shape
     if prompt_denoise is not None:
         conf = out.softmax(dim=1).flatten(2).amax(dim=2)  # B, C
