@@ -14,8 +14,9 @@ import sys
 COMMANDS = {
     "reproduce": ("openess_lite.reproduce", "the main job: build the split and cache, train, evaluate, write results/"),
     "synth": ("openess_lite.synthetic.writer", "generate a synthetic split (the bundled one, or larger)"),
-    "train-teacher": ("openess_lite.clip.teacher", "train a bundled synthetic CLIP teacher"),
-    "train-recon": ("openess_lite.encodings.recon", "train the small event-to-intensity reconstruction network"),
+    "train-teacher": ("openess_lite.recipes.teacher", "train a bundled synthetic CLIP teacher"),
+    "train-frame-teacher": ("openess_lite.recipes.frame_teacher", "train the self-supervised (MoCo v2) frame teacher of F2E"),
+    "train-recon": ("openess_lite.recipes.recon", "train the small event-to-intensity reconstruction network"),
     "dsec-subsample": ("openess_lite.datasets.subsample", "make a CPU-sized sample file from DSEC-Semantic"),
     "ddd17-subsample": ("openess_lite.datasets.subsample_ddd17", "make a CPU-sized sample file from DDD17-Seg"),
     "assignments": ("openess_lite.assignments", "write student and solution versions of the notebooks"),
