@@ -517,7 +517,8 @@ def sample_at_pixels(feats: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor
     gx = (2 * cols.float() + 1) / (w * stride) - 1
     gy = (2 * rows.float() + 1) / (h * stride) - 1
     grid = torch.stack([gx, gy], -1)[:, None]                       # (N, 1, P, 2)
-    return F.grid_sample(feats, grid, mode="bilinear", align_corners=False)[:, :, 0].transpose(1, 2)
+    return F.grid_sample(feats, grid, mode="bilinear", padding_mode="border",
+                         align_corners=False)[:, :, 0].transpose(1, 2)
 
 
 def upsample_to_pixels(maps: torch.Tensor, height: int, width: int, stride: int) -> torch.Tensor:
