@@ -30,6 +30,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import torch
 
 from .. import events as E
 from .labels import IGNORE_INDEX
@@ -175,6 +176,7 @@ class SampleFile:
 
     ``sample_file[i]`` returns a dict with ``events`` (structured array), ``frame`` (H, W, 3)
     uint8, ``labels`` (H, W) uint8, ``timestamp_us``, ``sequence`` and any optional fields.
+    Use it as a context manager (``with SampleFile(path) as sf: ...``) to close the file after.
     """
 
     def __init__(self, path):
@@ -223,10 +225,20 @@ class SampleFile:
         """All frames, (N, H, W, 3) uint8."""
         return self.file["frames"][:]
 
+    def sequences(self) -> np.ndarray:
+        """Sequence id of every sample, (N,) int64, in file order."""
+        return self.file["sequence"][:].astype(np.int64)
+
     def close(self) -> None:
         if self._f is not None:
             self._f.close()
             self._f = None
+
+    def __enter__(self) -> "SampleFile":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def __getstate__(self):
         state = self.__dict__.copy()
@@ -258,8 +270,6 @@ class EventSegDataset:
         return len(self.samples)
 
     def __getitem__(self, i: int) -> dict:
-        import torch
-
         s = self.samples[i]
         item = {"index": s["index"],
                 "image": torch.from_numpy(s["frame"]).permute(2, 0, 1).float() / 255.0,
