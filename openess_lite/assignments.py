@@ -28,6 +28,8 @@ from pathlib import Path
 
 import nbformat
 
+from . import PACKAGE_DIR
+
 MANIFEST_FORMAT = "openess-lite-assignments/1"
 
 BEGIN_SOLUTION = "### BEGIN SOLUTION"
@@ -242,8 +244,6 @@ def solution_version(nb, where: str = "notebook"):
 # --------------------------------------------------------------------------- the generator
 def default_notebook_dir() -> Path:
     """The kit's ``notebooks/`` folder (next to the package in a source checkout)."""
-    from . import PACKAGE_DIR
-
     return PACKAGE_DIR.parent / "notebooks"
 
 

@@ -22,8 +22,12 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from queue import Empty
 
+import ipykernel.kernelspec
 import nbformat
+from jupyter_client.kernelspec import KernelSpecManager
+from jupyter_client.manager import KernelManager
 
 from . import assignments as A
 
@@ -153,10 +157,6 @@ def restore_tests(submission_nb, solution_nb, where: str = "solution"):
 # --------------------------------------------------------------------------- running the kernel
 def _kernel_manager():
     """A kernel manager for a kernel of the current interpreter, whatever kernelspecs exist."""
-    import ipykernel.kernelspec
-    from jupyter_client.kernelspec import KernelSpecManager
-    from jupyter_client.manager import KernelManager
-
     class CurrentEnvSpecs(KernelSpecManager):
         # the approach of nbval's --nbval-current-env: ipykernel's own spec, sys.executable
         def get_kernel_spec(self, kernel_name):
@@ -228,8 +228,6 @@ class _Runner:
     def _collect(self, msg_id: str, cell, deadline: float) -> bool | None:
         """Append the request's outputs to the cell until idle (True), the deadline (False),
         or the kernel's death (None)."""
-        from queue import Empty
-
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -254,8 +252,6 @@ class _Runner:
 
     def _drain_shell(self) -> None:
         """Read the execute replies waiting on the shell channel (their content is on IOPub)."""
-        from queue import Empty
-
         try:
             while True:
                 self.kc.get_shell_msg(timeout=0)

@@ -24,6 +24,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
+from scipy import ndimage
+from skimage.segmentation import slic as _skimage_slic
 
 from . import events as E
 from .datasets.labels import IGNORE_INDEX
@@ -115,8 +118,6 @@ def slic(image, n_segments: int | str = "dsec", *, compactness: float = DEFAULT_
     ndarray (H, W) int64
         Superpixel id of every pixel, ids ``0 .. M'-1`` all used (M' = number of regions).
     """
-    from skimage.segmentation import slic as _skimage_slic
-
     if isinstance(n_segments, str):
         if n_segments not in PRESETS:
             raise ValueError(f"unknown superpixel preset {n_segments!r}; expected one of {sorted(PRESETS)} "
@@ -140,8 +141,6 @@ def slic_batch(images, n_segments: int | str = "dsec", **kwargs):
 
     Each sample's ids start at 0 (the F2E loss adds per-sample offsets itself).
     """
-    import torch
-
     if not (hasattr(images, "ndim") and images.ndim == 4):
         raise ValueError(f"images must be a (B, 3, H, W) tensor, got shape {tuple(getattr(images, 'shape', ()))}")
     maps = [slic(img, n_segments, **kwargs) for img in images]
@@ -188,8 +187,6 @@ def masks_to_ids(masks, shape: tuple[int, int] | None = None, *, min_area: int =
     -------
     ndarray (H, W) int64 with ids ``0 .. M'-1``.
     """
-    from scipy import ndimage
-
     arrays = [_mask_array(m) for m in masks]
     if not arrays and shape is None:
         raise ValueError("masks is empty: pass shape=(H, W) so the map has a size")

@@ -26,12 +26,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import yaml
+from scipy.ndimage import map_coordinates
 
 
 def load_calibration(path) -> dict:
     """Read ``calibration/cam_to_cam.yaml`` into a dict (needs pyyaml)."""
-    import yaml
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"calibration file {path} does not exist (DSEC ships it as "
@@ -100,8 +100,6 @@ def align_frame(frame: np.ndarray, H: np.ndarray, height: int = 480, width: int 
     valid : bool (height, width)
         True where the ray lands inside the frame.
     """
-    from scipy.ndimage import map_coordinates
-
     frame = np.asarray(frame)
     if frame.ndim not in (2, 3) or frame.dtype != np.uint8:
         raise ValueError(f"frame must be uint8 (H, W[, C]), got {frame.dtype} {frame.shape}")
@@ -163,8 +161,6 @@ def make_calibration(K_rect0, K_rect1, *, R_10=None, R_rect0=None, R_rect1=None,
 
 def write_calibration(path, calib: dict) -> Path:
     """Write a calibration dict as YAML (the layout of DSEC's cam_to_cam.yaml)."""
-    import yaml
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w") as fh:

@@ -27,8 +27,11 @@ import re
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from .. import events as E
+from ..encodings import voxel_grid
+from .dsec import read_png
 
 HEIGHT, WIDTH = 260, 346
 """DAVIS346 sensor (rows, columns)."""
@@ -179,8 +182,6 @@ class DDD17Directory:
     # -- per label -----------------------------------------------------------------
     def label(self, k: int) -> np.ndarray:
         """Mask ``k`` as stored: uint8 (200, 346)."""
-        from .dsec import read_png
-
         lab = read_png(self.mask_paths[k])
         if lab.ndim == 3:  # some copies store the id in all three channels
             lab = lab[..., 0]
@@ -223,8 +224,6 @@ class DDD17Directory:
 
     def frame(self, k: int) -> np.ndarray:
         """Grey frame of label ``k``: uint8 (260, 346)."""
-        from .dsec import read_png
-
         img = read_png(self.frame_path(k), "L")
         if img.shape != (HEIGHT, WIDTH):
             raise ValueError(f"{self.frame_path(k)}: DDD17 frames are {WIDTH}x{HEIGHT}, got {img.shape[::-1]}")
@@ -237,10 +236,6 @@ class DDD17Directory:
         The voxel grid is built on the 260x346 sensor, resized bilinearly with corners aligned
         to 260x352 and cropped to the top 200 rows, as ESS does.
         """
-        import torch
-
-        from ..encodings import voxel_grid  # lazy: encodings and datasets are siblings
-
         ev = self.events_before(k, num_events)
         vox = voxel_grid(ev, num_bins, HEIGHT, WIDTH)
         vox = torch.nn.functional.interpolate(vox[None].float(), size=(HEIGHT, ESS_WIDTH),

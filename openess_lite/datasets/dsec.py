@@ -26,8 +26,11 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from PIL import Image
 
 from .. import events as E
+from ..encodings import voxel_grid
+from .align import align_frame, event_to_frame_homography, load_calibration
 from .labels import IGNORE_INDEX  # noqa: F401  (re-exported for convenience: 255 = ignore)
 
 # ---------------------------------------------------------------- constants ----
@@ -53,7 +56,7 @@ _FILTER_NAMES = {32001: "Blosc", 32015: "Zstandard", 32004: "LZ4", 307: "bzip2",
 def _import_hdf5plugin():
     """Import hdf5plugin, which registers the Blosc filter with HDF5; keep the error if it fails."""
     try:
-        import hdf5plugin  # noqa: F401
+        import hdf5plugin  # noqa: F401  (lazy on purpose: files without Blosc open even without it)
     except ImportError as err:  # files without Blosc still open; Blosc reads raise a clear error
         return err
     return None
@@ -395,8 +398,6 @@ def find_labels(seq_dir, name: str | None = None, num_classes: int = 11) -> Labe
 
 def read_png(path, mode: str | None = None) -> np.ndarray:
     """Read a PNG into a numpy array (``mode='L'`` grey/label, ``'RGB'`` colour, None: as stored)."""
-    from PIL import Image
-
     with Image.open(path) as im:
         if mode is not None and im.mode != mode:
             im = im.convert(mode)
@@ -497,8 +498,6 @@ class DSECSequence:
         Returns a dict with ``voxel`` (torch float32), ``events``, ``labels`` uint8 (440, 640),
         ``timestamp_us``.
         """
-        from ..encodings import voxel_grid  # lazy: encodings and datasets are siblings
-
         ev = self.events_before(i, num_events)
         return {"voxel": voxel_grid(ev, num_bins, LABEL_HEIGHT, WIDTH), "events": ev,
                 "labels": self.label(i), "timestamp_us": self.label_timestamp(i)}
@@ -525,8 +524,6 @@ class DSECSequence:
     def homography(self) -> np.ndarray:
         """Rectified-event-pixel -> rectified-frame-pixel homography from cam_to_cam.yaml."""
         if self._homography is None:
-            from .align import event_to_frame_homography, load_calibration
-
             calib = load_calibration(self.dir / "calibration" / "cam_to_cam.yaml")
             self._homography = event_to_frame_homography(calib)
         return self._homography
@@ -537,8 +534,6 @@ class DSECSequence:
         Returns ``(frame, dt_us)``: uint8 (440 or 480, 640, 3) and the time from the label to the
         frame. Pixels whose ray leaves the frame are black (see :mod:`.align` for the caveats).
         """
-        from .align import align_frame
-
         t = self.label_timestamp(i)
         j = self.frame_index(t)
         aligned, _ = align_frame(self.frame(j), self.homography, HEIGHT, WIDTH, order=order)

@@ -23,7 +23,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
+import hdf5plugin
 import numpy as np
+from PIL import Image
 
 from .. import events as E
 from . import align, ddd17, dsec
@@ -126,8 +128,6 @@ def simulate_events(coords_u: np.ndarray, coords_v: np.ndarray, times_us: np.nda
 
 
 def _write_png(path: Path, array: np.ndarray) -> None:
-    from PIL import Image
-
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(array).save(path)
 
@@ -268,8 +268,6 @@ def write_dsec_sequence(root, name: str = "zurich_city_13_a", *, layout: str = "
 
 
 def _blosc() -> dict:
-    import hdf5plugin
-
     return dict(hdf5plugin.Blosc(cname="zstd", clevel=5, shuffle=hdf5plugin.Blosc.SHUFFLE))
 
 

@@ -26,7 +26,9 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 import numpy as np
+from tqdm.auto import tqdm
 
+from . import dsec
 from .samples import SampleFile, SampleWriter, check_sample_file
 
 
@@ -109,8 +111,6 @@ def build_subsample(out, units: list[Unit], *, height: int, width: int, dataset:
 
     Returns the path of the finished sample file.
     """
-    from tqdm.auto import tqdm
-
     out = Path(out)
     work = Path(work_dir) if work_dir else out.with_name(out.name + ".parts")
     work.mkdir(parents=True, exist_ok=True)
@@ -136,11 +136,10 @@ def build_subsample(out, units: list[Unit], *, height: int, width: int, dataset:
     with SampleWriter(out, height=height, width=width, dataset=dataset, class_set=class_set,
                       sequence_names=names, settings=tag, source=f"openess {dataset}-subsample") as w:
         for k, part in enumerate(parts):
-            pf = SampleFile(part)
-            for i in range(len(pf)):
-                s = pf[i]
-                w.add(s["events"], s["frame"], s["labels"], s["timestamp_us"], sequence=k)
-            pf.close()
+            with SampleFile(part) as pf:
+                for i in range(len(pf)):
+                    s = pf[i]
+                    w.add(s["events"], s["frame"], s["labels"], s["timestamp_us"], sequence=k)
     if not keep_parts:
         shutil.rmtree(work, ignore_errors=True)
     return out
@@ -151,8 +150,6 @@ def build_subsample(out, units: list[Unit], *, height: int, width: int, dataset:
 def dsec_units(root, names, *, per_sequence: int, num_events: int, scale: int, num_classes: int = 11,
                frame_order: int = 3) -> list[Unit]:
     """One :class:`Unit` per DSEC sequence (opened to count eligible labels, read lazily)."""
-    from . import dsec
-
     units = []
     for name in names:
         seq = dsec.DSECSequence(root, name, num_classes)
@@ -167,8 +164,6 @@ def dsec_units(root, names, *, per_sequence: int, num_events: int, scale: int, n
 
 
 def _dsec_samples(seq, picks, num_events, scale, frame_order):
-    from . import dsec
-
     def generate():
         for i in picks:
             ev = seq.events_before(int(i), num_events)
@@ -181,8 +176,6 @@ def _dsec_samples(seq, picks, num_events, scale, frame_order):
 
 
 def _resolve_dsec_names(root, split: str, names) -> list[str]:
-    from . import dsec
-
     if names:
         for n in names:
             dsec.split_of(n)  # unknown name -> ValueError listing the official ones
@@ -206,8 +199,6 @@ def subsample_dsec(root, out, *, per_sequence: int = 8, scale: int = 1, num_even
                    split: str = "all", sequences=None, num_classes: int = 11, work_dir=None,
                    keep_parts: bool = False, progress: bool = True) -> Path:
     """Make a DSEC-Semantic sample file; see the module docstring. Returns the output path."""
-    from . import dsec
-
     _check_scale(scale)
     names = _resolve_dsec_names(root, split, sequences)
     units = dsec_units(root, names, per_sequence=per_sequence, num_events=num_events, scale=scale,

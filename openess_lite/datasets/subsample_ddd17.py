@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import ddd17
 from .samples import SampleFile
 from .subsample import (Unit, _check_scale, build_subsample, downscale_events, downscale_frame,
                         downscale_labels, evenly_spaced)
@@ -21,8 +22,6 @@ from .subsample import (Unit, _check_scale, build_subsample, downscale_events, d
 
 def ddd17_units(dirs, *, per_sequence: int, num_events: int, scale: int) -> list[Unit]:
     """One :class:`Unit` per recording folder."""
-    from . import ddd17
-
     units = []
     for d in dirs:
         rec = ddd17.DDD17Directory(d)
@@ -36,8 +35,6 @@ def ddd17_units(dirs, *, per_sequence: int, num_events: int, scale: int) -> list
 
 
 def _ddd17_samples(rec, picks, num_events, scale):
-    from . import ddd17
-
     def generate():
         for k in picks:
             k = int(k)
@@ -51,8 +48,6 @@ def _ddd17_samples(rec, picks, num_events, scale):
 def subsample_ddd17(root, out, *, per_sequence: int = 8, scale: int = 1, num_events: int = 32_000,
                     split: str = "all", work_dir=None, keep_parts: bool = False, progress: bool = True) -> Path:
     """Make a DDD17-Seg sample file from the ``dir*`` folders of ``root``. Returns the output path."""
-    from . import ddd17
-
     _check_scale(scale)
     dirs = ddd17.split_dirs(root, split)
     units = ddd17_units(dirs, per_sequence=per_sequence, num_events=num_events, scale=scale)

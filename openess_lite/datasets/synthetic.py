@@ -16,6 +16,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from .labels import DDD17_NAMES, DSEC11_NAMES, DSEC11_TO_DDD17, IGNORE_INDEX, map_labels
 from .samples import EventSegDataset
@@ -60,8 +61,6 @@ class SyntheticDataset(EventSegDataset):
         self.subtype_names = tuple(attrs.get("subtype_names", ()))
 
     def __getitem__(self, i: int) -> dict:
-        import torch
-
         item = super().__getitem__(i)
         s = self.samples.file
         if self.to_ddd17:

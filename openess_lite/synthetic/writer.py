@@ -18,23 +18,26 @@ command gives the same arrays on the same machine (every random draw is seeded).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import platform
 import time
 from pathlib import Path
 
+import h5py
 import numpy as np
 from tqdm.auto import tqdm
 
 from .. import events as E
 from ..datasets.labels import DSEC11_NAMES
 from ..datasets.samples import SampleFile, SampleWriter
+from ..datasets.synthetic import location_prior_report
 from ..simulate import EventSimulator
 from .world import (CANONICAL_HEIGHT, CANONICAL_WIDTH, COLOUR_NAMES, SUBTYPE_NAMES, TEST_SEEDS,
                     TRAIN_SEEDS, make_scene)
 
 # The bundled split. Changing any of these changes the bundled files: regenerate and commit.
-BUNDLED = dict(train_sequences=60, test_sequences=20, samples_per_sequence=4, height=CANONICAL_HEIGHT,
+BUNDLED_SPLIT = dict(train_sequences=60, test_sequences=20, samples_per_sequence=4, height=CANONICAL_HEIGHT,
                width=CANONICAL_WIDTH, window_ms=50.0, step_ms=2.0, warmup_ms=10.0, contrast_threshold=0.2,
                threshold_sigma=0.03, refractory_us=0, noise_rate_hz=0.05, seed=0)
 
@@ -157,10 +160,6 @@ def make_split(path, seeds, samples_per_sequence: int = 4, *, height: int = CANO
 
 def _file_checksum(path) -> str:
     """SHA-256 of the arrays of a sample file (not the HDF5 bytes, which hold timestamps)."""
-    import hashlib
-
-    import h5py
-
     h = hashlib.sha256()
     with h5py.File(path, "r") as f:
         def visit(name, obj):
@@ -174,8 +173,6 @@ def _file_checksum(path) -> str:
 def build(out_dir=None, *, train_sequences: int, test_sequences: int, samples_per_sequence: int,
           height: int, width: int, seed: int = 0, progress: bool = True, command: str = "", **sim) -> dict:
     """Write ``train.h5``, ``test.h5`` and ``manifest.json`` (with the location prior) into ``out_dir``."""
-    from ..datasets.synthetic import location_prior_report
-
     out_dir = Path(out_dir or DEFAULT_OUT)
     t0 = time.perf_counter()
     splits = {}
@@ -185,8 +182,8 @@ def build(out_dir=None, *, train_sequences: int, test_sequences: int, samples_pe
         splits[name] = make_split(out_dir / f"{name}.h5", seed_range[:n], samples_per_sequence, height=height,
                                   width=width, seed=seed, progress=progress, desc=f"synth {name}", **sim)
         splits[name]["scene_seeds"] = f"{seed_range.start}..{seed_range.start + n - 1}"
-    train_labels = SampleFile(out_dir / "train.h5").labels()
-    test_labels = SampleFile(out_dir / "test.h5").labels()
+    with SampleFile(out_dir / "train.h5") as train, SampleFile(out_dir / "test.h5") as test:
+        train_labels, test_labels = train.labels(), test.labels()
     prior = location_prior_report(train_labels, test_labels)
     for name in splits:
         p = out_dir / f"{name}.h5"
@@ -210,7 +207,7 @@ def build(out_dir=None, *, train_sequences: int, test_sequences: int, samples_pe
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
-    b = BUNDLED
+    b = BUNDLED_SPLIT
     parser.add_argument("--out", type=Path, default=None,
                         help=f"output folder (default: the bundled {DEFAULT_OUT})")
     parser.add_argument("--train-sequences", type=int, default=b["train_sequences"],
@@ -230,7 +227,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    b = BUNDLED
+    b = BUNDLED_SPLIT
     sim = dict(window_ms=args.window_ms, step_ms=args.step_ms, warmup_ms=b["warmup_ms"],
                contrast_threshold=args.contrast_threshold, threshold_sigma=b["threshold_sigma"],
                refractory_us=b["refractory_us"], noise_rate_hz=b["noise_rate_hz"])
