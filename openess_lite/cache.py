@@ -37,16 +37,20 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import open_clip
 import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from . import DATA_DIR
+from . import CACHE_DIR, DATA_DIR
+from . import clip
+from .clip.teacher import BUNDLED_TEACHERS, READOUTS
 from .datasets.labels import class_names as dataset_class_names
 from .datasets.samples import SampleFile
+from .superpixels import slic
 
 CACHE_FORMAT = "openess-lite-teacher-cache/1"
-TEACHERS = {"maskclip": "openess-synthetic-vit", "dense_teacher": "openess-synthetic-dense"}
+TEACHER_ROLES = {"maskclip": "openess-synthetic-vit", "dense_teacher": "openess-synthetic-dense"}
 """Cache role -> bundled teacher name (see :func:`openess_lite.clip.load`)."""
 
 
@@ -114,7 +118,7 @@ class FrozenTeacher:
 @torch.no_grad()
 def default_pseudo_labels(features: torch.Tensor, text: torch.Tensor, size) -> torch.Tensor:
     """Per-pixel argmax of cosine similarity, after bilinear upsampling to ``size = (H, W)``."""
-    logits = torch.einsum("bdhw,cd->bchw", F.normalize(features, dim=1), F.normalize(text, dim=1))
+    logits = clip.pixel_text_cosine(features, text)
     logits = F.interpolate(logits, size=tuple(size), mode="bilinear", align_corners=False)
     return logits.argmax(1)
 
@@ -122,8 +126,6 @@ def default_pseudo_labels(features: torch.Tensor, text: torch.Tensor, size) -> t
 def _standin_model(seed: int, image_size) -> torch.nn.Module:
     """A tiny, randomly initialised open_clip ViT (for developing the pipeline before the
     bundled teachers exist; its predictions are meaningless)."""
-    import open_clip
-
     g = torch.random.get_rng_state()
     torch.manual_seed(seed)
     model = open_clip.CLIP(
@@ -145,8 +147,6 @@ def _standin_dense(model, images):
 
 
 def _standin_text(model, dataset):
-    import open_clip
-
     names = dataset_class_names(dataset)
     tokens = open_clip.tokenize([f"a photo of a {n}." for n in names], context_length=32)
     return model.encode_text(tokens)
@@ -165,12 +165,8 @@ def load_teacher(role_or_name: str, *, image_size=(112, 160), readout: str = "de
     and a later run with the real weights invalidates that cache. ``weights``: a local checkpoint
     to load instead of the bundled file (passed to :func:`openess_lite.clip.load` as ``pretrained``).
     """
-    name = TEACHERS.get(role_or_name, role_or_name)
+    name = TEACHER_ROLES.get(role_or_name, role_or_name)
     try:
-        from . import clip
-        from .clip.teacher import READOUTS
-        from .clip.teacher import TEACHERS as BUNDLED_TEACHERS
-
         model, _, tokenizer = clip.load(name, pretrained=weights)
     except (ImportError, FileNotFoundError) as err:
         if not allow_standin or weights is not None:
@@ -302,8 +298,6 @@ def default_cache_path(split_path) -> Path:
     the split's own folder: a cache is rebuilt on demand and must not grow the bundled data. The
     folder hash keeps two splits of the same name (``train.h5`` here and there) apart.
     """
-    from . import CACHE_DIR
-
     split_path = Path(split_path).resolve()
     root = Path(os.environ.get("OPENESS_CACHE_DIR", CACHE_DIR))
     folder = hashlib.sha1(str(split_path.parent).encode()).hexdigest()[:8]
@@ -335,42 +329,40 @@ def build_cache(split_path, cache_path=None, params: CacheParams = CacheParams()
     """
     split_path = Path(split_path)
     cache_path = Path(cache_path) if cache_path is not None else default_cache_path(split_path)
-    samples = SampleFile(split_path)
-    if teachers is None:
-        size = (samples.height, samples.width)
-        readouts = {"maskclip": params.maskclip_readout, "dense_teacher": params.dense_readout}
-        teachers = {role: load_teacher(role, image_size=size, readout=readouts[role]) for role in TEACHERS}
-        if params.frame_teacher not in teachers:
-            teachers[params.frame_teacher] = load_teacher(params.frame_teacher, image_size=size)
-    missing = [r for r in ("maskclip", "dense_teacher", params.frame_teacher) if r not in teachers]
-    if missing:
-        raise ValueError(f"teachers dict lacks role(s) {missing}; got {sorted(teachers)}")
-    if indices is not None:
-        indices = [int(i) for i in indices]
-        if not indices or min(indices) < 0 or max(indices) >= len(samples):
-            raise ValueError(f"indices must be a non-empty list of sample ids in [0, {len(samples)}), "
-                             f"got {len(indices)} ids" + (f" in [{min(indices)}, {max(indices)}]" if indices else ""))
-    prov = provenance(split_path, params, teachers, indices)
-    if cache_is_valid(cache_path, prov):
-        return cache_path
-    # one temp name per process: two runs building the same cache at once never share a file
-    tmp = cache_path.with_name(f"{cache_path.name}.{os.getpid()}.partial")
-    cache_path.parent.mkdir(parents=True, exist_ok=True)
-    if tmp.exists():
-        tmp.unlink()
-    try:
-        _write_cache(tmp, samples, params, teachers, prov, batch_size, progress, indices)
-        os.replace(tmp, cache_path)
-    finally:
+    with SampleFile(split_path) as samples:
+        if teachers is None:
+            size = (samples.height, samples.width)
+            readouts = {"maskclip": params.maskclip_readout, "dense_teacher": params.dense_readout}
+            teachers = {role: load_teacher(role, image_size=size, readout=readouts[role]) for role in TEACHER_ROLES}
+            if params.frame_teacher not in teachers:
+                teachers[params.frame_teacher] = load_teacher(params.frame_teacher, image_size=size)
+        missing = [r for r in ("maskclip", "dense_teacher", params.frame_teacher) if r not in teachers]
+        if missing:
+            raise ValueError(f"teachers dict lacks role(s) {missing}; got {sorted(teachers)}")
+        if indices is not None:
+            indices = [int(i) for i in indices]
+            if not indices or min(indices) < 0 or max(indices) >= len(samples):
+                raise ValueError(f"indices must be a non-empty list of sample ids in [0, {len(samples)}), "
+                                 f"got {len(indices)} ids" + (f" in [{min(indices)}, {max(indices)}]" if indices else ""))
+        prov = provenance(split_path, params, teachers, indices)
+        if cache_is_valid(cache_path, prov):
+            return cache_path
+        # one temp name per process: two runs building the same cache at once never share a file
+        tmp = cache_path.with_name(f"{cache_path.name}.{os.getpid()}.partial")
+        cache_path.parent.mkdir(parents=True, exist_ok=True)
         if tmp.exists():
             tmp.unlink()
-        samples.close()
+        try:
+            _write_cache(tmp, samples, params, teachers, prov, batch_size, progress, indices)
+            os.replace(tmp, cache_path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
     return cache_path
 
 
 def _write_cache(tmp: Path, samples: SampleFile, params: CacheParams, teachers: dict, prov: dict,
                  batch_size: int, progress: bool, indices=None) -> None:
-    from .superpixels import slic
 
     H, W = samples.height, samples.width
     frames_all = samples.frames()
@@ -472,6 +464,6 @@ class TeacherCache:
                 "teachers": self.provenance["teachers"], "params": self.provenance["params"]}
 
 
-__all__ = ["CACHE_FORMAT", "TEACHERS", "FrozenTeacher", "load_teacher", "standin_teacher", "teachers_available", "CacheParams",
+__all__ = ["CACHE_FORMAT", "TEACHER_ROLES", "FrozenTeacher", "load_teacher", "standin_teacher", "teachers_available", "CacheParams",
            "provenance", "provenance_key", "read_provenance", "cache_is_valid", "build_cache",
            "default_cache_path", "TeacherCache", "state_dict_hash", "split_fingerprint", "default_pseudo_labels"]

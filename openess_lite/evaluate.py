@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
+from .clip.dense import pixel_text_cosine
 from .datasets.labels import IGNORE_INDEX
 
 # ---------------------------------------------------------------------------------------------
@@ -169,9 +169,7 @@ def zero_shot_logits(features: torch.Tensor, text_embeddings: torch.Tensor) -> t
     if features.shape[1] != text_embeddings.shape[1]:
         raise ValueError(f"feature dim D differs: features have {features.shape[1]}, "
                          f"text embeddings {text_embeddings.shape[1]}")
-    f = F.normalize(features.float(), dim=1)
-    t = F.normalize(text_embeddings.float().to(f.device), dim=1)
-    return torch.einsum("bdhw,cd->bchw", f, t)
+    return pixel_text_cosine(features, text_embeddings)
 
 
 def predict_zero_shot(features: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
@@ -202,7 +200,7 @@ PAPER_TABLE1_ANNOTATION_FREE = {
 PAPER_PER_CLASS_DSEC = {"OpenESS (best)": None, "MaskCLIP": None, "FC-CLIP": None}
 
 # The kit's methods, in table order, and what they correspond to in the paper.
-METHODS = {
+TABLE1_ROWS = {
     "random": ("Random init.", "-"),
     "maskclip": ("MaskCLIP pseudo-labels (distilled)", "MaskCLIP"),
     "dense_teacher": ("Dense-teacher pseudo-labels (distilled; stand-in for FC-CLIP)", "FC-CLIP"),
@@ -214,7 +212,11 @@ NOT_COMPARABLE = ("Paper numbers are on real DSEC-Semantic / DDD17-Seg with full
                   "Compare orderings, not absolute values.")
 
 
-def _fmt(v, digits: int = 2) -> str:
+def fmt_cell(v, digits: int = 2) -> str:
+    """A table cell: a number with ``digits`` decimals, ``?`` for None (a paper value not filled in),
+    ``n/a`` for NaN (a class absent from labels and prediction); a string is kept as it is."""
+    if isinstance(v, str):
+        return v
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "?" if v is None else "n/a"
     return f"{v:.{digits}f}"
@@ -227,7 +229,7 @@ def annotation_free_table(results: dict, *, setting: str = "frame2voxel", datase
     Parameters
     ----------
     results : dict
-        ``{method: {'miou', 'acc', ...}}`` for methods named in :data:`METHODS` (others are
+        ``{method: {'miou', 'acc', ...}}`` for methods named in :data:`TABLE1_ROWS` (others are
         listed after them under their own name).
     setting : str
         The event representation the kit used (``frame2voxel`` ...), shown in every kit row.
@@ -239,16 +241,16 @@ def annotation_free_table(results: dict, *, setting: str = "frame2voxel", datase
     head = ("| Method | Paper row | Paper DDD17 mIoU | Paper DDD17 Acc | Paper DSEC mIoU | "
             f"Paper DSEC Acc | Kit setting | Kit {dataset} mIoU | Kit {dataset} Acc |")
     lines = [head, "|" + "---|" * 9]
-    order = [m for m in METHODS if m in results] + [m for m in results if m not in METHODS]
+    order = [m for m in TABLE1_ROWS if m in results] + [m for m in results if m not in TABLE1_ROWS]
     rows = [(m, results[m]) for m in order] + list((extra_rows or {}).items())
     for method, metrics in rows:
-        label, paper_row = METHODS.get(method, (method, "-"))
+        label, paper_row = TABLE1_ROWS.get(method, (method, "-"))
         paper = PAPER_TABLE1_ANNOTATION_FREE.get(paper_row, {})
         dd, ds = paper.get("DDD17-Seg", {}), paper.get("DSEC-Semantic", {})
-        p = [_fmt(dd.get("miou")) if paper else "-", _fmt(dd.get("acc")) if paper else "-",
-             _fmt(ds.get("miou")) if paper else "-", _fmt(ds.get("acc")) if paper else "-"]
+        p = [fmt_cell(dd.get("miou")) if paper else "-", fmt_cell(dd.get("acc")) if paper else "-",
+             fmt_cell(ds.get("miou")) if paper else "-", fmt_cell(ds.get("acc")) if paper else "-"]
         lines.append(f"| {label} | {paper_row} | " + " | ".join(p) +
-                     f" | {setting} | {_fmt(metrics['miou'])} | {_fmt(metrics['acc'])} |")
+                     f" | {setting} | {fmt_cell(metrics['miou'])} | {fmt_cell(metrics['acc'])} |")
     lines.append("")
     lines.append(f"*{NOT_COMPARABLE}* \"?\" = paper value not yet filled in (see "
                  "`evaluate.PAPER_TABLE1_ANNOTATION_FREE`).")
@@ -259,29 +261,29 @@ def per_class_table(results: dict, class_names, *, extra_rows: dict | None = Non
     """Markdown table of per-class IoU (percent): one row per method, one column per class."""
     names = list(class_names)
     lines = ["| Method | mIoU | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 2)]
-    order = [m for m in METHODS if m in results] + [m for m in results if m not in METHODS]
+    order = [m for m in TABLE1_ROWS if m in results] + [m for m in results if m not in TABLE1_ROWS]
     rows = [(m, results[m]) for m in order] + list((extra_rows or {}).items())
     for method, metrics in rows:
         if len(metrics["iou"]) != len(names):
             raise ValueError(f"{method}: {len(metrics['iou'])} IoU values for {len(names)} class names")
-        label = METHODS.get(method, (method,))[0]
-        lines.append(f"| {label} | {_fmt(metrics['miou'])} | " +
-                     " | ".join(_fmt(v, 1) for v in metrics["iou"]) + " |")
+        label = TABLE1_ROWS.get(method, (method,))[0]
+        lines.append(f"| {label} | {fmt_cell(metrics['miou'])} | " +
+                     " | ".join(fmt_cell(v, 1) for v in metrics["iou"]) + " |")
     lines.append("")
     lines.append("IoU in percent; n/a = class absent from both labels and prediction (left out of mIoU).")
     return "\n".join(lines)
 
 
-def _json_safe(obj):
+def json_safe(obj):
     """NaN -> None recursively, so the JSON is standard (json.dump would write NaN)."""
     if isinstance(obj, float):
         return None if math.isnan(obj) else obj
     if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
+        return {k: json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
+        return [json_safe(v) for v in obj]
     if isinstance(obj, np.generic):
-        return _json_safe(obj.item())
+        return json_safe(obj.item())
     return obj
 
 
@@ -300,7 +302,7 @@ def write_tables(results: dict, out_dir, class_names, *, setting: str = "frame2v
     paths["table1_md"] = out / "table1_annotation_free.md"
     paths["table1_md"].write_text("# Annotation-free ESS (layout of the paper's Table 1)\n\n" + md + "\n")
     paths["table1_json"] = out / "table1_annotation_free.json"
-    paths["table1_json"].write_text(json.dumps(_json_safe({
+    paths["table1_json"].write_text(json.dumps(json_safe({
         "note": NOT_COMPARABLE, "setting": setting, "dataset": dataset,
         "kit": {m: {"miou": r["miou"], "acc": r["acc"]} for m, r in {**results, **extra_rows}.items()},
         "paper_real_data": PAPER_TABLE1_ANNOTATION_FREE}), indent=2))
@@ -308,7 +310,7 @@ def write_tables(results: dict, out_dir, class_names, *, setting: str = "frame2v
     paths["per_class_md"] = out / "per_class_iou.md"
     paths["per_class_md"].write_text("# Per-class IoU (percent)\n\n" + md + "\n")
     paths["per_class_json"] = out / "per_class_iou.json"
-    paths["per_class_json"].write_text(json.dumps(_json_safe({
+    paths["per_class_json"].write_text(json.dumps(json_safe({
         "note": NOT_COMPARABLE, "class_names": list(class_names),
         "kit": {m: r["iou"] for m, r in {**results, **extra_rows}.items()},
         "paper_real_data_dsec": PAPER_PER_CLASS_DSEC}), indent=2))
@@ -317,4 +319,5 @@ def write_tables(results: dict, out_dir, class_names, *, setting: str = "frame2v
 
 __all__ = ["confusion_matrix", "metrics_from_confusion", "segmentation_metrics", "ConfusionMatrix",
            "zero_shot_logits", "predict_zero_shot", "annotation_free_table", "per_class_table",
-           "write_tables", "PAPER_TABLE1_ANNOTATION_FREE", "PAPER_PER_CLASS_DSEC", "METHODS"]
+           "write_tables", "json_safe", "fmt_cell", "PAPER_TABLE1_ANNOTATION_FREE", "PAPER_PER_CLASS_DSEC",
+           "TABLE1_ROWS"]

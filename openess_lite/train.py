@@ -1,8 +1,9 @@
 r"""Training: OpenESS distillation, its annotation-free baselines, and the hooks for label-budget runs.
 
-The model (:class:`EventSegModel`) is an event network (:func:`openess_lite.models.build_event_network`)
-with three small heads (:mod:`openess_lite.models.heads`): an F2E head and a frame-teacher head
-into a shared space, and a text head into CLIP's text space. What is trained, and with which
+The model (:class:`openess_lite.models.EventSegModel`) is an event network
+(:func:`openess_lite.models.build_event_network`) with three small heads
+(:mod:`openess_lite.models.heads`): an F2E head and a frame-teacher head into a shared space, and a
+text head into CLIP's text space. What is trained, and with which
 loss, is the *method*:
 
 ===============  ===========================================================================
@@ -34,28 +35,32 @@ scheduler, step and loss history, written atomically (temp file + rename); with 
 
 Extending (annotation-efficient protocols): ``init_from`` loads the weights of another run's
 checkpoint (e.g. OpenESS pre-training), ``freeze_backbone`` trains the heads only (linear
-probing), ``label_fraction`` keeps labels on the first fraction of each sequence's samples
-(the paper's budget protocol; :func:`label_budget_mask`).
+probing), ``label_fraction`` keeps labels on the first samples of each sequence, counted exactly
+(the paper's budget protocol; :func:`openess_lite.datasets.splits.budget_mask`).
 """
 from __future__ import annotations
 
-import json
 import math
 import os
+import warnings
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
+from .cache import TeacherCache
 from .datasets.labels import IGNORE_INDEX
+from .datasets.samples import SampleFile
+from .datasets.splits import budget_mask
+from .encodings import VoxelEncoder, leaky_integration, poisson_encode
+from .encodings.recon import log_to_display
 from .evaluate import ConfusionMatrix, predict_zero_shot
-from .losses import f2e_loss, t2e_loss
-from .models import build_event_network
-from .models.heads import ProjectionHead, f2e_heads, text_head
+from .losses import f2e_loss, t2e_loss, total_loss
+from .models import EventSegModel, ModelConfig
+from .models.recon_net import load_recon_net, reconstruct
 
 METHODS = ("openess", "maskclip", "dense_teacher", "f2e_only", "random", "supervised")
 PSEUDO_LABEL_SOURCE = {"maskclip": "maskclip", "dense_teacher": "dense_teacher"}
@@ -118,7 +123,8 @@ class TrainConfig:
     freeze_backbone : bool
         Train only the heads (linear probing).
     label_fraction : float
-        ``supervised`` only: fraction of each sequence's samples (the first ones) that keep labels.
+        ``supervised`` only: fraction of the samples that keep labels, the first of each sequence
+        (:func:`~openess_lite.datasets.splits.budget_mask`).
     """
 
     method: str = "openess"
@@ -239,76 +245,53 @@ def encode_split(split_path, setting: str, *, indices=None, num_bins: int = 5, s
     network is missing); ``frame2spike``: Poisson spikes of the voxel grid scaled to [-1, 1],
     (N, T, 5, H, W) int8, seeded per sample. ``indices``: encode only these samples (in order).
     """
-    from .datasets.samples import SampleFile
-    from .encodings import VoxelEncoder, poisson_encode
-
-    samples = SampleFile(split_path)
-    H, W = samples.height, samples.width
     out = []
-    if setting == "frame2recon":
-        reconstruct_fn = _reconstructor(H, W)
-    voxel = VoxelEncoder(num_bins, normalize=setting == "frame2voxel", empty_ok=True)
-    ids = range(len(samples)) if indices is None else [int(i) for i in indices]
-    for i in tqdm(ids, desc=f"encode ({setting})", disable=not progress):
-        ev = samples.events(i)
-        if setting == "frame2voxel":
-            out.append(voxel(ev, H, W))
-        elif setting == "frame2recon":
-            out.append(reconstruct_fn(ev))
-        elif setting == "frame2spike":
-            g = voxel(ev, H, W)
-            g = g / g.abs().max().clamp(min=1e-6)
-            gen = torch.Generator().manual_seed(seed * 100003 + i)
-            out.append(poisson_encode(g, spike_steps, generator=gen).to(torch.int8))
-        else:
-            raise ValueError(f"unknown setting {setting!r}")
-    samples.close()
+    with SampleFile(split_path) as samples:
+        H, W = samples.height, samples.width
+        if setting == "frame2recon":
+            reconstruct_fn = _reconstructor(H, W)
+        voxel = VoxelEncoder(num_bins, normalize=setting == "frame2voxel", empty_ok=True)
+        ids = range(len(samples)) if indices is None else [int(i) for i in indices]
+        for i in tqdm(ids, desc=f"encode ({setting})", disable=not progress):
+            ev = samples.events(i)
+            if setting == "frame2voxel":
+                out.append(voxel(ev, H, W))
+            elif setting == "frame2recon":
+                out.append(reconstruct_fn(ev))
+            elif setting == "frame2spike":
+                g = voxel(ev, H, W)
+                g = g / g.abs().max().clamp(min=1e-6)
+                gen = torch.Generator().manual_seed(seed * 100003 + i)
+                out.append(poisson_encode(g, spike_steps, generator=gen).to(torch.int8))
+            else:
+                raise ValueError(f"unknown setting {setting!r}")
     return torch.stack(out)
 
 
 def _reconstructor(H, W):
-    from .encodings import recon
-
     try:
-        net = recon.load_recon_net()
-        return lambda ev: torch.from_numpy(recon.reconstruct(net, ev, H, W))[None].float()
+        net = load_recon_net()
+        return lambda ev: torch.from_numpy(reconstruct(net, ev, H, W))[None].float()
     except FileNotFoundError:
-        import warnings
-
         warnings.warn("ReconNet weights missing: frame2recon falls back to leaky integration", stacklevel=3)
-        return lambda ev: torch.from_numpy(
-            recon.log_to_display(recon.leaky_integration(ev, H, W))).float()[None]
+        return lambda ev: torch.from_numpy(log_to_display(leaky_integration(ev, H, W))).float()[None]
 
 
 def load_distill_data(split_path, cache_path, setting: str = "frame2voxel", *, inputs: torch.Tensor | None = None,
                       progress: bool = True, **encode_kw) -> DistillData:
     """Put a split and its teacher cache together (see :class:`DistillData`)."""
-    from .cache import TeacherCache
-    from .datasets.samples import SampleFile
-
     cache = TeacherCache(cache_path)
-    samples = SampleFile(split_path)
     idx = np.asarray(cache.indices)
-    if cache.provenance["split"]["name"] != Path(split_path).name or idx.max() >= len(samples):
-        raise ValueError(f"cache {cache_path} was made for {cache.provenance['split']['name']} "
-                         f"({len(cache)} samples), not for {split_path}")
-    labels = torch.from_numpy(samples.labels()[idx].astype(np.int64))
-    sequence = torch.from_numpy(samples.file["sequence"][:][idx].astype(np.int64))
-    samples.close()
+    with SampleFile(split_path) as samples:
+        if cache.provenance["split"]["name"] != Path(split_path).name or idx.max() >= len(samples):
+            raise ValueError(f"cache {cache_path} was made for {cache.provenance['split']['name']} "
+                             f"({len(cache)} samples), not for {split_path}")
+        labels = torch.from_numpy(samples.labels()[idx].astype(np.int64))
+        sequence = torch.from_numpy(samples.sequences()[idx])
     if inputs is None:
         inputs = encode_split(split_path, setting, indices=idx, progress=progress, **encode_kw)
     return DistillData(inputs, labels, cache.superpixels, cache.frame_features, cache.pseudo_labels,
                        cache.text_embeddings, sequence, cache.class_names)
-
-
-def label_budget_mask(sequence: torch.Tensor, fraction: float) -> torch.Tensor:
-    """(N,) bool: True for the first ``ceil(fraction * n_s)`` samples of every sequence ``s``
-    (in file order), the paper's protocol for fine-tuning under a label budget."""
-    keep = torch.zeros(len(sequence), dtype=torch.bool)
-    for s in torch.unique(sequence):
-        idx = torch.nonzero(sequence == s).squeeze(1)
-        keep[idx[: max(1, math.ceil(fraction * len(idx)))]] = True
-    return keep
 
 
 # ---------------------------------------------------------------------------------------------
@@ -316,35 +299,17 @@ def label_budget_mask(sequence: torch.Tensor, fraction: float) -> torch.Tensor:
 # ---------------------------------------------------------------------------------------------
 
 
-class EventSegModel(nn.Module):
-    """Event network + F2E heads (event and frame side) + text head (+ optional classifier).
-
-    ``forward(x)`` returns the text-space features ``(B, text_dim, H, W)`` (unit length) used for
-    zero-shot segmentation; :meth:`features` the raw network features.
-    """
-
-    def __init__(self, setting: str, in_channels: int, frame_dim: int, text_dim: int, num_classes: int,
-                 feat_dim: int = 64, f2e_dim: int = 64, **network_kwargs):
-        super().__init__()
-        self.setting = setting
-        self.backbone = build_event_network(setting, in_channels, feat_dim, **network_kwargs)
-        self.f2e_head, self.frame_head = f2e_heads(feat_dim, frame_dim, f2e_dim)
-        self.text_head = text_head(feat_dim, text_dim)
-        self.classifier = ProjectionHead(feat_dim, num_classes, normalize=False)
-
-    def features(self, x: torch.Tensor) -> torch.Tensor:
-        return self.backbone(x)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.text_head(self.backbone(x))
+def model_config(cfg: TrainConfig, data: DistillData) -> ModelConfig:
+    """The :class:`~openess_lite.models.ModelConfig` of a run: its config's sizes, the data's shapes."""
+    return ModelConfig(cfg.setting, data.in_channels, data.frame_features.shape[1],
+                       data.text_embeddings[cfg.text_role].shape[1], data.num_classes,
+                       cfg.feat_dim, cfg.f2e_dim, dict(cfg.network_kwargs))
 
 
 def build_model(cfg: TrainConfig, data: DistillData) -> EventSegModel:
     """The model for a config and a data set, initialised from ``cfg.seed``."""
     torch.manual_seed(cfg.seed)
-    return EventSegModel(cfg.setting, data.in_channels, data.frame_features.shape[1],
-                         data.text_embeddings[cfg.text_role].shape[1], data.num_classes,
-                         cfg.feat_dim, cfg.f2e_dim, **cfg.network_kwargs)
+    return EventSegModel(model_config(cfg, data))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -406,7 +371,7 @@ def compute_losses(model: EventSegModel, batch: dict, data: DistillData, cfg: Tr
     if cfg.method == "supervised":
         out["ce"] = F.cross_entropy(model.classifier(feats), batch["labels"], ignore_index=IGNORE_INDEX)
     alpha = cfg.alpha if cfg.method == "openess" else 1.0
-    out["loss"] = out["f2e"] + alpha * out["t2e"] + out["ce"]
+    out["loss"] = total_loss(out["f2e"], out["t2e"], alpha) + out["ce"]
     return out
 
 
@@ -438,7 +403,7 @@ def save_checkpoint(path, model, opt, sched, step: int, history: list, cfg: Trai
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".partial")
     torch.save({"format": "openess-lite-train/1", "config": cfg.identity(), "step": step, "history": history,
-                "model": model.state_dict(), "optimizer": opt.state_dict() if opt else None,
+                "model_config": asdict(model.config), "model": model.state_dict(), "optimizer": opt.state_dict() if opt else None,
                 "scheduler": sched.state_dict() if sched else None}, tmp)
     os.replace(tmp, path)
     return path
@@ -515,7 +480,7 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
         sched.load_state_dict(ckpt["scheduler"])
         start, history = ckpt["step"], ckpt["history"]
     resumed_from = start
-    supervised_mask = label_budget_mask(data.sequence, cfg.label_fraction) if cfg.method == "supervised" else None
+    supervised_mask = budget_mask(data.sequence, cfg.label_fraction) if cfg.method == "supervised" else None
     steps = 0 if cfg.method == "random" else cfg.steps
     end = steps if stop_after is None else min(steps, start + stop_after)
     model.train()
@@ -591,11 +556,7 @@ def config_from_dict(d: dict) -> TrainConfig:
     return TrainConfig(**d)
 
 
-def history_to_json(history: list) -> str:
-    return json.dumps(history)
-
-
-__all__ = ["METHODS", "TrainConfig", "DistillData", "EventSegModel", "encode_split", "load_distill_data",
-           "label_budget_mask", "build_model", "batch_indices", "make_batch", "compute_losses", "lr_factor",
+__all__ = ["METHODS", "TrainConfig", "DistillData", "encode_split", "load_distill_data", "model_config",
+           "build_model", "batch_indices", "make_batch", "compute_losses", "lr_factor",
            "train", "TrainResult", "predict", "evaluate_model", "evaluate_pseudo_labels", "save_checkpoint",
            "load_checkpoint", "config_from_dict"]

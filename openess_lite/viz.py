@@ -7,10 +7,13 @@ can check without drawing anything.
 """
 from __future__ import annotations
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from .datasets.labels import IGNORE_INDEX, class_colors, class_names, colorize
+from .datasets.labels import IGNORE_INDEX, colorize
+from .events import event_frame
 
 
 def _np(a) -> np.ndarray:
@@ -36,8 +39,6 @@ def event_picture(encoded=None, *, events=None, height: int | None = None, width
     if events is not None:
         if height is None or width is None:
             raise ValueError("raw events need height and width")
-        from .events import event_frame
-
         x = event_frame(events, height, width, signed=True).astype(np.float64)
     else:
         x = _np(encoded).astype(np.float64)
@@ -67,8 +68,6 @@ def similarity_picture(similarity, frame=None, *, alpha: float = 0.6, cmap: str 
     ``similarity (H, W)`` is scaled to [0, 1] by ``vmin``/``vmax`` (default: its own min/max);
     ``frame (H, W, 3)`` uint8 or float in [0, 1].
     """
-    import matplotlib
-
     s = _np(similarity).astype(np.float64)
     if s.ndim != 2:
         raise ValueError(f"similarity must be (H, W), got shape {s.shape}")
@@ -87,8 +86,6 @@ def similarity_picture(similarity, frame=None, *, alpha: float = 0.6, cmap: str 
 
 def show_panels(panels, titles=None, *, axes=None, size: float = 2.6):
     """Draw pictures side by side; returns the axes. ``panels``: list of (H, W[, 3]) arrays."""
-    import matplotlib.pyplot as plt
-
     panels = list(panels)
     if axes is None:
         h, w = np.shape(panels[0])[:2]
@@ -124,8 +121,6 @@ def show_sample(frame=None, encoded=None, labels=None, predictions: dict | None 
 
 def show_similarity(similarity, frame=None, encoded=None, *, prompt: str = "", axes=None, colorbar: bool = True):
     """Frame | events | similarity map (its own colour scale, with a colour bar); returns the axes."""
-    import matplotlib.pyplot as plt
-
     panels, titles = [], []
     if frame is not None:
         panels.append(_np(frame)), titles.append("frame")
@@ -146,17 +141,8 @@ def show_similarity(similarity, frame=None, encoded=None, *, prompt: str = "", a
     return axes
 
 
-def legend_handles(dataset: str = "dsec11"):
-    """Matplotlib patches naming the classes in their colours (for ``fig.legend``)."""
-    from matplotlib.patches import Patch
-
-    return [Patch(color=c / 255.0, label=n) for n, c in zip(class_names(dataset), class_colors(dataset))]
-
-
 def plot_per_class(rows: dict, names, *, ax=None, title: str = ""):
     """Grouped bars of per-class IoU (``{run name: {'iou': [...]}}``); NaN drawn as 0."""
-    import matplotlib.pyplot as plt
-
     if ax is None:
         _, ax = plt.subplots(figsize=(9, 3.2))
     width = 0.8 / max(1, len(rows))
@@ -171,5 +157,35 @@ def plot_per_class(rows: dict, names, *, ax=None, title: str = ""):
     return ax
 
 
+def prediction_gallery(columns: dict, class_set: str = "synthetic", ignore=None):
+    """A grid of pictures: one row per sample, one column per entry of ``columns``.
+
+    ``columns`` maps a title to ``(N, H, W)`` integer label maps (drawn in the class colours) or, for
+    an entry named ``'events'``, to encoded event tensors ``(N, ...)`` (drawn as a signed event image)
+    or an ``(N, H, W, 3)`` uint8 frame array for ``'frame'``. ``ignore`` (N, H, W) bool: pixels drawn
+    white in every label column (e.g. ground-truth ignore). Returns the matplotlib figure.
+    """
+    palette = "dsec11" if class_set in ("synthetic", "dsec11") else class_set
+    n = len(next(iter(columns.values())))
+    fig, axes = plt.subplots(n, len(columns), figsize=(2.2 * len(columns), 1.7 * n), squeeze=False)
+    for j, (title, maps) in enumerate(columns.items()):
+        for i in range(n):
+            a = axes[i, j]
+            if title == "events":
+                a.imshow(event_picture(maps[i]))
+            elif title == "frame":
+                a.imshow(np.asarray(maps[i]))
+            else:
+                m = np.asarray(maps[i]).astype(np.int64)
+                if ignore is not None:
+                    m = np.where(np.asarray(ignore[i]), 255, m)
+                a.imshow(colorize(m, palette))
+            a.set_xticks([]), a.set_yticks([])
+            if i == 0:
+                a.set_title(title, fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
 __all__ = ["event_picture", "label_picture", "similarity_picture", "show_panels", "show_sample",
-           "show_similarity", "legend_handles", "plot_per_class"]
+           "show_similarity", "plot_per_class", "prediction_gallery"]

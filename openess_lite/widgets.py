@@ -20,9 +20,19 @@ from __future__ import annotations
 
 import warnings
 
+import ipywidgets as W
+import matplotlib.pyplot as plt
 import numpy as np
+import open_clip
 import torch
 import torch.nn.functional as F
+from IPython.display import display
+
+from . import clip
+from .cache import standin_teacher, state_dict_hash
+from .datasets.samples import SampleFile
+from .train import encode_split
+from .viz import label_picture, show_similarity
 
 PRESETS = {
     "adjective": ("red car", "white car", "yellow car", "blue car"),
@@ -55,9 +65,6 @@ class PromptEncoder:
 
     def __init__(self, teacher: str = "openess-synthetic-dense", pretrained=None, templates=None,
                  allow_standin: bool = True):
-        from . import clip
-        from .cache import standin_teacher, state_dict_hash
-
         self.teacher, self.standin = teacher, False
         self.templates = templates if templates is not None else clip.MASKCLIP_TEMPLATES
         try:
@@ -65,8 +72,6 @@ class PromptEncoder:
         except FileNotFoundError as err:
             if not allow_standin:
                 raise
-            import open_clip
-
             warnings.warn(f"{err}; prompts use a random STAND-IN text tower (similarities are meaningless)",
                           stacklevel=2)
             self.model = standin_teacher(teacher).model
@@ -76,8 +81,6 @@ class PromptEncoder:
         self._memo: dict = {}
 
     def __call__(self, prompt: str) -> torch.Tensor:
-        from . import clip
-
         prompt = check_prompt(prompt)
         if prompt not in self._memo:
             self._memo[prompt] = clip.text_embeddings(self.model, self.tokenizer, [prompt], self.templates)[0]
@@ -146,7 +149,7 @@ def similarity_map(model, sample, prompt, *, encoder: PromptEncoder | None = Non
     if f.shape[0] != emb.shape[0]:
         raise ValueError(f"the event features have {f.shape[0]} channels but the prompt embedding has "
                          f"{emb.shape[0]}: the encoder must be the teacher the model was distilled into")
-    sim = torch.einsum("dhw,d->hw", f, F.normalize(emb, dim=0))
+    sim = clip.pixel_text_cosine(f[None], emb[None])[0, 0]
     return sim.numpy().astype(np.float32)
 
 
@@ -166,10 +169,6 @@ def playground_view(model, sample, prompt, *, encoder: PromptEncoder | None = No
 
     Returns ``{'similarity': (H, W) array, 'axes': axes, 'prompt': prompt}``.
     """
-    import matplotlib.pyplot as plt
-
-    from .viz import label_picture, show_similarity
-
     sim = similarity_map(model, sample, prompt, encoder=encoder)
     has_labels = "labels" in sample
     n = 2 + ("frame" in sample) + has_labels
@@ -195,50 +194,23 @@ def playground_view(model, sample, prompt, *, encoder: PromptEncoder | None = No
 def load_samples(split_path, setting: str = "frame2voxel", indices=(0, 1, 2, 3)) -> list:
     """Playground samples: dicts with ``input`` (encoded events), ``frame``, ``labels``, ``index``
     and, where the split has them, ``colour`` / ``subtype`` attribute maps (synthetic world)."""
-    from .datasets.samples import SampleFile
-    from .train import encode_split
-
-    sf = SampleFile(split_path)
     idx = [int(i) for i in indices]
-    if not idx or min(idx) < 0 or max(idx) >= len(sf):
-        raise ValueError(f"indices must be sample ids in [0, {len(sf)}), got {idx}")
-    inputs = encode_split(split_path, setting, indices=idx, progress=False)
-    out = []
-    for j, i in enumerate(idx):
-        s = sf[i]
-        item = {"index": i, "input": inputs[j], "frame": s["frame"], "labels": s["labels"]}
-        for k in ("colour", "subtype"):
-            if k in s:
-                item[k] = s[k]
-        out.append(item)
-    names = {k: [str(n) for n in sf.attrs.get(f"{k}_names", [])] for k in ("colour", "subtype")}
-    sf.close()
+    with SampleFile(split_path) as sf:
+        if not idx or min(idx) < 0 or max(idx) >= len(sf):
+            raise ValueError(f"indices must be sample ids in [0, {len(sf)}), got {idx}")
+        inputs = encode_split(split_path, setting, indices=idx, progress=False)
+        out = []
+        for j, i in enumerate(idx):
+            s = sf[i]
+            item = {"index": i, "input": inputs[j], "frame": s["frame"], "labels": s["labels"]}
+            for k in ("colour", "subtype"):
+                if k in s:
+                    item[k] = s[k]
+            out.append(item)
+        names = {k: [str(n) for n in sf.attrs.get(f"{k}_names", [])] for k in ("colour", "subtype")}
     for item in out:
         item["attribute_names"] = names
     return out
-
-
-def load_playground_model(path=None):
-    """The bundled distilled event network and a matching :class:`PromptEncoder`.
-
-    Returns ``(model, encoder, info)`` with ``info`` the exported file's record. Raises
-    ``FileNotFoundError`` when the model file is missing (make it with ``openess reproduce --export``).
-    The encoder is the teacher whose text space the model was trained into; a warning says so
-    if its weights differ from the ones recorded at training time.
-    """
-    from .reproduce import load_exported_model
-
-    model, info = load_exported_model(path)
-    role = info.get("text_role", "dense_teacher")
-    teachers = (info.get("run") or {}).get("teachers") or {}
-    rec = teachers.get(role, {})
-    from .cache import TEACHERS
-
-    encoder = PromptEncoder(rec.get("name", TEACHERS.get(role, "openess-synthetic-dense")))
-    if rec.get("weights") and rec["weights"] != encoder.weights_hash:
-        warnings.warn(f"the model was distilled into teacher weights {rec['weights']}, but the prompt encoder "
-                      f"has {encoder.weights_hash}: similarities may be meaningless", stacklevel=2)
-    return model, encoder, info
 
 
 # ---------------------------------------------------------------------------------------------
@@ -251,8 +223,6 @@ class Playground:
     result. Displaying the object displays the widget."""
 
     def __init__(self, model, samples, encoder, presets=PRESETS, prompt: str = "car", dataset: str = "dsec11"):
-        import ipywidgets as W
-
         if not samples:
             raise ValueError("the playground needs at least one sample")
         self.model, self.samples, self.encoder, self.dataset = model, list(samples), encoder, dataset
@@ -275,8 +245,6 @@ class Playground:
 
     def update(self) -> dict:
         """Redraw for the current sample and prompt (what the widgets call)."""
-        import matplotlib.pyplot as plt
-
         sample = self.samples[self.sample_box.value]
         self.output.clear_output(wait=True)
         with self.output:
@@ -290,8 +258,6 @@ class Playground:
         return self.last
 
     def _ipython_display_(self):
-        from IPython.display import display
-
         display(self.widget)
 
 
@@ -301,4 +267,4 @@ def make_playground(model, samples, encoder, presets=PRESETS, prompt: str = "car
 
 
 __all__ = ["PRESETS", "PromptEncoder", "check_prompt", "event_text_features", "similarity_map", "mask_contrast",
-           "playground_view", "load_samples", "load_playground_model", "Playground", "make_playground"]
+           "playground_view", "load_samples", "Playground", "make_playground"]

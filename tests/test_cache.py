@@ -7,13 +7,9 @@ import torch
 from openess_lite import cache as C
 from openess_lite.superpixels import slic
 
-torch.set_num_threads(1)
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from toy_data import H, W  # noqa: E402
-from toy_data import make_toy_split as _toy  # noqa: E402
+from toy_data import H, W
+from toy_data import make_toy_split as _toy
 
 
 def make_toy_split(path, n=5, seed=0):
@@ -28,7 +24,7 @@ def split(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def teachers():
-    return {role: C.standin_teacher(name, (H, W)) for role, name in C.TEACHERS.items()}
+    return {role: C.standin_teacher(name, (H, W)) for role, name in C.TEACHER_ROLES.items()}
 
 
 PARAMS = C.CacheParams(n_superpixels=8)
@@ -79,7 +75,7 @@ def test_changed_parameter_invalidates(split, teachers, tmp_path):
 
 def test_changed_teacher_weights_invalidate(split, teachers, tmp_path):
     path = C.build_cache(split, tmp_path / "c.h5", PARAMS, teachers=teachers, progress=False)
-    other = C.standin_teacher(C.TEACHERS["dense_teacher"], (H, W), seed=123)
+    other = C.standin_teacher(C.TEACHER_ROLES["dense_teacher"], (H, W), seed=123)
     assert other.weights_hash != teachers["dense_teacher"].weights_hash
     changed = {**teachers, "dense_teacher": other}
     prov = C.provenance(split, PARAMS, changed)

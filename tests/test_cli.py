@@ -29,10 +29,10 @@ def test_every_command_module_provides_parser_and_main(name):
 
 
 def test_reproduce_protocol_efficient_runs_the_annotation_efficient_study(monkeypatch, tmp_path):
-    from openess_lite import protocols, reproduce
+    from openess_lite import reproduce
 
     calls = []
-    monkeypatch.setattr(protocols, "run_efficient", lambda out, data, **kw: calls.append((out, data, kw)))
+    monkeypatch.setattr(reproduce, "run_efficient", lambda out, data, **kw: calls.append((out, data, kw)))
     monkeypatch.setattr(reproduce, "run", lambda *a, **kw: pytest.fail("the zero-shot job must not run"))
     assert cli.main(["reproduce", "--protocol", "efficient", "--quick", "--out", str(tmp_path)]) == 0
     assert calls == [(str(tmp_path), "synthetic", {"quick": True, "test": None, "progress": True})]

@@ -12,7 +12,7 @@ import torch
 
 from openess_lite import clip
 L = importlib.import_module("openess_lite.clip.load")  # the module (clip.load is the function)
-from openess_lite.clip.teacher import TEACHERS, build_teacher
+from openess_lite.clip.teacher import BUNDLED_TEACHERS, build_teacher
 
 
 def _save_fp16(model, path):
@@ -39,7 +39,7 @@ def test_local_checkpoint_path(tiny_ckpt):
 def test_bundled_teacher_from_data_dir(tiny_ckpt, tmp_path, monkeypatch):
     ref, path = tiny_ckpt
     monkeypatch.setattr(L, "DATA_DIR", tmp_path)
-    (tmp_path / TEACHERS["openess-synthetic-dense"]["file"]).write_bytes(path.read_bytes())
+    (tmp_path / BUNDLED_TEACHERS["openess-synthetic-dense"]["file"]).write_bytes(path.read_bytes())
     model, _, _ = clip.load("openess-synthetic-dense")
     assert torch.allclose(model.logit_scale, ref.logit_scale.half().float())
 
@@ -51,7 +51,7 @@ def test_missing_bundled_weights_say_where_and_how(tmp_path, monkeypatch):
     assert str(tmp_path / "teacher_vit.pt") in str(e.value)
 
 
-@pytest.mark.parametrize("name", sorted(TEACHERS))
+@pytest.mark.parametrize("name", sorted(BUNDLED_TEACHERS))
 def test_shipped_teachers_load(name):
     if not L.bundled_weight_path(name).is_file():
         pytest.skip(f"{name} weights not bundled in this checkout")

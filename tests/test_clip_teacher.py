@@ -7,7 +7,9 @@ import torch
 import torch.nn.functional as F
 
 from openess_lite import clip
-from openess_lite.clip import teacher as T
+from openess_lite.clip import teacher as CT
+from openess_lite.recipes import teacher as T
+from openess_lite.recipes import teacher_data as TD
 from openess_lite.clip.prompts import DSEC11_VOCABULARY
 
 L = importlib.import_module("openess_lite.clip.load")
@@ -16,7 +18,7 @@ L = importlib.import_module("openess_lite.clip.load")
 @pytest.fixture(scope="module")
 def bank():
     from openess_lite.synthetic import world
-    return T.render_frame_bank(world.TEACHER_SEEDS[:3], [0.0, 1.0], world=world)
+    return TD.render_frame_bank(world.TEACHER_SEEDS[:3], [0.0, 1.0], world=world)
 
 
 def test_bank_comes_from_teacher_seeds_only(bank):
@@ -26,10 +28,12 @@ def test_bank_comes_from_teacher_seeds_only(bank):
 
 
 def test_captions_only_assert_what_the_crop_shows(bank):
-    writer = T.CaptionWriter(bank.colour_names, bank.subtype_names)
+    writer = TD.CaptionWriter(bank.colour_names, bank.subtype_names)
     rng = np.random.default_rng(0)
-    crops, captions, cap_f, crop_f = T.make_batch(rng, bank, writer, T.rare_pixel_index(bank), 64)
-    assert crops.shape == (64, 3, T.CROP_SIZE, T.CROP_SIZE) and 0 <= crops.min() and crops.max() <= 1
+    size = CT.crop_size("openess-synthetic-vit")   # the tower's input size, from its open_clip config
+    crops, captions, cap_f, crop_f = TD.make_caption_batch(rng, bank, writer, TD.rare_pixel_index(bank), 64,
+                                                           crop_size=size)
+    assert crops.shape == (64, 3, size, size) and 0 <= crops.min() and crops.max() <= 1
     assert len(captions) == 64 and all(isinstance(c, str) and c for c in captions)
     # a caption asserts only facts of its own crop (so the diagonal of the positives is true)
     assert not (cap_f & ~crop_f).any()
@@ -42,7 +46,7 @@ def test_captions_only_assert_what_the_crop_shows(bank):
 
 def test_captions_always_name_the_thin_classes_a_crop_shows():
     """Issue 12: a caption never leaves out a person, pole or traffic sign that is in the crop."""
-    writer = T.CaptionWriter((), (), min_pixels=2, min_fraction=0.0)
+    writer = TD.CaptionWriter((), (), min_pixels=2, min_fraction=0.0)
     labels = np.array([[4, 4, 5, 5], [10, 10, 5, 5], [0, 0, 1, 1]], np.uint8)  # pole, sign, road, bg, building
     counts = writer.crop_counts(labels, np.full_like(labels, 255), np.full_like(labels, 255))
     for seed in range(50):
@@ -55,7 +59,7 @@ def test_captions_always_name_the_thin_classes_a_crop_shows():
 
 
 def test_crop_facts_by_hand():
-    writer = T.CaptionWriter(("red", "blue"), ("van",), min_pixels=2, min_fraction=0.0)
+    writer = TD.CaptionWriter(("red", "blue"), ("van",), min_pixels=2, min_fraction=0.0)
     labels = np.array([[8, 8, 5], [8, 5, 5]], np.uint8)      # 3 car pixels, 3 road pixels
     colour = np.array([[0, 0, 255], [1, 255, 255]], np.uint8)  # two red car pixels, one blue
     subtype = np.array([[0, 0, 0], [255, 255, 255]], np.uint8)
@@ -88,28 +92,16 @@ def test_loss_with_identity_positives_is_clips_loss():
     assert T.multi_positive_clip_loss(img, txt, pos, scale) < ours
 
 
-def test_metrics_agree_with_evaluate():
-    from openess_lite.evaluate import segmentation_metrics
-    rng = np.random.default_rng(0)
-    target = rng.integers(0, 11, (2, 20, 30)).astype(np.uint8)
-    target[0, :3] = 255
-    pred = np.where(rng.random(target.shape) < 0.6, target % 11, rng.integers(0, 11, target.shape)).astype(np.uint8)
-    pred[target == 255] = 0
-    ours = T.metrics_from_confusion(T._confusion(pred, target))
-    ref = segmentation_metrics(pred, target, 11)
-    assert abs(ours["miou"] - ref["miou"]) < 1e-6 and abs(ours["acc"] - ref["acc"]) < 1e-6
-
-
 def test_location_prior_and_auc_by_hand():
     labels = np.array([[[1, 2]], [[1, 3]], [[0, 3]]], np.uint8)
-    assert T.location_prior(labels).tolist() == [[1, 3]]
+    assert TD.location_prior(labels).tolist() == [[1, 3]]
     scores, truth = np.array([0.1, 0.4, 0.35, 0.8]), np.array([0, 0, 1, 1])
     pairs = [(s1 > s0) + 0.5 * (s1 == s0) for s1 in scores[truth == 1] for s0 in scores[truth == 0]]
     assert abs(T._roc_auc(scores, truth) - np.mean(pairs)) < 1e-12
 
 
 def test_train_resume_export_and_load(bank, tmp_path, monkeypatch):
-    cfg = T.TrainConfig(name="openess-synthetic-vit", out_dir=str(tmp_path), steps=2, batch_size=8,
+    cfg = T.TeacherTrainConfig(name="openess-synthetic-vit", out_dir=str(tmp_path), steps=2, batch_size=8,
                         warmup_steps=1, eval_every_s=1e9, val_frames=1)
     ckpt = T.train_teacher(cfg, bank=bank, log=lambda s: None)
     assert torch.load(ckpt, weights_only=False)["step"] == 2
@@ -127,4 +119,4 @@ def test_train_resume_export_and_load(bank, tmp_path, monkeypatch):
 
 def test_unknown_teacher_name():
     with pytest.raises(ValueError, match="unknown teacher"):
-        T.teacher_config("openess-synthetic-huge")
+        CT.teacher_config("openess-synthetic-huge")

@@ -8,7 +8,6 @@ import torch.nn.functional as F
 from openess_lite import losses as L
 from openess_lite.models.heads import ProjectionHead, f2e_heads, text_head
 
-torch.set_num_threads(1)
 
 
 # --------------------------------------------------------------------------------------------

@@ -4,7 +4,6 @@ import torch
 
 from openess_lite.models import SETTINGS, build_event_network
 
-torch.set_num_threads(1)
 
 INPUTS = {  # setting -> (in_channels, input maker)
     "frame2voxel": (5, lambda b, h, w: torch.randn(b, 5, h, w)),

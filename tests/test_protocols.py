@@ -1,6 +1,5 @@
-"""Annotation-efficient protocols: label budgets, the linear probe, fine-tuning, the whole study."""
+"""Annotation-efficient experiments: label budgets, the linear probe, fine-tuning, the whole study."""
 import json
-import sys
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -9,22 +8,18 @@ import numpy as np
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from toy_data import H, W, make_toy_split  # noqa: E402
+from toy_data import W
 
-from openess_lite import protocols as P  # noqa: E402
-from openess_lite import train as T  # noqa: E402
+from openess_lite import experiments as P
+from openess_lite import train as T
 
-torch.set_num_threads(1)
 ARCH = dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2})
 
 
 @pytest.fixture(scope="module")
-def toy(tmp_path_factory):
-    d = tmp_path_factory.mktemp("protocols")
-    train = make_toy_split(d / "train.h5", n=8, seed=1)
-    test = make_toy_split(d / "test.h5", n=4, seed=2)
-    return {"dir": d, "train": train, "test": test,
+def toy(tmp_path_factory, toy_splits):
+    train, test = toy_splits["train"], toy_splits["test"]
+    return {"dir": tmp_path_factory.mktemp("protocols"), "train": train, "test": test,
             "tr": P.labelled_data(train, "frame2voxel"), "te": P.labelled_data(test, "frame2voxel")}
 
 
@@ -41,17 +36,19 @@ def test_budget_mask_hand_example():
     assert torch.nonzero(P.budget_mask(seq, 5 / 12)).squeeze(1).tolist() == [0, 1, 4, 8, 9]
 
 
-def test_budget_mask_matches_train_when_the_budget_divides_every_sequence():
+def test_budget_mask_is_the_first_samples_of_each_sequence_when_the_budget_divides_it():
     seq = torch.tensor(sorted([0] * 10 + [1] * 10 + [2] * 10))
     for f in (0.1, 0.2, 0.5, 1.0):
-        assert torch.equal(P.budget_mask(seq, f), T.label_budget_mask(seq, f)), f
+        by_hand = torch.zeros(len(seq), dtype=torch.bool)
+        for s in range(3):                                     # the first f * 10 samples of sequence s
+            by_hand[s * 10: s * 10 + round(f * 10)] = True
+        assert torch.equal(P.budget_mask(seq, f), by_hand), f
 
 
-def test_budget_mask_counts_exactly_where_train_rounds_up():
+def test_budget_mask_counts_exactly_where_per_sequence_rounding_would_not():
     seq = torch.arange(60).repeat_interleave(4)   # the bundled split: 60 sequences x 4 samples
     for f, k in ((0.01, 2), (0.05, 12), (0.10, 24), (0.20, 48)):
-        assert int(P.budget_mask(seq, f).sum()) == k
-        assert int(T.label_budget_mask(seq, f).sum()) == 60   # at least one per sequence
+        assert int(P.budget_mask(seq, f).sum()) == k   # rounding up per sequence would label 60
     rank = torch.arange(240) % 4
     assert (rank[P.budget_mask(seq, 0.2)] == 0).all()          # only first samples are labelled
 
@@ -138,7 +135,7 @@ def test_checkpoint_roundtrip_and_finetune_from_it(toy, tmp_path):
     model = P.random_model("frame2voxel", toy["tr"], **ARCH)
     cfg = T.TrainConfig(method="random", steps=0, **ARCH)
     path = P.checkpoint_from_model(model, cfg, tmp_path / "init.pt")
-    again = P.model_from_checkpoint(path, toy["tr"])
+    again = P.model_from_checkpoint(path)
     x = toy["tr"].inputs[:1].float()
     with torch.no_grad():
         torch.testing.assert_close(again.features(x), model.features(x))
@@ -223,8 +220,8 @@ def test_a_later_part_keeps_the_earlier_parts(study, toy):
                                  progress=False, log=lambda *a: None)
     assert set(result["superpixels"]) == {"SLIC M=100"}                     # replaced
     saved = json.loads((study["out"] / "efficient.json").read_text())
-    from openess_lite.evaluate import _json_safe
-    assert saved["budgets"] == _json_safe(study["result"]["budgets"])   # kept from the first run
+    from openess_lite.evaluate import json_safe
+    assert saved["budgets"] == json_safe(study["result"]["budgets"])   # kept from the first run
     assert set(result["linear_probe"]) == set(P.INITS)                      # kept
     with pytest.raises(ValueError, match="unknown part"):
         P.run_efficient(study["out"], str(toy["train"]), test=str(toy["test"]),

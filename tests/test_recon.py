@@ -7,15 +7,9 @@ import torch
 
 from openess_lite import events as E
 from openess_lite.encodings import recon as R
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Small convolutions run faster on one thread, and the CI machine is shared."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+from openess_lite.models import e2vid as E2V
+from openess_lite.models import recon_net as RN
+from openess_lite.recipes import recon as RR
 
 
 def sequential_leaky(ev, height, width, contrast, cutoff_hz, t_end):
@@ -84,11 +78,11 @@ def test_fit_gain_offset_and_metrics():
 
 def small_e2vid(**cfg):
     torch.manual_seed(0)
-    return R.E2VIDRecurrent({"num_bins": 5, "num_encoders": 2, "base_num_channels": 8, **cfg})
+    return E2V.E2VIDRecurrent({"num_bins": 5, "num_encoders": 2, "base_num_channels": 8, **cfg})
 
 
 def test_e2vid_default_architecture_matches_the_paper_sizes():
-    m = R.E2VIDRecurrent({"num_bins": 5})
+    m = E2V.E2VIDRecurrent({"num_bins": 5})
     names = m.state_dict().keys()
     assert "unetrecurrent.head.conv2d.weight" in names
     assert "unetrecurrent.encoders.2.recurrent_block.Gates.weight" in names
@@ -99,10 +93,10 @@ def test_e2vid_default_architecture_matches_the_paper_sizes():
 @pytest.mark.parametrize("cfg", [{}, {"norm": "BN", "use_upsample_conv": False}])
 def test_e2vid_checkpoint_roundtrip(tmp_path, cfg):
     model = small_e2vid(**cfg).eval()
-    path = R.save_e2vid_checkpoint(model, tmp_path / "e2vid.pth.tar")
+    path = E2V.save_e2vid_checkpoint(model, tmp_path / "e2vid.pth.tar")
     raw = torch.load(path, weights_only=True)
     assert set(raw) == {"arch", "model", "state_dict"}
-    loaded = R.load_e2vid(path)
+    loaded = E2V.load_e2vid(path)
     x = torch.randn(1, 5, 16, 24)
     a, states = model(x, None)
     b, _ = loaded(x, None)
@@ -111,7 +105,7 @@ def test_e2vid_checkpoint_roundtrip(tmp_path, cfg):
 
 
 def test_e2vid_reconstructor_pads_and_keeps_state():
-    rec = R.E2VIDReconstructor(small_e2vid())
+    rec = E2V.E2VIDReconstructor(small_e2vid())
     v = torch.randn(5, 13, 21)
     img1 = rec(v)
     img2 = rec(v)                                   # the ConvLSTM state has moved on
@@ -128,12 +122,12 @@ def test_e2vid_legacy_serialisation_loads(tmp_path):
     raw = {"arch": "E2VIDRecurrent", "model": dict(model.config), "state_dict": model.state_dict()}
     torch.save(raw, tmp_path / "old.pth.tar", _use_new_zipfile_serialization=False)
     x = torch.randn(1, 5, 8, 8)
-    assert torch.allclose(R.load_e2vid(tmp_path / "old.pth.tar")(x)[0], model(x)[0])
+    assert torch.allclose(E2V.load_e2vid(tmp_path / "old.pth.tar")(x)[0], model(x)[0])
 
 
 def test_e2vid_missing_file(tmp_path):
     with pytest.raises(FileNotFoundError, match="rpg_e2vid"):
-        R.load_e2vid(tmp_path / "nope.pth.tar")
+        E2V.load_e2vid(tmp_path / "nope.pth.tar")
 
 
 @pytest.mark.parametrize("mutate, match", [
@@ -150,16 +144,16 @@ def test_e2vid_broken_checkpoints(tmp_path, mutate, match):
     mutate(raw)
     torch.save(raw, tmp_path / "bad.pth.tar")
     with pytest.raises(ValueError, match=match):
-        R.load_e2vid(tmp_path / "bad.pth.tar")
+        E2V.load_e2vid(tmp_path / "bad.pth.tar")
 
 
 def test_e2vid_not_a_dict(tmp_path):
     torch.save([1, 2, 3], tmp_path / "list.pt")
     with pytest.raises(ValueError, match="expected the E2VID checkpoint dict"):
-        R.load_e2vid(tmp_path / "list.pt")
+        E2V.load_e2vid(tmp_path / "list.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="could not read"):
-        R.load_e2vid(tmp_path / "junk.pt")
+        E2V.load_e2vid(tmp_path / "junk.pt")
 
 
 # ----------------------------------------------------------------------------- ReconNet
@@ -170,7 +164,7 @@ def test_recon_input_and_net_shapes():
     x = R.recon_input(ev, 16, 24, num_steps=3)
     assert x.shape == (3, 5, 16, 24)
     assert float(x.sum()) == pytest.approx(0.5 * int(ev["p"].astype(int).sum()), abs=1e-3)  # every event counted once
-    net = R.ReconNet()
+    net = RN.ReconNet()
     out = net(x[None])
     assert out.shape == (1, 1, 16, 24) and ((out >= 0) & (out <= 1)).all()
     assert net(R.recon_input(E.empty(0), 15, 23)[None]).shape == (1, 1, 15, 23)     # odd sizes work
@@ -180,19 +174,19 @@ def test_recon_input_and_net_shapes():
 
 def test_recon_net_save_load_roundtrip_fp16(tmp_path):
     torch.manual_seed(0)
-    net = R.ReconNet(channels=8).eval()
-    path = R.save_recon_net(net, tmp_path / "rn.pt", epochs=1)
+    net = RN.ReconNet(channels=8).eval()
+    path = RN.save_recon_net(net, tmp_path / "rn.pt", epochs=1)
     raw = torch.load(path, weights_only=True)
     assert all(v.dtype == torch.float16 for v in raw["state_dict"].values() if v.is_floating_point())
-    loaded = R.load_recon_net(path)
+    loaded = RN.load_recon_net(path)
     x = torch.randn(1, 2, 5, 16, 16)
     assert torch.allclose(net(x), loaded(x), atol=2e-3)
     assert loaded.meta["epochs"] == 1
     with pytest.raises(FileNotFoundError, match="openess train-recon"):
-        R.load_recon_net(tmp_path / "missing.pt")
+        RN.load_recon_net(tmp_path / "missing.pt")
     torch.save({"arch": "Other"}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="not a ReconNet checkpoint"):
-        R.load_recon_net(tmp_path / "other.pt")
+        RN.load_recon_net(tmp_path / "other.pt")
 
 
 def _tiny_split(path, n=4, h=16, w=24, with_intensity=True):
@@ -211,19 +205,19 @@ def test_training_runs_checkpoints_and_resumes(tmp_path):
     split = _tiny_split(tmp_path / "train.h5")
     out = tmp_path / "rn.pt"
     logs = []
-    R.train_recon_net(split, out, max_epochs=2, batch_size=2, channels=4, log=logs.append)
+    RR.train_recon_net(split, out, max_epochs=2, batch_size=2, channels=4, log=logs.append)
     assert out.exists() and (tmp_path / "rn.pt.ckpt").exists()
-    R.train_recon_net(split, out, max_epochs=3, batch_size=2, channels=4, log=logs.append)
+    RR.train_recon_net(split, out, max_epochs=3, batch_size=2, channels=4, log=logs.append)
     assert any("resumed" in line and "epoch 2" in line for line in logs)
-    assert R.load_recon_net(out).meta["epochs"] == 3
-    scores = R.evaluate_reconstructions(split, model=R.load_recon_net(out))
+    assert RN.load_recon_net(out).meta["epochs"] == 3
+    scores = RN.evaluate_reconstructions(split, model=RN.load_recon_net(out))
     assert set(scores) == {"leaky", "mean_frame", "reconnet", "reconnet_fitted"} and scores["reconnet"]["n"] == 4
 
 
 def test_training_needs_intensity(tmp_path):
     split = _tiny_split(tmp_path / "real.h5", with_intensity=False)
     with pytest.raises(ValueError, match="no 'intensity' field"):
-        R.train_recon_net(split, tmp_path / "rn.pt", max_epochs=1)
+        RR.train_recon_net(split, tmp_path / "rn.pt", max_epochs=1)
 
 
 def test_train_recon_command(tmp_path, capsys):

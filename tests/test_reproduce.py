@@ -1,33 +1,28 @@
 """Smoke test of the main job (`openess reproduce`) on a tiny toy split, plus its helpers."""
 import json
-import sys
 import warnings
-from pathlib import Path
 
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from toy_data import make_toy_split  # noqa: E402
+from openess_lite import cli
+from openess_lite import reproduce as R
+from openess_lite.datasets.splits import holdout_by_sequence, resolve_splits
+from openess_lite.models import EventSegModel, load_model
 
-from openess_lite import cli  # noqa: E402
-from openess_lite import reproduce as R  # noqa: E402
-
-torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="module")
-def job(tmp_path_factory):
+def job(tmp_path_factory, toy_splits):
     d = tmp_path_factory.mktemp("reproduce")
-    train = make_toy_split(d / "train.h5", n=8, seed=1)
-    test = make_toy_split(d / "test.h5", n=4, seed=2)
+    train, test = toy_splits["train"], toy_splits["test"]
     out = d / "results"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         code = cli.main(["reproduce", "--data", str(train), "--test", str(test), "--steps", "2",
                          "--superpixels", "8", "--out", str(out), "--export", str(d / "model.pt"),
                          "--no-progress", "--threads", "1"])
-    return {"code": code, "out": out, "dir": d, "train": train}
+    return {"code": code, "out": out, "dir": d, "train": train, "test": test}
 
 
 def test_summary_has_every_method(job):
@@ -54,13 +49,11 @@ def test_tables_figures_and_run_record(job):
 def test_exported_model_reloads_and_predicts_the_same(job):
     from openess_lite import train as T
 
-    model, info = R.load_exported_model(job["dir"] / "model.pt")
-    assert info["arch"]["setting"] == "frame2voxel"
+    model, info = load_model(job["dir"] / "model.pt")
+    assert info["model_config"].setting == "frame2voxel"
     assert (job["dir"] / "model.md").read_text().startswith("# model.pt")
     ckpt = T.load_checkpoint(job["out"] / "checkpoints" / "frame2voxel_openess.pt")
-    full = T.EventSegModel(**{k: info["arch"][k] for k in ("setting", "in_channels", "frame_dim", "text_dim",
-                                                          "num_classes", "feat_dim", "f2e_dim")},
-                           **info["arch"]["network_kwargs"])
+    full = EventSegModel(info["model_config"])
     full.load_state_dict(ckpt["model"])
     full.eval()
     x = torch.randn(1, 5, 32, 48)
@@ -73,25 +66,25 @@ def test_rerun_resumes_from_checkpoints(job, tmp_path):
     before = json.loads((job["out"] / "summary.json").read_text())
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        again = R.run(str(job["train"]), test=str(job["dir"] / "test.h5"), steps=2, n_superpixels=8,
+        again = R.run(str(job["train"]), test=str(job["test"]), steps=2, n_superpixels=8,
                       out=job["out"], progress=False, log=lambda *a: None)
-    from openess_lite.evaluate import _json_safe
+    from openess_lite.evaluate import json_safe
 
-    assert _json_safe(again) == before
+    assert json_safe(again) == before
 
 
 def test_holdout_by_sequence():
     seq = torch.tensor([0, 0, 0, 1, 1, 2, 2, 2, 2, 2])
-    test = R.holdout_by_sequence(seq, 0.2)
+    test = holdout_by_sequence(seq, 0.2)
     assert test.tolist() == [False] * 5 + [True] * 5       # the whole last sequence
-    single = R.holdout_by_sequence(torch.zeros(10, dtype=torch.long), 0.2)
+    single = holdout_by_sequence(torch.zeros(10, dtype=torch.long), 0.2)
     assert single.tolist() == [False] * 8 + [True] * 2
     with pytest.raises(ValueError, match="hold out"):
-        R.holdout_by_sequence(torch.zeros(1, dtype=torch.long), 0.2)
+        holdout_by_sequence(torch.zeros(1, dtype=torch.long), 0.2)
 
 
 def test_bad_data_file(tmp_path):
     with pytest.raises(FileNotFoundError):
-        R.resolve_splits(str(tmp_path / "missing.h5"), None)
+        resolve_splits(str(tmp_path / "missing.h5"), None)
     with pytest.raises(FileNotFoundError, match="not found"):
-        R.load_exported_model(tmp_path / "none.pt")
+        load_model(tmp_path / "none.pt")

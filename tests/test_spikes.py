@@ -2,7 +2,8 @@
 import pytest
 import torch
 
-from openess_lite.encodings import LIF, poisson_encode, spike_fn, spike_rates
+from openess_lite.encodings import poisson_encode, spike_rates
+from openess_lite.models import LIF, spike_fn
 
 
 def test_poisson_rates_converge_to_intensities():

@@ -6,19 +6,15 @@ import torch
 from openess_lite import cache as C
 from openess_lite import train as T
 
-torch.set_num_threads(1)
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from toy_data import H, W, make_toy_split  # noqa: E402
+from toy_data import H, W, make_toy_split
 
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     d = tmp_path_factory.mktemp("train")
     split = make_toy_split(d / "toy.h5")
-    teachers = {role: C.standin_teacher(name, (H, W)) for role, name in C.TEACHERS.items()}
+    teachers = {role: C.standin_teacher(name, (H, W)) for role, name in C.TEACHER_ROLES.items()}
     cache = C.build_cache(split, d / "cache.h5", C.CacheParams(n_superpixels=8), teachers=teachers, progress=False)
     return T.load_distill_data(split, cache, "frame2voxel", progress=False)
 
@@ -47,12 +43,6 @@ def test_lr_schedule_warmup_then_cosine():
     assert f[10] == pytest.approx(1.0) and f[100] == pytest.approx(0.1)
     assert f[55] == pytest.approx(0.1 + 0.9 * 0.5)  # half-way through the cosine
     assert all(a >= b for a, b in zip(f[10:], f[11:]))
-
-
-def test_label_budget_takes_first_samples_of_each_sequence():
-    seq = torch.tensor([0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1])
-    keep = T.label_budget_mask(seq, 0.2)
-    assert keep.tolist() == [True] + [False] * 3 + [True, True] + [False] * 8
 
 
 def test_methods_use_their_terms(data):
@@ -170,7 +160,7 @@ def test_bad_configs():
 
 def test_subset_cache_gives_matching_data(tmp_path):
     split = make_toy_split(tmp_path / "toy.h5")
-    teachers = {role: C.standin_teacher(name, (H, W)) for role, name in C.TEACHERS.items()}
+    teachers = {role: C.standin_teacher(name, (H, W)) for role, name in C.TEACHER_ROLES.items()}
     cache = C.build_cache(split, tmp_path / "c.h5", C.CacheParams(n_superpixels=8), teachers=teachers,
                           indices=[5, 2], progress=False)
     sub = T.load_distill_data(split, cache, "frame2voxel", progress=False)

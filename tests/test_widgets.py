@@ -1,26 +1,22 @@
 """The playground callback (similarity maps), its widget glue, and the plotting helpers."""
-import sys
 import warnings
-from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-import torch  # noqa: E402
-import torch.nn.functional as F  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from toy_data import H, W, make_toy_split  # noqa: E402
+from toy_data import H, W, make_toy_split
 
-from openess_lite import events as E  # noqa: E402
-from openess_lite import viz  # noqa: E402
-from openess_lite import widgets as WG  # noqa: E402
-from openess_lite.train import EventSegModel  # noqa: E402
+from openess_lite import events as E
+from openess_lite import viz
+from openess_lite import widgets as WG
+from openess_lite.models import EventSegModel, ModelConfig
 
-torch.set_num_threads(1)
 ONE_TEMPLATE = ("a photo of a {}.",)
 
 
@@ -35,7 +31,8 @@ def encoder():
 def model(encoder):
     torch.manual_seed(0)
     D = encoder("car").shape[0]
-    return EventSegModel("frame2voxel", 5, 4, D, 11, feat_dim=8, f2e_dim=8, base=4, levels=2).eval()
+    return EventSegModel(ModelConfig("frame2voxel", 5, 4, D, 11, feat_dim=8, f2e_dim=8,
+                                     network_kwargs={"base": 4, "levels": 2})).eval()
 
 
 @pytest.fixture(scope="module")

@@ -17,21 +17,22 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import open_clip
 import torch
 import torch.nn.functional as F
 
 from .. import DATA_DIR
 from .prompts import MASKCLIP_TEMPLATES, check_templates, normalize_vocabulary
-from .teacher import TEACHERS, register_configs
+from .teacher import BUNDLED_TEACHERS, register_configs
 
-BUNDLED = tuple(TEACHERS)
+BUNDLED_TEACHER_NAMES = tuple(BUNDLED_TEACHERS)
 
 
 def bundled_weight_path(name: str) -> Path:
     """Where the fp16 weights of a bundled teacher live (``data/synthetic/teacher_*.pt``)."""
-    if name not in TEACHERS:
-        raise ValueError(f"{name!r} is not a bundled teacher; expected one of {BUNDLED}")
-    return Path(DATA_DIR) / TEACHERS[name]["file"]
+    if name not in BUNDLED_TEACHERS:
+        raise ValueError(f"{name!r} is not a bundled teacher; expected one of {BUNDLED_TEACHER_NAMES}")
+    return Path(DATA_DIR) / BUNDLED_TEACHERS[name]["file"]
 
 
 def _offline_hint(name: str, tag: str, err: Exception) -> str:
@@ -41,7 +42,7 @@ def _offline_hint(name: str, tag: str, err: Exception) -> str:
             f"    python -c \"import open_clip; open_clip.create_model('{name}', pretrained='{tag}')\"\n"
             f"and copy the downloaded file (see ~/.cache/clip or ~/.cache/huggingface/hub) here, then call "
             f"clip.load('{name}', pretrained='/path/to/that/file'). "
-            f"Offline, the bundled teachers {BUNDLED} always load.")
+            f"Offline, the bundled teachers {BUNDLED_TEACHER_NAMES} always load.")
 
 
 def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "cpu"):
@@ -73,11 +74,10 @@ def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "
     ValueError
         Unknown model name.
     """
-    import open_clip
     register_configs()
     if not isinstance(name, str) or not name:
-        raise ValueError(f"name must be an open_clip model name or one of {BUNDLED}, got {name!r}")
-    if name in TEACHERS and pretrained is None:
+        raise ValueError(f"name must be an open_clip model name or one of {BUNDLED_TEACHER_NAMES}, got {name!r}")
+    if name in BUNDLED_TEACHERS and pretrained is None:
         path = bundled_weight_path(name)
         if not path.is_file():
             raise FileNotFoundError(
@@ -87,7 +87,7 @@ def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "
         pretrained = str(path)
     if name not in open_clip.list_models():
         raise ValueError(f"unknown model {name!r}: not an open_clip architecture "
-                         f"(open_clip.list_models()) and not a bundled teacher {BUNDLED}")
+                         f"(open_clip.list_models()) and not a bundled teacher {BUNDLED_TEACHER_NAMES}")
     if pretrained is not None:
         p = Path(pretrained).expanduser()
         looks_like_path = p.suffix in (".pt", ".pth", ".bin", ".safetensors", ".npz") or os.sep in str(pretrained)

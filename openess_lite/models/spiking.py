@@ -23,7 +23,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..encodings.spikes import LIF
+from .lif import LIF
 from .voxel_unet import pad_to_multiple
 
 

@@ -1,0 +1,157 @@
+"""Pre-training runs of the study and fine-tuning under a label budget.
+
+Pre-training is :func:`openess_lite.train.train` with a distillation method (the same config as
+the main job, :func:`~openess_lite.experiments.annotation_free.method_configs`); fine-tuning is
+``method='supervised'`` with ``init_from`` a pre-training checkpoint, on the samples of a budget.
+"""
+from __future__ import annotations
+
+import tempfile
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+
+from .. import cache as C
+from ..datasets.splits import budget_mask, sequence_indices, split_size
+from ..datasets.synthetic import split_path
+from ..models import load_model
+from ..train import (TrainConfig, build_model, config_from_dict, evaluate_model, load_checkpoint,
+                     load_distill_data, save_checkpoint, train)
+from .annotation_free import method_configs
+
+
+def finished_checkpoint(path, cfg: TrainConfig) -> bool:
+    """True when ``path`` is a training checkpoint of exactly ``cfg`` that reached ``cfg.steps``
+    and records its model config (so :func:`openess_lite.models.load_model` can rebuild it)."""
+    if not Path(path).exists():
+        return False
+    ckpt = load_checkpoint(path)
+    return ckpt["config"] == cfg.identity() and ckpt["step"] >= cfg.steps and "model_config" in ckpt
+
+
+def pretrain(method: str, setting: str, distill_data, *, steps: int, ckpt_dir, seed: int = 0,
+             tag: str = "", progress: bool = True, log=print, **overrides) -> Path:
+    """Pre-train (or reuse, or resume) one run; returns the path of its training checkpoint.
+
+    The config is :func:`~openess_lite.experiments.annotation_free.method_configs`' base with ``method`` swapped in.
+    The checkpoint is ``{setting}_{method}{tag}_s{steps}.pt`` in ``ckpt_dir``; the main job's
+    ``{setting}_{method}.pt`` is used instead when its config is exactly this one. A finished
+    checkpoint of this config is returned without touching the data (so ``distill_data`` may be
+    None, or a function that makes the data, called only when training must run); an unfinished
+    one resumes. Every method of a study gets the same steps, so
+    comparisons between them are fair.
+    """
+    base = method_configs(setting, steps, seed, **overrides)["openess"]
+    cfg = replace(base, method=method)
+    main_job = Path(ckpt_dir) / f"{setting}_{method}{tag}.pt"
+    path = Path(ckpt_dir) / f"{setting}_{method}{tag}_s{steps}.pt"
+    for candidate in (main_job, path):
+        if finished_checkpoint(candidate, cfg):
+            log(f"reusing finished checkpoint {candidate}")
+            return candidate
+    if distill_data is None:
+        raise ValueError(f"no finished checkpoint {path} and no data to pre-train on")
+    data = distill_data() if callable(distill_data) else distill_data
+    train(replace(cfg, checkpoint=str(path)), data, progress=progress)
+    return path
+
+
+def model_from_checkpoint(path):
+    """The :class:`~openess_lite.models.EventSegModel` of a training checkpoint (eval mode)."""
+    return load_model(path)[0]
+
+
+def checkpoint_from_model(model, cfg, path) -> Path:
+    """Save any :class:`~openess_lite.models.EventSegModel` (e.g. the bundled exported one) as a
+    training checkpoint, so it can serve as ``TrainConfig.init_from``."""
+    return save_checkpoint(path, model, None, None, cfg.steps, [], cfg)
+
+
+def openess_model(path=None, *, setting: str = "frame2voxel", fallback_sequences: int = 2,
+                  fallback_steps: int = 6, work_dir=None, progress: bool = False) -> dict:
+    """A pre-trained OpenESS event network for the notebooks: the bundled one, or a tiny run.
+
+    Uses :func:`openess_lite.models.load_model` (default: the bundled
+    ``data/synthetic/openess_voxel.pt``). When that file is missing, distils OpenESS for
+    ``fallback_steps`` steps on the first ``fallback_sequences`` training sequences (teacher
+    stand-ins if the bundled teachers are missing too): enough to run the notebooks, not to
+    learn much.
+
+    Returns
+    -------
+    dict: ``model`` (EventSegModel, eval), ``config`` (its TrainConfig), ``source``
+    (``'bundled'`` or ``'quick distillation'``), ``info`` (the exported file's record, or None),
+    ``checkpoint`` (a training-checkpoint path usable as ``init_from``).
+    """
+    work = Path(work_dir) if work_dir else Path(tempfile.gettempdir()) / "openess_lite_notebooks"
+    work.mkdir(parents=True, exist_ok=True)
+    try:
+        model, info = load_model(path)
+        names = {f.name for f in TrainConfig.__dataclass_fields__.values()}
+        cfg = config_from_dict({k: v for k, v in info["config"].items() if k in names})
+        ckpt = checkpoint_from_model(model, cfg, work / f"bundled_{cfg.setting}_openess.pt")
+        return {"model": model, "config": cfg, "source": "bundled", "info": info, "checkpoint": ckpt}
+    except FileNotFoundError:
+        pass
+    train_path = split_path("train")
+    idx = sequence_indices(train_path, fallback_sequences)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        teachers = {r: C.load_teacher(r, image_size=split_size(train_path)) for r in C.TEACHER_ROLES}
+        cache = C.build_cache(train_path, work / "quick_cache.h5", teachers=teachers, indices=idx, progress=progress)
+    data = load_distill_data(train_path, cache, setting, progress=progress)
+    teacher_tag = "-".join(t.weights_hash[:6] for _, t in sorted(teachers.items()))  # new teachers: new run
+    cfg = TrainConfig(method="openess", setting=setting, steps=fallback_steps, warmup_steps=2, batch_size=4,
+                      checkpoint=str(work / f"quick_{setting}_openess_s{fallback_steps}_{teacher_tag}.pt"))
+    r = train(cfg, data, progress=progress)
+    return {"model": r.model, "config": cfg, "source": "quick distillation", "info": None,
+            "checkpoint": Path(cfg.checkpoint)}
+
+
+def finetune(init: str | None, train_data, test_data, fraction: float = 1.0, *, setting: str = "frame2voxel",
+             steps: int = 150, seed: int = 0, batch_size: int = 8, lr: float = 2e-3, progress: bool = True,
+             **arch) -> dict:
+    """Fine-tune the whole network + a linear head with cross-entropy on a label budget.
+
+    Parameters
+    ----------
+    init : path of a training checkpoint, or None (random initialisation)
+    train_data, test_data : DistillData (e.g. from :func:`~openess_lite.experiments.budgets.labelled_data`)
+    fraction : float in (0, 1]
+        Label budget: the samples of :func:`budget_mask` are the only ones trained on.
+    setting, steps, seed, batch_size, lr : see :class:`~openess_lite.train.TrainConfig`
+    **arch : ``feat_dim``, ``network_kwargs`` (taken from ``init``'s config when given)
+
+    Returns
+    -------
+    dict: test ``miou``, ``acc``, ``iou`` plus ``labelled`` (samples trained on).
+    """
+    if init is not None:
+        icfg = load_checkpoint(init)["config"]
+        arch = {"feat_dim": icfg["feat_dim"], "network_kwargs": icfg["network_kwargs"]}
+        if icfg["setting"] != setting:
+            raise ValueError(f"checkpoint {init} is a {icfg['setting']} network, not {setting}")
+    keep = torch.nonzero(budget_mask(train_data.sequence, fraction)).squeeze(1)
+    subset = train_data.subset(keep)
+    cfg = TrainConfig(method="supervised", setting=setting, steps=steps, batch_size=batch_size, lr=lr, seed=seed,
+                      init_from=str(init) if init else None, **arch)
+    if init is not None:
+        _check_backbone_loads(init, cfg, subset)
+    r = train(cfg, subset, progress=progress)
+    return {**evaluate_model(r.model, test_data, cfg), "labelled": int(len(keep))}
+
+
+def _check_backbone_loads(init, cfg, data) -> None:
+    """``init_from`` copies only tensors whose shapes match; make sure the whole backbone does."""
+    state = load_checkpoint(init)["model"]
+    own = build_model(cfg, data).state_dict()
+    missing = [k for k in own if k.startswith("backbone.") and (k not in state or state[k].shape != own[k].shape)]
+    if missing:
+        raise ValueError(f"checkpoint {init} does not fit the fine-tuned network ({len(missing)} backbone "
+                         f"tensors differ, e.g. {missing[0]})")
+
+
+__all__ = ["finished_checkpoint", "pretrain", "model_from_checkpoint", "checkpoint_from_model", "openess_model",
+           "finetune"]

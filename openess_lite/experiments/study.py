@@ -1,0 +1,361 @@
+"""The annotation-efficient study: pre-train each initialisation, then linear probing, fine-tuning
+under label budgets, the F2E / T2E ablation and the superpixel-count study (``openess reproduce
+--protocol efficient``; the same options as ``python -m openess_lite.experiments.study``).
+
+See :mod:`openess_lite.experiments` for what each part measures. Results go to ``results/``
+(:func:`~openess_lite.experiments.report.write_efficient`).
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from .. import cache as C
+from ..datasets.samples import SampleFile
+from ..datasets.splits import holdout_by_sequence, resolve_splits, sequence_indices, split_size
+from ..models import SETTINGS
+from ..superpixels import sam_superpixels
+from ..train import load_distill_data
+from .budgets import BUDGETS, labelled_data
+from .finetune import finetune, model_from_checkpoint, pretrain
+from .probe import linear_probe, random_model
+from .report import INITS, check_targets, merge_studies, write_efficient
+
+ABLATION = {(False, False): "random", (True, False): "f2e_only", (False, True): "dense_teacher",
+            (True, True): "openess"}
+
+
+SUPERPIXEL_COUNTS = (25, 50, 100, 150, 200)
+
+
+PARTS = ("probe", "budgets", "superpixels")
+
+
+@dataclass
+class EfficientConfig:
+    """Sizes of one ``run_efficient`` (the defaults are the kit's measured run, sized for a shared
+    2-core CPU: short pre-training and fine-tuning runs; ``quick`` shrinks further).
+
+    Attributes
+    ----------
+    settings : tuple of str
+        Event representations of the ablation (the budget study uses ``settings[0]``).
+    pretrain_steps, finetune_steps : int
+        Optimiser steps of every pre-training and fine-tuning run.
+    probe_steps, probe_pixels : int
+        Full-batch Adam steps and sampled pixels of every linear probe.
+    budgets : tuple of float
+    superpixel_counts : tuple of int
+        SLIC M of the superpixel study (empty: skip it).
+    train_sequences, test_sequences : int or None
+        Use only the first sequences of each split (None = all).
+    sam_checkpoint : str or None
+        A local SAM checkpoint: adds a SAM row to the superpixel study.
+    seed : int
+    parts : tuple of str
+        Which parts to run (of :data:`PARTS`): ``probe`` (linear probing of every pre-training, for
+        every setting: the ablation), ``budgets`` (fine-tuning, first setting), ``superpixels``.
+        A run into a folder that holds an earlier run of the same sizes keeps the other parts.
+    inits : tuple of str
+        Initialisations fine-tuned under the budgets (of :data:`INITS`).
+    full : bool
+        Also fine-tune with every label (full supervision).
+    train_overrides : dict
+        Extra :class:`~openess_lite.train.TrainConfig` fields of every run (e.g. ``feat_dim``,
+        ``network_kwargs``, ``batch_size``: a smaller network for tests).
+    """
+
+    settings: tuple = SETTINGS
+    pretrain_steps: int = 60
+    finetune_steps: int = 40
+    probe_steps: int = 300
+    probe_pixels: int = 100_000
+    budgets: tuple = BUDGETS
+    superpixel_counts: tuple = SUPERPIXEL_COUNTS
+    train_sequences: int | None = None
+    test_sequences: int | None = None
+    sam_checkpoint: str | None = None
+    seed: int = 0
+    parts: tuple = PARTS
+    inits: tuple = INITS
+    full: bool = True
+    train_overrides: dict = field(default_factory=dict)
+
+    @classmethod
+    def quick(cls, **kw) -> "EfficientConfig":
+        base = dict(settings=("frame2voxel",), pretrain_steps=30, finetune_steps=30, probe_steps=150,
+                    probe_pixels=30_000, superpixel_counts=(25, 100), train_sequences=12, test_sequences=4)
+        base.update(kw)
+        return cls(**base)
+
+
+def _caches(train_path, params, teachers, indices, out, progress):
+    """The train split's teacher cache at ``params`` (the protocols never need the test split's).
+
+    Kept in ``out/caches/`` rather than beside the split, so a study never rewrites the cache
+    another job (``openess reproduce``) may be reading at the same time.
+    """
+    n = "all" if indices is None else len(indices)
+    path = Path(out) / f"{Path(train_path).stem}_M{params.n_superpixels}_n{n}.h5"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return C.build_cache(train_path, path, params=params, teachers=teachers, indices=indices, progress=progress)
+
+
+def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = False, *, test: str | None = None,
+                  config: EfficientConfig | None = None, progress: bool = True, log=print,
+                  checkpoint_dir=None, cache_dir=None, **overrides) -> dict:
+    """Run the annotation-efficient study and write its tables and figures into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+        Output folder (``results/``); pre-training checkpoints go to ``out_dir/checkpoints``
+        (shared with ``openess reproduce``, whose finished checkpoints are reused).
+    data : ``'synthetic'`` or a sample FILE (then ``test`` or a held-out part by sequence)
+    quick : bool
+        Use :meth:`EfficientConfig.quick` (a few minutes).
+    config : EfficientConfig, optional
+    checkpoint_dir, cache_dir : path, optional
+        Where pre-training checkpoints and teacher caches live (default ``out_dir/checkpoints``,
+        ``out_dir/caches``): point several runs of one study (e.g. parts run one after the other
+        into separate folders) at the same ones.
+    **overrides : fields of :class:`EfficientConfig`
+
+    Returns
+    -------
+    dict, also written to ``out_dir/efficient.json``: ``linear_probe`` (init -> metrics),
+    ``budgets`` (init -> {fraction -> metrics}), ``full`` (init -> metrics), ``ablation``
+    (setting -> row -> metrics), ``superpixels`` (M -> metrics), ``targets``, sizes and timings.
+    """
+    cfg = config or (EfficientConfig.quick(**overrides) if quick else EfficientConfig(**overrides))
+    t_start = time.time()
+    out = Path(out_dir)
+    ckpt_dir = Path(checkpoint_dir) if checkpoint_dir else out / "checkpoints"
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    train_path, test_path, class_set = resolve_splits(data, test)
+    size = split_size(train_path)
+    train_idx = sequence_indices(train_path, cfg.train_sequences)
+    params = C.CacheParams(dataset=class_set)
+    teachers = {role: C.load_teacher(role, image_size=size) for role in C.TEACHER_ROLES}
+    standin = any(t.standin for t in teachers.values())
+    if standin:
+        log("WARNING: bundled teachers missing; pre-training uses random STAND-IN teachers (numbers meaningless)")
+    tag = "" if train_idx is None else f"_n{len(train_idx)}"
+    timings, result = {}, {}
+
+    def labelled(setting):
+        """(train, test, train-part mask of the train file's samples or None)."""
+        tr = labelled_data(train_path, setting, indices=train_idx, progress=progress)
+        if test_path is not None:
+            te = labelled_data(test_path, setting, indices=sequence_indices(test_path, cfg.test_sequences),
+                               progress=progress)
+            return tr, te, None
+        is_test = holdout_by_sequence(tr.sequence)   # no test split: hold out the last sequences
+        keep = torch.nonzero(~is_test).squeeze(1)
+        return tr.subset(keep), tr.subset(torch.nonzero(is_test).squeeze(1)), keep
+
+    def distill_data(setting, inputs, keep, n_superpixels=100):
+        """The teacher cache of the train samples (pre-training never sees a held-out sample)."""
+        p = replace(params, n_superpixels=n_superpixels)
+        cache = _caches(train_path, p, teachers, train_idx, Path(cache_dir) if cache_dir else out / "caches", progress)
+        dd = load_distill_data(train_path, cache, setting, inputs=inputs, progress=progress)
+        return dd if keep is None else dd.subset(keep)
+
+    probe_kw = dict(n_pixels=cfg.probe_pixels, steps=cfg.probe_steps, seed=cfg.seed)
+    tov = dict(cfg.train_overrides)
+    arch = {k: tov[k] for k in ("feat_dim", "network_kwargs") if k in tov}
+    ft_kw = {k: tov[k] for k in ("batch_size", "lr") if k in tov}
+    parts = set(cfg.parts)
+    unknown = parts - set(PARTS)
+    if unknown:
+        raise ValueError(f"unknown part(s) {sorted(unknown)}; expected some of {PARTS}")
+    main_setting = cfg.settings[0]
+    teacher_ids = {role: t.weights_hash for role, t in sorted(teachers.items())}
+    # A training checkpoint's config does not record the teachers: name the checkpoints after
+    # them, so new teacher weights never resume (or reuse) a run distilled from the old ones.
+    tag += "_t" + hashlib.sha256(json.dumps(teacher_ids, sort_keys=True).encode()).hexdigest()[:8]
+    result = _previous(out, cfg, teacher_ids, log) or result
+    result.update(config=asdict(cfg), standin_teachers=standin, teachers=teacher_ids, data=str(data),
+                  setting=main_setting)
+    for setting in cfg.settings:
+        is_main = setting == main_setting
+        wanted = set()
+        if "probe" in parts:
+            wanted |= set(ABLATION.values()) - {"random"} | ({"maskclip"} if is_main else set())
+        if is_main and "budgets" in parts:
+            wanted |= set(cfg.inits) - {"random"}
+        if is_main and "superpixels" in parts and params.n_superpixels in cfg.superpixel_counts:
+            wanted |= {"openess"}
+        if not wanted and not (is_main and parts & {"superpixels", "budgets"}):
+            continue
+        t0 = time.time()
+        tr, te, keep = labelled(setting)
+        all_inputs = tr.inputs if keep is None else None   # re-encode when a part is held out
+        lazy = {}
+
+        def dd_once():   # the teacher cache is built only if some pre-training must run
+            if "dd" not in lazy:
+                lazy["dd"] = distill_data(setting, all_inputs, keep)
+            return lazy["dd"]
+
+        ckpts = {}
+        for m in sorted(wanted):
+            kw = dict(steps=cfg.pretrain_steps, ckpt_dir=ckpt_dir, seed=cfg.seed, tag=tag, progress=progress,
+                      log=log, **tov)
+            ckpts[m] = pretrain(m, setting, dd_once, **kw)
+        result.setdefault("checkpoints", {}).setdefault(setting, {}).update({m: str(p) for m, p in ckpts.items()})
+        timings[f"{setting}_pretrain_s"] = time.time() - t0
+        result.update(class_names=list(tr.class_names), num_train=len(tr), num_test=len(te))
+        if "probe" in parts:
+            t0 = time.time()
+            probes = {"random": linear_probe(random_model(setting, tr, cfg.seed, **arch), tr, te, **probe_kw)}
+            for m, p in ckpts.items():
+                probes[m] = linear_probe(model_from_checkpoint(p), tr, te, **probe_kw)
+            result.setdefault("ablation", {})[setting] = {
+                "Random init.": probes["random"], "F2E only": probes["f2e_only"],
+                "T2E only": probes["dense_teacher"], "F2E + T2E": probes["openess"]}
+            if is_main:
+                result["linear_probe"] = {m: probes[m] for m in INITS}
+            log(f"[{setting}] linear probing mIoU: " + ", ".join(f"{k} {v['miou']:.1f}" for k, v in probes.items()))
+            timings[f"{setting}_probe_s"] = time.time() - t0
+        if is_main and "budgets" in parts:
+            t0 = time.time()
+            budgets, full = {}, {}
+            for init in cfg.inits:
+                init_path = None if init == "random" else ckpts[init]
+                budgets[init] = {}
+                for f in tuple(cfg.budgets) + ((1.0,) if cfg.full else ()):
+                    r = finetune(init_path, tr, te, f, setting=setting, steps=cfg.finetune_steps, seed=cfg.seed,
+                                 progress=progress, **ft_kw, **arch)
+                    if f < 1.0:
+                        budgets[init][f"{f:g}"] = r
+                    else:
+                        full[init] = r
+                log(f"[{setting}] fine-tuning {init}: " + ", ".join(f"{k} {v['miou']:.1f}" for k, v in budgets[init].items())
+                    + (f", full {full[init]['miou']:.1f}" if init in full else ""))
+            result.update(budgets=budgets, full=full)
+            timings["finetune_s"] = time.time() - t0
+        if is_main and "superpixels" in parts:
+            t0 = time.time()
+            sp = {}
+            for M in cfg.superpixel_counts:
+                if M == params.n_superpixels:   # the cache's default M: the OpenESS run above
+                    p = ckpts["openess"]
+                else:
+                    p = pretrain("openess", setting, distill_data(setting, all_inputs, keep, M),
+                                 steps=cfg.pretrain_steps, ckpt_dir=ckpt_dir, seed=cfg.seed, tag=f"{tag}_M{M}",
+                                 progress=progress, log=log, **tov)
+                sp[f"SLIC M={M}"] = linear_probe(model_from_checkpoint(p), tr, te, **probe_kw)
+                log(f"[{setting}] superpixels SLIC M={M}: LP mIoU {sp[f'SLIC M={M}']['miou']:.1f}")
+            if cfg.sam_checkpoint:
+                sp["SAM"] = _sam_row(cfg, setting, dd_once(), tr, te, train_path, train_idx, ckpt_dir, tag, probe_kw,
+                                     progress, log)
+            result["superpixels"] = sp
+            result["superpixel_note"] = ("SAM: see the SAM row" if cfg.sam_checkpoint else
+                                         "SAM: not run (no checkpoint given; pass --sam-checkpoint PATH "
+                                         "with segment_anything installed)")
+            timings["superpixels_s"] = time.time() - t0
+    result["targets"] = check_targets(result)
+    timings["total_s"] = time.time() - t_start
+    result.setdefault("timings_s", {}).update(timings)
+    write_efficient(result, out)
+    log(f"wrote {out}/ (annotation-efficient study) in {timings['total_s']:.0f} s")
+    return result
+
+
+def _previous(out: Path, cfg: "EfficientConfig", teacher_ids: dict, log) -> dict | None:
+    """The ``efficient.json`` of an earlier run into ``out`` with the same sizes and teacher
+    weights (its parts are kept; the parts run now replace theirs), or None."""
+    path = Path(out) / "efficient.json"
+    if not path.exists():
+        return None
+    old = json.loads(path.read_text())
+    same = {k: v for k, v in asdict(cfg).items() if k not in ("settings", "parts", "superpixel_counts")}
+    prev = {k: old.get("config", {}).get(k) for k in same}
+    if json.loads(json.dumps(same)) != prev or old.get("teachers") != teacher_ids:
+        log(f"{path}: another configuration or other teacher weights; starting a fresh study")
+        return None
+    return old
+
+
+def _sam_row(cfg, setting, dd, tr, te, train_path, train_idx, ckpt_dir, tag, probe_kw, progress, log):
+    """Pre-train OpenESS on SAM superpixels instead of SLIC, then probe (needs a SAM checkpoint)."""
+    with SampleFile(train_path) as sf:
+        frames = sf.frames()
+    frames = frames if train_idx is None else frames[np.asarray(train_idx)]
+    if len(frames) != len(dd):
+        raise ValueError(f"SAM row: {len(frames)} frames for {len(dd)} pre-training samples "
+                         "(a held-out test part is not supported with SAM; pass --test)")
+    maps = [torch.from_numpy(sam_superpixels(f, cfg.sam_checkpoint).astype(np.int64))
+            for f in tqdm(frames, desc="SAM superpixels", disable=not progress)]
+    dd_sam = replace(dd, superpixels=torch.stack(maps))
+    p = pretrain("openess", setting, dd_sam, steps=cfg.pretrain_steps, ckpt_dir=ckpt_dir, seed=cfg.seed,
+                 tag=f"{tag}_SAM", progress=progress, log=log, **cfg.train_overrides)
+    return linear_probe(model_from_checkpoint(p), tr, te, **probe_kw)
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", default="synthetic", help="'synthetic' or a sample FILE")
+    parser.add_argument("--test", default=None, help="test sample file for --data FILE")
+    parser.add_argument("--out", default="results", help="output folder (default results/)")
+    parser.add_argument("--quick", action="store_true", help="a few minutes: one setting, tiny runs")
+    parser.add_argument("--settings", nargs="+", default=None, choices=SETTINGS,
+                        help="event representations of the ablation (the first one also gets the budget study)")
+    parser.add_argument("--pretrain-steps", type=int, default=None)
+    parser.add_argument("--finetune-steps", type=int, default=None)
+    parser.add_argument("--probe-steps", type=int, default=None)
+    parser.add_argument("--superpixels", type=int, nargs="*", default=None, help="SLIC counts M of the study")
+    parser.add_argument("--train-sequences", type=int, default=None, help="use only the first sequences")
+    parser.add_argument("--test-sequences", type=int, default=None)
+    parser.add_argument("--sam-checkpoint", default=None, help="local SAM weights: adds a SAM row")
+    parser.add_argument("--budgets", type=float, nargs="+", default=None, help="label budgets (fractions)")
+    parser.add_argument("--inits", nargs="+", default=None, choices=INITS, help="initialisations to fine-tune")
+    parser.add_argument("--no-full", action="store_true", help="skip full supervision")
+    parser.add_argument("--checkpoints", default=None, help="pre-training checkpoint folder (default OUT/checkpoints)")
+    parser.add_argument("--caches", default=None, help="teacher cache folder (default OUT/caches)")
+    parser.add_argument("--merge", nargs="+", default=None, metavar="EFFICIENT_JSON",
+                        help="only merge these runs' efficient.json into --out (tables and figures)")
+    parser.add_argument("--parts", nargs="+", default=None, choices=PARTS,
+                        help="run only these parts (an earlier run of the same sizes in --out keeps the others)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def main(args) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    over = {k: v for k, v in dict(settings=tuple(args.settings) if args.settings else None,
+                                  pretrain_steps=args.pretrain_steps, finetune_steps=args.finetune_steps,
+                                  probe_steps=args.probe_steps,
+                                  superpixel_counts=tuple(args.superpixels) if args.superpixels is not None else None,
+                                  train_sequences=args.train_sequences, test_sequences=args.test_sequences,
+                                  sam_checkpoint=args.sam_checkpoint, seed=args.seed,
+                                  parts=tuple(args.parts) if args.parts else None,
+                                  budgets=tuple(args.budgets) if args.budgets else None,
+                                  inits=tuple(args.inits) if args.inits else None,
+                                  full=False if args.no_full else None).items() if v is not None}
+    if args.merge:
+        merge_studies(args.merge, args.out)
+        return 0
+    run_efficient(args.out, args.data, quick=args.quick, test=args.test, progress=not args.no_progress,
+                  checkpoint_dir=args.checkpoints, cache_dir=args.caches, **over)
+    return 0
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(prog="python -m openess_lite.experiments.study", description=__doc__.splitlines()[0])
+    configure_parser(p)
+    sys.exit(main(p.parse_args()))
+
+
+__all__ = ["ABLATION", "SUPERPIXEL_COUNTS", "PARTS", "EfficientConfig", "run_efficient", "configure_parser", "main"]

@@ -1,0 +1,36 @@
+"""Which event network each paper setting uses: :func:`build_event_network`."""
+from __future__ import annotations
+
+import torch.nn as nn
+
+from .recon_resnet import ReconResNet
+from .spiking import SpikingFCN
+from .voxel_unet import VoxelUNet
+
+SETTINGS = ("frame2voxel", "frame2recon", "frame2spike")
+
+
+def build_event_network(setting: str, in_channels: int, feat_dim: int = 64, **kwargs) -> nn.Module:
+    """The event network of a paper setting.
+
+    Parameters
+    ----------
+    setting : {'frame2voxel', 'frame2recon', 'frame2spike'}
+    in_channels : int
+        Channels of one input frame: voxel bins, reconstruction channels (1), or spike channels
+        per time step.
+    feat_dim : int
+        Output features per pixel.
+    **kwargs
+        Passed to the network's constructor (e.g. ``base``, ``levels``, ``time_steps``).
+    """
+    if setting == "frame2voxel":
+        return VoxelUNet(in_channels, feat_dim, **kwargs)
+    if setting == "frame2recon":
+        return ReconResNet(in_channels, feat_dim, **kwargs)
+    if setting == "frame2spike":
+        return SpikingFCN(in_channels, feat_dim, **kwargs)
+    raise ValueError(f"unknown setting {setting!r}; expected one of {SETTINGS}")
+
+
+__all__ = ["SETTINGS", "build_event_network"]

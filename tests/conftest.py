@@ -1,0 +1,29 @@
+"""Shared test set-up: one torch thread, the toy split, and the ``notebooks`` marker.
+
+* Every test runs on one torch thread: the CI machine has two cores and is shared, and small
+  convolutions run faster on one thread anyway.
+* ``toy_splits``: the toy train / test files of :mod:`toy_data` (8 and 4 samples), written once
+  per session and shared by the protocol, reproduce and widget tests.
+* Every notebook cell that nbval collects is marked ``notebooks``, so ``pytest -m "not notebooks"``
+  runs the unit tests alone; plain ``pytest`` runs everything.
+"""
+import pytest
+import torch
+
+from toy_data import make_toy_split
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="session")
+def toy_splits(tmp_path_factory):
+    """``{'dir', 'train', 'test'}``: toy sample files (train: 8 samples, seed 1; test: 4, seed 2)."""
+    d = tmp_path_factory.mktemp("toy_splits")
+    return {"dir": d, "train": make_toy_split(d / "train.h5", n=8, seed=1),
+            "test": make_toy_split(d / "test.h5", n=4, seed=2)}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.fspath.ext == ".ipynb":
+            item.add_marker(pytest.mark.notebooks)
