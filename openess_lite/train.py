@@ -1,5 +1,9 @@
 r"""Training: OpenESS distillation, its annotation-free baselines, and the hooks for label-budget runs.
 
+Why one file of ~560 lines: it is the kit's nanoGPT-style ``train.py``, read top to bottom
+(config, data, model, batches and losses, schedule and checkpoints, the loop, evaluation); every
+part is short, and splitting them would scatter the one loop a reader follows.
+
 The model (:class:`openess_lite.models.EventSegModel`) is an event network
 (:func:`openess_lite.models.build_event_network`) with three small heads
 (:mod:`openess_lite.models.heads`): an F2E head and a frame-teacher head into a shared space, and a

@@ -1,5 +1,9 @@
 """A procedural driving world: perspective road scenes with the 11 DSEC-Semantic classes.
 
+Why one file of ~950 lines: the world is one renderer whose parts (ground, side planes,
+billboards, their colours and sub-types, the camera) share the same constants and scene state;
+split, every part would import every other.
+
 Why a synthetic world? The kit must run offline on a laptop, yet OpenESS needs aligned
 frames, events and dense labels. This module draws them: a camera drives forward along a
 (possibly curved) road; the scene is made of
