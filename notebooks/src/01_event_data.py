@@ -1,37 +1,41 @@
-"""Generate notebooks/01_event_data.ipynb (run: python notebooks/src/01_event_data.py).
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: -all
+#     notebook_metadata_filter: kernelspec
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.6
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-The notebook is written without outputs; nbval executes it in CI.
-"""
-import sys
-from pathlib import Path
+# %% [markdown]
+# # 01 · Event data: what an event camera sees
+#
+# OpenESS segments scenes seen by an **event camera**. Such a camera has no frames: each pixel
+# watches its own brightness and, the moment it has changed enough, sends one *event*
+# $(x, y, t, p)$: where, when (in microseconds) and which way (polarity $p = +1$ brighter,
+# $-1$ darker). This notebook builds the intuition the rest of the kit relies on.
+#
+# **What you will learn**
+#
+# 1. how one pixel turns log intensity into events: the contrast threshold $C$, the reference
+#    level, polarity, and why the camera responds to *relative* change;
+# 2. how the kit simulates events from its procedural driving world (an ESIM-style simulator),
+#    and why the world must be rendered densely in time;
+# 3. how to look at events: event frames (ON red, OFF blue), an $x$-$y$-$t$ scatter, polarity;
+# 4. how to cut the stream into windows, by time (`events.slice_time`) and by count
+#    (`events.slice_count`, the way ESS and OpenESS build DSEC samples), and to write the count
+#    slice yourself (exercise);
+# 5. how the event rate follows motion: a static scene sends nothing, faster driving sends more.
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _nb import code, md, write  # noqa: E402
-
-
-md(r"""
-# 01 · Event data: what an event camera sees
-
-OpenESS segments scenes seen by an **event camera**. Such a camera has no frames: each pixel
-watches its own brightness and, the moment it has changed enough, sends one *event*
-$(x, y, t, p)$: where, when (in microseconds) and which way (polarity $p = +1$ brighter,
-$-1$ darker). This notebook builds the intuition the rest of the kit relies on.
-
-**What you will learn**
-
-1. how one pixel turns log intensity into events: the contrast threshold $C$, the reference
-   level, polarity, and why the camera responds to *relative* change;
-2. how the kit simulates events from its procedural driving world (an ESIM-style simulator),
-   and why the world must be rendered densely in time;
-3. how to look at events: event frames (ON red, OFF blue), an $x$-$y$-$t$ scatter, polarity;
-4. how to cut the stream into windows, by time (`events.slice_time`) and by count
-   (`events.slice_count`, the way ESS and OpenESS build DSEC samples), and to write the count
-   slice yourself (exercise);
-5. how the event rate follows motion: a static scene sends nothing, faster driving sends more.
-""")
-
-code(r"""
-%matplotlib inline
+# %%
+# %matplotlib inline
 import os
 import time
 
@@ -46,28 +50,26 @@ SMALL = os.environ.get("OPENESS_CI_SMALL") == "1"   # CI may shorten the clips; 
 START = time.perf_counter()
 C = 0.2                                              # contrast threshold (log units) used throughout
 print("event dtype:", E.EVENT_DTYPE)
-""")
 
-md(r"""
-## 1 · One pixel: log intensity, reference, threshold
+# %% [markdown]
+# ## 1 · One pixel: log intensity, reference, threshold
+#
+# A pixel of an event camera (a DVS) measures the **log** of the light it receives,
+# $L(t) = \log(\varepsilon + I(t))$ (the small $\varepsilon = 10^{-3}$ keeps black pixels
+# finite). It keeps a *reference* $L_\text{ref}$, the level at its last event, and fires
+#
+# $$ p = +1 \text{ when } L(t) \ge L_\text{ref} + C, \qquad p = -1 \text{ when } L(t) \le L_\text{ref} - C, $$
+#
+# then moves the reference by one step $\pm C$. A large change fires several events in a row.
+# Because the rule is on $\log I$, the pixel responds to *ratios*: $C = 0.2$ means "about 22 %
+# brighter or darker", whatever the absolute brightness.
+#
+# The simulator (`simulate.frames_to_events`, after ESIM) receives *samples* of $I$; between two
+# samples it assumes $L$ changes linearly, and gives the $k$-th crossing the time where that line
+# meets $L_\text{ref} \pm kC$. Below, one pixel sees a light that brightens and dims four times
+# a second, sampled at 10 kHz.
 
-A pixel of an event camera (a DVS) measures the **log** of the light it receives,
-$L(t) = \log(\varepsilon + I(t))$ (the small $\varepsilon = 10^{-3}$ keeps black pixels
-finite). It keeps a *reference* $L_\text{ref}$, the level at its last event, and fires
-
-$$ p = +1 \text{ when } L(t) \ge L_\text{ref} + C, \qquad p = -1 \text{ when } L(t) \le L_\text{ref} - C, $$
-
-then moves the reference by one step $\pm C$. A large change fires several events in a row.
-Because the rule is on $\log I$, the pixel responds to *ratios*: $C = 0.2$ means "about 22 %
-brighter or darker", whatever the absolute brightness.
-
-The simulator (`simulate.frames_to_events`, after ESIM) receives *samples* of $I$; between two
-samples it assumes $L$ changes linearly, and gives the $k$-th crossing the time where that line
-meets $L_\text{ref} \pm kC$. Below, one pixel sees a light that brightens and dims four times
-a second, sampled at 10 kHz.
-""")
-
-code(r"""
+# %%
 fs = 10_000                                          # samples per second
 t_us = np.arange(0, 1_000_000, 1_000_000 // fs, dtype=np.int64)
 intensity = 0.5 + 0.4 * np.sin(2 * np.pi * 4.0 * t_us / 1e6)
@@ -94,21 +96,19 @@ assert np.abs(belief - L).max() < C
 # Claim: ON events only while brightening, OFF only while dimming.
 slope = np.gradient(L)[np.searchsorted(t_us, ev["t"]) - 1]
 assert (slope[ev["p"] > 0] > 0).all() and (slope[ev["p"] < 0] < 0).all()
-""")
 
-md(r"""
-Two consequences of the rule, checked below:
+# %% [markdown]
+# Two consequences of the rule, checked below:
+#
+# * **the event count is the distance travelled by $L$ divided by $C$**: with TV the total
+#   variation $\sum |\Delta L|$, the count lies between $TV/C - 2m$ and $TV/C$ for $m$ monotone
+#   stretches of $L$ (each stretch can lose up to two events to where the reference sat), so
+#   halving the threshold about doubles the events;
+# * **a darker scene gives almost the same events**: multiplying $I$ by 0.3 shifts $\log I$ by a
+#   constant, which the reference absorbs. Only where $I$ gets close to $\varepsilon$ does it
+#   differ. That is the camera's large dynamic range.
 
-* **the event count is the distance travelled by $L$ divided by $C$**: with TV the total
-  variation $\sum |\Delta L|$, the count lies between $TV/C - 2m$ and $TV/C$ for $m$ monotone
-  stretches of $L$ (each stretch can lose up to two events to where the reference sat), so
-  halving the threshold about doubles the events;
-* **a darker scene gives almost the same events**: multiplying $I$ by 0.3 shifts $\log I$ by a
-  constant, which the reference absorbs. Only where $I$ gets close to $\varepsilon$ does it
-  differ. That is the camera's large dynamic range.
-""")
-
-code(r"""
+# %%
 counts = {c: len(simulate.frames_to_events(pixel, t_us, contrast_threshold=c)) for c in (0.1, 0.2, 0.4)}
 total_variation = np.abs(np.diff(L)).sum()
 stretches = 1 + int((np.diff(np.sign(np.diff(L))) != 0).sum())   # monotone pieces of L
@@ -119,25 +119,23 @@ assert 1.8 < counts[0.1] / counts[0.2] < 2.3 and 1.8 < counts[0.2] / counts[0.4]
 dark = len(simulate.frames_to_events(0.3 * pixel, t_us, contrast_threshold=C))
 print(f"the same light at 30 % brightness: {dark} events (vs {counts[C]})")
 assert abs(dark - counts[C]) <= 0.15 * counts[C]
-""")
 
-md(r"""
-## 2 · Events from the synthetic driving world
+# %% [markdown]
+# ## 2 · Events from the synthetic driving world
+#
+# The kit's world (`openess_lite.synthetic.world`) renders procedural driving scenes: a camera
+# moves forward along a road among buildings, trees, cars and pedestrians. `scene.render(t_s)`
+# returns the RGB frame, its linear intensity and the labels at any time. We render a short
+# clip at 200 Hz and feed the intensity to the simulator. (RGB frames work too; they are reduced
+# to Rec. 601 luma. The float intensity is better: in dark pixels one uint8 step is already
+# larger than $C$ in log units.)
+#
+# Why so many frames? The simulator interpolates $L$ linearly between samples. Rendered too
+# sparsely, a texture can pass a pixel between two samples and leave no trace. Subsampling the
+# same clip to 50 Hz shows it: fewer events (ESIM therefore samples adaptively so that $|\Delta L|$
+# per step stays small).
 
-The kit's world (`openess_lite.synthetic.world`) renders procedural driving scenes: a camera
-moves forward along a road among buildings, trees, cars and pedestrians. `scene.render(t_s)`
-returns the RGB frame, its linear intensity and the labels at any time. We render a short
-clip at 200 Hz and feed the intensity to the simulator. (RGB frames work too; they are reduced
-to Rec. 601 luma. The float intensity is better: in dark pixels one uint8 step is already
-larger than $C$ in log units.)
-
-Why so many frames? The simulator interpolates $L$ linearly between samples. Rendered too
-sparsely, a texture can pass a pixel between two samples and leave no trace. Subsampling the
-same clip to 50 Hz shows it: fewer events (ESIM therefore samples adaptively so that $|\Delta L|$
-per step stays small).
-""")
-
-code(r"""
+# %%
 scene = make_scene(TEST_SEEDS[0])
 H, W = scene.height, scene.width
 FPS = 200
@@ -161,19 +159,17 @@ print(ev[:5])
 E.validate(ev, height=H, width=W)                      # a well-formed event array, sorted by t
 assert ev["t"].min() > 0 and ev["t"].max() <= frame_t_us[-1]
 assert len(ev_50hz) < len(ev)
-""")
 
-md(r"""
-## 3 · Seeing events
+# %% [markdown]
+# ## 3 · Seeing events
+#
+# **Event frames.** The simplest picture sums the events of a short window per pixel. Drawn the
+# usual way, a pixel is red if it fired mostly ON events, blue if mostly OFF, white if silent
+# (`events.event_frame_rgb`); the signed sum (`events.event_frame`) shows the same with a
+# diverging colour map. Events appear where the image has **edges** that move: a uniform wall
+# sliding past a pixel does not change its brightness.
 
-**Event frames.** The simplest picture sums the events of a short window per pixel. Drawn the
-usual way, a pixel is red if it fired mostly ON events, blue if mostly OFF, white if silent
-(`events.event_frame_rgb`); the signed sum (`events.event_frame`) shows the same with a
-diverging colour map. Events appear where the image has **edges** that move: a uniform wall
-sliding past a pixel does not change its brightness.
-""")
-
-code(r"""
+# %%
 t_mid = int(frame_t_us[len(frame_t_us) // 2])
 window = E.slice_time(ev, t_mid - 10_000, t_mid)       # the 10 ms before t_mid
 i_mid = int(np.searchsorted(frame_t_us, t_mid))
@@ -200,16 +196,14 @@ i0 = int(np.searchsorted(frame_t_us, t_mid - 10_000))
 dL = np.log(1e-3 + frames[i_mid]) - np.log(1e-3 + frames[i0])
 print(f"mean change of L at ON pixels {dL[signed > 0].mean():+.2f}, at OFF pixels {dL[signed < 0].mean():+.2f}")
 assert dL[signed > 0].mean() > C / 2 and dL[signed < 0].mean() < -C / 2
-""")
 
-md(r"""
-**The x-y-t view.** An event stream is a point cloud in space-time. Plotting a 30 ms slab as
-$(x, t, y)$ shows edges as surfaces swept through time: the slope of a surface is the speed of
-that edge on the sensor. (Event networks must turn this sparse cloud into a tensor; the next notebook
-builds voxel grids from it.)
-""")
+# %% [markdown]
+# **The x-y-t view.** An event stream is a point cloud in space-time. Plotting a 30 ms slab as
+# $(x, t, y)$ shows edges as surfaces swept through time: the slope of a surface is the speed of
+# that edge on the sensor. (Event networks must turn this sparse cloud into a tensor; the next notebook
+# builds voxel grids from it.)
 
-code(r"""
+# %%
 slab = E.slice_time(ev, t_mid - 30_000, t_mid)
 rng = np.random.default_rng(0)
 show = slab[np.sort(rng.choice(len(slab), size=min(4000, len(slab)), replace=False))]
@@ -228,22 +222,20 @@ plt.tight_layout(); plt.show()
 
 # Claim: a moving scene produces both polarities (the leading and trailing sides of edges).
 assert 0.2 < on_share < 0.8
-""")
 
-md(r"""
-## 4 · Cutting the stream into windows
+# %% [markdown]
+# ## 4 · Cutting the stream into windows
+#
+# A network eats windows of events. Two ways to cut them, both by binary search on the sorted
+# timestamps (no scan of the array):
+#
+# * **by time**, `events.slice_time(ev, t0_us, t1_us)`: the events with $t_0 \le t < t_1$.
+#   Half-open, so consecutive windows share nothing and miss nothing;
+# * **by count**, `events.slice_count(ev, n, t_end_us)`: the last $n$ events before $t_\text{end}$.
+#   ESS and OpenESS build DSEC samples this way (a fixed number of events ending at the labelled
+#   frame), so a busy scene gives a short window and a calm scene a long one.
 
-A network eats windows of events. Two ways to cut them, both by binary search on the sorted
-timestamps (no scan of the array):
-
-* **by time**, `events.slice_time(ev, t0_us, t1_us)`: the events with $t_0 \le t < t_1$.
-  Half-open, so consecutive windows share nothing and miss nothing;
-* **by count**, `events.slice_count(ev, n, t_end_us)`: the last $n$ events before $t_\text{end}$.
-  ESS and OpenESS build DSEC samples this way (a fixed number of events ending at the labelled
-  frame), so a busy scene gives a short window and a calm scene a long one.
-""")
-
-code(r"""
+# %%
 t0, t1, t2 = 50_000, 80_000, 120_000
 a, b, ab = E.slice_time(ev, t0, t1), E.slice_time(ev, t1, t2), E.slice_time(ev, t0, t2)
 print(f"[{t0}, {t1}): {len(a)} events, [{t1}, {t2}): {len(b)}, together [{t0}, {t2}): {len(ab)}")
@@ -272,26 +264,25 @@ print(f"count windows last {durations.min():.1f} to {durations.max():.1f} ms")
 corr = np.corrcoef(fixed, durations)[0, 1]
 print(f"correlation of activity and count-window duration: {corr:+.2f}")
 assert corr < -0.3
-""")
 
-md(r"""
-### Exercise: slice events by count
 
-Write `my_slice_count(ev, n, t_end_us)`: the last `n` events with `t < t_end_us` (all of them if
-fewer exist), as a slice of `ev`. Use `np.searchsorted` on `ev["t"]` (which side? think of an
-event exactly at `t_end_us`), not a loop or a boolean mask.
-""")
+# %% [markdown]
+# ### Exercise: slice events by count
+#
+# Write `my_slice_count(ev, n, t_end_us)`: the last `n` events with `t < t_end_us` (all of them if
+# fewer exist), as a slice of `ev`. Use `np.searchsorted` on `ev["t"]` (which side? think of an
+# event exactly at `t_end_us`), not a loop or a boolean mask.
 
-code(r"""
+# %%
 # EXERCISE: slice events by count
 def my_slice_count(ev, n, t_end_us):
     ### BEGIN SOLUTION
     end = int(np.searchsorted(ev["t"], t_end_us, side="left"))   # first event at or after t_end
     return ev[max(0, end - n):end]
     ### END SOLUTION
-""")
 
-code(r"""
+
+# %%
 # TEST: slice events by count
 for n, t_end in [(100, 60_000), (N, int(ends[-1])), (5, int(ev["t"][1000]))]:
     assert np.array_equal(my_slice_count(ev, n, t_end), E.slice_count(ev, n, t_end)), (n, t_end)
@@ -304,20 +295,18 @@ tie = E.make_events([0, 1, 2, 3], [0, 0, 0, 0], [10, 20, 20, 30], [1, -1, 1, 1])
 assert np.array_equal(my_slice_count(tie, 2, 20), tie[:1])
 assert np.array_equal(my_slice_count(tie, 2, 21), tie[1:3])
 ### END HIDDEN TESTS
-""")
 
-md(r"""
-## 5 · The event rate follows motion
+# %% [markdown]
+# ## 5 · The event rate follows motion
+#
+# An event camera reports change, so its data rate is set by the scene's motion, not by a frame
+# clock. To see it, we replay the *same* drive at different speeds: rendering at time
+# $\alpha t$ instead of $t$ moves the ego-car and every car and pedestrian $\alpha$ times faster.
+# $\alpha = 0$ is a parked camera looking at a frozen scene. We also add a little sensor noise
+# (`noise_rate_hz`, random events at a fixed rate per pixel) to the frozen scene: then noise is
+# all a static camera reports.
 
-An event camera reports change, so its data rate is set by the scene's motion, not by a frame
-clock. To see it, we replay the *same* drive at different speeds: rendering at time
-$\alpha t$ instead of $t$ moves the ego-car and every car and pedestrian $\alpha$ times faster.
-$\alpha = 0$ is a parked camera looking at a frozen scene. We also add a little sensor noise
-(`noise_rate_hz`, random events at a fixed rate per pixel) to the frozen scene: then noise is
-all a static camera reports.
-""")
-
-code(r"""
+# %%
 SPEEDS = (0.0, 0.5, 1.0, 2.0)
 clip_s = 0.1 if SMALL else 0.2
 clip_t_us = frame_t_us[frame_t_us <= clip_s * 1e6]
@@ -352,17 +341,16 @@ print(f"frozen scene with {NOISE_HZ} Hz/pixel noise: {noise_rate / 1e3:.1f} k ev
 assert mean_rate[0] == 0
 assert np.all(np.diff(mean_rate) > 0)
 assert abs(noise_rate - NOISE_HZ * H * W) < 0.15 * NOISE_HZ * H * W
-""")
 
-md(r"""
-### Exercise: an event frame by hand
 
-`events.event_frame(ev, H, W)` sums polarities per pixel. Write it yourself as
-`my_event_frame(ev, height, width)` returning a float32 `(height, width)` array, without a Python
-loop over events (hint: `np.add.at`, or `np.bincount` on the flat index `y * width + x`).
-""")
+# %% [markdown]
+# ### Exercise: an event frame by hand
+#
+# `events.event_frame(ev, H, W)` sums polarities per pixel. Write it yourself as
+# `my_event_frame(ev, height, width)` returning a float32 `(height, width)` array, without a Python
+# loop over events (hint: `np.add.at`, or `np.bincount` on the flat index `y * width + x`).
 
-code(r"""
+# %%
 # EXERCISE: event frame by hand
 def my_event_frame(ev, height, width):
     ### BEGIN SOLUTION
@@ -370,9 +358,9 @@ def my_event_frame(ev, height, width):
     np.add.at(frame, (ev["y"].astype(np.intp), ev["x"].astype(np.intp)), ev["p"])
     return frame
     ### END SOLUTION
-""")
 
-code(r"""
+
+# %%
 # TEST: event frame by hand
 mine = my_event_frame(window, H, W)
 assert mine.shape == (H, W)
@@ -383,23 +371,18 @@ assert mine.dtype == np.float32
 assert np.array_equal(my_event_frame(ev, H, W), E.event_frame(ev, H, W))
 assert np.array_equal(my_event_frame(E.empty(), 3, 4), np.zeros((3, 4), np.float32))
 ### END HIDDEN TESTS
-""")
 
-md(r"""
-## What to try next
+# %% [markdown]
+# ## What to try next
+#
+# * Change the threshold: `contrast_threshold=0.1` or `0.4`, or different ON and OFF thresholds
+#   (`contrast_threshold_neg`), and watch the event frames thin out or fill in.
+# * Add realism: `threshold_sigma=0.03` (per-pixel threshold mismatch), `refractory_us=1000`
+#   (a pixel cannot fire twice within 1 ms; the fastest edges lose events), `noise_rate_hz=1`.
+# * Render more sparsely (`FPS = 25`) and compare the x-y-t scatter: timestamps bunch at frames.
+# * Stream a long drive with `simulate.EventSimulator` (`reset`, then `step` frame by frame): the
+#   per-pixel reference carries over, as in the dataset writer.
+# * Next notebook: turning events into a tensor a network can read (voxel grids and friends).
 
-* Change the threshold: `contrast_threshold=0.1` or `0.4`, or different ON and OFF thresholds
-  (`contrast_threshold_neg`), and watch the event frames thin out or fill in.
-* Add realism: `threshold_sigma=0.03` (per-pixel threshold mismatch), `refractory_us=1000`
-  (a pixel cannot fire twice within 1 ms; the fastest edges lose events), `noise_rate_hz=1`.
-* Render more sparsely (`FPS = 25`) and compare the x-y-t scatter: timestamps bunch at frames.
-* Stream a long drive with `simulate.EventSimulator` (`reset`, then `step` frame by frame): the
-  per-pixel reference carries over, as in the dataset writer.
-* Next notebook: turning events into a tensor a network can read (voxel grids and friends).
-""")
-
-code(r"""
+# %%
 print(f"notebook ran in {time.perf_counter() - START:.1f} s")
-""")
-
-write("01_event_data.ipynb")

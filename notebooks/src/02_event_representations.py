@@ -1,36 +1,40 @@
-"""Generate notebooks/02_event_representations.ipynb (run: python notebooks/src/02_event_representations.py).
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: -all
+#     notebook_metadata_filter: kernelspec
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.6
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-The notebook is written without outputs; nbval executes it in CI.
-"""
-import sys
-from pathlib import Path
+# %% [markdown]
+# # 02 · Event representations: voxel grids, reconstructions, spikes
+#
+# A network cannot eat a list of $(x, y, t, p)$ tuples directly: it wants a tensor. OpenESS
+# studies three ways to build one, and names its settings after them: **frame2voxel** (a voxel
+# grid, the ESS input), **frame2recon** (an intensity image reconstructed from the events, as
+# E2VID does) and **frame2spike** (spike trains for a spiking network). This notebook builds
+# all three on one synthetic sample, and measures what each keeps and what it throws away.
+#
+# **What you will learn**
+#
+# 1. the paper's voxel-grid equation, line by line next to the code that implements it, and how
+#    the bins look; then you write it yourself (exercise);
+# 2. the ESS layout (K chunks of N events, each its own voxel grid) and normalisation;
+# 3. two reconstructions: a leaky integrator in log intensity (no learning) and the kit's small
+#    recurrent network, scored against the true intensity (MSE, SSIM); E2VID's architecture;
+# 4. Poisson rate coding and the leaky integrate-and-fire neuron, with its surrogate gradient;
+# 5. a side-by-side of the three encodings, and the trade-offs the paper's appendix discusses.
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _nb import code, md, write  # noqa: E402
-
-
-md(r"""
-# 02 · Event representations: voxel grids, reconstructions, spikes
-
-A network cannot eat a list of $(x, y, t, p)$ tuples directly: it wants a tensor. OpenESS
-studies three ways to build one, and names its settings after them: **frame2voxel** (a voxel
-grid, the ESS input), **frame2recon** (an intensity image reconstructed from the events, as
-E2VID does) and **frame2spike** (spike trains for a spiking network). This notebook builds
-all three on one synthetic sample, and measures what each keeps and what it throws away.
-
-**What you will learn**
-
-1. the paper's voxel-grid equation, line by line next to the code that implements it, and how
-   the bins look; then you write it yourself (exercise);
-2. the ESS layout (K chunks of N events, each its own voxel grid) and normalisation;
-3. two reconstructions: a leaky integrator in log intensity (no learning) and the kit's small
-   recurrent network, scored against the true intensity (MSE, SSIM); E2VID's architecture;
-4. Poisson rate coding and the leaky integrate-and-fire neuron, with its surrogate gradient;
-5. a side-by-side of the three encodings, and the trade-offs the paper's appendix discusses.
-""")
-
-code(r"""
-%matplotlib inline
+# %%
+# %matplotlib inline
 import os
 import time
 
@@ -44,6 +48,9 @@ from openess_lite.datasets.synthetic import split_path
 from openess_lite.encodings import recon as R
 from openess_lite.encodings import spikes as S
 from openess_lite.encodings import voxel as V
+from openess_lite.models import LIF, spike_fn
+from openess_lite.models import e2vid as E2V
+from openess_lite.models import recon_net as RN
 
 torch.set_num_threads(1)                 # small tensors: one thread is fastest (and the machine is shared)
 SMALL = os.environ.get("OPENESS_CI_SMALL") == "1"
@@ -57,31 +64,29 @@ ev, truth = sample["events"], sample["intensity"].astype(np.float32)
 t_label = sample["timestamp_us"]
 print(f"{len(test)} test samples of {W} x {H}; sample 3 has {len(ev):,} events over "
       f"{(ev['t'][-1] - ev['t'][0]) / 1e3:.1f} ms before its label at t = {t_label / 1e3:.1f} ms")
-""")
 
-md(r"""
-## 1 · The voxel grid, equation and code
+# %% [markdown]
+# ## 1 · The voxel grid, equation and code
+#
+# ESS (and so OpenESS) stacks a window of $N$ events into $B$ time bins. First every timestamp
+# is stretched onto $[0, B-1]$,
+#
+# $$ t^*_i = (B-1)\,\frac{t_i - t_0}{\Delta T}, \qquad t_0 = t_1,\quad \Delta T = t_N - t_1, $$
+#
+# then each event adds its polarity $p_i \in \{-1, +1\}$ to the two bins around $t^*_i$, with a
+# triangle (linear) weight:
+#
+# $$ V(x, y, b) = \sum_i p_i \,\max\bigl(0,\ 1 - |b - t^*_i|\bigr)\,\delta(x - x_i)\,\delta(y - y_i). $$
+#
+# An event at $t^* = 1.5$ gives half of itself to bin 1 and half to bin 2; one at $t^* = 2$ gives
+# all of itself to bin 2. Two corner cases the equation leaves open, and the kit's choices: a
+# window whose events all share one timestamp ($\Delta T = 0$) puts everything in bin 0 (no
+# division by zero); an empty window has no $t_0$ and raises `ValueError`.
+#
+# `encodings.time_coordinates` is the first line, `encodings.voxel_grid` the whole thing. Here
+# is a hand-checkable example: three events on a 1 x 3 sensor.
 
-ESS (and so OpenESS) stacks a window of $N$ events into $B$ time bins. First every timestamp
-is stretched onto $[0, B-1]$,
-
-$$ t^*_i = (B-1)\,\frac{t_i - t_0}{\Delta T}, \qquad t_0 = t_1,\quad \Delta T = t_N - t_1, $$
-
-then each event adds its polarity $p_i \in \{-1, +1\}$ to the two bins around $t^*_i$, with a
-triangle (linear) weight:
-
-$$ V(x, y, b) = \sum_i p_i \,\max\bigl(0,\ 1 - |b - t^*_i|\bigr)\,\delta(x - x_i)\,\delta(y - y_i). $$
-
-An event at $t^* = 1.5$ gives half of itself to bin 1 and half to bin 2; one at $t^* = 2$ gives
-all of itself to bin 2. Two corner cases the equation leaves open, and the kit's choices: a
-window whose events all share one timestamp ($\Delta T = 0$) puts everything in bin 0 (no
-division by zero); an empty window has no $t_0$ and raises `ValueError`.
-
-`encodings.time_coordinates` is the first line, `encodings.voxel_grid` the whole thing. Here
-is a hand-checkable example: three events on a 1 x 3 sensor.
-""")
-
-code(r"""
+# %%
 tiny = E.make_events(x=[0, 1, 2], y=[0, 0, 0], t=[1000, 1375, 2000], p=[+1, -1, +1])
 print("t* =", V.time_coordinates(tiny["t"], B))          # 4 * (t - 1000) / 1000
 g = V.voxel_grid(tiny, B, 1, 3)
@@ -91,16 +96,14 @@ assert np.allclose(V.time_coordinates(tiny["t"], B), [0, 1.5, 4])
 assert g[0, 0, 0] == 1 and g[4, 0, 2] == 1                 # on a bin centre: all in one bin
 assert g[1, 0, 1] == -0.5 and g[2, 0, 1] == -0.5           # half-way: shared equally
 assert torch.allclose(g.sum(0), torch.tensor([[1.0, -1.0, 1.0]]))   # each event counted once
-""")
 
-md(r"""
-Now the sample. Each bin is a signed picture of the edges that moved during its fifth of the
-window: the same edge sits a little further along from one bin to the next, which is how the
-grid keeps *motion* (a single event frame would smear it). Summing the bins gives back the
-event frame of notebook 01 exactly, because the two weights of every event add up to one.
-""")
+# %% [markdown]
+# Now the sample. Each bin is a signed picture of the edges that moved during its fifth of the
+# window: the same edge sits a little further along from one bin to the next, which is how the
+# grid keeps *motion* (a single event frame would smear it). Summing the bins gives back the
+# event frame of notebook 01 exactly, because the two weights of every event add up to one.
 
-code(r"""
+# %%
 vox = V.voxel_grid(ev, B, H, W)
 tic = time.perf_counter()
 for _ in range(10):
@@ -121,20 +124,19 @@ plt.show()
 
 assert torch.allclose(vox.sum(0), torch.from_numpy(E.event_frame(ev, H, W)), atol=1e-4)
 assert abs(float(vox.sum()) - int(ev["p"].astype(int).sum())) < 1e-2
-""")
 
-md(r"""
-### Exercise: implement the voxel equation
 
-Write `my_voxel_grid(ev, num_bins, height, width)` returning a float32 numpy array
-`(num_bins, height, width)`, straight from the equation above: compute $t^*$ for every event,
-then share each polarity between the bins $\lfloor t^* \rfloor$ and $\lfloor t^* \rfloor + 1$.
-A loop over events is fine (it is slow, but correct is what counts); a vectorised version
-uses `np.add.at`. Mind the two corner cases: $\Delta T = 0$, and an event on the last bin
-($t^* = B-1$), which has no upper neighbour.
-""")
+# %% [markdown]
+# ### Exercise: implement the voxel equation
+#
+# Write `my_voxel_grid(ev, num_bins, height, width)` returning a float32 numpy array
+# `(num_bins, height, width)`, straight from the equation above: compute $t^*$ for every event,
+# then share each polarity between the bins $\lfloor t^* \rfloor$ and $\lfloor t^* \rfloor + 1$.
+# A loop over events is fine (it is slow, but correct is what counts); a vectorised version
+# uses `np.add.at`. Mind the two corner cases: $\Delta T = 0$, and an event on the last bin
+# ($t^* = B-1$), which has no upper neighbour.
 
-code(r"""
+# %%
 # EXERCISE: implement the voxel equation
 def my_voxel_grid(ev, num_bins, height, width):
     ### BEGIN SOLUTION
@@ -150,9 +152,9 @@ def my_voxel_grid(ev, num_bins, height, width):
     np.add.at(out, (low[upper] + 1, ev["y"][upper], ev["x"][upper]), (p * frac)[upper])
     return out.astype(np.float32)
     ### END SOLUTION
-""")
 
-code(r"""
+
+# %%
 # TEST: implement the voxel equation
 mine = my_voxel_grid(ev, B, H, W)
 assert mine.shape == (B, H, W), mine.shape
@@ -167,23 +169,21 @@ assert np.allclose(my_voxel_grid(one, 3, 2, 2), V.voxel_grid(one, 3, 2, 2).numpy
 for bins in (1, 2, 9):
     assert np.allclose(my_voxel_grid(ev, bins, H, W), V.voxel_grid(ev, bins, H, W).numpy(), atol=1e-4), bins
 ### END HIDDEN TESTS
-""")
 
-md(r"""
-## 2 · The ESS layout and normalisation
+# %% [markdown]
+# ## 2 · The ESS layout and normalisation
+#
+# ESS does not build one grid from a fixed *duration*: it takes the last $K \times N$ events
+# before the label (DSEC: 20 chunks of 100 000 events, 5 bins each) and gives every chunk its own
+# grid, with its own $t_0$ and $\Delta T$. A busy scene gives short chunks and a quiet one long
+# chunks, so each chunk holds the same amount of evidence. The result is stacked on the channel
+# axis, $(K \cdot B, H, W)$, or kept as $(K, B, H, W)$ (`stack="chunks"`). `VoxelEncoder` wraps
+# both as the `encode` callable of `EventSegDataset`.
+#
+# With `normalize=True` the non-zero cells are standardised by their mean and standard deviation
+# (as ESS's and E2VID's loaders do); empty cells stay 0, so "nothing happened" keeps its meaning.
 
-ESS does not build one grid from a fixed *duration*: it takes the last $K \times N$ events
-before the label (DSEC: 20 chunks of 100 000 events, 5 bins each) and gives every chunk its own
-grid, with its own $t_0$ and $\Delta T$. A busy scene gives short chunks and a quiet one long
-chunks, so each chunk holds the same amount of evidence. The result is stacked on the channel
-axis, $(K \cdot B, H, W)$, or kept as $(K, B, H, W)$ (`stack="chunks"`). `VoxelEncoder` wraps
-both as the `encode` callable of `EventSegDataset`.
-
-With `normalize=True` the non-zero cells are standardised by their mean and standard deviation
-(as ESS's and E2VID's loaders do); empty cells stay 0, so "nothing happened" keeps its meaning.
-""")
-
-code(r"""
+# %%
 K, N = 4, len(ev) // 4
 chunks = V.ess_voxel_chunks(ev, K, N, B, H, W, stack="chunks")
 last = ev[-K * N:]
@@ -200,39 +200,37 @@ print(f"normalised: mean {float(norm[nz].mean()):+.2e}, std {float(norm[nz].std(
       f"{int(nz.sum())} non-zero cells ({100 * float(nz.float().mean()):.0f} % of the grid)")
 assert abs(float(norm[nz].mean())) < 1e-5 and abs(float(norm[nz].std()) - 1) < 1e-4
 assert (norm[~nz] == 0).all()
-""")
 
-md(r"""
-## 3 · Reconstructions: from events back to an image
+# %% [markdown]
+# ## 3 · Reconstructions: from events back to an image
+#
+# **(a) Leaky integration.** An event says "the log intensity here changed by $\pm C$". Adding up
+# the steps per pixel rebuilds the *change* in log intensity since the window began; letting the
+# sum leak with rate $\alpha = 2\pi f_c$ (a first-order high-pass filter) makes old events fade,
+# which keeps noise and threshold mismatch from piling up. Starting from zero the filter has a
+# closed form, one weighted sum per pixel:
+#
+# $$ \hat L(x, y, t) = \sum_{i:\ (x_i, y_i) = (x, y),\ t_i \le t} C\, p_i\, e^{-\alpha (t - t_i)} . $$
+#
+# It needs no training, but it only knows *changes*: a wall that never fired an event reads 0,
+# whatever its brightness. To score it fairly we fit the best gain and offset per frame
+# (`recon.fit_gain_offset`) before computing MSE and SSIM against the true intensity.
+#
+# **(c) The kit's ReconNet**, a ~77k-parameter recurrent UNet trained by `openess train-recon` on
+# the synthetic train split, where the truth is known (see `data/synthetic/recon_net.md`). It reads
+# the window as 3 chunks, each a 5-bin voxel grid, carries a ConvGRU memory across them, and
+# predicts absolute intensity: it has learned what driving scenes look like, so it can guess
+# the brightness of regions that produced no events.
+#
+# Both are compared with the score of a constant image at the true mean brightness: a method that
+# does not beat it has recovered nothing.
 
-**(a) Leaky integration.** An event says "the log intensity here changed by $\pm C$". Adding up
-the steps per pixel rebuilds the *change* in log intensity since the window began; letting the
-sum leak with rate $\alpha = 2\pi f_c$ (a first-order high-pass filter) makes old events fade,
-which keeps noise and threshold mismatch from piling up. Starting from zero the filter has a
-closed form, one weighted sum per pixel:
-
-$$ \hat L(x, y, t) = \sum_{i:\ (x_i, y_i) = (x, y),\ t_i \le t} C\, p_i\, e^{-\alpha (t - t_i)} . $$
-
-It needs no training, but it only knows *changes*: a wall that never fired an event reads 0,
-whatever its brightness. To score it fairly we fit the best gain and offset per frame
-(`recon.fit_gain_offset`) before computing MSE and SSIM against the true intensity.
-
-**(c) The kit's ReconNet**, a ~77k-parameter recurrent UNet trained by `openess train-recon` on
-the synthetic train split, where the truth is known (see `data/synthetic/recon_net.md`). It reads
-the window as 3 chunks, each a 5-bin voxel grid, carries a ConvGRU memory across them, and
-predicts absolute intensity: it has learned what driving scenes look like, so it can guess
-the brightness of regions that produced no events.
-
-Both are compared with the score of a constant image at the true mean brightness: a method that
-does not beat it has recovered nothing.
-""")
-
-code(r"""
+# %%
 C = float(test.attrs["contrast_threshold"])
 leaky = R.leaky_integration(ev, H, W, contrast=C, cutoff_hz=5.0, t_end_us=t_label)
 leaky_img = R.fit_gain_offset(np.exp(leaky), truth)
-net = R.load_recon_net()                       # data/synthetic/recon_net.pt, fp16 weights
-net_img = R.reconstruct(net, ev, H, W)
+net = RN.load_recon_net()                       # data/synthetic/recon_net.pt, fp16 weights
+net_img = RN.reconstruct(net, ev, H, W)
 
 scores = {"mean frame": R.reconstruction_metrics(np.full_like(truth, truth.mean()), truth),
           "leaky integration": R.reconstruction_metrics(leaky_img, truth),
@@ -247,16 +245,14 @@ for a in axes:
 plt.show()
 for k, v in scores.items():
     print(f"{k:<18} MSE {v['mse']:.4f}  SSIM {v['ssim']:.3f}")
-""")
 
-md(r"""
-One sample is an anecdote; here is the whole test split (or its first 24 samples with
-`OPENESS_CI_SMALL=1`). The numbers below are the ones in the model card and the README.
-""")
+# %% [markdown]
+# One sample is an anecdote; here is the whole test split (or its first 24 samples with
+# `OPENESS_CI_SMALL=1`). The numbers below are the ones in the model card and the README.
 
-code(r"""
+# %%
 n_eval = 24 if SMALL else len(test)
-table = R.evaluate_reconstructions(split_path("test"), model=net, limit=n_eval)
+table = RN.evaluate_reconstructions(split_path("test"), model=net, limit=n_eval)
 print(f"{'method':<12} {'MSE':>7} {'SSIM':>6}   (n = {n_eval} test samples)")
 for k, v in table.items():
     print(f"{k:<12} {v['mse']:7.4f} {v['ssim']:6.3f}")
@@ -264,46 +260,42 @@ for k, v in table.items():
 assert table["leaky"]["ssim"] > table["mean_frame"]["ssim"]
 assert table["reconnet"]["ssim"] > table["leaky"]["ssim"]
 assert table["reconnet"]["mse"] < table["mean_frame"]["mse"]
-""")
 
-md(r"""
-**(b) E2VID.** The reconstruction the paper's frame2recon setting uses is E2VID (Rebecq et al.):
-a UNet whose three encoders (32 → 64 → 128 → 256 channels, 5x5 strided convs) are each followed
-by a ConvLSTM, two residual blocks, decoders with summed skips, and a sigmoid. `recon.load_e2vid`
-reads the official checkpoint (a dict with `'arch'`, `'model'` (the config), `'state_dict'`)
-when you have downloaded it; the kit does not ship those weights, and says so clearly. Here the
-architecture, randomly initialised, only to show the shapes and the size.
-""")
+# %% [markdown]
+# **(b) E2VID.** The reconstruction the paper's frame2recon setting uses is E2VID (Rebecq et al.):
+# a UNet whose three encoders (32 → 64 → 128 → 256 channels, 5x5 strided convs) are each followed
+# by a ConvLSTM, two residual blocks, decoders with summed skips, and a sigmoid. `recon.load_e2vid`
+# reads the official checkpoint (a dict with `'arch'`, `'model'` (the config), `'state_dict'`)
+# when you have downloaded it; the kit does not ship those weights, and says so clearly. Here the
+# architecture, randomly initialised, only to show the shapes and the size.
 
-code(r"""
+# %%
 torch.manual_seed(0)
-e2vid = R.E2VIDRecurrent({"num_bins": 5})
+e2vid = E2V.E2VIDRecurrent({"num_bins": 5})
 n_params = sum(p.numel() for p in e2vid.parameters())
-rec = R.E2VIDReconstructor(e2vid)          # normalises, pads to a multiple of 8, keeps the LSTM state
+rec = E2V.E2VIDReconstructor(e2vid)          # normalises, pads to a multiple of 8, keeps the LSTM state
 out = rec(vox)
 print(f"E2VID: {n_params / 1e6:.1f} M parameters; input {tuple(vox.shape)} -> image {tuple(out.shape)}")
 try:
-    R.load_e2vid("E2VID_lightweight.pth.tar")
+    E2V.load_e2vid("E2VID_lightweight.pth.tar")
 except FileNotFoundError as err:
     print("without the file:", err)
 assert out.shape == (H, W) and 10e6 < n_params < 11e6
-""")
 
-md(r"""
-## 4 · Spikes: rate coding and the LIF neuron
+# %% [markdown]
+# ## 4 · Spikes: rate coding and the LIF neuron
+#
+# A spiking network computes with binary events in discrete time steps. The frame2spike setting
+# (after the SNN-Segmentation code the paper builds on) turns each input value $x \in [-1, 1]$
+# into $T$ spikes by **Poisson rate coding**: at every step, independently,
+#
+# $$ s_t = \operatorname{sign}(x) \cdot [\,u_t \le |x|\,], \qquad u_t \sim U(0, 1), $$
+#
+# so a pixel fires with probability $|x|$ per step and the mean of its train is $x$. The price is
+# noise: the rate after $T$ steps is off by about $\sqrt{|x|(1-|x|)/T}$. We code the voxel grid,
+# scaled to $[-1, 1]$, over $T = 20$ steps (the paper's setting).
 
-A spiking network computes with binary events in discrete time steps. The frame2spike setting
-(after the SNN-Segmentation code the paper builds on) turns each input value $x \in [-1, 1]$
-into $T$ spikes by **Poisson rate coding**: at every step, independently,
-
-$$ s_t = \operatorname{sign}(x) \cdot [\,u_t \le |x|\,], \qquad u_t \sim U(0, 1), $$
-
-so a pixel fires with probability $|x|$ per step and the mean of its train is $x$. The price is
-noise: the rate after $T$ steps is off by about $\sqrt{|x|(1-|x|)/T}$. We code the voxel grid,
-scaled to $[-1, 1]$, over $T = 20$ steps (the paper's setting).
-""")
-
-code(r"""
+# %%
 T = 20
 x = vox / vox.abs().max()                      # firing probabilities in [-1, 1]
 gen = torch.Generator().manual_seed(0)
@@ -332,23 +324,21 @@ plt.show()
 assert set(spk.unique().tolist()) <= {-1.0, 0.0, 1.0}
 assert (spk[:, x == 0] == 0).all()              # silent cells never spike
 assert err[320] < err[80] < err[20] < err[5]    # the rate converges to the coded value
-""")
 
-md(r"""
-**The LIF neuron.** The network's units integrate their input with a leak,
-$m_t = \beta\, m_{t-1} + I_t$, fire when $m_t \ge \vartheta$ ($\vartheta = 1$), and subtract the
-threshold after a spike (soft reset). The spike is a step function of $m_t$, whose derivative is
-zero everywhere except at the threshold, where it is infinite: back-propagation would get
-nothing. Training therefore replaces the derivative, in the backward pass only, by a
-**surrogate**, here the triangle $\gamma\,\max(0, 1 - |m_t - \vartheta|)$ with $\gamma = 0.3$.
-""")
+# %% [markdown]
+# **The LIF neuron.** The network's units integrate their input with a leak,
+# $m_t = \beta\, m_{t-1} + I_t$, fire when $m_t \ge \vartheta$ ($\vartheta = 1$), and subtract the
+# threshold after a spike (soft reset). The spike is a step function of $m_t$, whose derivative is
+# zero everywhere except at the threshold, where it is infinite: back-propagation would get
+# nothing. Training therefore replaces the derivative, in the backward pass only, by a
+# **surrogate**, here the triangle $\gamma\,\max(0, 1 - |m_t - \vartheta|)$ with $\gamma = 0.3$.
 
-code(r"""
-lif = S.LIF(beta=0.99, threshold=1.0)
+# %%
+lif = LIF(beta=0.99, threshold=1.0)
 current = torch.full((60, 1), 0.3)
 out_spikes, _ = lif.run(current)
 u = torch.linspace(-2, 2, 401, requires_grad=True)
-S.spike_fn(u, 0.3).sum().backward()
+spike_fn(u, 0.3).sum().backward()
 
 fig, axes = plt.subplots(1, 2, figsize=(12, 2.6))
 axes[0].stem(out_spikes[:, 0].numpy()); axes[0].set_title("LIF under a constant input 0.3"); axes[0].set_xlabel("step")
@@ -359,15 +349,13 @@ plt.show()
 print(f"{int(out_spikes.sum())} spikes in 60 steps")
 assert 16 <= int(out_spikes.sum()) <= 19             # about 0.3 spikes per step (less, by the leak)
 assert abs(float(u.grad.max()) - 0.3) < 1e-6 and float(u.grad[0]) == 0.0   # a gradient near threshold only
-""")
 
-md(r"""
-## 5 · Three encodings side by side
+# %% [markdown]
+# ## 5 · Three encodings side by side
+#
+# The same window, three ways. What does each keep, what does it lose?
 
-The same window, three ways. What does each keep, what does it lose?
-""")
-
-code(r"""
+# %%
 fig, axes = plt.subplots(1, 4, figsize=(15, 2.9))
 axes[0].imshow(truth, cmap="gray", vmin=0, vmax=1); axes[0].set_title("true intensity")
 axes[1].imshow(vox[B - 1], cmap="bwr", vmin=-lim, vmax=lim); axes[1].set_title(f"voxel grid, bin {B - 1} of {B}")
@@ -386,37 +374,31 @@ print(f"spike coding error at T={T}: {quant:.3f} per active cell (values in [-1,
 assert float(silent.float().mean()) > 0.5                       # events are sparse: most pixels are silent
 assert net_img[silent.numpy()].std() > 0.02                     # the reconstruction fills silent regions in
 assert quant > 2 * err[320]                                      # rate coding at T=20 is noisy
-""")
 
-md(r"""
-| encoding | keeps | loses | cost |
-|---|---|---|---|
-| **voxel grid** (frame2voxel) | where and *when* edges moved (B bins, linear in time), polarity, sparsity | absolute brightness; timing finer than a bin | one scatter pass; a dense tensor, mostly zeros |
-| **reconstruction** (frame2recon) | an image a frame-pretrained network recognises (textures, brightness by prior) | exact timing and the motion itself (one image per window); it can *invent* plausible brightness | a second network (E2VID: 10.7 M parameters) before the segmenter |
-| **spikes** (frame2spike) | the voxel values as rates over T steps, binary for energy-efficient hardware | precision (rate noise ~ $1/\sqrt{T}$), unless T is large; training needs surrogate gradients | T forward passes per sample |
+# %% [markdown]
+# | encoding | keeps | loses | cost |
+# |---|---|---|---|
+# | **voxel grid** (frame2voxel) | where and *when* edges moved (B bins, linear in time), polarity, sparsity | absolute brightness; timing finer than a bin | one scatter pass; a dense tensor, mostly zeros |
+# | **reconstruction** (frame2recon) | an image a frame-pretrained network recognises (textures, brightness by prior) | exact timing and the motion itself (one image per window); it can *invent* plausible brightness | a second network (E2VID: 10.7 M parameters) before the segmenter |
+# | **spikes** (frame2spike) | the voxel values as rates over T steps, binary for energy-efficient hardware | precision (rate noise ~ $1/\sqrt{T}$), unless T is large; training needs surrogate gradients | T forward passes per sample |
+#
+# This is the paper's appendix in one table: the voxel grid is the most faithful to what the sensor
+# measured; the reconstruction trades faithfulness for an input that looks like a frame (which helps
+# when the teacher was trained on frames); spikes trade precision for binary, sparse computation.
 
-This is the paper's appendix in one table: the voxel grid is the most faithful to what the sensor
-measured; the reconstruction trades faithfulness for an input that looks like a frame (which helps
-when the teacher was trained on frames); spikes trade precision for binary, sparse computation.
-""")
+# %% [markdown]
+# ## What to try next
+#
+# * Change the number of bins (`B = 1` is an event frame; `B = 15` keeps finer timing) and watch how
+#   thin each bin gets.
+# * Raise or lower `cutoff_hz` of the leaky integrator: 0 is pure integration, 50 Hz keeps only the
+#   last few milliseconds.
+# * Retrain ReconNet longer (`openess train-recon --minutes 30 --no-resume --out /tmp/rn.pt`) and
+#   compare the table; try `--crop 64` (cheaper steps, but no view of the whole frame).
+# * Code with `T = 5` or `T = 100` spikes and look at the coding error; then feed the spikes to a
+#   layer of `LIF` neurons behind a convolution.
+# * If you have E2VID's weights, `E2V.load_e2vid(path)` and compare it with ReconNet on the test split.
 
-md(r"""
-## What to try next
-
-* Change the number of bins (`B = 1` is an event frame; `B = 15` keeps finer timing) and watch how
-  thin each bin gets.
-* Raise or lower `cutoff_hz` of the leaky integrator: 0 is pure integration, 50 Hz keeps only the
-  last few milliseconds.
-* Retrain ReconNet longer (`openess train-recon --minutes 30 --no-resume --out /tmp/rn.pt`) and
-  compare the table; try `--crop 64` (cheaper steps, but no view of the whole frame).
-* Code with `T = 5` or `T = 100` spikes and look at the coding error; then feed the spikes to a
-  layer of `LIF` neurons behind a convolution.
-* If you have E2VID's weights, `R.load_e2vid(path)` and compare it with ReconNet on the test split.
-""")
-
-code(r"""
+# %%
 test.close()
 print(f"notebook ran in {time.perf_counter() - START:.1f} s wall, {time.process_time():.1f} s CPU")
-""")
-
-write("02_event_representations.ipynb")

@@ -1,38 +1,42 @@
-"""Generate notebooks/04_superpixels.ipynb (run: python notebooks/src/04_superpixels.py).
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: -all
+#     notebook_metadata_filter: kernelspec
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.6
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-The notebook is written without outputs; nbval executes it in CI.
-"""
-import sys
-from pathlib import Path
+# %% [markdown]
+# # 04 · Superpixels and superevents
+#
+# OpenESS does not distil CLIP into the event network pixel by pixel. Frames are first cut into
+# **superpixels**, small regions of similar colour, and the frame-to-event loss (F2E, notebook 05)
+# compares the *mean* event feature and the *mean* frame feature of each region. The events that
+# fall inside a superpixel form a **superevent**.
+#
+# **What you will learn**
+#
+# 1. how SLIC cuts a frame into about M regions, at the paper's M = 25, 50, 100, 150, 200, and why
+#    the paper uses M = 100 on DSEC-Semantic but M = 25 on DDD17-Seg;
+# 2. how events are grouped into superevents, and why many superpixels receive no event at all;
+# 3. to write the superpixel mean-pool that F2E is built on (exercise);
+# 4. the size statistics of superpixels and superevents, as in the paper's appendix;
+# 5. the **self-conflict** problem: how often F2E treats two superpixels of the *same class* as
+#    negatives, the motivation for the text-to-event loss.
+#
+# Everything runs on the bundled procedural driving world (`openess_lite.synthetic`), whose frames
+# come with exact labels and whose events come from the ESIM-style simulator.
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _nb import code, md, write  # noqa: E402
-
-
-md(r"""
-# 04 · Superpixels and superevents
-
-OpenESS does not distil CLIP into the event network pixel by pixel. Frames are first cut into
-**superpixels**, small regions of similar colour, and the frame-to-event loss (F2E, notebook 05)
-compares the *mean* event feature and the *mean* frame feature of each region. The events that
-fall inside a superpixel form a **superevent**.
-
-**What you will learn**
-
-1. how SLIC cuts a frame into about M regions, at the paper's M = 25, 50, 100, 150, 200, and why
-   the paper uses M = 100 on DSEC-Semantic but M = 25 on DDD17-Seg;
-2. how events are grouped into superevents, and why many superpixels receive no event at all;
-3. to write the superpixel mean-pool that F2E is built on (exercise);
-4. the size statistics of superpixels and superevents, as in the paper's appendix;
-5. the **self-conflict** problem: how often F2E treats two superpixels of the *same class* as
-   negatives, the motivation for the text-to-event loss.
-
-Everything runs on the bundled procedural driving world (`openess_lite.synthetic`), whose frames
-come with exact labels and whose events come from the ESIM-style simulator.
-""")
-
-code(r"""
-%matplotlib inline
+# %%
+# %matplotlib inline
 import os
 import time
 
@@ -58,22 +62,20 @@ H, W = labels.shape
 print(scene)
 print(f"frame {frame.shape} {frame.dtype}, labels {labels.shape}, classes present:",
       [DSEC11_NAMES[c] for c in np.unique(labels) if c != 255])
-""")
 
-md(r"""
-## 1 · SLIC at M = 25 … 200
+# %% [markdown]
+# ## 1 · SLIC at M = 25 … 200
+#
+# SLIC (simple linear iterative clustering) is k-means on pixels described by their Lab colour
+# and position, restricted to a window around each of M seed points laid on a grid. Its distance
+# mixes colour and space,
+# $D = \sqrt{d_\text{lab}^2 + (d_{xy}/s)^2\,m^2}$ with grid step $s = \sqrt{HW/M}$ and
+# **compactness** $m$: small $m$ follows colour edges, large $m$ gives square cells.
+# `S.slic(image, n_segments)` wraps scikit-image's SLIC (compactness 10, a light blur), and
+# renumbers the result so ids are exactly $0 \dots M'-1$ and every pixel has one.
+# SLIC returns *about* M regions, usually somewhat fewer (connectivity enforcement merges slivers).
 
-SLIC (simple linear iterative clustering) is k-means on pixels described by their Lab colour
-and position, restricted to a window around each of M seed points laid on a grid. Its distance
-mixes colour and space,
-$D = \sqrt{d_\text{lab}^2 + (d_{xy}/s)^2\,m^2}$ with grid step $s = \sqrt{HW/M}$ and
-**compactness** $m$: small $m$ follows colour edges, large $m$ gives square cells.
-`S.slic(image, n_segments)` wraps scikit-image's SLIC (compactness 10, a light blur), and
-renumbers the result so ids are exactly $0 \dots M'-1$ and every pixel has one.
-SLIC returns *about* M regions, usually somewhat fewer (connectivity enforcement merges slivers).
-""")
-
-code(r"""
+# %%
 COUNTS = [25, 50, 100, 150, 200]
 maps = {m: S.slic(frame, m) for m in COUNTS}
 regions = {m: int(maps[m].max()) + 1 for m in COUNTS}
@@ -93,18 +95,17 @@ counts = [regions[m] for m in COUNTS]
 assert all(a < b for a, b in zip(counts, counts[1:])), counts      # more seeds, more regions
 assert all(regions[m] <= 1.1 * m for m in COUNTS)                   # about M, rarely more
 print("regions per requested M:", regions)
-""")
 
-md(r"""
-How good are the regions? A superpixel is *pure* when all its pixels share one class. The
-**achievable segmentation accuracy** (ASA) is the pixel accuracy you would get by giving each
-superpixel its majority label: an upper bound for anything that predicts one class per region.
-More superpixels are purer; fewer superpixels are bigger, so each carries more pixels (and, in
-events, more signal) per contrastive pair. The paper settles on M = 100 for DSEC's 640 × 440
-frames and M = 25 for DDD17's small 352 × 200 grayscale frames (`S.PRESETS`).
-""")
 
-code(r"""
+# %% [markdown]
+# How good are the regions? A superpixel is *pure* when all its pixels share one class. The
+# **achievable segmentation accuracy** (ASA) is the pixel accuracy you would get by giving each
+# superpixel its majority label: an upper bound for anything that predicts one class per region.
+# More superpixels are purer; fewer superpixels are bigger, so each carries more pixels (and, in
+# events, more signal) per contrastive pair. The paper settles on M = 100 for DSEC's 640 × 440
+# frames and M = 25 for DDD17's small 352 × 200 grayscale frames (`S.PRESETS`).
+
+# %%
 def achievable_accuracy(sp, labels):
     majority = S.majority_labels(sp, labels)       # (M,) majority class of each region
     valid = labels != 255
@@ -115,20 +116,18 @@ print("ASA:", {m: round(a, 3) for m, a in asa.items()}, " presets:", S.PRESETS)
 assert asa[200] > asa[25]          # finer superpixels are purer
 assert asa[25] > 0.75              # yet even 25 regions follow most class boundaries
 assert S.PRESETS == {"dsec": 100, "ddd17": 25}
-""")
 
-md(r"""
-## 2 · Superevents
+# %% [markdown]
+# ## 2 · Superevents
+#
+# The frames are aligned with the event camera, so the superpixel of an event is just the id at
+# its pixel, `superpixels[y, x]`. We simulate the 50 ms of events that end at the labelled frame
+# (26 rendered frames, contrast threshold 0.2) and group them. A region of uniform brightness —
+# sky, smooth road — produces no events while the camera moves: its superevent is **empty**, and
+# the event network has nothing there to learn from. Our F2E loss therefore masks superpixels
+# without event support (the official code does not; see notebook 05).
 
-The frames are aligned with the event camera, so the superpixel of an event is just the id at
-its pixel, `superpixels[y, x]`. We simulate the 50 ms of events that end at the labelled frame
-(26 rendered frames, contrast threshold 0.2) and group them. A region of uniform brightness —
-sky, smooth road — produces no events while the camera moves: its superevent is **empty**, and
-the event network has nothing there to learn from. Our F2E loss therefore masks superpixels
-without event support (the official code does not; see notebook 05).
-""")
-
-code(r"""
+# %%
 ts_s = np.linspace(T_LABEL - 0.05, T_LABEL, 26)
 clip = np.stack([scene.render(t)["intensity"] for t in ts_s])
 ev = frames_to_events(clip, np.round(ts_s * 1e6).astype(np.int64), 0.2, seed=0)
@@ -159,15 +158,13 @@ assert all(np.all(sp[g["y"], g["x"]] == k) for k, g in enumerate(groups))
 assert empty.mean() > 0.1                                       # many regions see no event
 sky_like = S.majority_labels(sp, labels)[empty]
 print("majority classes of the empty superpixels:", sorted({DSEC11_NAMES[c] for c in sky_like if c >= 0}))
-""")
 
-md(r"""
-Events live at *pixels*; an encoding (a voxel grid, notebook 02) keeps that: a pixel carries
-event information if any bin is non-zero. `S.pixel_superevents(encoding, superpixels)` counts
-such pixels per superpixel, the form the training loop uses (it sees encodings, not raw events).
-""")
+# %% [markdown]
+# Events live at *pixels*; an encoding (a voxel grid, notebook 02) keeps that: a pixel carries
+# event information if any bin is non-zero. `S.pixel_superevents(encoding, superpixels)` counts
+# such pixels per superpixel, the form the training loop uses (it sees encodings, not raw events).
 
-code(r"""
+# %%
 from openess_lite.encodings import voxel_grid
 
 vox = voxel_grid(ev, 5, H, W)
@@ -177,24 +174,23 @@ assert np.all(pixels_with_events <= per_region)         # each event pixel holds
 # (a pixel whose ON and OFF events cancel in every bin would look empty to the encoding: rare)
 print(f"superpixels with events but no non-zero voxel: {np.sum((pixels_with_events == 0) & ~empty)}")
 print("event pixels per superpixel (first 10):", pixels_with_events[:10])
-""")
 
-md(r"""
-## 3 · Exercise: the superpixel mean-pool
 
-F2E needs, for every superpixel of a *batch*, the mean feature over its pixels:
-$\bar f_k = \frac{1}{|P_k|}\sum_{i \in P_k} f_i$. Two details matter:
+# %% [markdown]
+# ## 3 · Exercise: the superpixel mean-pool
+#
+# F2E needs, for every superpixel of a *batch*, the mean feature over its pixels:
+# $\bar f_k = \frac{1}{|P_k|}\sum_{i \in P_k} f_i$. Two details matter:
+#
+# * ids restart at 0 in every sample, so sample $b$'s ids are **offset** by the number of ids used
+#   by samples $0 \dots b-1$ (each sample uses `max + 1` ids), giving every superpixel of the batch
+#   its own row;
+# * it must be a **scatter** (`index_add_`), not a Python loop over superpixels: a batch of 8 DSEC
+#   samples at M = 100 has 800 regions, every training step.
+#
+# Write `superpixel_mean_pool(features, superpixels)`; ids that own no pixel get a zero row.
 
-* ids restart at 0 in every sample, so sample $b$'s ids are **offset** by the number of ids used
-  by samples $0 \dots b-1$ (each sample uses `max + 1` ids), giving every superpixel of the batch
-  its own row;
-* it must be a **scatter** (`index_add_`), not a Python loop over superpixels: a batch of 8 DSEC
-  samples at M = 100 has 800 regions, every training step.
-
-Write `superpixel_mean_pool(features, superpixels)`; ids that own no pixel get a zero row.
-""")
-
-code(r"""
+# %%
 # EXERCISE: superpixel mean-pool
 def superpixel_mean_pool(features, superpixels):
     '''Mean feature of every superpixel of a batch.
@@ -215,9 +211,9 @@ def superpixel_mean_pool(features, superpixels):
     counts = features.new_zeros(n).index_add_(0, ids, features.new_ones(len(ids)))
     return sums / counts.clamp(min=1).unsqueeze(1)
     ### END SOLUTION
-""")
 
-code(r"""
+
+# %%
 # TEST: superpixel mean-pool
 g = torch.Generator().manual_seed(0)
 feats = torch.randn(2, 4, H, W, generator=g)
@@ -238,18 +234,16 @@ ones = torch.ones(3, 2, 5, 5)
 assert torch.allclose(superpixel_mean_pool(ones, torch.zeros(3, 5, 5, dtype=torch.long)), torch.ones(3, 2))
 ### END HIDDEN TESTS
 print("your mean-pool matches openess_lite.losses.superpixel_mean_pool")
-""")
 
-md(r"""
-## 4 · Size statistics
+# %% [markdown]
+# ## 4 · Size statistics
+#
+# The paper's appendix plots how large superpixels are. With fewer regions the sizes spread out:
+# SLIC keeps regions roughly $HW/M$ pixels, but colour edges make some much bigger or smaller. The
+# superevent sizes (events per superpixel) are far more skewed: most events sit in a few textured,
+# moving regions, and many superevents are empty.
 
-The paper's appendix plots how large superpixels are. With fewer regions the sizes spread out:
-SLIC keeps regions roughly $HW/M$ pixels, but colour edges make some much bigger or smaller. The
-superevent sizes (events per superpixel) are far more skewed: most events sit in a few textured,
-moving regions, and many superevents are empty.
-""")
-
-code(r"""
+# %%
 N_FRAMES = 4 if SMALL else 8
 views = [make_scene(TEST_SEEDS[i]).render(T_LABEL) for i in range(N_FRAMES)]
 batch_maps = {m: [S.slic(v["rgb"], m) for v in views] for m in COUNTS}
@@ -275,25 +269,23 @@ ev_stats = S.size_statistics(maps[100], events=ev)
 assert all(stats[a]["mean"] > stats[b]["mean"] for a, b in zip(COUNTS, COUNTS[1:]))   # more regions, smaller
 assert all(abs(stats[m]["mean"] * stats[m]["count"] / N_FRAMES - H * W) < 1e-6 for m in COUNTS)  # they tile
 assert ev_stats["mean"] > ev_stats["median"]    # superevents are skewed: a few big ones, many small
-""")
 
-md(r"""
-## 5 · The self-conflict problem
+# %% [markdown]
+# ## 5 · The self-conflict problem
+#
+# F2E is an InfoNCE loss (notebook 05): superpixel $k$'s event feature must pick *its own* frame
+# feature out of all superpixels of the batch, so **every other superpixel is a negative** — also
+# the ones of the same class. Two road superpixels, a metre apart, are pushed apart although a
+# segmentation network should give them the same answer. The paper calls this self-conflict and
+# adds the text-to-event loss, where all pixels of a class are positives of one text embedding.
+#
+# How often does it happen? We give every superpixel its majority class and count, over a batch,
+# the ordered negative pairs $(k, j)$, $j \neq k$, whose two classes agree. The paper measures
+# this on CLIP's frame pseudo-labels. Running the CLIP teacher would take most of this notebook's
+# time budget, so **we use the synthetic world's exact labels as a proxy for the pseudo-labels**;
+# a later cell repeats the count on the teachers' cached pseudo-labels when that cache exists.
 
-F2E is an InfoNCE loss (notebook 05): superpixel $k$'s event feature must pick *its own* frame
-feature out of all superpixels of the batch, so **every other superpixel is a negative** — also
-the ones of the same class. Two road superpixels, a metre apart, are pushed apart although a
-segmentation network should give them the same answer. The paper calls this self-conflict and
-adds the text-to-event loss, where all pixels of a class are positives of one text embedding.
-
-How often does it happen? We give every superpixel its majority class and count, over a batch,
-the ordered negative pairs $(k, j)$, $j \neq k$, whose two classes agree. The paper measures
-this on CLIP's frame pseudo-labels. Running the CLIP teacher would take most of this notebook's
-time budget, so **we use the synthetic world's exact labels as a proxy for the pseudo-labels**;
-a later cell repeats the count on the teachers' cached pseudo-labels when that cache exists.
-""")
-
-code(r"""
+# %%
 BATCH = 4
 conflict = {m: S.self_conflict(batch_maps[m][:BATCH], batch_labels[:BATCH]) for m in COUNTS}
 rate = [conflict[m]["conflict_rate"] for m in COUNTS]
@@ -326,16 +318,14 @@ for m in COUNTS:
 assert all(r > 0.1 for r in rate)                                     # far from rare at every M
 assert conflict[100]["anchors_with_conflict"] > 0.9                   # nearly every superpixel is affected
 assert per_anchor[-1] > 4 * per_anchor[0]                             # and more so as M grows
-""")
 
-md(r"""
-The rate itself barely depends on M: it is the chance that two random superpixels share a
-class, $\sum_c p_c^2$ for class shares $p_c$, dominated by the big "stuff" classes (road,
-building, vegetation, sky/background). What grows with M is the *number* of same-class
-negatives each superpixel is pushed away from. Check the first claim:
-""")
+# %% [markdown]
+# The rate itself barely depends on M: it is the chance that two random superpixels share a
+# class, $\sum_c p_c^2$ for class shares $p_c$, dominated by the big "stuff" classes (road,
+# building, vegetation, sky/background). What grows with M is the *number* of same-class
+# negatives each superpixel is pushed away from. Check the first claim:
 
-code(r"""
+# %%
 for m in (25, 200):
     cls = np.concatenate([S.majority_labels(s, l) for s, l in zip(batch_maps[m][:BATCH], batch_labels[:BATCH])])
     cls = cls[cls >= 0]
@@ -344,17 +334,15 @@ for m in (25, 200):
     expected = (n * (p ** 2).sum() - 1) / (n - 1)     # sum_c p_c^2, corrected for sampling without replacement
     print(f"M = {m}: measured {conflict[m]['conflict_rate']:.3f}, from class shares {expected:.3f}")
     assert abs(expected - conflict[m]["conflict_rate"]) < 1e-9
-""")
 
-md(r"""
-**On CLIP's pseudo-labels.** Once `openess reproduce` has built the teacher cache of the bundled
-test split (`cache.default_cache_path(DATA_DIR / "test.h5")`, under `cache/`: SLIC superpixels and both teachers'
-pseudo-labels), the next cell repeats the count on the teachers' pseudo-labels; without the
-cache it says so and the ground-truth proxy above stands. Pseudo-labels that lump classes
-together only raise the conflict.
-""")
+# %% [markdown]
+# **On CLIP's pseudo-labels.** Once `openess reproduce` has built the teacher cache of the bundled
+# test split (`cache.default_cache_path(DATA_DIR / "test.h5")`, under `cache/`: SLIC superpixels and both teachers'
+# pseudo-labels), the next cell repeats the count on the teachers' pseudo-labels; without the
+# cache it says so and the ground-truth proxy above stands. Pseudo-labels that lump classes
+# together only raise the conflict.
 
-code(r"""
+# %%
 from openess_lite import DATA_DIR, cache
 from openess_lite.datasets.samples import SampleFile
 
@@ -374,20 +362,16 @@ else:
         print(f"M = {m}, {name:28s}: {100 * c['conflict_rate']:.1f}% same-class negatives, "
               f"{100 * c['anchors_with_conflict']:.0f}% of superpixels affected")
         assert c["conflict_rate"] > 0.1 and c["anchors_with_conflict"] > 0.8
-""")
 
-md(r"""
-## What to try next
-
-* Change the compactness (`S.slic(frame, 100, compactness=2)` or `=40`) and watch the ASA and the
-  shapes; SLidR uses compactness 6 and a blur of 3 px on larger images.
-* Shorten the event window to 10 ms: how many superevents become empty, and what would F2E do
-  with them without masking?
-* Use a batch of 8 or 16: does the conflict *rate* change? Does the number per anchor?
-* With `segment_anything` installed and a checkpoint downloaded, `S.sam_superpixels(frame,
-  checkpoint)` gives object-level regions (largest masks first, uncovered pixels kept as their
-  own regions): compare their self-conflict with SLIC's.
-* Notebook 05 turns the mean-pool into the F2E loss and adds the T2E loss.
-""")
-
-write("04_superpixels.ipynb")
+# %% [markdown]
+# ## What to try next
+#
+# * Change the compactness (`S.slic(frame, 100, compactness=2)` or `=40`) and watch the ASA and the
+#   shapes; SLidR uses compactness 6 and a blur of 3 px on larger images.
+# * Shorten the event window to 10 ms: how many superevents become empty, and what would F2E do
+#   with them without masking?
+# * Use a batch of 8 or 16: does the conflict *rate* change? Does the number per anchor?
+# * With `segment_anything` installed and a checkpoint downloaded, `S.sam_superpixels(frame,
+#   checkpoint)` gives object-level regions (largest masks first, uncovered pixels kept as their
+#   own regions): compare their self-conflict with SLIC's.
+# * Notebook 05 turns the mean-pool into the F2E loss and adds the T2E loss.

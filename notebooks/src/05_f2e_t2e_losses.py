@@ -1,43 +1,47 @@
-"""Generate notebooks/05_f2e_t2e_losses.ipynb (run: python notebooks/src/05_f2e_t2e_losses.py).
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: -all
+#     notebook_metadata_filter: kernelspec
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.6
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-The notebook is written without outputs; nbval executes it in CI.
-"""
-import sys
-from pathlib import Path
+# %% [markdown]
+# # 05 · The F2E and T2E losses
+#
+# OpenESS trains the event network with two losses and nothing else:
+#
+# $$L = L_{F2E} + \alpha\, L_{T2E}.$$
+#
+# * **F2E** (frame-to-event contrastive distillation): the mean event feature of every superpixel
+#   must match the mean feature a frozen *frame* network gives the same superpixel, and not any
+#   other superpixel's.
+# * **T2E** (text-to-event consistency): event features, projected into CLIP's text space, must
+#   agree with the CLIP text embedding of the class CLIP's pseudo-labels give their pixel.
+#
+# **What you will learn**
+#
+# 1. each equation next to the code of `openess_lite.losses` that implements it (and a check that
+#    they agree);
+# 2. to write the F2E InfoNCE yourself (exercise);
+# 3. why superpixels without events are masked, and where our losses differ from the official code;
+# 4. the paper's T2E against the official code's T2E, and what the difference does in a toy
+#    optimisation where the losses pull features into alignment.
+#
+# Inputs here: two frames of the synthetic world with SLIC superpixels (notebook 04) and their
+# simulated events. The CLIP text embeddings are **stand-ins** (fixed random unit vectors, one per
+# class); the world's exact labels stand in for CLIP's pseudo-labels. Notebook 03 makes the real ones.
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _nb import code, md, write  # noqa: E402
-
-
-md(r"""
-# 05 · The F2E and T2E losses
-
-OpenESS trains the event network with two losses and nothing else:
-
-$$L = L_{F2E} + \alpha\, L_{T2E}.$$
-
-* **F2E** (frame-to-event contrastive distillation): the mean event feature of every superpixel
-  must match the mean feature a frozen *frame* network gives the same superpixel, and not any
-  other superpixel's.
-* **T2E** (text-to-event consistency): event features, projected into CLIP's text space, must
-  agree with the CLIP text embedding of the class CLIP's pseudo-labels give their pixel.
-
-**What you will learn**
-
-1. each equation next to the code of `openess_lite.losses` that implements it (and a check that
-   they agree);
-2. to write the F2E InfoNCE yourself (exercise);
-3. why superpixels without events are masked, and where our losses differ from the official code;
-4. the paper's T2E against the official code's T2E, and what the difference does in a toy
-   optimisation where the losses pull features into alignment.
-
-Inputs here: two frames of the synthetic world with SLIC superpixels (notebook 04) and their
-simulated events. The CLIP text embeddings are **stand-ins** (fixed random unit vectors, one per
-class); the world's exact labels stand in for CLIP's pseudo-labels. Notebook 03 makes the real ones.
-""")
-
-code(r"""
-%matplotlib inline
+# %%
+# %matplotlib inline
 import os
 
 import matplotlib.pyplot as plt
@@ -77,30 +81,28 @@ text = F.normalize(torch.randn(C, D, generator=torch.Generator().manual_seed(0))
 print(f"batch: images {tuple(images.shape)}, superpixels {tuple(superpixels.shape)} "
       f"({[int(s.max()) + 1 for s in superpixels]} per sample), voxels {tuple(voxels.shape)}, "
       f"{event_mask.float().mean():.0%} of pixels carry events; text {tuple(text.shape)}")
-""")
 
-md(r"""
-## 1 · F2E: superpixel-driven contrastive distillation
+# %% [markdown]
+# ## 1 · F2E: superpixel-driven contrastive distillation
+#
+# Let $P_k$ be the pixels of superpixel $k$ (ids offset per sample, so $k$ runs over all $M$
+# superpixels of the batch), $e_i$ the event feature and $f_i$ the frame feature at pixel $i$
+# (each after its projection head). Mean-pool and normalise,
+#
+# $$\bar e_k = \frac{\sum_{i\in P_k} e_i/|P_k|}{\lVert\cdot\rVert}, \qquad
+#   \bar f_k = \frac{\sum_{i\in P_k} f_i/|P_k|}{\lVert\cdot\rVert},$$
+#
+# then InfoNCE with the matching superpixel as the positive and all others as negatives,
+#
+# $$L_{F2E} = -\frac{1}{M}\sum_{k=1}^{M}\log\frac{\exp(\langle\bar e_k,\bar f_k\rangle/\tau)}
+#   {\sum_{j=1}^{M}\exp(\langle\bar e_k,\bar f_j\rangle/\tau)}, \qquad \tau = 0.07.$$
+#
+# That is a cross-entropy over the rows of the $M\times M$ logit matrix $\bar e\bar f^\top/\tau$,
+# with the diagonal as the target. Unrelated features do no better than guessing, $\log M$ (with
+# a small $\tau$ random cosines spread the logits, which makes it worse still). The frame side here is a frozen random convolution at a quarter
+# of the resolution (a stand-in for the frozen DINO ResNet); `f2e_loss` resizes it bilinearly.
 
-Let $P_k$ be the pixels of superpixel $k$ (ids offset per sample, so $k$ runs over all $M$
-superpixels of the batch), $e_i$ the event feature and $f_i$ the frame feature at pixel $i$
-(each after its projection head). Mean-pool and normalise,
-
-$$\bar e_k = \frac{\sum_{i\in P_k} e_i/|P_k|}{\lVert\cdot\rVert}, \qquad
-  \bar f_k = \frac{\sum_{i\in P_k} f_i/|P_k|}{\lVert\cdot\rVert},$$
-
-then InfoNCE with the matching superpixel as the positive and all others as negatives,
-
-$$L_{F2E} = -\frac{1}{M}\sum_{k=1}^{M}\log\frac{\exp(\langle\bar e_k,\bar f_k\rangle/\tau)}
-  {\sum_{j=1}^{M}\exp(\langle\bar e_k,\bar f_j\rangle/\tau)}, \qquad \tau = 0.07.$$
-
-That is a cross-entropy over the rows of the $M\times M$ logit matrix $\bar e\bar f^\top/\tau$,
-with the diagonal as the target. Unrelated features do no better than guessing, $\log M$ (with
-a small $\tau$ random cosines spread the logits, which makes it worse still). The frame side here is a frozen random convolution at a quarter
-of the resolution (a stand-in for the frozen DINO ResNet); `f2e_loss` resizes it bilinearly.
-""")
-
-code(r"""
+# %%
 frame_teacher = torch.nn.Conv2d(3, D, kernel_size=8, stride=4, padding=2).requires_grad_(False)
 with torch.no_grad():
     frame_feats = frame_teacher(images)                       # (B, D, H/4, W/4)
@@ -119,17 +121,16 @@ e_bar, f_bar = F.normalize(e_bar[counts > 0], dim=1), F.normalize(f_bar[counts >
 by_hand = -(torch.diagonal(e_bar @ f_bar.T / 0.07) - torch.logsumexp(e_bar @ f_bar.T / 0.07, dim=1)).mean()
 assert torch.allclose(by_hand, loss, atol=1e-5)
 assert loss.item() > np.log(M) - 0.2               # unrelated features do no better than guessing
-""")
 
-md(r"""
-## 2 · Exercise: write the F2E InfoNCE
 
-Use `losses.superpixel_mean_pool` (the exercise of notebook 04) for the pooling. Drop superpixel
-ids that own no pixel, L2-normalise, build the logits and return the mean negative log-softmax
-of the diagonal. (No event mask here.)
-""")
+# %% [markdown]
+# ## 2 · Exercise: write the F2E InfoNCE
+#
+# Use `losses.superpixel_mean_pool` (the exercise of notebook 04) for the pooling. Drop superpixel
+# ids that own no pixel, L2-normalise, build the logits and return the mean negative log-softmax
+# of the diagonal. (No event mask here.)
 
-code(r"""
+# %%
 # EXERCISE: F2E InfoNCE
 def f2e_infonce(event_feats, frame_feats, superpixels, tau=0.07):
     '''event_feats, frame_feats: (B, D, H, W) float; superpixels: (B, H, W) long, ids per sample.
@@ -142,9 +143,9 @@ def f2e_infonce(event_feats, frame_feats, superpixels, tau=0.07):
     logits = e @ f.T / tau                      # row k: superpixel k's event feature against every frame feature
     return -torch.diagonal(logits.log_softmax(dim=1)).mean()
     ### END SOLUTION
-""")
 
-code(r"""
+
+# %%
 # TEST: F2E InfoNCE
 mine = f2e_infonce(event_feats, frame_up, superpixels)
 assert mine.ndim == 0, "return a scalar"
@@ -163,22 +164,20 @@ losses.f2e_loss(y, frame_up, superpixels).backward()
 assert torch.allclose(x.grad, y.grad, atol=1e-6)
 ### END HIDDEN TESTS
 print("your F2E InfoNCE matches openess_lite.losses.f2e_loss")
-""")
 
-md(r"""
-## 3 · Superpixels without events
+# %% [markdown]
+# ## 3 · Superpixels without events
+#
+# A dense event network gives a feature at every pixel, also where no event fell. Notebook 04
+# showed that many superpixels receive no event in a 50 ms window (the count for this batch is
+# printed below); their event
+# features say nothing about the scene, yet unmasked InfoNCE asks them to identify their frame
+# feature among all others. `f2e_loss(..., event_mask=...)` drops superpixels that contain no event
+# pixel from both sides. **The official OpenESS code does not do this** (every superpixel takes
+# part); SLidR, the LiDAR method F2E is modelled on, drops empty ones because a superpixel without
+# points has no point feature at all.
 
-A dense event network gives a feature at every pixel, also where no event fell. Notebook 04
-showed that many superpixels receive no event in a 50 ms window (the count for this batch is
-printed below); their event
-features say nothing about the scene, yet unmasked InfoNCE asks them to identify their frame
-feature among all others. `f2e_loss(..., event_mask=...)` drops superpixels that contain no event
-pixel from both sides. **The official OpenESS code does not do this** (every superpixel takes
-part); SLidR, the LiDAR method F2E is modelled on, drops empty ones because a superpixel without
-points has no point feature at all.
-""")
-
-code(r"""
+# %%
 masked, d_masked = losses.f2e_loss(event_feats, frame_feats, superpixels, event_mask=event_mask, return_details=True)
 kept = len(d_masked["kept_ids"])
 print(f"superpixels kept: {kept} of {M} ({M - kept} without event support); "
@@ -189,31 +188,29 @@ ids, _ = losses.offset_superpixels(superpixels)
 no_support = ~torch.isin(ids, d_masked["kept_ids"])
 cut = torch.where(no_support, torch.full_like(superpixels, -1), superpixels)
 assert torch.allclose(losses.f2e_loss(event_feats, frame_feats, cut), masked, atol=1e-6)
-""")
 
-md(r"""
-## 4 · T2E: text-to-event consistency, two ways
+# %% [markdown]
+# ## 4 · T2E: text-to-event consistency, two ways
+#
+# Let $e_i$ be pixel $i$'s event feature after the text head, $h_q$ CLIP's text embedding of class
+# $q$, $\hat y_i$ the pseudo-label, and $s_{iq} = \langle\hat e_i, \hat h_q\rangle/\tau$ (hats:
+# unit length). **The paper** writes a class-grouped contrastive loss: for every class $q$ in the
+# pseudo-labels, its pixels are the positives of $h_q$, all other pixels the negatives,
+#
+# $$L_{T2E}^{paper} = -\frac{1}{|Q|}\sum_{q\in Q}\log
+#   \frac{\sum_{i:\hat y_i=q} \exp(s_{iq})}{\sum_{i}\exp(s_{iq})}.$$
+#
+# Each *text embedding* picks its pixels (a softmax over pixels, per class). **The official
+# code** instead trains a per-pixel classifier whose weights are the frozen text embeddings:
+# each *pixel* picks its class (a softmax over classes), cross-entropy plus Dice,
+#
+# $$L_{T2E}^{official} = -\frac{1}{N}\sum_i \log\frac{\exp(s_{i\hat y_i})}{\sum_q \exp(s_{iq})}
+#   + \Big(1 - \frac{1}{C}\sum_q \frac{2\sum_i p_{iq} y_{iq} + 1}{\sum_i p_{iq} + \sum_i y_{iq} + 1}\Big).$$
+#
+# Ignored pixels (255) take part in neither. The code below is each equation, literally, checked
+# against `losses.t2e_loss`.
 
-Let $e_i$ be pixel $i$'s event feature after the text head, $h_q$ CLIP's text embedding of class
-$q$, $\hat y_i$ the pseudo-label, and $s_{iq} = \langle\hat e_i, \hat h_q\rangle/\tau$ (hats:
-unit length). **The paper** writes a class-grouped contrastive loss: for every class $q$ in the
-pseudo-labels, its pixels are the positives of $h_q$, all other pixels the negatives,
-
-$$L_{T2E}^{paper} = -\frac{1}{|Q|}\sum_{q\in Q}\log
-  \frac{\sum_{i:\hat y_i=q} \exp(s_{iq})}{\sum_{i}\exp(s_{iq})}.$$
-
-Each *text embedding* picks its pixels (a softmax over pixels, per class). **The official
-code** instead trains a per-pixel classifier whose weights are the frozen text embeddings:
-each *pixel* picks its class (a softmax over classes), cross-entropy plus Dice,
-
-$$L_{T2E}^{official} = -\frac{1}{N}\sum_i \log\frac{\exp(s_{i\hat y_i})}{\sum_q \exp(s_{iq})}
-  + \Big(1 - \frac{1}{C}\sum_q \frac{2\sum_i p_{iq} y_{iq} + 1}{\sum_i p_{iq} + \sum_i y_{iq} + 1}\Big).$$
-
-Ignored pixels (255) take part in neither. The code below is each equation, literally, checked
-against `losses.t2e_loss`.
-""")
-
-code(r"""
+# %%
 text_feats = torch.randn(B, D, H, W)                          # event features in the text space, untrained
 s = torch.einsum("bdhw,qd->bqhw", F.normalize(text_feats, dim=1), F.normalize(text, dim=1)) / 0.07
 valid = labels != 255
@@ -234,19 +231,17 @@ print(f"T2E paper {paper.item():.3f}, official {official.item():.3f} on random f
       f"{len(terms)} classes present")
 assert torch.allclose(paper, paper_by_hand, atol=1e-4)
 assert torch.allclose(official, official_by_hand, atol=1e-4)
-""")
 
-md(r"""
-Read literally, the paper's numerator is a **sum** over the class's pixels inside the log. One
-pixel that scores far above all negatives already makes the ratio close to 1: the term is
-satisfied, and the other pixels of the class, each weighted by its softmax share *among the
-positives*, get almost no gradient. A variant gives every positive its own log term,
-$-\frac{1}{|P_q|}\sum_{i\in P_q}\log\frac{e^{s_{iq}}}{\sum_j e^{s_{jq}}}$
-(`positives="each"`, SupCon's "outside" form). A two-class example with one good and two bad
-class-0 pixels:
-""")
+# %% [markdown]
+# Read literally, the paper's numerator is a **sum** over the class's pixels inside the log. One
+# pixel that scores far above all negatives already makes the ratio close to 1: the term is
+# satisfied, and the other pixels of the class, each weighted by its softmax share *among the
+# positives*, get almost no gradient. A variant gives every positive its own log term,
+# $-\frac{1}{|P_q|}\sum_{i\in P_q}\log\frac{e^{s_{iq}}}{\sum_j e^{s_{jq}}}$
+# (`positives="each"`, SupCon's "outside" form). A two-class example with one good and two bad
+# class-0 pixels:
 
-code(r"""
+# %%
 feats = torch.zeros(1, 4, 1, 6)
 feats[0, 0, 0, 0] = 1.0                 # one class-0 pixel on text embedding 0
 feats[0, 2, 0, 1:3] = 1.0               # two class-0 pixels orthogonal to it
@@ -257,27 +252,25 @@ tiny = {mode: losses.t2e_loss(feats, tiny_text, tiny_labels, positives=mode).ite
 tiny["official"] = losses.t2e_loss(feats, tiny_text, tiny_labels, variant="official").item()
 print({k: round(v, 4) for k, v in tiny.items()})
 assert tiny["sum"] < 0.01 < 1 < tiny["each"]     # the literal form does not see the two bad pixels
-""")
 
-md(r"""
-## 5 · A toy optimisation
+# %% [markdown]
+# ## 5 · A toy optimisation
+#
+# Now let the losses move features. To see the losses alone, without a network in the way, the
+# event features themselves are the parameters, $e \in \mathbb{R}^{B\times D\times H\times W}$,
+# optimised with Adam against the fixed frame features and text embeddings above, with
+# $\alpha = 1$. We track
+#
+# * **F2E alignment**: the mean cosine $\langle\bar e_k, \bar f_k\rangle$ of matching superpixels;
+# * **T2E accuracy**: the share of pixels whose nearest text embedding is their (pseudo-)label's,
+#   i.e. the zero-shot segmentation accuracy the event features would give;
+# * **same-class cohesion**: the mean cosine between pooled event features of *different*
+#   superpixels of the *same* class (notebook 04's self-conflict: F2E alone has no reason to keep it high).
+#
+# Runs: F2E alone, then F2E + T2E in the paper's literal form, with `positives="each"`, and the
+# official form. (The optimisation loop is the lesson here, so it is written out.)
 
-Now let the losses move features. To see the losses alone, without a network in the way, the
-event features themselves are the parameters, $e \in \mathbb{R}^{B\times D\times H\times W}$,
-optimised with Adam against the fixed frame features and text embeddings above, with
-$\alpha = 1$. We track
-
-* **F2E alignment**: the mean cosine $\langle\bar e_k, \bar f_k\rangle$ of matching superpixels;
-* **T2E accuracy**: the share of pixels whose nearest text embedding is their (pseudo-)label's,
-  i.e. the zero-shot segmentation accuracy the event features would give;
-* **same-class cohesion**: the mean cosine between pooled event features of *different*
-  superpixels of the *same* class (notebook 04's self-conflict: F2E alone has no reason to keep it high).
-
-Runs: F2E alone, then F2E + T2E in the paper's literal form, with `positives="each"`, and the
-official form. (The optimisation loop is the lesson here, so it is written out.)
-""")
-
-code(r"""
+# %%
 ids, n_ids = losses.offset_superpixels(superpixels)
 majority = torch.from_numpy(np.concatenate([S.majority_labels(sp.numpy(), lab.numpy())
                                             for sp, lab in zip(superpixels, labels)]))
@@ -320,9 +313,8 @@ runs = {"F2E only": optimise(),
 for name, h in runs.items():
     print(f"{name:26s} F2E {h[0]['f2e']:.2f} -> {h[-1]['f2e']:.2f}   alignment {h[-1]['alignment']:.2f}   "
           f"accuracy {h[0]['accuracy']:.2f} -> {h[-1]['accuracy']:.2f}   cohesion {h[-1]['cohesion']:.2f}")
-""")
 
-code(r"""
+# %%
 fig, axes = plt.subplots(1, 4, figsize=(18, 3.3))
 for name, h in runs.items():
     steps = [r["step"] for r in h]
@@ -344,44 +336,38 @@ assert last["F2E + T2E (official)"]["accuracy"] > 0.9
 assert last["F2E + T2E (paper, each)"]["accuracy"] > last["F2E + T2E (paper, sum)"]["accuracy"] + 0.2
 assert last["F2E + T2E (paper, sum)"]["t2e"] < 0.1 and last["F2E + T2E (paper, sum)"]["accuracy"] < 0.3
 assert last["F2E + T2E (official)"]["cohesion"] > last["F2E only"]["cohesion"]   # T2E counters self-conflict
-""")
 
-md(r"""
-What the toy shows (free features, so the losses act alone):
+# %% [markdown]
+# What the toy shows (free features, so the losses act alone):
+#
+# * **F2E** pulls every superpixel's mean event feature toward its own frame feature: the loss
+#   falls and the matching cosine rises in every run. Alone it says nothing about classes: the
+#   zero-shot accuracy stays at chance.
+# * **T2E** is what makes the features *readable by text*. The official per-pixel form drives almost
+#   every pixel to its class embedding, and it keeps superpixels of one class together (higher
+#   cohesion), the answer to the self-conflict of F2E.
+# * The paper's equation **read literally** reaches a near-zero T2E loss while the accuracy stays
+#   low, far below the other two T2E runs: a few pixels per class satisfy the summed numerator. Giving each positive its own
+#   term fixes that. (The official code does not use the contrastive form at all.) Whether a real
+#   event network, whose weights are shared across pixels, narrows the gap is the first thing to
+#   try below.
+#
+# Finally the module the training loop uses, $L = L_{F2E} + \alpha L_{T2E}$ in one call:
 
-* **F2E** pulls every superpixel's mean event feature toward its own frame feature: the loss
-  falls and the matching cosine rises in every run. Alone it says nothing about classes: the
-  zero-shot accuracy stays at chance.
-* **T2E** is what makes the features *readable by text*. The official per-pixel form drives almost
-  every pixel to its class embedding, and it keeps superpixels of one class together (higher
-  cohesion), the answer to the self-conflict of F2E.
-* The paper's equation **read literally** reaches a near-zero T2E loss while the accuracy stays
-  low, far below the other two T2E runs: a few pixels per class satisfy the summed numerator. Giving each positive its own
-  term fixes that. (The official code does not use the contrastive form at all.) Whether a real
-  event network, whose weights are shared across pixels, narrows the gap is the first thing to
-  try below.
-
-Finally the module the training loop uses, $L = L_{F2E} + \alpha L_{T2E}$ in one call:
-""")
-
-code(r"""
+# %%
 objective = losses.OpenESSLoss(alpha=0.5, t2e_variant="official")
 out = objective(event_feats, frame_feats, superpixels, text_feats, text, labels, event_mask=event_mask)
 print(objective, {k: round(v.item(), 3) for k, v in out.items()})
 assert torch.allclose(out["loss"], out["f2e"] + 0.5 * out["t2e"])
-""")
 
-md(r"""
-## What to try next
-
-* Put a network in: `openess_lite.models.build_event_network("frame2voxel", 5)` on `voxels`, with
-  `openess_lite.models.heads.f2e_heads` and `text_head`, and optimise the same objective. Does the
-  literal paper T2E still lag behind the official one when weights are shared?
-* Vary $\alpha$ (0.1, 1, 10) and $\tau$ (0.07, 0.2) in the toy: which curve moves?
-* Run F2E with and without `event_mask` on the toy, and watch what the event-less superpixels'
-  features do.
-* Replace the stand-in text embeddings and labels with the CLIP teacher's (notebook 03) and the
-  random frame teacher with the bundled one.
-""")
-
-write("05_f2e_t2e_losses.ipynb")
+# %% [markdown]
+# ## What to try next
+#
+# * Put a network in: `openess_lite.models.build_event_network("frame2voxel", 5)` on `voxels`, with
+#   `openess_lite.models.heads.f2e_heads` and `text_head`, and optimise the same objective. Does the
+#   literal paper T2E still lag behind the official one when weights are shared?
+# * Vary $\alpha$ (0.1, 1, 10) and $\tau$ (0.07, 0.2) in the toy: which curve moves?
+# * Run F2E with and without `event_mask` on the toy, and watch what the event-less superpixels'
+#   features do.
+# * Replace the stand-in text embeddings and labels with the CLIP teacher's (notebook 03) and the
+#   random frame teacher with the bundled one.

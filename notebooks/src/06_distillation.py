@@ -1,33 +1,35 @@
-"""Generate notebooks/06_distillation.ipynb (run: python notebooks/src/06_distillation.py).
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: -all
+#     notebook_metadata_filter: kernelspec
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.6
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-The notebook is written without outputs; nbval executes it in CI. It runs a CPU-sized OpenESS
-distillation live (a subset of the bundled train split, a few dozen steps), so it takes well
-under a minute; OPENESS_CI_SMALL=1 shrinks the subset and the step count further.
-"""
-import sys
-from pathlib import Path
+# %% [markdown]
+# # 06 · Distillation: training the event network with F2E + T2E
+#
+# Notebooks 03-05 built the pieces: CLIP densified into per-pixel features and pseudo-labels,
+# superpixels, and the two losses. Here they meet in a training loop. The event network never
+# sees a human label: its only teachers are the frozen CLIP models looking at the aligned frames.
+#
+# **What you will learn**
+# 1. what the **teacher cache** holds, and why it is computed once and stored with its provenance;
+# 2. how one training step computes $L = L_{F2E} + \alpha\, L_{T2E}$ from a batch;
+# 3. how to run a (small) distillation on a CPU and read its loss curves;
+# 4. why the kit's training runs can be **interrupted and resumed** with bit-identical results;
+# 5. how the paper's annotation-free baselines differ from OpenESS: only in the objective.
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _nb import code, md, write  # noqa: E402
-
-
-md(r"""
-# 06 · Distillation: training the event network with F2E + T2E
-
-Notebooks 03-05 built the pieces: CLIP densified into per-pixel features and pseudo-labels,
-superpixels, and the two losses. Here they meet in a training loop. The event network never
-sees a human label: its only teachers are the frozen CLIP models looking at the aligned frames.
-
-**What you will learn**
-1. what the **teacher cache** holds, and why it is computed once and stored with its provenance;
-2. how one training step computes $L = L_{F2E} + \alpha\, L_{T2E}$ from a batch;
-3. how to run a (small) distillation on a CPU and read its loss curves;
-4. why the kit's training runs can be **interrupted and resumed** with bit-identical results;
-5. how the paper's annotation-free baselines differ from OpenESS: only in the objective.
-""")
-
-code(r"""
-%matplotlib inline
+# %%
+# %matplotlib inline
 import os, tempfile, time, warnings
 from pathlib import Path
 
@@ -48,31 +50,29 @@ STEPS = 15 if SMALL else 30       # optimiser steps of the live run
 WORK = Path(tempfile.mkdtemp(prefix="openess06_"))
 t_notebook = time.time()
 print("bundled teachers present:", C.teachers_available())
-""")
 
-md(r"""
-## 1 · The teacher cache
+# %% [markdown]
+# ## 1 · The teacher cache
+#
+# The teachers are frozen, so their outputs for a given frame never change. `cache.build_cache`
+# computes them once per split and stores them in one HDF5 file:
+#
+# | dataset | shape | what |
+# |---|---|---|
+# | `superpixels` | (N, H, W) | SLIC ids at M superpixels per frame (F2E's regions) |
+# | `pseudo_labels/maskclip` | (N, H, W) | class per pixel from the ViT teacher densified by MaskCLIP |
+# | `pseudo_labels/dense_teacher` | (N, H, W) | class per pixel from the dense-friendly teacher (the kit's stand-in for FC-CLIP) |
+# | `clip_features/<teacher>` | (N, D, h, w) | the densified CLIP features on a coarse grid |
+# | `text_embeddings/<teacher>` | (C, D) | one CLIP text embedding per class (prompt ensemble) |
+# | `frame_features` | (N, D, h, w) | the frame teacher's features (F2E's targets) |
+#
+# Its **provenance** (teacher names and weight hashes, the split's fingerprint, every parameter)
+# is hashed into a key: change the teacher or M and the cache is recomputed; nothing changed, it is
+# reused. It is written to a temporary file and renamed when complete, so an interrupted run never
+# leaves a half-written cache. Here we cache a subset of the train split (the indices are part of
+# the key too).
 
-The teachers are frozen, so their outputs for a given frame never change. `cache.build_cache`
-computes them once per split and stores them in one HDF5 file:
-
-| dataset | shape | what |
-|---|---|---|
-| `superpixels` | (N, H, W) | SLIC ids at M superpixels per frame (F2E's regions) |
-| `pseudo_labels/maskclip` | (N, H, W) | class per pixel from the ViT teacher densified by MaskCLIP |
-| `pseudo_labels/dense_teacher` | (N, H, W) | class per pixel from the dense-friendly teacher (the kit's stand-in for FC-CLIP) |
-| `clip_features/<teacher>` | (N, D, h, w) | the densified CLIP features on a coarse grid |
-| `text_embeddings/<teacher>` | (C, D) | one CLIP text embedding per class (prompt ensemble) |
-| `frame_features` | (N, D, h, w) | the frame teacher's features (F2E's targets) |
-
-Its **provenance** (teacher names and weight hashes, the split's fingerprint, every parameter)
-is hashed into a key: change the teacher or M and the cache is recomputed; nothing changed, it is
-reused. It is written to a temporary file and renamed when complete, so an interrupted run never
-leaves a half-written cache. Here we cache a subset of the train split (the indices are part of
-the key too).
-""")
-
-code(r"""
+# %%
 train_file = split_path("train")
 t0 = time.time()
 with warnings.catch_warnings():
@@ -85,14 +85,12 @@ for k, v in tc.summary().items():
     print(f"{k:>16}: {v}")
 assert len(tc) == N_TRAIN and tc.superpixels.shape[1:] == (112, 160)
 assert tc.pseudo_labels["maskclip"].shape == tc.superpixels.shape
-""")
 
-md(r"""
-A second call with the same teachers and parameters finds the key and returns at once; a
-different M (or another teacher) gives a different key:
-""")
+# %% [markdown]
+# A second call with the same teachers and parameters finds the key and returns at once; a
+# different M (or another teacher) gives a different key:
 
-code(r"""
+# %%
 t0 = time.time()
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
@@ -102,14 +100,12 @@ print(f"reused in {time.time() - t0:.2f} s")
 prov = C.read_provenance(again)
 other = dict(prov, params={**prov["params"], "n_superpixels": 50})
 assert C.provenance_key(other) != C.provenance_key(prov)   # a changed parameter -> another cache
-""")
 
-md(r"""
-What the cache says about one frame: the superpixels, and the two teachers' pseudo-labels next
-to the ground truth (which training never looks at).
-""")
+# %% [markdown]
+# What the cache says about one frame: the superpixels, and the two teachers' pseudo-labels next
+# to the ground truth (which training never looks at).
 
-code(r"""
+# %%
 from openess_lite.datasets.samples import SampleFile
 sf = SampleFile(train_file)
 i = 3
@@ -123,30 +119,28 @@ for a, (title, img) in zip(axes, panels.items()):
     a.imshow(img); a.set_title(title, fontsize=9); a.axis("off")
 plt.show()
 print("superpixels in this frame:", int(tc.superpixels[i].max()) + 1)
-""")
 
-md(r"""
-## 2 · One training step
+# %% [markdown]
+# ## 2 · One training step
+#
+# `train.load_distill_data` puts the split's encoded events (5-bin voxel grids, the frame2voxel
+# setting) and the cache together as in-memory tensors. The model is the event network (an
+# E2VID-like UNet, `models.VoxelUNet`) plus three 1x1 heads: the **F2E head** and the **frame
+# head** map event and frame features into one shared space, the **text head** maps event
+# features into CLIP's text space.
+#
+# **F2E** pools both feature maps over every superpixel $k$ of the batch and asks each pooled
+# event feature $\bar e_k$ to pick its own frame feature $\bar f_k$ among all of them:
+# $$L_{F2E} = -\frac{1}{M}\sum_{k} \log \frac{\exp(\langle \bar e_k, \bar f_k\rangle/\tau)}{\sum_j \exp(\langle \bar e_k, \bar f_j\rangle/\tau)}$$
+#
+# **T2E** asks, for every class $q$ in the pseudo-labels, that the text embedding $t_q$ retrieve the
+# event pixels labelled $q$ among all pixels:
+# $$L_{T2E} = -\frac{1}{|Q|}\sum_{q} \log \frac{\sum_{i:\hat y_i = q} \exp(\langle e_i, t_q\rangle/\tau)}{\sum_i \exp(\langle e_i, t_q\rangle/\tau)}$$
+#
+# and $L = L_{F2E} + \alpha L_{T2E}$. `train.compute_losses` is exactly that (on a stride-2 grid, as
+# the network predicts at half resolution):
 
-`train.load_distill_data` puts the split's encoded events (5-bin voxel grids, the frame2voxel
-setting) and the cache together as in-memory tensors. The model is the event network (an
-E2VID-like UNet, `models.VoxelUNet`) plus three 1x1 heads: the **F2E head** and the **frame
-head** map event and frame features into one shared space, the **text head** maps event
-features into CLIP's text space.
-
-**F2E** pools both feature maps over every superpixel $k$ of the batch and asks each pooled
-event feature $\bar e_k$ to pick its own frame feature $\bar f_k$ among all of them:
-$$L_{F2E} = -\frac{1}{M}\sum_{k} \log \frac{\exp(\langle \bar e_k, \bar f_k\rangle/\tau)}{\sum_j \exp(\langle \bar e_k, \bar f_j\rangle/\tau)}$$
-
-**T2E** asks, for every class $q$ in the pseudo-labels, that the text embedding $t_q$ retrieve the
-event pixels labelled $q$ among all pixels:
-$$L_{T2E} = -\frac{1}{|Q|}\sum_{q} \log \frac{\sum_{i:\hat y_i = q} \exp(\langle e_i, t_q\rangle/\tau)}{\sum_i \exp(\langle e_i, t_q\rangle/\tau)}$$
-
-and $L = L_{F2E} + \alpha L_{T2E}$. `train.compute_losses` is exactly that (on a stride-2 grid, as
-the network predicts at half resolution):
-""")
-
-code(r"""
+# %%
 data = T.load_distill_data(train_file, cache_path, "frame2voxel", progress=False)
 cfg = T.TrainConfig(method="openess", steps=STEPS, batch_size=8, alpha=1.0, warmup_steps=5)
 model = T.build_model(cfg, data)
@@ -155,31 +149,27 @@ print({k: tuple(v.shape) for k, v in batch.items()})
 losses = T.compute_losses(model, batch, data, cfg)
 print({k: round(float(v), 3) for k, v in losses.items()})
 assert torch.isclose(losses["loss"], losses["f2e"] + cfg.alpha * losses["t2e"])
-""")
 
-md(r"""
-The baselines of the paper's annotation-free table use the same network, batches, optimiser and
-schedule; only the objective changes. `maskclip` and `dense_teacher` distil one teacher's
-pseudo-labels (T2E alone), `random` is not trained at all:
-""")
+# %% [markdown]
+# The baselines of the paper's annotation-free table use the same network, batches, optimiser and
+# schedule; only the objective changes. `maskclip` and `dense_teacher` distil one teacher's
+# pseudo-labels (T2E alone), `random` is not trained at all:
 
-code(r"""
+# %%
 for method in ("maskclip", "dense_teacher"):
     c = T.TrainConfig(method=method)
     l = T.compute_losses(model, T.make_batch(data, c, 0), data, c)
     print(f"{method:>14}: pseudo-labels from {c.label_source!r}, f2e={float(l['f2e']):.1f}, t2e={float(l['t2e']):.3f}")
     assert float(l["f2e"]) == 0.0 and float(l["t2e"]) > 0
-""")
 
-md(r"""
-## 3 · A live run
+# %% [markdown]
+# ## 3 · A live run
+#
+# AdamW, a linear warm-up then cosine decay of the learning rate, a fixed batch size (the same
+# tensor shapes every step: no allocator fragmentation in long CPU runs), seeded batches.
+# A few dozen steps on a few dozen samples: enough to see both losses fall.
 
-AdamW, a linear warm-up then cosine decay of the learning rate, a fixed batch size (the same
-tensor shapes every step: no allocator fragmentation in long CPU runs), seeded batches.
-A few dozen steps on a few dozen samples: enough to see both losses fall.
-""")
-
-code(r"""
+# %%
 t0 = time.time()
 result = T.train(cfg, data, progress=False)
 print(f"{cfg.steps} steps in {time.time() - t0:.1f} s")
@@ -191,16 +181,14 @@ plt.show()
 first, last = np.mean([r["t2e"] for r in h[:5]]), np.mean([r["t2e"] for r in h[-5:]])
 print(f"T2E: first steps {first:.3f} -> last steps {last:.3f}")
 assert last < first    # the event features move towards their class's text embedding
-""")
 
-md(r"""
-Zero-shot on a few *test* samples: the event network's text-space features against the class
-text embeddings, no frame involved. Compared with the same network untrained (the `random`
-baseline), a short distillation already moves pixel accuracy a lot (mIoU needs the full run:
-see notebook 07).
-""")
+# %% [markdown]
+# Zero-shot on a few *test* samples: the event network's text-space features against the class
+# text embeddings, no frame involved. Compared with the same network untrained (the `random`
+# baseline), a short distillation already moves pixel accuracy a lot (mIoU needs the full run:
+# see notebook 07).
 
-code(r"""
+# %%
 test_file = split_path("test")
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
@@ -212,19 +200,17 @@ untrained = T.evaluate_model(T.train(T.TrainConfig(method="random"), data, progr
 print(f"random init: acc {untrained['acc']:.1f}  mIoU {untrained['miou']:.1f}")
 print(f"{STEPS} steps  : acc {trained['acc']:.1f}  mIoU {trained['miou']:.1f}")
 assert trained["acc"] > untrained["acc"]
-""")
 
-md(r"""
-## 4 · Interrupt, resume, same result
+# %% [markdown]
+# ## 4 · Interrupt, resume, same result
+#
+# A run with `checkpoint=` writes the model, the optimiser, the scheduler, the step and the loss
+# history every `checkpoint_every` steps (atomically: temp file, then rename). Started again, it
+# resumes from the checkpoint. Because the batches and flips of step $s$ are a function of
+# `(seed, s)` only (`train.batch_indices`), the resumed run sees exactly the batches an
+# uninterrupted one would: the weights come out **bit-identical**. (A tiny network keeps this fast.)
 
-A run with `checkpoint=` writes the model, the optimiser, the scheduler, the step and the loss
-history every `checkpoint_every` steps (atomically: temp file, then rename). Started again, it
-resumes from the checkpoint. Because the batches and flips of step $s$ are a function of
-`(seed, s)` only (`train.batch_indices`), the resumed run sees exactly the batches an
-uninterrupted one would: the weights come out **bit-identical**. (A tiny network keeps this fast.)
-""")
-
-code(r"""
+# %%
 tiny = dict(steps=4, batch_size=4, feat_dim=8, f2e_dim=8, network_kwargs={"base": 4, "levels": 2})
 straight = T.train(T.TrainConfig(**tiny), data, progress=False)
 ckpt = str(WORK / "tiny.pt")
@@ -234,20 +220,18 @@ print("resumed from step", resumed.resumed_from)
 same = all(torch.equal(a, b) for a, b in zip(straight.model.state_dict().values(), resumed.model.state_dict().values()))
 assert resumed.resumed_from == 2 and same
 print("identical weights:", same)
-""")
 
-md(r"""
-## 5 · Exercise: the learning-rate schedule
+# %% [markdown]
+# ## 5 · Exercise: the learning-rate schedule
+#
+# `TrainConfig` asks for a linear warm-up over `warmup_steps` steps (step 0 gets `1/warmup_steps`
+# of the rate, step `warmup_steps - 1` the full rate), then a cosine decay from the full rate at
+# step `warmup_steps` down to `min_lr_ratio` at step `steps`:
+# $$f(s) = r + (1 - r)\,\tfrac12\Big(1 + \cos\big(\pi\,\tfrac{s - w}{S - w}\big)\Big),\qquad s \ge w$$
+# Write `my_lr_factor(step, steps, warmup_steps, min_lr_ratio)` returning the factor that multiplies
+# the base learning rate.
 
-`TrainConfig` asks for a linear warm-up over `warmup_steps` steps (step 0 gets `1/warmup_steps`
-of the rate, step `warmup_steps - 1` the full rate), then a cosine decay from the full rate at
-step `warmup_steps` down to `min_lr_ratio` at step `steps`:
-$$f(s) = r + (1 - r)\,\tfrac12\Big(1 + \cos\big(\pi\,\tfrac{s - w}{S - w}\big)\Big),\qquad s \ge w$$
-Write `my_lr_factor(step, steps, warmup_steps, min_lr_ratio)` returning the factor that multiplies
-the base learning rate.
-""")
-
-code(r"""
+# %%
 # EXERCISE: cosine schedule with warm-up
 import math
 
@@ -258,9 +242,9 @@ def my_lr_factor(step, steps, warmup_steps, min_lr_ratio):
     progress = min(1.0, (step - warmup_steps) / max(1, steps - warmup_steps))
     return min_lr_ratio + (1 - min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
     ### END SOLUTION
-""")
 
-code(r"""
+
+# %%
 # TEST: cosine schedule with warm-up
 c = T.TrainConfig(steps=100, warmup_steps=10, min_lr_ratio=0.05)
 for s in (0, 5, 9, 10, 40, 99, 100):
@@ -272,23 +256,18 @@ for steps, w, r in ((50, 1, 0.0), (300, 10, 0.1), (7, 3, 0.5)):
         assert abs(my_lr_factor(s, steps, w, r) - T.lr_factor(s, c)) < 1e-9, (steps, w, r, s)
 ### END HIDDEN TESTS
 print("schedule matches train.lr_factor")
-""")
 
-code(r"""
+# %%
 elapsed = time.time() - t_notebook
 print(f"notebook compute: {elapsed:.0f} s")
-""")
 
-md(r"""
-## What to try next
-
-* Set `alpha=0` (F2E only: `method="f2e_only"`) or train `maskclip` / `dense_teacher` and compare
-  their zero-shot accuracy with OpenESS on the same test samples.
-* Change the number of superpixels (`CacheParams(n_superpixels=25)` or `200`) and watch the cache
-  key change and F2E's difficulty with it (the paper's ablation figure).
-* `event_mask=True` restricts both losses to pixels that carry events; the official code does not.
-* The full job, all baselines and the paper-layout tables: `openess reproduce` (notebook 07 reads
-  its results).
-""")
-
-write("06_distillation.ipynb")
+# %% [markdown]
+# ## What to try next
+#
+# * Set `alpha=0` (F2E only: `method="f2e_only"`) or train `maskclip` / `dense_teacher` and compare
+#   their zero-shot accuracy with OpenESS on the same test samples.
+# * Change the number of superpixels (`CacheParams(n_superpixels=25)` or `200`) and watch the cache
+#   key change and F2E's difficulty with it (the paper's ablation figure).
+# * `event_mask=True` restricts both losses to pixels that carry events; the official code does not.
+# * The full job, all baselines and the paper-layout tables: `openess reproduce` (notebook 07 reads
+#   its results).

@@ -1,37 +1,38 @@
-"""Generate notebooks/07_zero_shot_evaluation.ipynb (run: python notebooks/src/07_zero_shot_evaluation.py).
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: -all
+#     notebook_metadata_filter: kernelspec
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.6
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-The notebook is written without outputs; nbval executes it in CI. It loads the small OpenESS
-checkpoint bundled in data/synthetic (made by `openess reproduce --export`), evaluates it
-zero-shot on the bundled test split next to the teachers' frame pseudo-labels, and shows the
-paper-layout tables. OPENESS_CI_SMALL=1 evaluates on a subset of the test split.
-"""
-import sys
-from pathlib import Path
+# %% [markdown]
+# # 07 · Zero-shot evaluation: events only, any prompt, scored like the paper
+#
+# After distillation (notebook 06) the frames and the CLIP image towers are gone. What remains is
+# the event network and the CLIP **text** embeddings of the class prompts: each pixel takes the class
+# whose text embedding is most similar to its feature. This notebook scores that, the way the paper
+# does (mIoU and pixel accuracy from a confusion matrix), beside the teachers that produced the
+# pseudo-labels, and lays the numbers out as the paper's tables.
+#
+# **What you will learn**
+# 1. zero-shot segmentation: features $\cdot$ text embeddings, argmax;
+# 2. the confusion matrix, and how mIoU, per-class IoU and accuracy come out of it (and what
+#    happens to a class that never appears);
+# 3. how to read the kit's Table-1 layout next to the paper's real-DSEC numbers (not comparable in
+#    absolute terms: the orderings are the point);
+# 4. per class, where the event network matches, beats or trails its teacher's frame pseudo-labels.
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _nb import code, md, write  # noqa: E402
-
-
-md(r"""
-# 07 · Zero-shot evaluation: events only, any prompt, scored like the paper
-
-After distillation (notebook 06) the frames and the CLIP image towers are gone. What remains is
-the event network and the CLIP **text** embeddings of the class prompts: each pixel takes the class
-whose text embedding is most similar to its feature. This notebook scores that, the way the paper
-does (mIoU and pixel accuracy from a confusion matrix), beside the teachers that produced the
-pseudo-labels, and lays the numbers out as the paper's tables.
-
-**What you will learn**
-1. zero-shot segmentation: features $\cdot$ text embeddings, argmax;
-2. the confusion matrix, and how mIoU, per-class IoU and accuracy come out of it (and what
-   happens to a class that never appears);
-3. how to read the kit's Table-1 layout next to the paper's real-DSEC numbers (not comparable in
-   absolute terms: the orderings are the point);
-4. per class, where the event network matches, beats or trails its teacher's frame pseudo-labels.
-""")
-
-code(r"""
-%matplotlib inline
+# %%
+# %matplotlib inline
 import json, os, tempfile, time, warnings
 from pathlib import Path
 
@@ -46,26 +47,25 @@ from openess_lite import evaluate as ev
 from openess_lite import train as T
 from openess_lite.datasets.labels import class_names
 from openess_lite.datasets.synthetic import split_path
-from openess_lite.reproduce import load_exported_model, prediction_gallery
+from openess_lite.models import load_model
+from openess_lite.viz import prediction_gallery
 
 torch.set_num_threads(1)
 SMALL = os.environ.get("OPENESS_CI_SMALL") == "1"
 WORK = Path(tempfile.mkdtemp(prefix="openess07_"))
 NAMES = list(class_names("synthetic"))
 t_notebook = time.time()
-""")
 
-md(r"""
-## 1 · The bundled model and the test split
+# %% [markdown]
+# ## 1 · The bundled model and the test split
+#
+# `data/synthetic/openess_voxel.pt` is the OpenESS event network (frame2voxel: voxel grids into an
+# E2VID-like UNet) trained by `openess reproduce --export`; the file beside it
+# (`openess_voxel.md`) records the command and the test metrics it reached. The teacher cache of
+# the test split gives the frames' pseudo-labels and the class text embeddings.
 
-`data/synthetic/openess_voxel.pt` is the OpenESS event network (frame2voxel: voxel grids into an
-E2VID-like UNet) trained by `openess reproduce --export`; the file beside it
-(`openess_voxel.md`) records the command and the test metrics it reached. The teacher cache of
-the test split gives the frames' pseudo-labels and the class text embeddings.
-""")
-
-code(r"""
-model, info = load_exported_model(DATA_DIR / "openess_voxel.pt")
+# %%
+model, info = load_model(DATA_DIR / "openess_voxel.pt")
 print("trained by:", info["run"].get("command"))
 print("recorded test mIoU / acc:", round(info["metrics"]["miou"], 2), "/", round(info["metrics"]["acc"], 2))
 text_role = info["text_role"]          # which teacher's text space the text head was trained into
@@ -76,19 +76,17 @@ params = C.CacheParams(**info["run"]["cache_params"])
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     cache_path = C.build_cache(test_file, WORK / "test_cache.h5", params, indices=indices, progress=False)
-test = T.load_distill_data(test_file, cache_path, info["arch"]["setting"], progress=False)
+test = T.load_distill_data(test_file, cache_path, info["model_config"].setting, progress=False)
 print(len(test), "test samples; text embeddings", tuple(test.text_embeddings[text_role].shape))
-""")
 
-md(r"""
-## 2 · Zero-shot prediction
+# %% [markdown]
+# ## 2 · Zero-shot prediction
+#
+# `model(x)` gives unit-length features in CLIP's text space, $(B, D, H, W)$. With the class text
+# embeddings $t_c$ (unit length too), the prediction is $\hat y(p) = \arg\max_c \langle e(p), t_c\rangle$:
+# one matrix product per pixel, `evaluate.predict_zero_shot`.
 
-`model(x)` gives unit-length features in CLIP's text space, $(B, D, H, W)$. With the class text
-embeddings $t_c$ (unit length too), the prediction is $\hat y(p) = \arg\max_c \langle e(p), t_c\rangle$:
-one matrix product per pixel, `evaluate.predict_zero_shot`.
-""")
-
-code(r"""
+# %%
 text = test.text_embeddings[text_role]
 with torch.no_grad():
     feats = model(test.inputs[:2].float())
@@ -98,24 +96,22 @@ with torch.no_grad():
                        torch.nn.functional.normalize(text, dim=1))
 assert torch.equal(pred, cos.argmax(1))
 print("features", tuple(feats.shape), "-> prediction", tuple(pred.shape))
-""")
 
-md(r"""
-## 3 · The confusion matrix and its metrics
+# %% [markdown]
+# ## 3 · The confusion matrix and its metrics
+#
+# `confusion_matrix(pred, target, C)[i, j]` counts the pixels of true class $i$ predicted as $j$
+# (pixels labelled 255 are ignored). From it:
+#
+# * $\mathrm{IoU}_c = \dfrac{cm_{cc}}{\sum_j cm_{cj} + \sum_i cm_{ic} - cm_{cc}}$ (intersection over union of "is $c$" and "predicted $c$");
+# * **mIoU** = mean IoU over the classes present in the target or the prediction. A class absent from
+#   both has IoU $0/0$: it is reported as NaN and left out of the mean (a class that is predicted but
+#   absent has IoU 0 and does count);
+# * **pixel accuracy** = $\mathrm{trace}(cm) / \sum cm$.
+#
+# Everything in percent, like the paper.
 
-`confusion_matrix(pred, target, C)[i, j]` counts the pixels of true class $i$ predicted as $j$
-(pixels labelled 255 are ignored). From it:
-
-* $\mathrm{IoU}_c = \dfrac{cm_{cc}}{\sum_j cm_{cj} + \sum_i cm_{ic} - cm_{cc}}$ (intersection over union of "is $c$" and "predicted $c$");
-* **mIoU** = mean IoU over the classes present in the target or the prediction. A class absent from
-  both has IoU $0/0$: it is reported as NaN and left out of the mean (a class that is predicted but
-  absent has IoU 0 and does count);
-* **pixel accuracy** = $\mathrm{trace}(cm) / \sum cm$.
-
-Everything in percent, like the paper.
-""")
-
-code(r"""
+# %%
 pred_all = T.predict(model, test, text)
 cm = ev.confusion_matrix(pred_all, test.labels, len(NAMES))
 ours = ev.metrics_from_confusion(cm)
@@ -127,17 +123,16 @@ norm = cm / np.maximum(cm.sum(1, keepdims=True), 1)
 ax.imshow(norm, cmap="Blues"); ax.set_xticks(range(len(NAMES)), NAMES, rotation=90); ax.set_yticks(range(len(NAMES)), NAMES)
 ax.set_xlabel("predicted"); ax.set_ylabel("true"); ax.set_title("confusion matrix (rows normalised)")
 plt.show()
-""")
 
-md(r"""
-### Exercise: mIoU from a confusion matrix
 
-Write `my_miou(cm)` returning `(miou, iou)` in percent from a `(C, C)` confusion matrix, with
-`iou[c] = nan` for a class that appears neither in the target nor in the prediction, and that
-class left out of the mean.
-""")
+# %% [markdown]
+# ### Exercise: mIoU from a confusion matrix
+#
+# Write `my_miou(cm)` returning `(miou, iou)` in percent from a `(C, C)` confusion matrix, with
+# `iou[c] = nan` for a class that appears neither in the target nor in the prediction, and that
+# class left out of the mean.
 
-code(r"""
+# %%
 # EXERCISE: compute mIoU from a confusion matrix
 def my_miou(cm):
     ### BEGIN SOLUTION
@@ -148,9 +143,9 @@ def my_miou(cm):
     iou[union > 0] = tp[union > 0] / union[union > 0] * 100
     return float(np.nanmean(iou)), iou
     ### END SOLUTION
-""")
 
-code(r"""
+
+# %%
 # TEST: compute mIoU from a confusion matrix
 hand = np.array([[1, 0, 0, 0], [1, 2, 0, 0], [0, 0, 1, 0], [0, 0, 0, 0]])   # class 3 never appears
 m, iou = my_miou(hand)
@@ -169,22 +164,20 @@ for _ in range(5):
     assert np.allclose(np.nan_to_num(ii, nan=-1), np.nan_to_num(np.array(lib["iou"]), nan=-1))
 ### END HIDDEN TESTS
 print("my_miou agrees with evaluate.metrics_from_confusion")
-""")
 
-md(r"""
-## 4 · The table, in the paper's layout
+# %% [markdown]
+# ## 4 · The table, in the paper's layout
+#
+# The paper's Table 1 (annotation-free block) compares, without any label, pseudo-label baselines
+# (MaskCLIP, FC-CLIP) with OpenESS. The kit's rows: a random-init network, the event network
+# distilled from each teacher's pseudo-labels alone (from the last `openess reproduce` run, if
+# `results/summary.json` is there), OpenESS, and the teachers' own **frame** pseudo-labels on these
+# test frames (what the teachers see with the RGB image; the event network never does).
+# The paper's real-DSEC / DDD17 columns stand beside: different data, different models, so compare
+# orderings, not values. Paper cells marked "?" are still to be filled in from the paper
+# (`evaluate.PAPER_TABLE1_ANNOTATION_FREE`).
 
-The paper's Table 1 (annotation-free block) compares, without any label, pseudo-label baselines
-(MaskCLIP, FC-CLIP) with OpenESS. The kit's rows: a random-init network, the event network
-distilled from each teacher's pseudo-labels alone (from the last `openess reproduce` run, if
-`results/summary.json` is there), OpenESS, and the teachers' own **frame** pseudo-labels on these
-test frames (what the teachers see with the RGB image; the event network never does).
-The paper's real-DSEC / DDD17 columns stand beside: different data, different models, so compare
-orderings, not values. Paper cells marked "?" are still to be filled in from the paper
-(`evaluate.PAPER_TABLE1_ANNOTATION_FREE`).
-""")
-
-code(r"""
+# %%
 teachers_on_frames = {f"{r} pseudo-labels on frames (teacher)": m for r, m in T.evaluate_pseudo_labels(test).items()}
 results = {"openess": ours}
 summary_file = DATA_DIR.parents[1] / "results" / "summary.json"   # written by `openess reproduce` (run from the repo root)
@@ -196,18 +189,16 @@ if summary_file.exists():   # the full job's numbers for the baselines (same tes
             results[m] = {"miou": nan(full[m]["miou"]), "acc": nan(full[m]["acc"]),
                           "iou": [nan(v) for v in full[m]["iou"]]}
 display(Markdown(ev.annotation_free_table(results, extra_rows=teachers_on_frames)))
-""")
 
-md(r"""
-## 5 · Per class: the event network against its teacher
+# %% [markdown]
+# ## 5 · Per class: the event network against its teacher
+#
+# The paper's point is that the event branch alone suffices at inference. Per class, how does the
+# event network (which never sees the frame) compare with the pseudo-labels its teacher makes from
+# the frame? Where they differ, look at the class: thin or small things (poles, signs, people)
+# suffer from the coarse teacher features on one side and from sparse events on the other.
 
-The paper's point is that the event branch alone suffices at inference. Per class, how does the
-event network (which never sees the frame) compare with the pseudo-labels its teacher makes from
-the frame? Where they differ, look at the class: thin or small things (poles, signs, people)
-suffer from the coarse teacher features on one side and from sparse events on the other.
-""")
-
-code(r"""
+# %%
 teacher_iou = np.nan_to_num(np.array(T.evaluate_pseudo_labels(test)[text_role]["iou"], float))
 event_iou = np.nan_to_num(np.array(ours["iou"], float))
 x = np.arange(len(NAMES))
@@ -223,16 +214,14 @@ print("classes where the event network beats its teacher's frame pseudo-labels:"
 thin = [NAMES.index(n) for n in ("pole", "traffic-sign")]
 large = [NAMES.index(n) for n in ("road", "background")]
 assert event_iou[thin].max() < event_iou[large].min(), (event_iou[thin], event_iou[large])
-""")
 
-md(r"""
-## 6 · Predictions beside the ground truth and the teachers
+# %% [markdown]
+# ## 6 · Predictions beside the ground truth and the teachers
+#
+# Rows are test samples; the first columns are what the event network gets (the events) and what
+# it is scored against; then the teachers' frame pseudo-labels, then its own answer.
 
-Rows are test samples; the first columns are what the event network gets (the events) and what
-it is scored against; then the teachers' frame pseudo-labels, then its own answer.
-""")
-
-code(r"""
+# %%
 idx = np.linspace(0, len(test) - 1, 3).round().astype(int)
 sub = test.subset(idx)
 from openess_lite.datasets.samples import SampleFile
@@ -244,18 +233,14 @@ columns = {"frame": frames, "events": sub.inputs, "ground truth": sub.labels.num
 fig = prediction_gallery(columns)
 plt.show()
 print(f"notebook compute: {time.time() - t_notebook:.0f} s")
-""")
 
-md(r"""
-## What to try next
-
-* Run `openess reproduce --quick` and re-run this notebook: section 4 then shows the baselines
-  of your own run beside the bundled model.
-* Swap the text embeddings: evaluate the same model against the *other* teacher's text space
-  (`test.text_embeddings['maskclip']`). The text head was trained into one space: what happens?
-* Notebook 09 types arbitrary prompts ("red car", "vehicle") against the same features.
-* Compute the metrics on DDD17's 6 classes by merging classes of the confusion matrix
-  (`datasets.labels.DSEC11_TO_DDD17`): which merged classes gain the most?
-""")
-
-write("07_zero_shot_evaluation.ipynb")
+# %% [markdown]
+# ## What to try next
+#
+# * Run `openess reproduce --quick` and re-run this notebook: section 4 then shows the baselines
+#   of your own run beside the bundled model.
+# * Swap the text embeddings: evaluate the same model against the *other* teacher's text space
+#   (`test.text_embeddings['maskclip']`). The text head was trained into one space: what happens?
+# * Notebook 09 types arbitrary prompts ("red car", "vehicle") against the same features.
+# * Compute the metrics on DDD17's 6 classes by merging classes of the confusion matrix
+#   (`datasets.labels.DSEC11_TO_DDD17`): which merged classes gain the most?

@@ -1,43 +1,47 @@
-"""Generate notebooks/08_annotation_efficient.ipynb (run: python notebooks/src/08_annotation_efficient.py).
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: -all
+#     notebook_metadata_filter: kernelspec
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.6
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-The notebook is written without outputs; nbval executes it in CI.
-"""
-import sys
-from pathlib import Path
+# %% [markdown]
+# # 08 · Annotation-efficient learning: what the distilled features are worth with few labels
+#
+# OpenESS pre-trains an event network without a single label (notebook 06). The paper's second
+# result asks what that pre-training is worth once *some* labels exist, with two protocols:
+#
+# * **linear probing** (LP): freeze the network, train only a point-wise linear classifier on its
+#   features with *all* labels. It measures how much of the segmentation is already linearly
+#   readable from the pre-trained features;
+# * **fine-tuning under a label budget**: train the whole network with only 1 %, 5 %, 10 % or 20 %
+#   of the training samples labelled (the *first* samples of each sequence, as in the paper), and
+#   with all of them (full supervision).
+#
+# Each starts from one of four initialisations: random weights, the two annotation-free baselines
+# (distilling MaskCLIP's or the dense teacher's pseudo-labels) and OpenESS pre-training.
+#
+# **What you will learn**
+#
+# 1. the paper's label-budget protocol, and a pitfall when sequences are short (exercise: write the mask);
+# 2. linear probing, run live: a random network against OpenESS pre-training;
+# 3. one fine-tuning run under a budget, live;
+# 4. the whole study in the paper's layouts (its Table 3: LP and budgets; its Table 4: F2E only /
+#    T2E only / both, for the three event representations; and the superpixel-count figure),
+#    loaded from `results/` of a previous `python -m openess_lite.experiments.study` run, or recomputed
+#    here at a tiny size.
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _nb import code, md, write  # noqa: E402
-
-
-md(r"""
-# 08 · Annotation-efficient learning: what the distilled features are worth with few labels
-
-OpenESS pre-trains an event network without a single label (notebook 06). The paper's second
-result asks what that pre-training is worth once *some* labels exist, with two protocols:
-
-* **linear probing** (LP): freeze the network, train only a point-wise linear classifier on its
-  features with *all* labels. It measures how much of the segmentation is already linearly
-  readable from the pre-trained features;
-* **fine-tuning under a label budget**: train the whole network with only 1 %, 5 %, 10 % or 20 %
-  of the training samples labelled (the *first* samples of each sequence, as in the paper), and
-  with all of them (full supervision).
-
-Each starts from one of four initialisations: random weights, the two annotation-free baselines
-(distilling MaskCLIP's or the dense teacher's pseudo-labels) and OpenESS pre-training.
-
-**What you will learn**
-
-1. the paper's label-budget protocol, and a pitfall when sequences are short (exercise: write the mask);
-2. linear probing, run live: a random network against OpenESS pre-training;
-3. one fine-tuning run under a budget, live;
-4. the whole study in the paper's layouts (its Table 3: LP and budgets; its Table 4: F2E only /
-   T2E only / both, for the three event representations; and the superpixel-count figure),
-   loaded from `results/` of a previous `python -m openess_lite.protocols` run, or recomputed
-   here at a tiny size.
-""")
-
-code(r"""
-%matplotlib inline
+# %%
+# %matplotlib inline
 import json
 import os
 from pathlib import Path
@@ -48,9 +52,10 @@ import torch
 from IPython.display import Markdown, display
 
 import openess_lite
-from openess_lite import protocols as P
+from openess_lite import experiments as P
 from openess_lite import train as T
 from openess_lite import viz
+from openess_lite.datasets.splits import sequence_indices
 from openess_lite.datasets.synthetic import split_path
 
 torch.set_num_threads(2)
@@ -59,44 +64,45 @@ TRAIN_SEQUENCES = 8 if SMALL else 10        # 4 samples each
 TEST_SEQUENCES = 4 if SMALL else 5
 
 train_file, test_file = split_path("train"), split_path("test")
-tr = P.labelled_data(train_file, "frame2voxel", indices=P.sequence_indices(train_file, TRAIN_SEQUENCES))
-te = P.labelled_data(test_file, "frame2voxel", indices=P.sequence_indices(test_file, TEST_SEQUENCES))
+tr = P.labelled_data(train_file, "frame2voxel", indices=sequence_indices(train_file, TRAIN_SEQUENCES))
+te = P.labelled_data(test_file, "frame2voxel", indices=sequence_indices(test_file, TEST_SEQUENCES))
 print(f"train: {len(tr)} samples from {len(torch.unique(tr.sequence))} sequences; test: {len(te)} samples")
 
 pre = P.openess_model(setting="frame2voxel")    # the bundled distilled network, or a tiny run
 print("OpenESS pre-training:", pre["source"])
 BUNDLED = pre["source"] == "bundled"
 ARCH = {"feat_dim": pre["config"].feat_dim, "network_kwargs": pre["config"].network_kwargs}
-""")
 
-md(r"""
-## 1 · The label budget
+# %% [markdown]
+# ## 1 · The label budget
+#
+# The paper labels the first samples of each sequence and leaves the rest unlabelled. With long
+# sequences (DSEC's run to hundreds of frames) "the first 1 % of each sequence" is a clear rule.
+# The kit's synthetic sequences have only **4 samples each**, and rounding up per sequence
+# (at least one sample each) would turn every budget up to 25 % into 25 %; the kit's mask
+# (`datasets.splits.budget_mask`, also `experiments.budget_mask`) counts the budget exactly:
 
-The paper labels the first samples of each sequence and leaves the rest unlabelled. With long
-sequences (DSEC's run to hundreds of frames) "the first 1 % of each sequence" is a clear rule.
-The kit's synthetic sequences have only **4 samples each**, and rounding up per sequence
-(at least one sample each, what `train.label_budget_mask` does) turns every budget up to 25 % into
-25 %:
-""")
-
-code(r"""
+# %%
 seq = tr.sequence
+sizes = torch.bincount(seq)[torch.unique(seq)]        # samples per sequence (4 each here)
+rounded_up = {}
 for f in (0.01, 0.05, 0.10, 0.20):
-    print(f"{f:>5.0%}: per-sequence rounding labels {int(T.label_budget_mask(seq, f).sum()):3d} samples, "
+    rounded_up[f] = sum(max(1, int(np.ceil(f * int(n)))) for n in sizes)   # at least one per sequence
+    print(f"{f:>5.0%}: per-sequence rounding would label {rounded_up[f]:3d} samples, "
           f"the exact budget {int(P.budget_mask(seq, f).sum()):3d} of {len(seq)}")
-assert int(T.label_budget_mask(seq, 0.01).sum()) == int(T.label_budget_mask(seq, 0.20).sum())
-""")
+assert rounded_up[0.01] == rounded_up[0.20]            # rounding up per sequence: 1 % labels as much as 20 %
+assert int(P.budget_mask(seq, 0.01).sum()) < int(P.budget_mask(seq, 0.20).sum())
 
-md(r"""
-### Exercise: write the label-budget mask
 
-Keep the budget exact: label $k = \max(1, \mathrm{round}(f N))$ samples, and keep the paper's
-rule "first samples first": a sample's *rank* is its position inside its sequence; label all
-rank-0 samples before any rank-1 sample, and so on. When a rank does not fit entirely, take its
-samples evenly spread over the sequences (`np.linspace(0, n - 1, k_left).round()`).
-""")
+# %% [markdown]
+# ### Exercise: write the label-budget mask
+#
+# Keep the budget exact: label $k = \max(1, \mathrm{round}(f N))$ samples, and keep the paper's
+# rule "first samples first": a sample's *rank* is its position inside its sequence; label all
+# rank-0 samples before any rank-1 sample, and so on. When a rank does not fit entirely, take its
+# samples evenly spread over the sequences (`np.linspace(0, n - 1, k_left).round()`).
 
-code(r"""
+# %%
 # EXERCISE: label-budget mask
 def my_budget_mask(sequence, fraction):
     '''sequence: (N,) LongTensor of sequence ids in file order; fraction in (0, 1].
@@ -120,9 +126,9 @@ def my_budget_mask(sequence, fraction):
             break
     return keep
     ### END SOLUTION
-""")
 
-code(r"""
+
+# %%
 # TEST: label-budget mask
 for f in (0.01, 0.05, 0.10, 0.20, 1.0):
     mine = my_budget_mask(tr.sequence, f)
@@ -133,21 +139,19 @@ uneven = torch.tensor([0, 0, 0, 1, 2, 2, 2, 2, 2, 3])
 for f in (0.1, 0.3, 0.45, 0.7, 0.95):
     assert torch.equal(my_budget_mask(uneven, f), P.budget_mask(uneven, f)), f
 ### END HIDDEN TESTS
-print("your mask matches protocols.budget_mask")
-""")
+print("your mask matches datasets.splits.budget_mask")
 
-md(r"""
-## 2 · Linear probing, live
+# %% [markdown]
+# ## 2 · Linear probing, live
+#
+# The probe is a point-wise linear map on the frozen features $f_{evt}(x, y) \in \mathbb{R}^D$,
+# $$\hat y(x, y) = \arg\max_c\ \big(W f_{evt}(x, y) + b\big)_c,\qquad
+# \min_{W, b}\ \sum_{(x, y)\ \text{labelled}} \mathrm{CE}\big(W f_{evt}(x, y) + b,\ y(x, y)\big),$$
+# a multinomial logistic regression over pixels (`P.fit_linear_head`: features standardised per
+# channel, so a random network's features get a fair probe, then folded back into $W, b$). It is
+# the model's own `classifier` head, a 1×1 convolution, so evaluation is the usual `train.predict`.
 
-The probe is a point-wise linear map on the frozen features $f_{evt}(x, y) \in \mathbb{R}^D$,
-$$\hat y(x, y) = \arg\max_c\ \big(W f_{evt}(x, y) + b\big)_c,\qquad
-\min_{W, b}\ \sum_{(x, y)\ \text{labelled}} \mathrm{CE}\big(W f_{evt}(x, y) + b,\ y(x, y)\big),$$
-a multinomial logistic regression over pixels (`P.fit_linear_head`: features standardised per
-channel, so a random network's features get a fair probe, then folded back into $W, b$). It is
-the model's own `classifier` head, a 1×1 convolution, so evaluation is the usual `train.predict`.
-""")
-
-code(r"""
+# %%
 N_PIXELS = 15_000 if SMALL else 20_000
 random_net = P.random_model("frame2voxel", tr, seed=0, **ARCH)
 lp = {"Random init.": P.linear_probe(random_net, tr, te, n_pixels=N_PIXELS, steps=150),
@@ -158,48 +162,42 @@ viz.plot_per_class(lp, tr.class_names, title="linear probing: per-class IoU on t
 plt.show()
 for m in lp.values():
     assert 0 <= m["miou"] <= 100 and len(m["iou"]) == tr.num_classes
-""")
 
-md(r"""
-The probe of the frozen random network is the floor: whatever its random convolutions happen to
-make linearly separable. The question is how far above it the distilled features are.
-""")
+# %% [markdown]
+# The probe of the frozen random network is the floor: whatever its random convolutions happen to
+# make linearly separable. The question is how far above it the distilled features are.
 
-code(r"""
+# %%
 gap = lp["OpenESS"]["miou"] - lp["Random init."]["miou"]
 print(f"OpenESS pre-training - random init. under linear probing: {gap:+.1f} mIoU points")
 if BUNDLED:
     assert gap > 0, "measured with the bundled model: pre-training must help the probe"
-""")
 
-md(r"""
-## 3 · One fine-tuning run under a budget, live
+# %% [markdown]
+# ## 3 · One fine-tuning run under a budget, live
+#
+# Now the whole network trains (`train.train` with `method="supervised"` and `init_from` the
+# pre-training checkpoint), on the budget's labelled samples only, with cross-entropy through the
+# same linear head. A few steps only here; `python -m openess_lite.experiments.study` runs the full grid.
 
-Now the whole network trains (`train.train` with `method="supervised"` and `init_from` the
-pre-training checkpoint), on the budget's labelled samples only, with cross-entropy through the
-same linear head. A few steps only here; `python -m openess_lite.protocols` runs the full grid.
-""")
-
-code(r"""
+# %%
 BUDGET, STEPS = 0.05, (6 if SMALL else 8)
 ft = {"Random init.": P.finetune(None, tr, te, BUDGET, steps=STEPS, batch_size=4, progress=False, **ARCH),
       "OpenESS": P.finetune(pre["checkpoint"], tr, te, BUDGET, steps=STEPS, batch_size=4, progress=False)}
 for name, m in ft.items():
     print(f"fine-tuned on {m['labelled']} labelled samples ({BUDGET:.0%}), {name:>12}: mIoU {m['miou']:5.1f}")
 assert ft["OpenESS"]["labelled"] == int(P.budget_mask(tr.sequence, BUDGET).sum())
-""")
 
-md(r"""
-## 4 · The whole study, in the paper's layouts
+# %% [markdown]
+# ## 4 · The whole study, in the paper's layouts
+#
+# `python -m openess_lite.experiments.study` (the lead's `openess reproduce --protocol efficient`) runs every
+# initialisation under LP, every budget and full supervision, the ablation for the three event
+# representations, and the superpixel study; it writes `results/efficient.json` and the tables.
+# Here we load that file when a previous run left it; otherwise a tiny version runs now (one
+# fine-tuning run from random weights, no pre-training: the layout is right, the numbers mean nothing).
 
-`python -m openess_lite.protocols` (the lead's `openess reproduce --protocol efficient`) runs every
-initialisation under LP, every budget and full supervision, the ablation for the three event
-representations, and the superpixel study; it writes `results/efficient.json` and the tables.
-Here we load that file when a previous run left it; otherwise a tiny version runs now (one
-fine-tuning run from random weights, no pre-training: the layout is right, the numbers mean nothing).
-""")
-
-code(r"""
+# %%
 root = Path(openess_lite.__file__).resolve().parents[1]
 candidates = [root / "results" / "efficient.json", openess_lite.DATA_DIR / "efficient_results.json"]
 found = [p for p in candidates if p.exists()]
@@ -210,23 +208,21 @@ if found:
 else:
     import tempfile
     # no previous run: the smallest study that still fills the layout (no pre-training: the random
-    # initialisation at one budget); the full grid takes `python -m openess_lite.protocols`
+    # initialisation at one budget); the full grid takes `python -m openess_lite.experiments.study`
     tiny = P.EfficientConfig(settings=("frame2voxel",), finetune_steps=3, budgets=(0.05,), full=False,
                              inits=("random",), parts=("budgets",), train_sequences=4, test_sequences=2,
                              train_overrides=dict(batch_size=4))
     study = P.run_efficient(Path(tempfile.mkdtemp()) / "results", config=tiny, progress=False)
     print("no previous run found: recomputed at a tiny size")
 assert P.check_targets(study) == study["targets"]          # the stored verdicts follow from the numbers
-""")
 
-code(r"""
+# %%
 display(Markdown(P.table3_markdown(study)))
 fig, ax = plt.subplots(figsize=(5.5, 3.6))
 P.plot_budgets(study, ax)
 plt.show()
-""")
 
-code(r"""
+# %%
 if study.get("ablation"):
     display(Markdown(P.table4_markdown(study)))
 if study.get("superpixels"):
@@ -234,22 +230,18 @@ if study.get("superpixels"):
 for name, t in study["targets"].items():
     print(f"{name:>34}: {'met' if t['met'] else 'NOT met'}  "
           + ", ".join(f"{k} {v:.1f}" for k, v in t.items() if isinstance(v, float)))
-""")
 
-md(r"""
-Reading the tables: compare *orderings*, not absolute values, with the paper (real DSEC with
-full-size CLIP models against a synthetic world with tiny teachers and CPU-sized runs). The
-README reports the kit's measured run, per class too, and which targets it met.
-
-## What to try next
-
-* Run the grid yourself: `python -m openess_lite.protocols --quick` (minutes), then without
-  `--quick`; `--parts budgets` reruns only the fine-tuning and keeps the rest.
-* Probe a network distilled with F2E only (`method="f2e_only"` in `train.TrainConfig`): which
-  classes does the text-free objective separate, and which need T2E?
-* Fine-tune with more steps at 1 %: does the pre-training advantage shrink as the budget grows,
-  as in the paper's curves?
-* Notebook 09: the same features, queried with free text prompts.
-""")
-
-write("08_annotation_efficient.ipynb")
+# %% [markdown]
+# Reading the tables: compare *orderings*, not absolute values, with the paper (real DSEC with
+# full-size CLIP models against a synthetic world with tiny teachers and CPU-sized runs). The
+# README reports the kit's measured run, per class too, and which targets it met.
+#
+# ## What to try next
+#
+# * Run the grid yourself: `python -m openess_lite.experiments.study --quick` (minutes), then without
+#   `--quick`; `--parts budgets` reruns only the fine-tuning and keeps the rest.
+# * Probe a network distilled with F2E only (`method="f2e_only"` in `train.TrainConfig`): which
+#   classes does the text-free objective separate, and which need T2E?
+# * Fine-tune with more steps at 1 %: does the pre-training advantage shrink as the budget grows,
+#   as in the paper's curves?
+# * Notebook 09: the same features, queried with free text prompts.

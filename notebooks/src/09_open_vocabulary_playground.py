@@ -1,42 +1,46 @@
-"""Generate notebooks/09_open_vocabulary_playground.ipynb (run: python notebooks/src/09_open_vocabulary_playground.py).
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: -all
+#     notebook_metadata_filter: kernelspec
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.6
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-The notebook is written without outputs; nbval executes it in CI.
-"""
-import sys
-from pathlib import Path
+# %% [markdown]
+# # 09 · The open-vocabulary playground
+#
+# After distillation (notebook 06) the event network maps every pixel's events to a feature
+# $f_{evt}(x, y)$ in **CLIP's text space**. Segmentation needs no frame and no fixed label set:
+# any sentence $p$ becomes a text embedding $t_p$ (CLIP's text encoder, averaged over prompt
+# templates), and the network's answer to "where is $p$?" is the cosine-similarity map
+#
+# $$S_p(x, y) = \frac{\langle f_{evt}(x, y),\ t_p\rangle}{\lVert f_{evt}(x, y)\rVert\,\lVert t_p\rVert}.$$
+#
+# Zero-shot segmentation (notebook 07) is the same map taken for every class prompt, then an
+# argmax over classes per pixel.
+#
+# **What you will learn**
+#
+# 1. to compute a similarity map from event features and a text embedding (exercise);
+# 2. how it ties to zero-shot segmentation (the argmax over class prompts);
+# 3. to query the event network with free prompts: fine-grained ("truck"), coarse ("vehicle") and
+#    adjectives ("red car"), as in the paper's teaser, and where a network that sees only
+#    brightness *changes* answers well and where it cannot;
+# 4. the ipywidgets playground: pick a sample, type a prompt.
+#
+# The model is the kit's bundled distilled event network (`data/synthetic/openess_voxel.pt`, made by
+# `openess reproduce --export`); without it, a tiny distillation runs here, which learns little.
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _nb import code, md, write  # noqa: E402
-
-
-md(r"""
-# 09 · The open-vocabulary playground
-
-After distillation (notebook 06) the event network maps every pixel's events to a feature
-$f_{evt}(x, y)$ in **CLIP's text space**. Segmentation needs no frame and no fixed label set:
-any sentence $p$ becomes a text embedding $t_p$ (CLIP's text encoder, averaged over prompt
-templates), and the network's answer to "where is $p$?" is the cosine-similarity map
-
-$$S_p(x, y) = \frac{\langle f_{evt}(x, y),\ t_p\rangle}{\lVert f_{evt}(x, y)\rVert\,\lVert t_p\rVert}.$$
-
-Zero-shot segmentation (notebook 07) is the same map taken for every class prompt, then an
-argmax over classes per pixel.
-
-**What you will learn**
-
-1. to compute a similarity map from event features and a text embedding (exercise);
-2. how it ties to zero-shot segmentation (the argmax over class prompts);
-3. to query the event network with free prompts: fine-grained ("truck"), coarse ("vehicle") and
-   adjectives ("red car"), as in the paper's teaser, and where a network that sees only
-   brightness *changes* answers well and where it cannot;
-4. the ipywidgets playground: pick a sample, type a prompt.
-
-The model is the kit's bundled distilled event network (`data/synthetic/openess_voxel.pt`, made by
-`openess reproduce --export`); without it, a tiny distillation runs here, which learns little.
-""")
-
-code(r"""
-%matplotlib inline
+# %%
+# %matplotlib inline
 import os
 
 import matplotlib.pyplot as plt
@@ -44,7 +48,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from openess_lite import protocols as P
+from openess_lite import experiments as P
 from openess_lite import viz
 from openess_lite import widgets as WG
 from openess_lite.datasets.labels import DSEC11_NAMES
@@ -58,22 +62,20 @@ pre = P.openess_model(setting="frame2voxel")
 model = pre["model"]
 print("event network:", pre["source"], "|", pre["config"].setting, "| text space:", pre["config"].text_role)
 BUNDLED = pre["source"] == "bundled"
-""")
 
-md(r"""
-## 1 · The prompt encoder
+# %% [markdown]
+# ## 1 · The prompt encoder
+#
+# `WG.PromptEncoder` embeds any prompt with the CLIP teacher whose text space the event network was
+# distilled into (the dense teacher: OpenESS's T2E targets its text embeddings). Each prompt is
+# written into MaskCLIP's 85 templates ("a photo of a {}.", "there is a {} in the scene.", ...), and
+# the normalised sentence embeddings are averaged and normalised again, exactly like the class
+# embeddings of zero-shot segmentation.
 
-`WG.PromptEncoder` embeds any prompt with the CLIP teacher whose text space the event network was
-distilled into (the dense teacher: OpenESS's T2E targets its text embeddings). Each prompt is
-written into MaskCLIP's 85 templates ("a photo of a {}.", "there is a {} in the scene.", ...), and
-the normalised sentence embeddings are averaged and normalised again, exactly like the class
-embeddings of zero-shot segmentation.
-""")
+# %%
+from openess_lite.cache import TEACHER_ROLES
 
-code(r"""
-from openess_lite.cache import TEACHERS
-
-teacher = TEACHERS[pre["config"].text_role]
+teacher = TEACHER_ROLES[pre["config"].text_role]
 encoder = WG.PromptEncoder(teacher)
 print(encoder)
 if pre["info"]:   # the bundled model records which teacher weights it was distilled into
@@ -81,14 +83,12 @@ if pre["info"]:   # the bundled model records which teacher weights it was disti
     print("teacher weights at training time:", recorded, "| now:", encoder.weights_hash)
 t_car = encoder("car")
 assert t_car.ndim == 1 and abs(float(t_car.norm()) - 1) < 1e-5     # one unit vector per prompt
-""")
 
-md(r"""
-Samples of the test split (never seen in training), the ones with the most car pixels first, so
-the fine-grained and adjective prompts have something to find.
-""")
+# %% [markdown]
+# Samples of the test split (never seen in training), the ones with the most car pixels first, so
+# the fine-grained and adjective prompts have something to find.
 
-code(r"""
+# %%
 from openess_lite.datasets.samples import SampleFile
 
 test_file = split_path("test")
@@ -100,16 +100,15 @@ car_pixels = (labels_all[pool] == DSEC11_NAMES.index("car")).sum(axis=(1, 2))
 chosen = pool[np.argsort(-car_pixels, kind="stable")[:4]]
 samples = WG.load_samples(test_file, "frame2voxel", indices=sorted(chosen.tolist()))
 print("samples:", [s["index"] for s in samples], "| car pixels:", [int((s["labels"] == 8).sum()) for s in samples])
-""")
 
-md(r"""
-## 2 · Exercise: a similarity map
 
-Write the equation above: normalise the feature of every pixel and the text embedding, and take
-their dot product. Features come as `(D, H, W)`, the embedding as `(D,)`; return `(H, W)`.
-""")
+# %% [markdown]
+# ## 2 · Exercise: a similarity map
+#
+# Write the equation above: normalise the feature of every pixel and the text embedding, and take
+# their dot product. Features come as `(D, H, W)`, the embedding as `(D,)`; return `(H, W)`.
 
-code(r"""
+# %%
 # EXERCISE: similarity map
 def my_similarity_map(features, text_embedding):
     '''features: (D, H, W) float tensor; text_embedding: (D,) float tensor.
@@ -119,9 +118,9 @@ def my_similarity_map(features, text_embedding):
     t = F.normalize(text_embedding, dim=0)
     return torch.einsum("dhw,d->hw", f, t)
     ### END SOLUTION
-""")
 
-code(r"""
+
+# %%
 # TEST: similarity map
 feats = WG.event_text_features(model, samples[0])                 # (D, H, W), from the event network
 mine = my_similarity_map(feats, t_car)
@@ -135,17 +134,15 @@ y, x = 5, 9
 assert np.isclose(float(my_similarity_map(feats, feats[:, y, x])[y, x]), 1.0, atol=1e-5)
 ### END HIDDEN TESTS
 print("your similarity map matches widgets.similarity_map")
-""")
 
-md(r"""
-## 3 · From similarity maps to zero-shot segmentation
+# %% [markdown]
+# ## 3 · From similarity maps to zero-shot segmentation
+#
+# Take the similarity map of every class prompt (the class vocabularies of `clip.prompts`, e.g.
+# "car" stands for car, van, truck, bus, ...) and keep, per pixel, the most similar class: that is
+# the zero-shot prediction of notebook 07. The check below makes the link exact.
 
-Take the similarity map of every class prompt (the class vocabularies of `clip.prompts`, e.g.
-"car" stands for car, van, truck, bus, ...) and keep, per pixel, the most similar class: that is
-the zero-shot prediction of notebook 07. The check below makes the link exact.
-""")
-
-code(r"""
+# %%
 from openess_lite.clip.prompts import DSEC11_VOCABULARY
 
 class_text = torch.stack([F.normalize(encoder.many(names).mean(0), dim=0) for names in DSEC11_VOCABULARY.values()])
@@ -159,19 +156,17 @@ with torch.no_grad():
 assert (pred == reference).all()                                             # the same thing
 viz.show_sample(s["frame"], s["input"], s["labels"], {"argmax of class similarities": pred})
 plt.show()
-""")
 
-md(r"""
-## 4 · Free prompts: fine-grained, coarse, adjectives
+# %% [markdown]
+# ## 4 · Free prompts: fine-grained, coarse, adjectives
+#
+# The paper's teaser queries the event network with words that are not its label set: fine-grained
+# ("truck"), coarse ("vehicle") and attributes ("red car"). Below, the maps of a few prompts on every
+# sample, and a number for each: the **contrast**, the mean similarity on the pixels of the class the
+# prompt names (cars for the car-like prompts, road for "road") minus the mean elsewhere
+# (`WG.mask_contrast`). Each map has its own colour scale.
 
-The paper's teaser queries the event network with words that are not its label set: fine-grained
-("truck"), coarse ("vehicle") and attributes ("red car"). Below, the maps of a few prompts on every
-sample, and a number for each: the **contrast**, the mean similarity on the pixels of the class the
-prompt names (cars for the car-like prompts, road for "road") minus the mean elsewhere
-(`WG.mask_contrast`). Each map has its own colour scale.
-""")
-
-code(r"""
+# %%
 prompts = {"car": "car", "truck": "car", "vehicle": "car", "red car": "car", "road": "road"}
 fig, axes = plt.subplots(len(samples), len(prompts) + 1, figsize=(2.1 * (len(prompts) + 1), 1.6 * len(samples)))
 contrast = {p: [] for p in prompts}
@@ -188,63 +183,54 @@ fig.tight_layout()
 plt.show()
 for p, v in contrast.items():
     print(f"{p!r:>10} on {prompts[p]} pixels: contrast per sample {np.round(v, 3)}, mean {np.nanmean(v):+.3f}")
-""")
 
-md(r"""
-What we measured with the bundled model (a short `openess reproduce --quick` run; its zero-shot
-car IoU is 0, see `data/synthetic/openess_voxel.md`):
+# %% [markdown]
+# What we measured with the bundled model (a short `openess reproduce --quick` run; its zero-shot
+# car IoU is 0, see `data/synthetic/openess_voxel.md`):
+#
+# * "road" is found clearly: on every sample its similarity is well above average on road pixels
+#   (about +0.3). Large, textured "stuff" classes are what a short distillation learns first.
+# * The car-like prompts are weak: "vehicle" is slightly higher on cars (about +0.08), "car" and
+#   "truck" hardly at all. Cars are small in these scenes, and this model never learned them
+#   zero-shot; a longer distillation is the thing to try.
+# * **Adjectives are the hard case** for any event network: events carry brightness *changes*, not
+#   colour, so a red and a blue car of the same brightness give the same events.
+#
+# The cell below checks the first point (the others are printed above, not claimed).
 
-* "road" is found clearly: on every sample its similarity is well above average on road pixels
-  (about +0.3). Large, textured "stuff" classes are what a short distillation learns first.
-* The car-like prompts are weak: "vehicle" is slightly higher on cars (about +0.08), "car" and
-  "truck" hardly at all. Cars are small in these scenes, and this model never learned them
-  zero-shot; a longer distillation is the thing to try.
-* **Adjectives are the hard case** for any event network: events carry brightness *changes*, not
-  colour, so a red and a blue car of the same brightness give the same events.
-
-The cell below checks the first point (the others are printed above, not claimed).
-""")
-
-code(r"""
+# %%
 if BUNDLED:
     assert all(c > 0.1 for c in contrast["road"]), contrast["road"]   # "road" lights up the road, every sample
 else:
     print("tiny fallback model: no claim about what it learned (run `openess reproduce --export` first)")
-""")
 
-md(r"""
-## 5 · The playground
+# %% [markdown]
+# ## 5 · The playground
+#
+# Pick a sample, pick a preset or type any prompt (press Enter). The callback is the library
+# function `WG.playground_view`, the same one the cells above use (and that the tests cover); in a
+# headless run (CI) the widget is built and drawn once with its default values.
 
-Pick a sample, pick a preset or type any prompt (press Enter). The callback is the library
-function `WG.playground_view`, the same one the cells above use (and that the tests cover); in a
-headless run (CI) the widget is built and drawn once with its default values.
-""")
-
-code(r"""
+# %%
 # NBVAL_IGNORE_OUTPUT
 playground = WG.make_playground(model, samples, encoder, prompt="vehicle")
 playground
-""")
 
-code(r"""
+# %%
 # NBVAL_IGNORE_OUTPUT
 # the same callback without widgets, e.g. for a figure in a report
 out = WG.playground_view(model, samples[1 % len(samples)], "street lamp", encoder=encoder)
 plt.show()
 assert out["similarity"].shape == samples[1 % len(samples)]["labels"].shape
-""")
 
-md(r"""
-## What to try next
-
-* Coarse prompts of the paper's teaser: "driveable", "walkable", "manmade", "barrier", "flat". Which
-  ones does the network place sensibly, and which does the tiny teacher not know?
-* Attributes again: compare "red car" with "blue car" on the `colour` map of a sample
-  (`samples[i]["colour"]`, names in `samples[i]["attribute_names"]`). Is the difference larger on
-  red cars? (It should not be by much: the events carry no colour.)
-* Swap the text space: `WG.PromptEncoder("openess-synthetic-vit")` with a model distilled into the
-  ViT teacher's space (`openess reproduce` trains one: the `maskclip` baseline).
-* Notebook 08: how much these features are worth once a few labels are available.
-""")
-
-write("09_open_vocabulary_playground.ipynb")
+# %% [markdown]
+# ## What to try next
+#
+# * Coarse prompts of the paper's teaser: "driveable", "walkable", "manmade", "barrier", "flat". Which
+#   ones does the network place sensibly, and which does the tiny teacher not know?
+# * Attributes again: compare "red car" with "blue car" on the `colour` map of a sample
+#   (`samples[i]["colour"]`, names in `samples[i]["attribute_names"]`). Is the difference larger on
+#   red cars? (It should not be by much: the events carry no colour.)
+# * Swap the text space: `WG.PromptEncoder("openess-synthetic-vit")` with a model distilled into the
+#   ViT teacher's space (`openess reproduce` trains one: the `maskclip` baseline).
+# * Notebook 08: how much these features are worth once a few labels are available.
