@@ -1,13 +1,26 @@
-"""Time the kit's voxel grid against two baselines of the same formula, in one process.
+"""Time the kit's voxel grid against baselines of the same formula and against tonic, in one process.
 
-    python benchmarks/bench_voxel.py [--repeats 7] [--sizes 100000 1000000]
+    python benchmarks/bench_voxel.py [--repeats 15] [--sizes 100000 1000000]
+    (pin it to one core, e.g. ``taskset -c 1``, and say whether the machine was otherwise idle)
 
-Baselines (written here, not in the library, because they are what we compare against):
-* ``np.add.at``: the usual numpy scatter, two calls (lower and upper bin);
-* ``torch.index_add_``: the same on torch tensors.
-Every contender gets the same uniform random events at 480x640, 5 bins, single thread; the
-best of ``--repeats`` runs is reported (after one warm-up run, which also compiles numba).
-Targets (issue 3): 100k events <= 2 ms, 1M <= 20 ms, >= 5x faster than np.add.at at 1M.
+Contenders, all on the same uniform random events at 480x640, 5 bins, single thread:
+
+* the kit, ``voxel_grid`` (auto: the chunked two-pass numba kernel) and its numpy fallback;
+* ``np.add.at``: the usual numpy scatter, two calls (lower and upper bin), float32 weights;
+* ``torch.index_add_``: the same on torch tensors;
+* a fused scalar numba loop (one loop: arithmetic and both updates per event, no checks), the
+  plain way to write the kernel; needs numba;
+* tonic's ``to_voxel_grid_numpy`` (``pip install openess-lite[bench]``; skipped with a message when
+  tonic is absent). Tonic normalises time as ``B (t - t0)/ΔT`` and drops what falls past the last
+  bin, where the kit (the paper's equation) uses ``(B-1)(t - t0)/ΔT``: its grid is a different
+  one, so that ratio compares speed only. The first four are checked to give the kit's grid.
+
+The contenders take turns, one call each per round, for ``--repeats`` rounds after a warm-up
+(which also compiles numba), so a change in the machine's load hits all of them alike. Reported:
+the best wall-clock time per contender and the best CPU time of the thread (``time.thread_time``,
+which leaves out time the thread waited for the core on a shared machine); ratios are the
+baseline's time over the contender's. Targets (issues 3 and 15): 100k events <= 2 ms, 1M <= 20 ms,
+>= 5x faster than np.add.at at 1M.
 """
 from __future__ import annotations
 
@@ -51,42 +64,116 @@ def baseline_index_add(ev, num_bins, height, width):
     return out.view(num_bins, height, width)
 
 
-def best_ms(fn, repeats):
-    fn()                                              # warm-up (and numba compilation)
-    times = []
+def _fused_loop(ev, num_bins, height, width, out):
+    """One scalar loop over the events: arithmetic and both updates per event (no checks)."""
+    plane = height * width
+    t0 = ev[0].t
+    scale = (num_bins - 1) / (ev[ev.size - 1].t - t0)
+    for i in range(ev.size):
+        e = ev[i]
+        tstar = (e.t - t0) * scale
+        b = int(tstar)
+        frac = tstar - b
+        pix = np.int64(e.y) * width + np.int64(e.x)
+        pol = np.float32(e.p)
+        out[b * plane + pix] += pol * np.float32(1.0 - frac)
+        if b + 1 < num_bins:
+            out[(b + 1) * plane + pix] += pol * np.float32(frac)
+
+
+def make_fused_baseline():
+    """The fused loop compiled with numba, or None without numba."""
+    try:
+        import numba  # optional, as in the kit
+    except ImportError:
+        return None
+    kernel = numba.njit(nogil=True)(_fused_loop)
+
+    def fused(ev, num_bins, height, width):
+        out = np.zeros(num_bins * height * width, np.float32)
+        kernel(ev, num_bins, height, width, out)
+        return torch.from_numpy(out.reshape(num_bins, height, width))
+    return fused
+
+
+def make_tonic_baseline():
+    """tonic's ``to_voxel_grid_numpy`` on the kit's event array, or None without tonic."""
+    try:
+        from tonic.functional import to_voxel_grid_numpy  # benchmark-only extra: [bench]
+    except ImportError:
+        return None
+
+    def tonic(ev, num_bins, height, width):
+        # tonic rewrites p == 0 as -1 in the array it gets; the kit's polarities are already ±1,
+        # so that leaves the array unchanged and no copy is needed
+        return to_voxel_grid_numpy(ev, (width, height, 2), num_bins)
+    return tonic
+
+
+def best_times(contenders: dict, repeats: int) -> dict:
+    """Best wall-clock and CPU ms per contender, the contenders taking turns each round."""
+    for fn in contenders.values():
+        fn()                                          # warm-up (and numba compilation)
+    wall = {k: [] for k in contenders}
+    cpu = {k: [] for k in contenders}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * min(times)
+        for k, fn in contenders.items():
+            w0, c0 = time.perf_counter(), time.thread_time()
+            fn()
+            cpu[k].append(time.thread_time() - c0)
+            wall[k].append(time.perf_counter() - w0)
+    return {k: (1e3 * min(wall[k]), 1e3 * min(cpu[k])) for k in contenders}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
-    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--repeats", type=int, default=15)
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
-    print(f"voxel grid {B}x{H}x{W}, single thread, best of {args.repeats}; numba: {V.numba_available()}")
+    fused, tonic = make_fused_baseline(), make_tonic_baseline()
+    print(f"voxel grid {B}x{H}x{W}, single thread, best of {args.repeats} interleaved rounds; "
+          f"numba: {V.numba_available()}")
+    if fused is None:
+        print("fused numba loop baseline skipped: numba is not installed")
+    if tonic is None:
+        print("tonic baseline skipped: tonic is not installed (pip install 'openess-lite[bench]' or "
+              "pip install tonic)")
+    else:
+        print("tonic's to_voxel_grid_numpy normalises time as B(t-t0)/dT and drops the last bin's "
+              "overflow, the kit uses (B-1)(t-t0)/dT: a different grid, so its ratio compares speed only")
     for n in args.sizes:
         ev = E.make_events(rng.integers(0, W, n), rng.integers(0, H, n), np.sort(rng.integers(0, 50_000, n)),
                            rng.choice([-1, 1], n))
         kit = V.voxel_grid(ev, B, H, W)
-        for name, fn in (("np.add.at", baseline_add_at), ("index_add", baseline_index_add)):
-            assert torch.allclose(fn(ev, B, H, W), kit, atol=1e-4), f"{name} baseline disagrees with the kit"
+        baselines = {"np.add.at baseline": baseline_add_at, "index_add baseline": baseline_index_add}
+        if fused is not None:
+            baselines["fused numba loop"] = fused
+        for name, fn in baselines.items():
+            assert torch.allclose(fn(ev, B, H, W), kit, atol=1e-4), f"{name} disagrees with the kit"
         contenders = {"kit (auto)": lambda: V.voxel_grid(ev, B, H, W),
-                      "kit numpy fallback": lambda: V.voxel_grid(ev, B, H, W, backend="numpy"),
-                      "np.add.at baseline": lambda: baseline_add_at(ev, B, H, W),
-                      "index_add baseline": lambda: baseline_index_add(ev, B, H, W)}
-        ms = {k: best_ms(f, args.repeats) for k, f in contenders.items()}
-        print(f"\n{n:>9,d} events")
-        for k, v in ms.items():
-            print(f"  {k:<20} {v:8.2f} ms   ({ms['np.add.at baseline'] / v:5.1f}x vs np.add.at, "
-                  f"{ms['index_add baseline'] / v:5.1f}x vs index_add)")
+                      "kit numpy fallback": lambda: V.voxel_grid(ev, B, H, W, backend="numpy")}
+        contenders.update({name: (lambda fn=fn: fn(ev, B, H, W)) for name, fn in baselines.items()})
+        if tonic is not None:
+            contenders["tonic to_voxel_grid_numpy"] = lambda: tonic(ev, B, H, W)
+        ms = best_times(contenders, args.repeats)
+        ref_wall, ref_cpu = ms["np.add.at baseline"]
+        print(f"\n{n:>9,d} events       best wall ms   best CPU ms   np.add.at / this (wall, CPU)")
+        for k, (w, c) in ms.items():
+            print(f"  {k:<26} {w:8.2f}      {c:8.2f}       {ref_wall / w:5.1f}x  {ref_cpu / c:5.1f}x")
+        kit_wall, kit_cpu = ms["kit (auto)"]
+        for k in ("fused numba loop", "tonic to_voxel_grid_numpy"):
+            if k in ms:
+                print(f"  kit (auto) vs {k}: {ms[k][0] / kit_wall:.1f}x faster (wall), "
+                      f"{ms[k][1] / kit_cpu:.1f}x (CPU)")
         target = 2.0 if n <= 100_000 else 20.0 * n / 1_000_000
-        verdict = "meets" if ms["kit (auto)"] <= target else "MISSES"
-        print(f"  target <= {target:.0f} ms: {verdict}")
+        verdict = "meets" if kit_wall <= target else "MISSES"
+        print(f"  target <= {target:.0f} ms (wall): {verdict}")
+        if n == 1_000_000:
+            ratio = ref_wall / kit_wall
+            print(f"  target >= 5x np.add.at at 1M events: {'meets' if ratio >= 5 else 'MISSES'} "
+                  f"({ratio:.1f}x wall, {ref_cpu / kit_cpu:.1f}x CPU)")
 
 
 if __name__ == "__main__":

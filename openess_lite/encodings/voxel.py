@@ -11,13 +11,13 @@ it is to each (linear interpolation in time; coordinates are whole pixels, so th
 interpolation in space). An event exactly on a bin centre gives everything to that bin.
 ``ΔT = 0`` (every event at one instant) puts every event in bin 0.
 
-Three implementations share one arithmetic (``t*`` in float64, weights ``p·(1-frac)`` and
-``p·frac``):
+Three implementations share one arithmetic (``t* = (t - t0)·((B-1)/ΔT)`` in float64, the
+fraction rounded to float32, weights ``p·frac`` and ``p - p·frac``):
 
-* a numba kernel, one pass over the events (the fast path, used when numba is installed);
+* a numba kernel in ``_voxel_numba.py`` (the fast path, used when numba is installed);
 * a numpy version built on ``np.bincount`` (the fallback, same numbers to float32 rounding);
-* the slow reference, a plain Python loop (in ``tests/test_voxel.py`` and the notebook's
-  exercise), which the two are tested against.
+* the slow reference, a plain Python loop over the equation as written (in
+  ``tests/test_voxel.py`` and the notebook's exercise), which the two are tested against.
 
 Also here: the ESS input layout (K chunks of N events, each its own B-bin grid) and
 :class:`VoxelEncoder`, the callable that ``EventSegDataset(path, encode=...)`` expects.
@@ -33,17 +33,20 @@ BACKENDS = ("auto", "numba", "numpy")
 
 _NUMBA_KERNEL = None  # compiled lazily on first use; False once we know numba is missing
 
+FRACTION_FLOOR = np.float32(2.0 ** -24)
+"""Fractions of a bin below float32's resolution count as 0 (see :func:`_scatter_numpy`)."""
+
 
 def _numba_kernel():
     """Return the compiled numba kernel, or ``None`` when numba is not installed."""
     global _NUMBA_KERNEL
     if _NUMBA_KERNEL is None:
-        try:
-            import numba
+        try:  # numba is heavy to import and optional: imported on first use only
+            from . import _voxel_numba
         except ImportError:
             _NUMBA_KERNEL = False
         else:
-            _NUMBA_KERNEL = numba.njit(cache=True, nogil=True)(_scatter_loop)
+            _NUMBA_KERNEL = _voxel_numba.scatter
     return _NUMBA_KERNEL or None
 
 
@@ -52,49 +55,23 @@ def numba_available() -> bool:
     return _numba_kernel() is not None
 
 
-def _scatter_loop(ev, num_bins, height, width, out):
-    """One pass over the events: check each one, then share its polarity between two bins.
+def _scatter_numpy(x, y, t, p, t0, span, num_bins, height, width):
+    """The arithmetic of the numba kernel (``_voxel_numba.weigh_chunk``), vectorised with ``np.bincount``.
 
-    Written in the numba subset of Python and compiled on first use. ``ev`` is the structured
-    event array itself (numba reads its packed records, so no field copies are made); ``out``
-    is a flat float32 array of ``num_bins * height * width`` zeros, indexed
-    ``b * H * W + y * W + x``. Returns 0, or a non-zero code when an event is unsorted,
-    outside the sensor or has a polarity other than ±1 (the caller then reports which).
+    The fraction is rounded to float32 and fractions below float32's resolution count as 0: the
+    rounded ``(B-1)/ΔT`` can put an event that sits exactly on a bin centre a rounding step above
+    it, and its ~1e-16 fraction would otherwise leave a non-zero crumb in the next bin.
     """
     plane = height * width
-    t0 = ev[0].t
-    span = float(ev[ev.size - 1].t - t0)
-    previous = t0
-    for i in range(ev.size):
-        e = ev[i]
-        if e.t < previous:
-            return 1
-        previous = e.t
-        xi, yi, pi = np.int64(e.x), np.int64(e.y), e.p
-        if xi >= width or yi >= height or (pi != 1 and pi != -1):
-            return 2
-        # float64 in [0, B-1]; multiply before dividing so the last event lands on B-1 exactly
-        tstar = (e.t - t0) * (num_bins - 1) / span if span > 0 else 0.0
-        b = int(tstar)                        # floor, as tstar >= 0
-        frac = tstar - b
-        pix = yi * width + xi
-        pol = np.float32(pi)
-        out[b * plane + pix] += pol * np.float32(1.0 - frac)
-        if b + 1 < num_bins:                  # an event on the last bin edge has no upper neighbour
-            out[(b + 1) * plane + pix] += pol * np.float32(frac)
-    return 0
-
-
-def _scatter_numpy(x, y, t, p, t0, span, num_bins, height, width):
-    """The same arithmetic as :func:`_scatter_loop`, vectorised with ``np.bincount``."""
-    plane = height * width
-    tstar = (t - t0) * (num_bins - 1) / span if span > 0 else np.zeros(len(t))
-    b = tstar.astype(np.int64)
-    frac = tstar - b
+    scale = (num_bins - 1) / span if span > 0 else 0.0    # ΔT = 0: every t* is 0, bin 0
+    tstar = (t - t0) * scale
+    b = tstar.astype(np.int64)                            # floor, as tstar >= 0
+    frac = (tstar - b).astype(np.float32)
+    frac[frac < FRACTION_FLOOR] = 0
     pix = y.astype(np.int64) * width + x.astype(np.int64)
     pol = p.astype(np.float32)
-    w_low = pol * (1.0 - frac).astype(np.float32)
-    w_high = pol * frac.astype(np.float32)
+    w_high = pol * frac
+    w_low = pol - w_high                                  # the two weights sum to p exactly
     out = np.bincount(b * plane + pix, weights=w_low, minlength=num_bins * plane)
     upper = b + 1 < num_bins
     out += np.bincount((b[upper] + 1) * plane + pix[upper], weights=w_high[upper],
@@ -158,7 +135,7 @@ def voxel_grid(ev: np.ndarray, num_bins: int, height: int, width: int, normalize
                          "(pip install numba, or use backend='auto')")
     if kernel is not None:
         flat = np.zeros(num_bins * height * width, np.float32)
-        if kernel(ev, num_bins, height, width, flat) != 0:
+        if kernel(ev, num_bins, height, width, FRACTION_FLOOR, flat) != 0:
             E.validate(ev, height=height, width=width)    # raises, naming the bad event
             raise ValueError("malformed event array")     # (not reached)
     else:
