@@ -48,10 +48,11 @@ def random_window(n: int = 100_000, seed: int = 0):
 def event_branch(setting: str, text: torch.Tensor):
     from openess_lite.encodings import VoxelEncoder
     from openess_lite.evaluate import predict_zero_shot
-    from openess_lite.train import EventSegModel
+    from openess_lite.models import EventSegModel, ModelConfig
 
     in_ch = {"frame2voxel": 5, "frame2recon": 1, "frame2spike": 5}[setting]
-    model = EventSegModel(setting, in_ch, frame_dim=64, text_dim=text.shape[1], num_classes=len(text)).eval()
+    model = EventSegModel(ModelConfig(setting, in_ch, frame_dim=64, text_dim=text.shape[1],
+                                      num_classes=len(text))).eval()
     encode = VoxelEncoder(5, normalize=True)
     ev = random_window()
 
