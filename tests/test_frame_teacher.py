@@ -10,6 +10,8 @@ import pytest
 import torch
 import torch.nn as nn
 
+from openess_lite import DATA_DIR
+from openess_lite.datasets.samples import SampleWriter
 from openess_lite.evaluate import segmentation_metrics
 from openess_lite.models.frame_encoder import (FORMAT, FrameEncoder, FrameEncoderConfig, build_frame_encoder,
                                                load_frame_teacher, save_frame_teacher)
@@ -175,7 +177,6 @@ def test_frames_from_sample_file_reads_train_frames_and_refuses_test_files(tmp_p
         assert np.array_equal(frames, f["frames"][:])
     with pytest.raises(ValueError, match="test"):
         FT.frames_from_sample_file(make_toy_split(tmp_path / "test.h5", n=4))
-    from openess_lite.datasets.samples import SampleWriter
     with SampleWriter(tmp_path / "other.h5", height=8, width=8, dataset="synthetic", class_set="dsec11",
                       scene_seeds=[world.TEST_SEEDS[0]]):
         pass
@@ -333,7 +334,6 @@ def test_card_quotes_exactly_its_results_file(tmp_path):
 
 
 def test_bundled_card_matches_its_results_file():
-    from openess_lite import DATA_DIR
     card, res = DATA_DIR / FT.CARD_FILE, DATA_DIR / FT.CARD_RESULTS_FILE
     if not card.exists():
         pytest.skip("the frame teacher card is not bundled yet (openess train-frame-teacher --card)")

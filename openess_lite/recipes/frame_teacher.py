@@ -65,9 +65,12 @@ from tqdm import tqdm
 
 from .. import CACHE_DIR, DATA_DIR
 from ..datasets.labels import DSEC11_NAMES
+from ..datasets.samples import SampleFile
+from ..datasets.synthetic import split_path
 from ..evaluate import segmentation_metrics
 from ..models.frame_encoder import (FRAME_TEACHER_FILE, FrameEncoder, FrameEncoderConfig, build_frame_encoder,
                                     load_frame_teacher, save_frame_teacher)
+from ..synthetic import world as synthetic_world
 
 CARD_FILE = "FRAME_TEACHER_CARD.md"
 CARD_RESULTS_FILE = "frame_teacher_card.json"
@@ -75,11 +78,6 @@ NUM_CLASSES = len(DSEC11_NAMES)
 
 
 # --------------------------------------------------------------------------- the frame bank (RGB only)
-
-def _world():
-    from ..synthetic import world  # the world module is heavy to import; only the bank needs it
-    return world
-
 
 def render_rgb_bank(seeds, fractions, height: int = 112, width: int = 160, world=None) -> np.ndarray:
     """Render RGB frames of synthetic scenes: scene ``seed`` at ``t = fraction * duration_s``.
@@ -91,7 +89,7 @@ def render_rgb_bank(seeds, fractions, height: int = 112, width: int = 160, world
     -------
     np.ndarray, uint8, shape ``(len(seeds) * len(fractions), height, width, 3)``
     """
-    world = world or _world()
+    world = world or synthetic_world
     seeds = [int(s) for s in seeds]
     bad = [s for s in seeds if s in world.TEST_SEEDS]
     if bad:
@@ -111,16 +109,13 @@ def frames_from_sample_file(path) -> np.ndarray:
     Refuses (``ValueError``) a file whose scene seeds overlap the test split's, or that is named
     like a test split, so the frame teacher cannot be trained on test frames by accident.
     """
-    from ..datasets.samples import SampleFile
-    sf = SampleFile(path)
-    seeds = np.asarray(sf.attrs.get("scene_seeds", []), dtype=np.int64).ravel()
-    test = _world().TEST_SEEDS
-    if Path(path).stem.lower().startswith("test") or ((seeds >= test.start) & (seeds < test.stop)).any():
-        raise ValueError(f"{path} holds test-split frames; train the frame teacher on teacher seeds or "
-                         "the train split only")
-    frames = sf.file["frames"][:]
-    sf.close()
-    return frames
+    with SampleFile(path) as sf:
+        seeds = np.asarray(sf.attrs.get("scene_seeds", []), dtype=np.int64).ravel()
+        test = synthetic_world.TEST_SEEDS
+        if Path(path).stem.lower().startswith("test") or ((seeds >= test.start) & (seeds < test.stop)).any():
+            raise ValueError(f"{path} holds test-split frames; train the frame teacher on teacher seeds or "
+                             "the train split only")
+        return sf.file["frames"][:]
 
 
 def load_or_render_bank(cache, scenes: int, frames_per_scene: int, world=None) -> np.ndarray:
@@ -130,7 +125,7 @@ def load_or_render_bank(cache, scenes: int, frames_per_scene: int, world=None) -
         z = np.load(cache, allow_pickle=False)
         if z["rgb"].shape[0] == scenes * frames_per_scene:
             return z["rgb"]
-    world = world or _world()
+    world = world or synthetic_world
     fractions = (np.arange(frames_per_scene) + 0.5) / frames_per_scene  # evenly inside each scene
     rgb = render_rgb_bank(world.TEACHER_SEEDS[:scenes], fractions, world=world)
     cache.parent.mkdir(parents=True, exist_ok=True)
@@ -384,7 +379,6 @@ def _save_atomic(obj, path: Path) -> None:
 def build_bank(cfg: FrameTeacherConfig) -> np.ndarray:
     """The RGB frames the recipe trains on (see :class:`FrameTeacherConfig`'s ``bank``)."""
     if cfg.bank == "train-split":
-        from ..datasets.synthetic import split_path
         return frames_from_sample_file(split_path("train"))
     return load_or_render_bank(Path(cfg.out_dir) / f"bank_{cfg.scenes}x{cfg.frames_per_scene}.npz",
                                cfg.scenes, cfg.frames_per_scene)
@@ -599,11 +593,9 @@ def measure_card(teacher_path=None, seed: int = 0, log=print) -> dict:
     The probe trains on ``train.h5`` (frames and labels) and scores on ``test.h5``; the random
     encoder's BatchNorm statistics come from the train frames (no labels).
     """
-    from ..datasets.samples import SampleFile
-    from ..datasets.synthetic import split_path
     teacher = load_frame_teacher(teacher_path)
-    train, test = SampleFile(split_path("train")), SampleFile(split_path("test"))
-    tr_f, tr_l, te_f, te_l = train.frames(), train.labels(), test.frames(), test.labels()
+    with SampleFile(split_path("train")) as train, SampleFile(split_path("test")) as test:
+        tr_f, tr_l, te_f, te_l = train.frames(), train.labels(), test.frames(), test.labels()
     results = {}
     for name, enc in (("ssl", teacher), ("random-init", random_init_encoder(asdict(teacher.config), tr_f, seed))):
         t0 = time.time()
@@ -655,7 +647,8 @@ def card_markdown(res: dict) -> str:
         "## Training", "",
         f"* command: `{meta.get('command', '')}`",
         f"* {meta.get('steps')} steps of batch {cfg.get('batch_size')}, {meta.get('cpu_minutes')} CPU minutes "
-        f"of the training loop ({cfg.get('threads')} thread), {meta.get('wall_minutes')} wall minutes",
+        f"of the training loop ({cfg.get('threads')} thread), {meta.get('wall_minutes')} wall minutes of it "
+        "(rendering the frame bank, once, is not counted)",
         f"* data: {meta.get('frames')} frames ({cfg.get('bank')}"
         + (f": {cfg.get('scenes')} scenes of `world.TEACHER_SEEDS` x {cfg.get('frames_per_scene')} frames"
            if cfg.get("bank") == "teacher-seeds" else ": the train split's frames") + "), RGB only",
