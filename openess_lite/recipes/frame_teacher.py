@@ -319,7 +319,10 @@ class MoCo(nn.Module):
             perm_t = torch.as_tensor(perm)
             k = chunked(lambda x: self.embed(self.encoder_k, self.head_k, x), xk[perm_t], bn_chunks)
             k = k[torch.argsort(perm_t)]                  # un-shuffle
-        loss = moco_infonce(q, k, self.queue.clone(), tau)
+        queue = self.queue.clone()                        # the queue is updated in place below
+        loss = moco_infonce(q, k, queue, tau)
+        with torch.no_grad():                             # label-free progress: is the key found?
+            self.last_accuracy = float(((q * k).sum(1) > (q @ queue.t()).max(1).values).float().mean())
         self.enqueue(k)
         return loss
 
@@ -435,7 +438,7 @@ def train_frame_teacher(cfg: FrameTeacherConfig, frames: np.ndarray, log=print,
 
     bank = torch.from_numpy(frames)
     N, H, W = frames.shape[:3]
-    t_ckpt, loss_sum, n_sum, done_here = time.time(), 0.0, 0, 0
+    t_ckpt, loss_sum, acc_sum, n_sum, done_here = time.time(), 0.0, 0.0, 0, 0
     moco.train()
     while progress() < 1.0 and (stop_after_steps is None or done_here < stop_after_steps):
         c0, w0 = time.process_time(), time.time()
@@ -458,13 +461,16 @@ def train_frame_teacher(cfg: FrameTeacherConfig, frames: np.ndarray, log=print,
         cpu_s += time.process_time() - c0
         wall_s += time.time() - w0
         loss_sum += loss.item()
+        acc_sum += moco.last_accuracy
         n_sum += 1
         if step % cfg.log_every == 0:
-            history.append({"step": step, "loss": round(loss_sum / n_sum, 4), "cpu_min": round(cpu_s / 60, 2)})
-            log(f"step {step} loss {loss_sum / n_sum:.3f} lr {opt.param_groups[0]['lr']:.2e} "
+            history.append({"step": step, "loss": round(loss_sum / n_sum, 4),
+                            "instance_acc": round(100 * acc_sum / n_sum, 1), "cpu_min": round(cpu_s / 60, 2)})
+            log(f"step {step} loss {loss_sum / n_sum:.3f} key found {100 * acc_sum / n_sum:.0f}% "
+                f"lr {opt.param_groups[0]['lr']:.2e} "
                 f"{step * cfg.batch_size / max(cpu_s, 1e-9):.0f} img/CPU-s ({cpu_s / 60:.1f} CPU min, "
                 f"{wall_s / 60:.1f} wall min, progress {progress():.2f})")
-            loss_sum, n_sum = 0.0, 0
+            loss_sum, acc_sum, n_sum = 0.0, 0.0, 0
         if time.time() - t_ckpt > cfg.ckpt_every_s:
             save()
             t_ckpt = time.time()
@@ -654,8 +660,9 @@ def card_markdown(res: dict) -> str:
            if cfg.get("bank") == "teacher-seeds" else ": the train split's frames") + "), RGB only",
         f"* what else ran meanwhile: {cfg.get('meanwhile') or 'not recorded'}; load average (1, 5, 15 min) "
         f"at start and end: {meta.get('loadavg_start_end')}",
-        "* loss (mean over each logging window): " + ", ".join(
-            f"step {h['step']} {h['loss']}" for h in meta.get("history", [])[:: max(1, len(meta.get('history', [])) // 8)]),
+        "* loss, and how often the positive key beats every queued key (mean over each logging window): "
+        + ", ".join(f"step {h['step']} {h['loss']}" + (f" ({h['instance_acc']} %)" if "instance_acc" in h else "")
+                    for h in meta.get("history", [])[:: max(1, len(meta.get("history", [])) // 8)]),
         "",
         "## Quality: linear probe of the frozen features", "",
         f"Protocol: {p['protocol']} (seed {p['seed']}). The random-init row is the same architecture,",
