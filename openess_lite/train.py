@@ -38,9 +38,10 @@ scheduler, step and loss history, written atomically (temp file + rename); with 
 :func:`train` resumes from it and gives bit-identical results to an uninterrupted run.
 
 Extending (annotation-efficient protocols): ``init_from`` loads the weights of another run's
-checkpoint (e.g. OpenESS pre-training), ``freeze_backbone`` trains the heads only (linear
-probing), ``label_fraction`` keeps labels on the first samples of each sequence, counted exactly
-(the paper's budget protocol; :func:`openess_lite.datasets.splits.budget_mask`).
+checkpoint (e.g. OpenESS pre-training); ``freeze_backbone`` trains the heads only (the study's
+linear probe is :func:`openess_lite.experiments.probe.linear_probe`, fitted on sampled pixels);
+``label_fraction`` keeps labels on the first samples of each sequence, counted exactly (the
+paper's budget protocol; :func:`openess_lite.datasets.splits.budget_mask`).
 """
 from __future__ import annotations
 
@@ -125,7 +126,7 @@ class TrainConfig:
     init_from : str or None
         Initialise the network (and heads, where shapes match) from another run's checkpoint.
     freeze_backbone : bool
-        Train only the heads (linear probing).
+        Train only the heads; the backbone and its BatchNorm statistics stay as loaded.
     label_fraction : float
         ``supervised`` only: fraction of the samples that keep labels, the first of each sequence
         (:func:`~openess_lite.datasets.splits.budget_mask`).

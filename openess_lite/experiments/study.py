@@ -8,6 +8,7 @@ See :mod:`openess_lite.experiments` for what each part measures. Results go to `
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import sys
@@ -110,6 +111,116 @@ def _caches(train_path, params, teachers, indices, out, progress):
     return C.build_cache(train_path, path, params=params, teachers=teachers, indices=indices, progress=progress)
 
 
+@dataclass
+class _Study:
+    """What the parts of one study share: its sizes, splits, teachers and folders."""
+
+    cfg: EfficientConfig
+    train_path: Path
+    test_path: Path | None
+    train_idx: list | None
+    params: C.CacheParams
+    teachers: dict
+    ckpt_dir: Path
+    cache_dir: Path
+    tag: str
+    progress: bool
+    log: object
+
+    @property
+    def probe_kw(self) -> dict:
+        return dict(n_pixels=self.cfg.probe_pixels, steps=self.cfg.probe_steps, seed=self.cfg.seed)
+
+    @property
+    def arch(self) -> dict:
+        return {k: self.cfg.train_overrides[k] for k in ("feat_dim", "network_kwargs") if k in self.cfg.train_overrides}
+
+    def labelled(self, setting: str):
+        """(train, test, train-part ids of the train file's samples or None) for the supervised parts."""
+        tr = labelled_data(self.train_path, setting, indices=self.train_idx, progress=self.progress)
+        if self.test_path is not None:
+            te = labelled_data(self.test_path, setting, progress=self.progress,
+                               indices=sequence_indices(self.test_path, self.cfg.test_sequences))
+            return tr, te, None
+        is_test = holdout_by_sequence(tr.sequence)   # no test split: hold out the last sequences
+        keep = torch.nonzero(~is_test).squeeze(1)
+        return tr.subset(keep), tr.subset(torch.nonzero(is_test).squeeze(1)), keep
+
+    def distill_data(self, setting: str, inputs, keep, n_superpixels: int = 100):
+        """The teacher cache of the train samples (pre-training never sees a held-out sample)."""
+        p = replace(self.params, n_superpixels=n_superpixels)
+        cache = _caches(self.train_path, p, self.teachers, self.train_idx, self.cache_dir, self.progress)
+        dd = load_distill_data(self.train_path, cache, setting, inputs=inputs, progress=self.progress)
+        return dd if keep is None else dd.subset(keep)
+
+    def pretrain(self, method: str, setting: str, data, tag: str = "") -> Path:
+        """:func:`~openess_lite.experiments.finetune.pretrain` with the study's sizes (``data`` may be
+        a function that makes the data: it is called only if the run must train)."""
+        return pretrain(method, setting, data, steps=self.cfg.pretrain_steps, ckpt_dir=self.ckpt_dir,
+                        seed=self.cfg.seed, tag=self.tag + tag, progress=self.progress, log=self.log,
+                        **self.cfg.train_overrides)
+
+
+def _wanted_pretraining(cfg: EfficientConfig, parts: set, is_main: bool, default_m: int) -> set:
+    """The pre-training methods the requested parts need for one setting."""
+    wanted = set()
+    if "probe" in parts:
+        wanted |= set(ABLATION.values()) - {"random"} | ({"maskclip"} if is_main else set())
+    if is_main and "budgets" in parts:
+        wanted |= set(cfg.inits) - {"random"}
+    if is_main and "superpixels" in parts and default_m in cfg.superpixel_counts:
+        wanted |= {"openess"}
+    return wanted
+
+
+def _probe_part(study: _Study, setting: str, tr, te, ckpts: dict) -> dict:
+    """Linear probing of a random network and of every pre-training: ``{method: metrics}``."""
+    probes = {"random": linear_probe(random_model(setting, tr, study.cfg.seed, **study.arch), tr, te,
+                                     **study.probe_kw)}
+    for m, p in ckpts.items():
+        probes[m] = linear_probe(model_from_checkpoint(p), tr, te, **study.probe_kw)
+    study.log(f"[{setting}] linear probing mIoU: " + ", ".join(f"{k} {v['miou']:.1f}" for k, v in probes.items()))
+    return probes
+
+
+def _budget_part(study: _Study, setting: str, tr, te, ckpts: dict) -> tuple[dict, dict]:
+    """Fine-tuning of every initialisation under every budget (and with all labels):
+    ``(budgets: init -> {fraction -> metrics}, full: init -> metrics)``."""
+    cfg = study.cfg
+    ft_kw = {k: cfg.train_overrides[k] for k in ("batch_size", "lr") if k in cfg.train_overrides}
+    budgets, full = {}, {}
+    for init in cfg.inits:
+        init_path = None if init == "random" else ckpts[init]
+        budgets[init] = {}
+        for f in tuple(cfg.budgets) + ((1.0,) if cfg.full else ()):
+            r = finetune(init_path, tr, te, f, setting=setting, steps=cfg.finetune_steps, seed=cfg.seed,
+                         progress=study.progress, **ft_kw, **study.arch)
+            if f < 1.0:
+                budgets[init][f"{f:g}"] = r
+            else:
+                full[init] = r
+        study.log(f"[{setting}] fine-tuning {init}: " + ", ".join(f"{k} {v['miou']:.1f}" for k, v in budgets[init].items())
+                  + (f", full {full[init]['miou']:.1f}" if init in full else ""))
+    return budgets, full
+
+
+def _superpixel_part(study: _Study, setting: str, tr, te, ckpts: dict, inputs, keep, dd_once) -> dict:
+    """OpenESS pre-trained with SLIC at every M (and SAM with a checkpoint), linear-probed:
+    ``{'SLIC M=..': metrics, ..., 'SAM': metrics}``."""
+    cfg, sp = study.cfg, {}
+    for M in cfg.superpixel_counts:
+        if M == study.params.n_superpixels:   # the cache's default M: the OpenESS run above
+            p = ckpts["openess"]
+        else:
+            p = study.pretrain("openess", setting, study.distill_data(setting, inputs, keep, M), tag=f"_M{M}")
+        sp[f"SLIC M={M}"] = linear_probe(model_from_checkpoint(p), tr, te, **study.probe_kw)
+        study.log(f"[{setting}] superpixels SLIC M={M}: LP mIoU {sp[f'SLIC M={M}']['miou']:.1f}")
+    if cfg.sam_checkpoint:
+        sp["SAM"] = _sam_row(cfg, setting, dd_once(), tr, te, study.train_path, study.train_idx, study.ckpt_dir,
+                             study.tag, study.probe_kw, study.progress, study.log)
+    return sp
+
+
 def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = False, *, test: str | None = None,
                   config: EfficientConfig | None = None, progress: bool = True, log=print,
                   checkpoint_dir=None, cache_dir=None, **overrides) -> dict:
@@ -137,129 +248,61 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     (setting -> row -> metrics), ``superpixels`` (M -> metrics), ``targets``, sizes and timings.
     """
     cfg = config or (EfficientConfig.quick(**overrides) if quick else EfficientConfig(**overrides))
+    parts = set(cfg.parts)
+    if parts - set(PARTS):
+        raise ValueError(f"unknown part(s) {sorted(parts - set(PARTS))}; expected some of {PARTS}")
     t_start = time.time()
     out = Path(out_dir)
     ckpt_dir = Path(checkpoint_dir) if checkpoint_dir else out / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     train_path, test_path, class_set = resolve_splits(data, test)
-    size = split_size(train_path)
     train_idx = sequence_indices(train_path, cfg.train_sequences)
-    params = C.CacheParams(dataset=class_set)
-    teachers = {role: C.load_teacher(role, image_size=size) for role in C.TEACHER_ROLES}
+    teachers = {role: C.load_teacher(role, image_size=split_size(train_path)) for role in C.TEACHER_ROLES}
     standin = any(t.standin for t in teachers.values())
     if standin:
         log("WARNING: bundled teachers missing; pre-training uses random STAND-IN teachers (numbers meaningless)")
-    tag = "" if train_idx is None else f"_n{len(train_idx)}"
-    timings, result = {}, {}
-
-    def labelled(setting):
-        """(train, test, train-part mask of the train file's samples or None)."""
-        tr = labelled_data(train_path, setting, indices=train_idx, progress=progress)
-        if test_path is not None:
-            te = labelled_data(test_path, setting, indices=sequence_indices(test_path, cfg.test_sequences),
-                               progress=progress)
-            return tr, te, None
-        is_test = holdout_by_sequence(tr.sequence)   # no test split: hold out the last sequences
-        keep = torch.nonzero(~is_test).squeeze(1)
-        return tr.subset(keep), tr.subset(torch.nonzero(is_test).squeeze(1)), keep
-
-    def distill_data(setting, inputs, keep, n_superpixels=100):
-        """The teacher cache of the train samples (pre-training never sees a held-out sample)."""
-        p = replace(params, n_superpixels=n_superpixels)
-        cache = _caches(train_path, p, teachers, train_idx, Path(cache_dir) if cache_dir else out / "caches", progress)
-        dd = load_distill_data(train_path, cache, setting, inputs=inputs, progress=progress)
-        return dd if keep is None else dd.subset(keep)
-
-    probe_kw = dict(n_pixels=cfg.probe_pixels, steps=cfg.probe_steps, seed=cfg.seed)
-    tov = dict(cfg.train_overrides)
-    arch = {k: tov[k] for k in ("feat_dim", "network_kwargs") if k in tov}
-    ft_kw = {k: tov[k] for k in ("batch_size", "lr") if k in tov}
-    parts = set(cfg.parts)
-    unknown = parts - set(PARTS)
-    if unknown:
-        raise ValueError(f"unknown part(s) {sorted(unknown)}; expected some of {PARTS}")
-    main_setting = cfg.settings[0]
     teacher_ids = {role: t.weights_hash for role, t in sorted(teachers.items())}
     # A training checkpoint's config does not record the teachers: name the checkpoints after
     # them, so new teacher weights never resume (or reuse) a run distilled from the old ones.
-    tag += "_t" + hashlib.sha256(json.dumps(teacher_ids, sort_keys=True).encode()).hexdigest()[:8]
-    result = _previous(out, cfg, teacher_ids, log) or result
+    tag = ("" if train_idx is None else f"_n{len(train_idx)}") + \
+        "_t" + hashlib.sha256(json.dumps(teacher_ids, sort_keys=True).encode()).hexdigest()[:8]
+    study = _Study(cfg, train_path, test_path, train_idx, C.CacheParams(dataset=class_set), teachers, ckpt_dir,
+                   Path(cache_dir) if cache_dir else out / "caches", tag, progress, log)
+    main_setting = cfg.settings[0]
+    timings = {}
+    result = _previous(out, cfg, teacher_ids, log) or {}
     result.update(config=asdict(cfg), standin_teachers=standin, teachers=teacher_ids, data=str(data),
                   setting=main_setting)
     for setting in cfg.settings:
         is_main = setting == main_setting
-        wanted = set()
-        if "probe" in parts:
-            wanted |= set(ABLATION.values()) - {"random"} | ({"maskclip"} if is_main else set())
-        if is_main and "budgets" in parts:
-            wanted |= set(cfg.inits) - {"random"}
-        if is_main and "superpixels" in parts and params.n_superpixels in cfg.superpixel_counts:
-            wanted |= {"openess"}
+        wanted = _wanted_pretraining(cfg, parts, is_main, study.params.n_superpixels)
         if not wanted and not (is_main and parts & {"superpixels", "budgets"}):
             continue
         t0 = time.time()
-        tr, te, keep = labelled(setting)
+        tr, te, keep = study.labelled(setting)
         all_inputs = tr.inputs if keep is None else None   # re-encode when a part is held out
-        lazy = {}
-
-        def dd_once():   # the teacher cache is built only if some pre-training must run
-            if "dd" not in lazy:
-                lazy["dd"] = distill_data(setting, all_inputs, keep)
-            return lazy["dd"]
-
-        ckpts = {}
-        for m in sorted(wanted):
-            kw = dict(steps=cfg.pretrain_steps, ckpt_dir=ckpt_dir, seed=cfg.seed, tag=tag, progress=progress,
-                      log=log, **tov)
-            ckpts[m] = pretrain(m, setting, dd_once, **kw)
+        # the teacher cache is built only if some pre-training must run, and then once
+        dd_once = functools.cache(functools.partial(study.distill_data, setting, all_inputs, keep))
+        ckpts = {m: study.pretrain(m, setting, dd_once) for m in sorted(wanted)}
         result.setdefault("checkpoints", {}).setdefault(setting, {}).update({m: str(p) for m, p in ckpts.items()})
         timings[f"{setting}_pretrain_s"] = time.time() - t0
         result.update(class_names=list(tr.class_names), num_train=len(tr), num_test=len(te))
         if "probe" in parts:
             t0 = time.time()
-            probes = {"random": linear_probe(random_model(setting, tr, cfg.seed, **arch), tr, te, **probe_kw)}
-            for m, p in ckpts.items():
-                probes[m] = linear_probe(model_from_checkpoint(p), tr, te, **probe_kw)
+            probes = _probe_part(study, setting, tr, te, ckpts)
             result.setdefault("ablation", {})[setting] = {
                 "Random init.": probes["random"], "F2E only": probes["f2e_only"],
                 "T2E only": probes["dense_teacher"], "F2E + T2E": probes["openess"]}
             if is_main:
                 result["linear_probe"] = {m: probes[m] for m in INITS}
-            log(f"[{setting}] linear probing mIoU: " + ", ".join(f"{k} {v['miou']:.1f}" for k, v in probes.items()))
             timings[f"{setting}_probe_s"] = time.time() - t0
         if is_main and "budgets" in parts:
             t0 = time.time()
-            budgets, full = {}, {}
-            for init in cfg.inits:
-                init_path = None if init == "random" else ckpts[init]
-                budgets[init] = {}
-                for f in tuple(cfg.budgets) + ((1.0,) if cfg.full else ()):
-                    r = finetune(init_path, tr, te, f, setting=setting, steps=cfg.finetune_steps, seed=cfg.seed,
-                                 progress=progress, **ft_kw, **arch)
-                    if f < 1.0:
-                        budgets[init][f"{f:g}"] = r
-                    else:
-                        full[init] = r
-                log(f"[{setting}] fine-tuning {init}: " + ", ".join(f"{k} {v['miou']:.1f}" for k, v in budgets[init].items())
-                    + (f", full {full[init]['miou']:.1f}" if init in full else ""))
-            result.update(budgets=budgets, full=full)
+            result["budgets"], result["full"] = _budget_part(study, setting, tr, te, ckpts)
             timings["finetune_s"] = time.time() - t0
         if is_main and "superpixels" in parts:
             t0 = time.time()
-            sp = {}
-            for M in cfg.superpixel_counts:
-                if M == params.n_superpixels:   # the cache's default M: the OpenESS run above
-                    p = ckpts["openess"]
-                else:
-                    p = pretrain("openess", setting, distill_data(setting, all_inputs, keep, M),
-                                 steps=cfg.pretrain_steps, ckpt_dir=ckpt_dir, seed=cfg.seed, tag=f"{tag}_M{M}",
-                                 progress=progress, log=log, **tov)
-                sp[f"SLIC M={M}"] = linear_probe(model_from_checkpoint(p), tr, te, **probe_kw)
-                log(f"[{setting}] superpixels SLIC M={M}: LP mIoU {sp[f'SLIC M={M}']['miou']:.1f}")
-            if cfg.sam_checkpoint:
-                sp["SAM"] = _sam_row(cfg, setting, dd_once(), tr, te, train_path, train_idx, ckpt_dir, tag, probe_kw,
-                                     progress, log)
-            result["superpixels"] = sp
+            result["superpixels"] = _superpixel_part(study, setting, tr, te, ckpts, all_inputs, keep, dd_once)
             result["superpixel_note"] = ("SAM: see the SAM row" if cfg.sam_checkpoint else
                                          "SAM: not run (no checkpoint given; pass --sam-checkpoint PATH "
                                          "with segment_anything installed)")
