@@ -167,9 +167,3 @@ def normalize_vocabulary(vocabulary) -> dict[str, tuple[str, ...]]:
         result[cls] = names
     return result
 
-
-def prompts_for(vocabulary, templates: Sequence[str] = MASKCLIP_TEMPLATES) -> list[list[str]]:
-    """All sentences of each class: ``[[template.format(name) for name, template], ...]``."""
-    vocab = normalize_vocabulary(vocabulary)
-    templates = check_templates(templates)
-    return [[t.format(n) for n in names for t in templates] for names in vocab.values()]
