@@ -1,7 +1,11 @@
 """Time the kit's voxel grid against baselines of the same formula and against tonic, in one process.
 
-    python benchmarks/bench_voxel.py [--repeats 15] [--sizes 100000 1000000]
-    (pin it to one core, e.g. ``taskset -c 1``, and say whether the machine was otherwise idle)
+    taskset -c 1 python benchmarks/bench_voxel.py [--repeats 15] [--sizes 100000 1000000]
+        [--out benchmarks/voxel_results.json --conditions "idle 2-core machine"]
+
+Pin it to one core and say in ``--conditions`` whether the machine was otherwise idle. ``--out``
+writes the times to a JSON file; README.md quotes :func:`readme_summary` of the bundled
+``benchmarks/voxel_results.json`` word for word (``tests/test_bench_voxel_results.py`` checks it).
 
 Contenders, all on the same uniform random events at 480x640, 5 bins, single thread:
 
@@ -25,7 +29,11 @@ baseline's time over the contender's. Targets (issues 3 and 15): 100k events <= 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import platform
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -125,10 +133,32 @@ def best_times(contenders: dict, repeats: int) -> dict:
     return {k: (1e3 * min(wall[k]), 1e3 * min(cpu[k])) for k in contenders}
 
 
+def readme_summary(results: dict) -> str:
+    """The sentence README.md quotes, built from a results file written by ``--out``."""
+    at = results["sizes"]
+    big, small = at["1000000"], at["100000"]
+    kit_w, kit_c = big["kit (auto)"]["wall_ms"], big["kit (auto)"]["cpu_ms"]
+    add_w, add_c = big["np.add.at baseline"]["wall_ms"], big["np.add.at baseline"]["cpu_ms"]
+    text = (f"1M events {kit_w:.1f} ms wall / {kit_c:.1f} ms CPU (100k: {small['kit (auto)']['wall_ms']:.1f} / "
+            f"{small['kit (auto)']['cpu_ms']:.1f}); np.add.at {add_w:.1f} / {add_c:.1f} ms, so "
+            f"{add_w / kit_w:.1f}x (wall) / {add_c / kit_c:.1f}x (CPU) faster than np.add.at")
+    if "fused numba loop" in big:
+        f = big["fused numba loop"]
+        text += f"; a fused scalar numba loop {f['wall_ms']:.1f} / {f['cpu_ms']:.1f} ms"
+    if "tonic to_voxel_grid_numpy" in big:
+        t = big["tonic to_voxel_grid_numpy"]
+        text += (f"; tonic {results['tonic']}'s to_voxel_grid_numpy {t['wall_ms']:.1f} / {t['cpu_ms']:.1f} ms, "
+                 f"{t['wall_ms'] / kit_w:.1f}x / {t['cpu_ms'] / kit_c:.1f}x slower than the kit")
+    return text + f" ({results['conditions']})"
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
     ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--out", type=Path, help="write the times to this JSON file")
+    ap.add_argument("--conditions", default="conditions not stated",
+                    help="how the machine was loaded, e.g. 'idle 2-core machine' (stored with --out)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
@@ -143,6 +173,9 @@ def main(argv=None):
     else:
         print("tonic's to_voxel_grid_numpy normalises time as B(t-t0)/dT and drops the last bin's "
               "overflow, the kit uses (B-1)(t-t0)/dT: a different grid, so its ratio compares speed only")
+    results = {"conditions": args.conditions, "repeats": args.repeats, "cpu": platform.processor() or platform.machine(),
+               "cores_allowed": sorted(os.sched_getaffinity(0)), "numba": V.numba_available(),
+               "tonic": _tonic_version(), "numpy": np.__version__, "sizes": {}}
     for n in args.sizes:
         ev = E.make_events(rng.integers(0, W, n), rng.integers(0, H, n), np.sort(rng.integers(0, 50_000, n)),
                            rng.choice([-1, 1], n))
@@ -158,6 +191,7 @@ def main(argv=None):
         if tonic is not None:
             contenders["tonic to_voxel_grid_numpy"] = lambda: tonic(ev, B, H, W)
         ms = best_times(contenders, args.repeats)
+        results["sizes"][str(n)] = {k: {"wall_ms": round(w, 3), "cpu_ms": round(c, 3)} for k, (w, c) in ms.items()}
         ref_wall, ref_cpu = ms["np.add.at baseline"]
         print(f"\n{n:>9,d} events       best wall ms   best CPU ms   np.add.at / this (wall, CPU)")
         for k, (w, c) in ms.items():
@@ -174,6 +208,20 @@ def main(argv=None):
             ratio = ref_wall / kit_wall
             print(f"  target >= 5x np.add.at at 1M events: {'meets' if ratio >= 5 else 'MISSES'} "
                   f"({ratio:.1f}x wall, {ref_cpu / kit_cpu:.1f}x CPU)")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(results, indent=1) + "\n")
+        print(f"\nwrote {args.out}")
+        if {"100000", "1000000"} <= set(results["sizes"]):
+            print("README sentence:\n" + readme_summary(results))
+
+
+def _tonic_version():
+    try:
+        import tonic  # benchmark-only extra
+    except ImportError:
+        return None
+    return tonic.__version__
 
 
 if __name__ == "__main__":
