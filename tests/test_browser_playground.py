@@ -74,7 +74,17 @@ def _wait_for_server(url: str, proc: subprocess.Popen, log: Path) -> None:
 
 
 @pytest.fixture()
-def jupyterlab(tmp_path):
+def chromium():
+    """The Chromium executable, or a skip saying how to install it (checked before JupyterLab starts)."""
+    path = _chromium()
+    if path is None:
+        pytest.skip("no Chromium executable found (looked at $OPENESS_CHROMIUM, /usr/bin/chromium, PATH); "
+                    "install it with `apt-get install chromium` (.ci/run does when run as root)")
+    return path
+
+
+@pytest.fixture()
+def jupyterlab(chromium, tmp_path):
     """A JupyterLab server on a free loopback port, serving a copy of notebook 09; yields (url, token, dir)."""
     work = tmp_path / "lab"
     work.mkdir()
@@ -156,11 +166,7 @@ def _wait_until(page, predicate, timeout_s: float, what: str, poll_s: float = 1.
     raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what} (last: {value})")
 
 
-def test_playground_renders_and_reacts_in_chromium(jupyterlab, tmp_path):
-    chromium = _chromium()
-    if chromium is None:
-        pytest.skip("no Chromium executable found (looked at $OPENESS_CHROMIUM, /usr/bin/chromium, PATH); "
-                    "install it with `apt-get install chromium` (.ci/run does when run as root)")
+def test_playground_renders_and_reacts_in_chromium(chromium, jupyterlab, tmp_path):
     from playwright.sync_api import sync_playwright  # the test environment pins playwright
 
     base, token, work = jupyterlab
