@@ -27,6 +27,7 @@ LAYER_NAMES = ("events", "data (simulate, encodings, datasets, synthetic)", "cli
 LAZY_OK = {
     "numba": "optional fast path (pip install numba); compiles on first use",
     "_simulate_numba": "the simulator's numba kernels: imported only when numba is there",
+    "_voxel_numba": "the voxel grid's numba kernel: imported only when numba is there",
     "segment_anything": "optional SAM superpixels (pip install segment_anything)",
     "hdf5plugin": "registers HDF5's Blosc filter; real DSEC files need it, others open without",
 }

@@ -37,7 +37,7 @@
 # 3. one fine-tuning run under a budget, live;
 # 4. the whole study in the paper's layouts (its Table 3: LP and budgets; its Table 4: F2E only /
 #    T2E only / both, for the three event representations; and the superpixel-count figure),
-#    loaded from `results/` of a previous `python -m openess_lite.experiments.study` run, or recomputed
+#    loaded from `results/` of a previous `python -m openess_lite.experiments` run, or recomputed
 #    here at a tiny size.
 
 # %%
@@ -178,7 +178,7 @@ if BUNDLED:
 #
 # Now the whole network trains (`train.train` with `method="supervised"` and `init_from` the
 # pre-training checkpoint), on the budget's labelled samples only, with cross-entropy through the
-# same linear head. A few steps only here; `python -m openess_lite.experiments.study` runs the full grid.
+# same linear head. A few steps only here; `python -m openess_lite.experiments` runs the full grid.
 
 # %%
 BUDGET, STEPS = 0.05, (6 if SMALL else 8)
@@ -191,7 +191,7 @@ assert ft["OpenESS"]["labelled"] == int(P.budget_mask(tr.sequence, BUDGET).sum()
 # %% [markdown]
 # ## 4 · The whole study, in the paper's layouts
 #
-# `python -m openess_lite.experiments.study` (the lead's `openess reproduce --protocol efficient`) runs every
+# `python -m openess_lite.experiments` (the lead's `openess reproduce --protocol efficient`) runs every
 # initialisation under LP, every budget and full supervision, the ablation for the three event
 # representations, and the superpixel study; it writes `results/efficient.json` and the tables.
 # Here we load that file when a previous run left it; otherwise a tiny version runs now (one
@@ -208,7 +208,7 @@ if found:
 else:
     import tempfile
     # no previous run: the smallest study that still fills the layout (no pre-training: the random
-    # initialisation at one budget); the full grid takes `python -m openess_lite.experiments.study`
+    # initialisation at one budget); the full grid takes `python -m openess_lite.experiments`
     tiny = P.EfficientConfig(settings=("frame2voxel",), finetune_steps=3, budgets=(0.05,), full=False,
                              inits=("random",), parts=("budgets",), train_sequences=4, test_sequences=2,
                              train_overrides=dict(batch_size=4))
@@ -238,7 +238,7 @@ for name, t in study["targets"].items():
 #
 # ## What to try next
 #
-# * Run the grid yourself: `python -m openess_lite.experiments.study --quick` (minutes), then without
+# * Run the grid yourself: `python -m openess_lite.experiments --quick` (minutes), then without
 #   `--quick`; `--parts budgets` reruns only the fine-tuning and keeps the rest.
 # * Probe a network distilled with F2E only (`method="f2e_only"` in `train.TrainConfig`): which
 #   classes does the text-free objective separate, and which need T2E?

@@ -42,7 +42,7 @@ probing fits the model's own ``classifier`` head on frozen features.
 :mod:`.report`                tables (Tables 3 and 4 layouts), figures, merging, reading results
 ============================  ===============================================================
 
-Run ``python -m openess_lite.experiments.study --help`` (the same options as
+Run ``python -m openess_lite.experiments --help`` (the same options as
 ``openess reproduce --protocol efficient``). Results go to ``results/``:
 ``table3_annotation_efficient.{md,json}``, ``table4_ablation.{md,json}``,
 ``superpixels.{md,json}``, ``efficient.json`` (everything, with configs and timings) and

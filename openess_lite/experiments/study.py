@@ -1,6 +1,6 @@
 """The annotation-efficient study: pre-train each initialisation, then linear probing, fine-tuning
 under label budgets, the F2E / T2E ablation and the superpixel-count study (``openess reproduce
---protocol efficient``; the same options as ``python -m openess_lite.experiments.study``).
+--protocol efficient``; the same options as ``python -m openess_lite.experiments``).
 
 See :mod:`openess_lite.experiments` for what each part measures. Results go to ``results/``
 (:func:`~openess_lite.experiments.report.write_efficient`).
@@ -11,7 +11,6 @@ import argparse
 import functools
 import hashlib
 import json
-import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -393,12 +392,6 @@ def main(args) -> int:
     run_efficient(args.out, args.data, quick=args.quick, test=args.test, progress=not args.no_progress,
                   checkpoint_dir=args.checkpoints, cache_dir=args.caches, **over)
     return 0
-
-
-if __name__ == "__main__":
-    p = argparse.ArgumentParser(prog="python -m openess_lite.experiments.study", description=__doc__.splitlines()[0])
-    configure_parser(p)
-    sys.exit(main(p.parse_args()))
 
 
 __all__ = ["ABLATION", "SUPERPIXEL_COUNTS", "PARTS", "EfficientConfig", "run_efficient", "configure_parser", "main"]
