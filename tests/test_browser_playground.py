@@ -167,7 +167,8 @@ def _wait_until(page, predicate, timeout_s: float, what: str, poll_s: float = 1.
 
 
 def test_playground_renders_and_reacts_in_chromium(chromium, jupyterlab, tmp_path):
-    from playwright.sync_api import sync_playwright  # the test environment pins playwright
+    # imported here, not at the top, so that a machine without Chromium skips before needing it
+    from playwright.sync_api import sync_playwright  # environment.txt pins playwright
 
     base, token, work = jupyterlab
     page_errors, console_errors = [], []

@@ -8,6 +8,7 @@ ray projections, per-event loops), never by the kit.
 """
 from __future__ import annotations
 
+import shutil
 import sys
 from pathlib import Path
 
@@ -18,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from published_formats import (DAVIS_H, DAVIS_W, EVENT_H, EVENT_W, INTERVALS_MS, LABEL_H,  # noqa: E402
                                ms_to_idx_by_definition, write_ddd17, write_dsec)
 
-from openess_lite.datasets import ddd17, dsec  # noqa: E402
+from openess_lite.datasets import align, ddd17, dsec  # noqa: E402
 
 RAW_NAME, ESS_NAME = "zurich_city_14_c", "zurich_city_05_a"
 
@@ -147,6 +148,23 @@ def test_dsec_labels_in_both_layouts(written, layout):
             s.close()
 
 
+def test_dsec_ess_readme_layout_and_a_sequence_without_split_folder(written, tmp_path):
+    """ESS's README puts labels under semantic/left/; a sequence may also sit right under the root."""
+    w = written[1]["ess"]
+    seq = tmp_path / ESS_NAME
+    shutil.copytree(w.seq_dir, seq)
+    (seq / "semantic" / "left").mkdir()
+    for c in (11, 19):
+        shutil.move(seq / "semantic" / f"{c}classes", seq / "semantic" / "left" / f"{c}classes")
+    s = dsec.DSECSequence(tmp_path, ESS_NAME)
+    try:
+        assert s.labels.layout == "ess" and s.dir == seq
+        np.testing.assert_array_equal(s.label(len(s) - 1), w.labels11[-1])
+        np.testing.assert_array_equal(s.labels.timestamps_us, w.label_timestamps)
+    finally:
+        s.close()
+
+
 # ------------------------------------------------------------------ DSEC frames and calibration ----
 def test_dsec_frames_and_their_timestamps(written, sequences):
     w, s = written[1]["raw"], sequences["raw"]
@@ -176,8 +194,6 @@ def _project(calib, xe: float, ye: float) -> tuple[float, float]:
 
 def test_dsec_homography_and_aligned_frame_follow_the_rays(written, sequences):
     w, s = written[1]["raw"], sequences["raw"]
-    from openess_lite.datasets import align
-
     rng = np.random.default_rng(2)
     pts = np.stack([rng.uniform(0, EVENT_W - 1, 50), rng.uniform(0, EVENT_H - 1, 50)], 1)
     u, v = align.apply_homography(s.homography, pts[:, 0], pts[:, 1])
