@@ -340,3 +340,17 @@ def test_bundled_card_matches_its_results_file():
     res = json.loads(res.read_text())
     _check_card_against(card.read_text(), res)
     assert (DATA_DIR / res["teacher_file"]).stat().st_size == res["bytes"] <= 10e6
+
+
+def test_batch_infonce_equals_slow_loop_and_heldout_measure_is_recorded(tmp_path):
+    g = torch.Generator().manual_seed(1)
+    q = nn.functional.normalize(torch.randn(4, 3, generator=g), dim=1)
+    k = nn.functional.normalize(torch.randn(4, 3, generator=g), dim=1)
+    tau = 0.5
+    want = np.mean([-math.log(math.exp(float(q[i] @ k[i]) / tau) /
+                              sum(math.exp(float(q[i] @ k[j]) / tau) for j in range(4))) for i in range(4)])
+    assert FT.batch_infonce(q, k, tau).item() == pytest.approx(want, rel=1e-5)
+    ckpt = FT.train_frame_teacher(tiny_config(tmp_path, steps=3, val_every=2), toy_frames(), log=lambda s: None)
+    ck = torch.load(ckpt, weights_only=False)
+    assert [h["step"] for h in ck["history"] if "heldout_infonce" in h] == [0, 2, 3]
+    assert ck["heldout_frames"] == 4          # 12 frames, batch 8: 4 held out

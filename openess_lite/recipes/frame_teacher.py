@@ -270,6 +270,41 @@ def moco_infonce(q: torch.Tensor, k: torch.Tensor, queue: torch.Tensor, tau: flo
     return F.cross_entropy(logits, torch.zeros(len(q), dtype=torch.long))
 
 
+def batch_infonce(q: torch.Tensor, k: torch.Tensor, tau: float) -> torch.Tensor:
+    """InfoNCE within a batch: query ``i``'s positive is key ``i``, its negatives the other keys.
+
+    ``q, k (B, D)`` L2-normalised; returns the mean of ``-log softmax_j(q_i.k_j / tau)[i]``.
+    """
+    return F.cross_entropy(q @ k.t() / tau, torch.arange(len(q)))
+
+
+@torch.no_grad()
+def heldout_infonce(moco: "MoCo", views_q: torch.Tensor, views_k: torch.Tensor, tau: float) -> float:
+    """A label-free progress measure: :func:`batch_infonce` of fixed views of held-out frames.
+
+    MoCo's training loss is a poor progress signal: its negatives are queued keys of *older* key
+    encoders, so while the encoder moves fast the fresh positive is easy to tell from stale
+    negatives, and the loss rises as the learning rate anneals and the queue becomes consistent.
+    Here both views go through the current query encoder and projector (eval mode), the
+    negatives are the other held-out frames, and views and frames never change during a run;
+    chance level is ``log(len(views_q))``.
+    """
+    was_training = moco.training
+    moco.eval()
+    q = moco.embed(moco.encoder_q, moco.head_q, views_q)
+    k = moco.embed(moco.encoder_q, moco.head_q, views_k)
+    moco.train(was_training)
+    return float(batch_infonce(q, k, tau))
+
+
+def heldout_views(frames: np.ndarray, aug: "AugmentConfig", seed: int) -> tuple:
+    """Two fixed augmented views ``(V, 3, crop, crop)`` of each held-out frame (seeded)."""
+    rng = np.random.default_rng([seed, 999_999])
+    batch = torch.from_numpy(frames)
+    H, W = frames.shape[1:3]
+    return tuple(make_views(batch, sample_view_params(rng, len(frames), H, W, aug), aug) for _ in range(2))
+
+
 class Projector(nn.Sequential):
     """MoCo v2's 2-layer MLP head on the globally pooled dense map: D -> hidden -> out."""
 
@@ -351,6 +386,8 @@ class FrameTeacherConfig:
     threads: int = 1
     ckpt_every_s: float = 180.0
     log_every: int = 25
+    val_frames: int = 128             # frames held out of training for the held-out InfoNCE
+    val_every: int = 100              # steps between held-out InfoNCE measurements (not budgeted)
     meanwhile: str = ""               # what else ran on the machine (for the card)
     encoder: dict = None              # FrameEncoderConfig fields; None = defaults
     augment: dict = None              # AugmentConfig fields; None = defaults
@@ -404,8 +441,9 @@ def train_frame_teacher(cfg: FrameTeacherConfig, frames: np.ndarray, log=print,
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
         raise ValueError(f"frames must be uint8 RGB (N, H, W, 3), got {frames.dtype} {frames.shape}")
-    if len(frames) < cfg.batch_size:
-        raise ValueError(f"the bank has {len(frames)} frames, fewer than one batch ({cfg.batch_size})")
+    if len(frames) < cfg.batch_size + 2:
+        raise ValueError(f"the bank has {len(frames)} frames; it needs at least one batch ({cfg.batch_size}) "
+                         "and 2 held-out frames")
     torch.set_num_threads(cfg.threads)
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -431,13 +469,27 @@ def train_frame_teacher(cfg: FrameTeacherConfig, frames: np.ndarray, log=print,
     def save():
         _save_atomic({"moco": moco.state_dict(), "opt": opt.state_dict(), "step": step, "cpu_s": cpu_s,
                       "wall_s": wall_s, "history": history, "load": load, "config": asdict(cfg),
-                      "frames": len(frames), "frame_shape": list(frames.shape[1:3])}, ckpt_path)
+                      "frames": len(frames), "heldout_frames": n_val, "frame_shape": list(frames.shape[1:3])},
+                     ckpt_path)
 
     def progress():
         return step / cfg.steps if cfg.steps > 0 else cpu_s / (cfg.cpu_minutes * 60)
 
-    bank = torch.from_numpy(frames)
-    N, H, W = frames.shape[:3]
+    # hold out a fixed set of frames: the label-free progress measure (heldout_infonce)
+    perm = np.random.default_rng(12345).permutation(len(frames))
+    n_val = min(cfg.val_frames, len(frames) - cfg.batch_size)
+    val_q, val_k = heldout_views(frames[np.sort(perm[:n_val])], aug, cfg.seed) if n_val >= 2 else (None, None)
+    bank = torch.from_numpy(frames[np.sort(perm[n_val:])] if n_val >= 2 else frames)
+    N, H, W = bank.shape[:3]
+
+    def measure():
+        if val_q is not None and not any(h.get("step") == step and "heldout_infonce" in h for h in history):
+            v = heldout_infonce(moco, val_q, val_k, cfg.tau)
+            history.append({"step": step, "heldout_infonce": round(v, 4)})
+            log(f"step {step} held-out InfoNCE {v:.3f} (chance {math.log(n_val):.3f}, {n_val} frames)")
+
+    if step == 0:
+        measure()
     t_ckpt, loss_sum, acc_sum, n_sum, done_here = time.time(), 0.0, 0.0, 0, 0
     moco.train()
     while progress() < 1.0 and (stop_after_steps is None or done_here < stop_after_steps):
@@ -471,9 +523,13 @@ def train_frame_teacher(cfg: FrameTeacherConfig, frames: np.ndarray, log=print,
                 f"{step * cfg.batch_size / max(cpu_s, 1e-9):.0f} img/CPU-s ({cpu_s / 60:.1f} CPU min, "
                 f"{wall_s / 60:.1f} wall min, progress {progress():.2f})")
             loss_sum, acc_sum, n_sum = 0.0, 0.0, 0
+        if step % cfg.val_every == 0:
+            measure()
         if time.time() - t_ckpt > cfg.ckpt_every_s:
             save()
             t_ckpt = time.time()
+    if progress() >= 1.0:
+        measure()
     load.append(list(os.getloadavg()))
     save()
     log(f"stopped at step {step}: {cpu_s / 60:.1f} CPU min, {wall_s / 60:.1f} wall min")
@@ -489,7 +545,8 @@ def export_frame_teacher(ckpt_path, dest=None, command: str = "") -> Path:
     encoder.load_state_dict({k[len(prefix):]: v for k, v in ck["moco"].items() if k.startswith(prefix)})
     meta = {"objective": "MoCo v2 (InfoNCE against a momentum-encoder queue)", "steps": ck["step"],
             "cpu_minutes": round(ck["cpu_s"] / 60, 2), "wall_minutes": round(ck["wall_s"] / 60, 2),
-            "loadavg_start_end": ck["load"], "frames": ck["frames"], "frame_shape": ck["frame_shape"],
+            "loadavg_start_end": ck["load"], "frames": ck["frames"], "heldout_frames": ck.get("heldout_frames"),
+            "frame_shape": ck["frame_shape"],
             "config": cfg, "history": ck["history"], "command": command}
     return save_frame_teacher(encoder, dest, meta)
 
@@ -628,6 +685,8 @@ def card_markdown(res: dict) -> str:
     """The card's text, every number taken from ``res`` (as written to ``frame_teacher_card.json``)."""
     meta, cfg, p = res["meta"], res["meta"].get("config", {}), res["probe"]
     enc = res["config"]
+    val_hist = [h for h in meta.get("history", []) if "heldout_infonce" in h]
+    loss_hist = [h for h in meta.get("history", []) if "loss" in h]
     head = "| encoder | mIoU | Acc | " + " | ".join(DSEC11_NAMES) + " |\n|" + "---|" * (3 + NUM_CLASSES)
     lines = [
         "# Model card: the self-supervised frame teacher (F2E's frame branch)", "",
@@ -655,14 +714,18 @@ def card_markdown(res: dict) -> str:
         f"* {meta.get('steps')} steps of batch {cfg.get('batch_size')}, {meta.get('cpu_minutes')} CPU minutes "
         f"of the training loop ({cfg.get('threads')} thread), {meta.get('wall_minutes')} wall minutes of it "
         "(rendering the frame bank, once, is not counted)",
-        f"* data: {meta.get('frames')} frames ({cfg.get('bank')}"
+        f"* data: {meta.get('frames')} frames, {meta.get('heldout_frames')} of them held out ({cfg.get('bank')}"
         + (f": {cfg.get('scenes')} scenes of `world.TEACHER_SEEDS` x {cfg.get('frames_per_scene')} frames"
            if cfg.get("bank") == "teacher-seeds" else ": the train split's frames") + "), RGB only",
         f"* what else ran meanwhile: {cfg.get('meanwhile') or 'not recorded'}; load average (1, 5, 15 min) "
         f"at start and end: {meta.get('loadavg_start_end')}",
-        "* loss, and how often the positive key beats every queued key (mean over each logging window): "
+        "* held-out InfoNCE (label-free progress: fixed views of held-out bank frames, the other held-out",
+        f"  frames as negatives; chance log({cfg.get('val_frames')}) = {math.log(cfg.get('val_frames') or 1):.2f}): "
+        + ", ".join(f"step {h['step']} {h['heldout_infonce']}" for h in val_hist),
+        "* training loss, and how often the positive key beats every queued key (mean over each logging",
+        "  window; MoCo's loss rises as the queue becomes consistent, see `heldout_infonce`): "
         + ", ".join(f"step {h['step']} {h['loss']}" + (f" ({h['instance_acc']} %)" if "instance_acc" in h else "")
-                    for h in meta.get("history", [])[:: max(1, len(meta.get("history", [])) // 8)]),
+                    for h in loss_hist[:: max(1, len(loss_hist) // 8)]),
         "",
         "## Quality: linear probe of the frozen features", "",
         f"Protocol: {p['protocol']} (seed {p['seed']}). The random-init row is the same architecture,",
