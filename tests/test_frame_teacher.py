@@ -301,9 +301,11 @@ def _fake_results():
     iou = [float(i) for i in range(11)]
     return {"teacher_file": "frame_teacher_ssl.pt", "bytes": 1234567, "params": 1000,
             "config": dict(FrameEncoderConfig().__dict__),
-            "meta": {"objective": "MoCo v2", "steps": 10, "cpu_minutes": 1.5, "wall_minutes": 3.0, "frames": 64,
+            "meta": {"objective": "MoCo v2", "steps": 10, "heldout_frames": 4, "cpu_minutes": 1.5,
+                     "wall_minutes": 3.0, "frames": 64,
                      "loadavg_start_end": [[1, 1, 1], [2, 2, 2]], "command": "openess train-frame-teacher",
-                     "history": [{"step": 5, "loss": 7.1}, {"step": 10, "loss": 6.2}],
+                     "history": [{"step": 0, "heldout_infonce": 1.3}, {"step": 5, "loss": 7.1},
+                                 {"step": 10, "loss": 6.2}, {"step": 10, "heldout_infonce": 1.1}],
                      "config": vars(tiny_config("/tmp/x"))},
             "probe": {"protocol": "p", "seed": 0, "ssl": {"miou": 31.25, "acc": 80.5, "iou": iou},
                       "random-init": {"miou": 20.75, "acc": 70.25, "iou": [None] + iou[1:]}}}
@@ -324,6 +326,9 @@ def _check_card_against(card_text, res):
         assert rows[label] == (round(res["probe"][key]["miou"], 1), round(res["probe"][key]["acc"], 1))
     assert f"{res['meta']['cpu_minutes']} CPU minutes" in card_text
     assert f"`{res['meta']['command']}`" in card_text
+    for h in res["meta"]["history"]:
+        if "heldout_infonce" in h:
+            assert f"step {h['step']} {h['heldout_infonce']}" in card_text
 
 
 def test_card_quotes_exactly_its_results_file(tmp_path):

@@ -52,6 +52,7 @@ import copy
 import json
 import math
 import os
+import shlex
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -545,7 +546,7 @@ def export_frame_teacher(ckpt_path, dest=None, command: str = "") -> Path:
     encoder.load_state_dict({k[len(prefix):]: v for k, v in ck["moco"].items() if k.startswith(prefix)})
     meta = {"objective": "MoCo v2 (InfoNCE against a momentum-encoder queue)", "steps": ck["step"],
             "cpu_minutes": round(ck["cpu_s"] / 60, 2), "wall_minutes": round(ck["wall_s"] / 60, 2),
-            "loadavg_start_end": ck["load"], "frames": ck["frames"], "heldout_frames": ck.get("heldout_frames"),
+            "loadavg_start_end": [[round(x, 2) for x in la] for la in ck["load"]], "frames": ck["frames"], "heldout_frames": ck.get("heldout_frames"),
             "frame_shape": ck["frame_shape"],
             "config": cfg, "history": ck["history"], "command": command}
     return save_frame_teacher(encoder, dest, meta)
@@ -720,7 +721,7 @@ def card_markdown(res: dict) -> str:
         f"* what else ran meanwhile: {cfg.get('meanwhile') or 'not recorded'}; load average (1, 5, 15 min) "
         f"at start and end: {meta.get('loadavg_start_end')}",
         "* held-out InfoNCE (label-free progress: fixed views of held-out bank frames, the other held-out",
-        f"  frames as negatives; chance log({cfg.get('val_frames')}) = {math.log(cfg.get('val_frames') or 1):.2f}): "
+        f"  frames as negatives; chance log({meta.get('heldout_frames')}) = {math.log(meta.get('heldout_frames') or 1):.2f}): "
         + ", ".join(f"step {h['step']} {h['heldout_infonce']}" for h in val_hist),
         "* training loss, and how often the positive key beats every queued key (mean over each logging",
         "  window; MoCo's loss rises as the queue becomes consistent, see `heldout_infonce`): "
@@ -780,6 +781,6 @@ def main(args) -> int:
                              threads=args.threads, seed=args.seed, out_dir=args.out_dir, meanwhile=args.meanwhile)
     ckpt = train_frame_teacher(cfg, build_bank(cfg), log=lambda s: print(s, flush=True))
     if args.export:
-        command = "openess train-frame-teacher " + " ".join(sys.argv[2:] if len(sys.argv) > 2 else [])
-        print("wrote", export_frame_teacher(ckpt, args.dest, command=command.strip()))
+        command = shlex.join(["openess", "train-frame-teacher", *sys.argv[2:]])
+        print("wrote", export_frame_teacher(ckpt, args.dest, command=command))
     return 0
