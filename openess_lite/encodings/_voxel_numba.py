@@ -10,15 +10,43 @@ Why two passes per chunk of events instead of one loop: the work per event is (1
 at random places of the grid. Done in one loop, (1) and (2) compete for the same out-of-order
 window and the compiler cannot vectorise (1). Split, pass 1 runs as SIMD over a chunk whose
 indices and weights (64 kB) stay in cache, and pass 2 is a short loop that keeps many scattered
-updates in flight. ``benchmarks/bench_voxel.py`` times this kernel against the fused loop.
+updates in flight. Pass 2 also asks the CPU to start loading the grid cells of the update
+``PREFETCH_AHEAD`` events ahead (:func:`prefetch`), so more of those slow loads overlap.
+``benchmarks/bench_voxel.py`` times this kernel against the fused loop.
 """
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 CHUNK = 4096
 """Events per pass: 4096 x (8 + 4 + 4) bytes of indices and weights, small enough for the L2 cache."""
+
+PREFETCH_AHEAD = 32
+"""Pass 2 prefetches the grid cells of the update this many events ahead."""
+
+
+@intrinsic
+def prefetch(typingctx, array, index):
+    """``prefetch(array, i)``: ask the CPU to start loading the cache line of ``array[i]``.
+
+    LLVM's ``llvm.prefetch`` (for writing, keep in every cache level): a hint that changes no
+    value, so the grid is the same with or without it; it only lets the load start early.
+    """
+    def codegen(context, builder, signature, args):
+        array_type = signature.args[0]
+        data = context.make_array(array_type)(context, builder, args[0])
+        address = cgutils.get_item_pointer(context, builder, array_type, data, [args[1]],
+                                           wraparound=False, boundscheck=False)
+        byte_ptr, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+        fn = builder.module.declare_intrinsic(
+            "llvm.prefetch", [byte_ptr], ir.FunctionType(ir.VoidType(), [byte_ptr, i32, i32, i32]))
+        builder.call(fn, [builder.bitcast(address, byte_ptr), i32(1), i32(3), i32(1)])  # write, keep, data
+        return context.get_dummy_value()
+    return types.void(array, index), codegen
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -81,6 +109,11 @@ def scatter(ev, num_bins, height, width, fraction_floor, out):
                        index, w_low, w_high):
             return 1
         for j in range(part.size):                   # pass 2: the scattered updates
+            if j + PREFETCH_AHEAD < part.size:
+                ahead = index[j + PREFETCH_AHEAD]
+                prefetch(out, ahead)
+                if ahead + plane < size:
+                    prefetch(out, ahead + plane)
             k = index[j]
             out[k] += w_low[j]
             if k + plane < size:                     # an event on the last bin has no upper neighbour
