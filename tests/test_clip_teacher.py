@@ -52,6 +52,7 @@ def test_captions_always_name_the_thin_classes_a_crop_shows():
     for seed in range(50):
         _, facts = writer.caption(np.random.default_rng(seed), counts, labels.size)
         assert {4, 10} <= set(facts)          # both thin classes, every time
+        assert set(facts) & {0, 1, 5}          # on top of (not instead of) a drawn class
         assert set(facts) <= {0, 1, 4, 5, 10}  # and nothing that is not there
     no_thin = np.array([[5, 5], [0, 1]], np.uint8)
     counts = writer.crop_counts(no_thin, np.full_like(no_thin, 255), np.full_like(no_thin, 255))

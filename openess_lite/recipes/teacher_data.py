@@ -148,25 +148,28 @@ class CaptionWriter:
             facts.append(NUM_CLASSES + c * self.K + k)
         return noun, facts
 
-    def caption(self, rng, counts, area: int, always_name=THIN_CLASSES):
-        """``(text, fact ids)`` for one crop: 1-3 of its classes, rare ones more often.
+    def caption(self, rng, counts, area: int, always_name=THIN_CLASSES, max_mentions: int = 4):
+        """``(text, fact ids)`` for one crop: the thin classes it shows, plus 1-3 drawn classes.
 
-        Every class of ``always_name`` that the crop shows is named (first, so the 24-token
-        context never truncates it); the rest of the 1-3 mentions are drawn by ``CAPTION_WEIGHT``.
+        Every class of ``always_name`` that the crop shows is named, *on top of* 1-3 mentions drawn
+        among the other classes by ``CAPTION_WEIGHT`` (a first version let the thin classes take
+        the place of the drawn ones: captions of large crops then named only poles and people, and
+        cars stayed at 0 IoU; see the card). At most ``max_mentions`` phrases, so a caption fits the
+        32-token context and no asserted fact is truncated away.
         """
         thr = max(self.min_pixels, self.min_fraction * area)
         cls = counts[0]
         present = np.flatnonzero(cls >= thr)
         if len(present) == 0:
             present = np.array([int(np.argmax(cls))])
-        must = [c for c in present if c in tuple(always_name)]
+        must = [int(c) for c in rng.permutation(present) if c in tuple(always_name)][:max_mentions]
         rest = np.array([c for c in present if c not in must], dtype=np.int64)
-        n = min(len(rest), max(0, int(rng.choice([1, 1, 1, 2, 2, 3])) - len(must)))
+        n = min(len(rest), int(rng.choice([1, 1, 1, 2, 2, 3])), max_mentions - len(must))
         if not must:
             n = max(n, 1)
         w = CAPTION_WEIGHT[rest] if len(rest) else np.ones(0)
-        extra = rng.choice(rest, size=n, replace=False, p=w / w.sum()) if n else []
-        chosen = list(rng.permutation(must)) + list(extra)
+        extra = rng.choice(rest, size=n, replace=False, p=w / w.sum()) if n > 0 else []
+        chosen = must + [int(c) for c in extra]
         phrases, facts = [], []
         for c in chosen:
             p, f = self.mention(rng, int(c), counts, thr)
