@@ -14,7 +14,7 @@ from openess_lite import DATA_DIR
 from openess_lite.datasets.samples import SampleWriter
 from openess_lite.evaluate import segmentation_metrics
 from openess_lite.models.frame_encoder import (FORMAT, FrameEncoder, FrameEncoderConfig, build_frame_encoder,
-                                               load_frame_teacher, save_frame_teacher)
+                                               load_frame_teacher)
 from openess_lite.recipes import frame_teacher as FT
 from openess_lite.synthetic import world
 

@@ -43,8 +43,8 @@ class FrameEncoderConfig:
 
     ``widths``: channels of the four stages (strides 2, 4, 8, 16); ``blocks``: BasicBlocks per
     stage; ``feat_dim``: output channels D; ``head_width``: channels of the FPN-style head
-    (its 3x3 fuse layer is the costliest layer at stride 4, so it is kept narrow); ``mean`` / ``std``: per-channel input normalisation
-    applied inside ``forward`` to images in [0, 1].
+    (its 3x3 fuse layer is the costliest layer at stride 4, so it is kept narrow); ``mean`` /
+    ``std``: per-channel input normalisation applied inside ``forward`` to images in [0, 1].
     """
     widths: tuple = (24, 48, 96, 192)
     blocks: tuple = (1, 2, 2, 2)

@@ -546,7 +546,8 @@ def export_frame_teacher(ckpt_path, dest=None, command: str = "") -> Path:
     encoder.load_state_dict({k[len(prefix):]: v for k, v in ck["moco"].items() if k.startswith(prefix)})
     meta = {"objective": "MoCo v2 (InfoNCE against a momentum-encoder queue)", "steps": ck["step"],
             "cpu_minutes": round(ck["cpu_s"] / 60, 2), "wall_minutes": round(ck["wall_s"] / 60, 2),
-            "loadavg_start_end": [[round(x, 2) for x in la] for la in ck["load"]], "frames": ck["frames"], "heldout_frames": ck.get("heldout_frames"),
+            "loadavg_start_end": [[round(x, 2) for x in la] for la in ck["load"]], "frames": ck["frames"],
+            "heldout_frames": ck.get("heldout_frames"),
             "frame_shape": ck["frame_shape"],
             "config": cfg, "history": ck["history"], "command": command}
     return save_frame_teacher(encoder, dest, meta)
@@ -687,6 +688,7 @@ def card_markdown(res: dict) -> str:
     meta, cfg, p = res["meta"], res["meta"].get("config", {}), res["probe"]
     enc = res["config"]
     val_hist = [h for h in meta.get("history", []) if "heldout_infonce" in h]
+    n_val = meta.get("heldout_frames")
     loss_hist = [h for h in meta.get("history", []) if "loss" in h]
     head = "| encoder | mIoU | Acc | " + " | ".join(DSEC11_NAMES) + " |\n|" + "---|" * (3 + NUM_CLASSES)
     lines = [
@@ -721,7 +723,7 @@ def card_markdown(res: dict) -> str:
         f"* what else ran meanwhile: {cfg.get('meanwhile') or 'not recorded'}; load average (1, 5, 15 min) "
         f"at start and end: {meta.get('loadavg_start_end')}",
         "* held-out InfoNCE (label-free progress: fixed views of held-out bank frames, the other held-out",
-        f"  frames as negatives; chance log({meta.get('heldout_frames')}) = {math.log(meta.get('heldout_frames') or 1):.2f}): "
+        f"  frames as negatives; chance log({n_val}) = {math.log(n_val or 1):.2f}): "
         + ", ".join(f"step {h['step']} {h['heldout_infonce']}" for h in val_hist),
         "* training loss, and how often the positive key beats every queued key (mean over each logging",
         "  window; MoCo's loss rises as the queue becomes consistent, see `heldout_infonce`): "
