@@ -32,10 +32,6 @@ LAZY_OK = {
     "hdf5plugin": "registers HDF5's Blosc filter; real DSEC files need it, others open without",
 }
 
-# Files that arrived while the restructure was under way (the frame teacher, another change): the
-# layer and cycle checks cover them; their function-level imports are left to that change.
-LAZY_NOT_YET_CHECKED = {"openess_lite.recipes.frame_teacher", "openess_lite.models.frame_encoder"}
-
 
 def module_name(path: Path) -> str:
     rel = path.relative_to(PACKAGE).with_suffix("")
@@ -163,9 +159,9 @@ def test_imports_at_module_top(graph):
     _, edges, lazy = graph
     inner = [f"{src}:{line} imports {dst} inside a function" for src, targets in edges.items()
              for dst, line, is_inner in targets
-             if is_inner and dst.split(".")[-1] not in LAZY_OK and src not in LAZY_NOT_YET_CHECKED]
+             if is_inner and dst.split(".")[-1] not in LAZY_OK]
     inner += [f"{src}:{line} imports {name} inside a function" for src, names in lazy.items()
-              for name, line in names if name not in LAZY_OK and src not in LAZY_NOT_YET_CHECKED]
+              for name, line in names if name not in LAZY_OK]
     assert not inner, ("imports belong at the top of the module (lazy only for a heavy optional "
                        "dependency: add it to LAZY_OK with its reason):\n" + "\n".join(inner))
 
