@@ -19,12 +19,15 @@ Contenders, all on the same uniform random events at 480x640, 5 bins, single thr
   bin, where the kit (the paper's equation) uses ``(B-1)(t - t0)/ΔT``: its grid is a different
   one, so that ratio compares speed only. The first four are checked to give the kit's grid.
 
-The contenders take turns, one call each per round, for ``--repeats`` rounds after a warm-up
-(which also compiles numba), so a change in the machine's load hits all of them alike. Reported:
+The contenders take turns for ``--repeats`` rounds after a warm-up (which also compiles numba),
+so a change in the machine's load hits all of them alike. In each round a contender is called
+twice and the second call is timed: it starts from the caches and allocator its own work left, as
+when one builds the grids of consecutive windows, not from the previous contender's. Reported:
 the best wall-clock time per contender and the best CPU time of the thread (``time.thread_time``,
 which leaves out time the thread waited for the core on a shared machine); ratios are the
 baseline's time over the contender's. Targets (issues 3 and 15): 100k events <= 2 ms, 1M <= 20 ms,
->= 5x faster than np.add.at at 1M.
+>= 5x faster than np.add.at at 1M; the verdicts use CPU time (on a time-shared core a longer call
+is preempted more often, so best-of wall-clock ratios flatter the faster contender).
 """
 from __future__ import annotations
 
@@ -119,13 +122,15 @@ def make_tonic_baseline():
 
 
 def best_times(contenders: dict, repeats: int) -> dict:
-    """Best wall-clock and CPU ms per contender, the contenders taking turns each round."""
+    """Best wall-clock and CPU ms per contender, the contenders taking turns each round (an untimed
+    call of the same contender right before each timed one)."""
     for fn in contenders.values():
         fn()                                          # warm-up (and numba compilation)
     wall = {k: [] for k in contenders}
     cpu = {k: [] for k in contenders}
     for _ in range(repeats):
         for k, fn in contenders.items():
+            fn()
             w0, c0 = time.perf_counter(), time.thread_time()
             fn()
             cpu[k].append(time.thread_time() - c0)
@@ -163,7 +168,8 @@ def main(argv=None):
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
     fused, tonic = make_fused_baseline(), make_tonic_baseline()
-    print(f"voxel grid {B}x{H}x{W}, single thread, best of {args.repeats} interleaved rounds; "
+    print(f"voxel grid {B}x{H}x{W}, single thread, best of {args.repeats} interleaved rounds "
+          f"(each timed call right after an untimed one of the same contender); "
           f"numba: {V.numba_available()}")
     if fused is None:
         print("fused numba loop baseline skipped: numba is not installed")
@@ -201,13 +207,15 @@ def main(argv=None):
             if k in ms:
                 print(f"  kit (auto) vs {k}: {ms[k][0] / kit_wall:.1f}x faster (wall), "
                       f"{ms[k][1] / kit_cpu:.1f}x (CPU)")
+        # Verdicts on CPU time: on a time-shared core a longer call is preempted more often, so
+        # best-of wall-clock ratios favour the faster contender; on an idle machine the two agree.
         target = 2.0 if n <= 100_000 else 20.0 * n / 1_000_000
-        verdict = "meets" if kit_wall <= target else "MISSES"
-        print(f"  target <= {target:.0f} ms (wall): {verdict}")
+        verdict = "meets" if kit_cpu <= target else "MISSES"
+        print(f"  target <= {target:.0f} ms (CPU time; wall {kit_wall:.1f} ms): {verdict}")
         if n == 1_000_000:
-            ratio = ref_wall / kit_wall
-            print(f"  target >= 5x np.add.at at 1M events: {'meets' if ratio >= 5 else 'MISSES'} "
-                  f"({ratio:.1f}x wall, {ref_cpu / kit_cpu:.1f}x CPU)")
+            ratio = ref_cpu / kit_cpu
+            print(f"  target >= 5x np.add.at at 1M events (CPU time): {'meets' if ratio >= 5 else 'MISSES'} "
+                  f"({ratio:.1f}x CPU, {ref_wall / kit_wall:.1f}x wall)")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(results, indent=1) + "\n")
