@@ -29,85 +29,11 @@ import numpy as np
 import torch
 
 from .clip.dense import pixel_text_cosine
-from .datasets.labels import IGNORE_INDEX
+from .datasets.labels import IGNORE_INDEX, confusion_matrix, metrics_from_confusion
 
 # ---------------------------------------------------------------------------------------------
 # Metrics
 # ---------------------------------------------------------------------------------------------
-
-
-def _as_numpy_int(name: str, a) -> np.ndarray:
-    if isinstance(a, torch.Tensor):
-        a = a.detach().cpu().numpy()
-    a = np.asarray(a)
-    if a.dtype.kind not in "iu":
-        raise ValueError(f"{name} must hold integer class ids, got dtype {a.dtype}")
-    return a.astype(np.int64)
-
-
-def confusion_matrix(pred, target, num_classes: int, ignore_index: int = IGNORE_INDEX) -> np.ndarray:
-    """Count pixels by (true class, predicted class).
-
-    Parameters
-    ----------
-    pred, target : array-like of int, same shape (any, e.g. ``(H, W)`` or ``(B, H, W)``)
-        Predicted and ground-truth class ids (numpy arrays or torch tensors).
-        ``pred`` must lie in ``[0, num_classes)``; ``target`` in ``[0, num_classes)`` or equal
-        ``ignore_index``.
-    num_classes : int
-    ignore_index : int, default 255
-        Target value of pixels that are not counted.
-
-    Returns
-    -------
-    np.ndarray, int64, shape ``(num_classes, num_classes)``
-        ``cm[i, j]`` = number of pixels of true class ``i`` predicted as ``j``.
-    """
-    if int(num_classes) < 1:
-        raise ValueError(f"num_classes must be >= 1, got {num_classes}")
-    num_classes = int(num_classes)
-    pred = _as_numpy_int("pred", pred)
-    target = _as_numpy_int("target", target)
-    if pred.shape != target.shape:
-        raise ValueError(f"pred and target must have the same shape, got {pred.shape} and {target.shape}")
-    keep = target != ignore_index
-    p, t = pred[keep], target[keep]
-    if t.size and (t.min() < 0 or t.max() >= num_classes):
-        raise ValueError(f"target ids must be in [0, {num_classes}) or {ignore_index} (ignore); "
-                         f"found values in [{t.min()}, {t.max()}]")
-    if p.size and (p.min() < 0 or p.max() >= num_classes):
-        raise ValueError(f"pred ids must be in [0, {num_classes}); found values in [{p.min()}, {p.max()}]")
-    # One bincount over the combined index t * C + p is the classic vectorised confusion matrix.
-    return np.bincount(t * num_classes + p, minlength=num_classes ** 2).reshape(num_classes, num_classes)
-
-
-def metrics_from_confusion(cm) -> dict:
-    """mIoU, pixel accuracy and per-class IoU (all in percent) from a confusion matrix.
-
-    Parameters
-    ----------
-    cm : array-like, shape ``(C, C)``
-        ``cm[true, pred]`` pixel counts, as made by :func:`confusion_matrix`.
-
-    Returns
-    -------
-    dict
-        ``miou`` (float), ``acc`` (float), ``iou`` (list of C floats; ``NaN`` for a class absent
-        from both target and prediction, which is excluded from ``miou``). ``miou`` and ``acc`` are
-        ``NaN`` when the matrix is empty (no counted pixel).
-    """
-    cm = np.asarray(cm, dtype=np.float64)
-    if cm.ndim != 2 or cm.shape[0] != cm.shape[1]:
-        raise ValueError(f"confusion matrix must be square (C, C), got shape {cm.shape}")
-    tp = np.diag(cm)
-    union = cm.sum(axis=0) + cm.sum(axis=1) - tp
-    with np.errstate(invalid="ignore", divide="ignore"):
-        iou = np.where(union > 0, tp / np.where(union > 0, union, 1), np.nan) * 100.0
-    present = ~np.isnan(iou)
-    total = cm.sum()
-    miou = float(iou[present].mean()) if present.any() else math.nan
-    acc = float(tp.sum() / total * 100.0) if total > 0 else math.nan
-    return {"miou": miou, "acc": acc, "iou": [float(v) for v in iou]}
 
 
 def segmentation_metrics(pred, target, num_classes: int, ignore_index: int = IGNORE_INDEX) -> dict:

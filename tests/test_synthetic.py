@@ -283,19 +283,6 @@ def test_prior_metrics_on_a_hand_worked_example():
     assert np.isnan(m["iou"][2])
 
 
-def test_prior_metrics_agree_with_evaluate():
-    pytest.importorskip("torch")
-    from openess_lite.evaluate import segmentation_metrics
-
-    rng = np.random.default_rng(0)
-    pred, target = rng.integers(0, 11, (3, 8, 8)), rng.integers(0, 11, (3, 8, 8))
-    target[0, 0] = 255
-    ours = DS.metrics_from_confusion(DS.confusion_matrix(pred, target, 11))
-    theirs = segmentation_metrics(pred, target, 11)
-    assert ours["miou"] == pytest.approx(float(theirs["miou"]))
-    assert ours["acc"] == pytest.approx(float(theirs["acc"]))
-
-
 @pytest.mark.parametrize("bad,match", [(np.zeros((4, 4), np.uint8), "must be \\(N, H, W\\)"),
                                        (np.full((1, 2, 2), 11, np.uint8), "ids outside")])
 def test_location_prior_rejects_bad_labels(bad, match):

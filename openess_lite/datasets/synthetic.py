@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .labels import DDD17_NAMES, DSEC11_NAMES, DSEC11_TO_DDD17, IGNORE_INDEX, map_labels
+from .labels import (DDD17_NAMES, DSEC11_NAMES, DSEC11_TO_DDD17, IGNORE_INDEX, confusion_matrix, map_labels,
+                     metrics_from_confusion)
 from .samples import EventSegDataset
 
 SPLITS = ("train", "test")
@@ -115,34 +116,6 @@ def location_prior(train_labels: np.ndarray, num_classes: int = 11,
     return prior.reshape(H, W)
 
 
-def confusion_matrix(pred: np.ndarray, target: np.ndarray, num_classes: int,
-                     ignore_index: int = IGNORE_INDEX) -> np.ndarray:
-    """``cm[t, p]`` = number of pixels of true class ``t`` predicted as ``p``; ignored targets skipped."""
-    pred, target = np.asarray(pred).astype(np.int64), np.asarray(target).astype(np.int64)
-    if pred.shape != target.shape:
-        pred = np.broadcast_to(pred, target.shape)
-    keep = (target != ignore_index) & (target >= 0) & (target < num_classes)
-    keep &= (pred >= 0) & (pred < num_classes)
-    idx = target[keep] * num_classes + pred[keep]
-    return np.bincount(idx, minlength=num_classes ** 2).reshape(num_classes, num_classes)
-
-
-def metrics_from_confusion(cm: np.ndarray) -> dict:
-    """mIoU, pixel accuracy and per-class IoU, in percent (0-100), from a confusion matrix.
-
-    A class absent from both prediction and target (its row and column are empty) has no IoU
-    (``nan``) and is left out of the mean, the usual convention (and :mod:`openess_lite.evaluate`'s).
-    """
-    cm = np.asarray(cm, np.float64)
-    tp = np.diag(cm)
-    union = cm.sum(0) + cm.sum(1) - tp
-    with np.errstate(invalid="ignore", divide="ignore"):
-        iou = np.where(union > 0, 100.0 * tp / union, np.nan)
-    total = cm.sum()
-    return {"miou": float(np.nanmean(iou)) if np.isfinite(iou).any() else float("nan"),
-            "acc": float(100.0 * tp.sum() / total) if total else float("nan"), "iou": iou.tolist()}
-
-
 def location_prior_report(train_labels: np.ndarray, test_labels: np.ndarray,
                           class_names=DSEC11_NAMES) -> dict:
     """The location prior fitted on ``train_labels`` and scored on ``test_labels``, both (N, H, W).
@@ -154,7 +127,8 @@ def location_prior_report(train_labels: np.ndarray, test_labels: np.ndarray,
     for key, tr, te, names in (("dsec11", train_labels, test_labels, class_names),
                                ("ddd17", to_ddd17(train_labels), to_ddd17(test_labels),
                                DDD17_NAMES)):
-        prior = location_prior(tr, len(names))
+        prior = np.broadcast_to(location_prior(tr, len(names)), np.shape(te))
+        te = np.where(prior == IGNORE_INDEX, IGNORE_INDEX, te)   # a pixel no training label covered: not scored
         m = metrics_from_confusion(confusion_matrix(prior, te, len(names)))
         out[key] = {"miou": m["miou"], "acc": m["acc"],
                     "iou": {n: (None if np.isnan(v) else round(v, 2)) for n, v in zip(names, m["iou"])}}
