@@ -33,7 +33,7 @@ import json
 import math
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +43,7 @@ import torch.nn.functional as F
 from scipy.stats import rankdata
 from torchvision.ops import roi_align
 
-from .. import DATA_DIR
+from .. import CACHE_DIR, DATA_DIR
 from ..clip import dense as D
 from ..clip.load import bundled_weight_path, load, text_embeddings
 from ..clip.prompts import DSEC11_VOCABULARY, MASKCLIP_TEMPLATES
@@ -51,7 +51,7 @@ from ..clip.teacher import BUNDLED_TEACHERS, READOUTS, build_teacher, crop_size,
 from ..datasets.labels import DSEC11_NAMES
 from ..datasets.samples import SampleFile
 from ..datasets.synthetic import split_path
-from ..evaluate import confusion_matrix, metrics_from_confusion
+from ..evaluate import confusion_matrix, json_safe, metrics_from_confusion
 from ..synthetic import world as synthetic_world
 from .teacher_data import (NUM_CLASSES, CaptionWriter, FrameBank, bank_from_sample_file, load_or_render_bank,
                            location_prior, make_caption_batch, rare_pixel_index, sample_boxes)
@@ -191,6 +191,22 @@ def _save_atomic(obj, path: Path):
     os.replace(tmp, path)
 
 
+def split_heldout(bank: FrameBank, val_frames: int) -> tuple[FrameBank, FrameBank]:
+    """``(held-out, train)`` frames of a teacher bank: a fixed random ``val_frames`` (at most a tenth).
+
+    Training never sees the held-out frames; the model card picks each teacher's readout on them.
+    """
+    n_val = min(val_frames, len(bank) // 10)
+    perm = np.random.default_rng(12345).permutation(len(bank))
+    return bank.subset(np.sort(perm[:n_val])), bank.subset(np.sort(perm[n_val:]))
+
+
+def teacher_bank(cfg: TeacherTrainConfig) -> FrameBank:
+    """The rendered teacher frames of a training config (from its ``.npz`` cache when present)."""
+    return load_or_render_bank(Path(cfg.bank_cache), synthetic_world.TEACHER_SEEDS[:cfg.scenes],
+                               np.linspace(0, 1, cfg.frames_per_scene), world=synthetic_world)
+
+
 def train_teacher(cfg: TeacherTrainConfig, bank: FrameBank | None = None, log=print) -> Path:
     """Train (or resume) one teacher; returns the path of its last checkpoint.
 
@@ -204,29 +220,26 @@ def train_teacher(cfg: TeacherTrainConfig, bank: FrameBank | None = None, log=pr
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / "last.pt"
     if bank is None:
-        world = synthetic_world
-        bank = load_or_render_bank(Path(cfg.bank_cache), world.TEACHER_SEEDS[:cfg.scenes],
-                                   np.linspace(0, 1, cfg.frames_per_scene), world=world)
-    n_val = min(cfg.val_frames, len(bank) // 10)
-    rng_split = np.random.default_rng(12345)
-    perm = rng_split.permutation(len(bank))
-    val, train = bank.subset(np.sort(perm[:n_val])), bank.subset(np.sort(perm[n_val:]))
-    n_frames = len(bank)
+        bank = teacher_bank(cfg)
+    val, train = split_heldout(bank, cfg.val_frames)
+    n_frames, n_val = len(bank), len(val)
     del bank  # the two subsets are copies
     writer = CaptionWriter(train.colour_names, train.subtype_names)
     rare = rare_pixel_index(train)
     model, tokenizer = build_teacher(cfg.name, seed=cfg.seed)
     opt = torch.optim.AdamW(_param_groups(model, cfg.weight_decay), lr=cfg.lr, betas=(0.9, 0.98), eps=1e-6)
-    step, elapsed, history = 0, 0.0, []
+    step, elapsed, history, cpu_done = 0, 0.0, [], 0.0
     if ckpt_path.exists():
         ck = torch.load(ckpt_path, weights_only=False)
         model.load_state_dict(ck["model"]); opt.load_state_dict(ck["opt"])
         step, elapsed, history = ck["step"], ck["elapsed_s"], ck["history"]
+        cpu_done = ck.get("cpu_s") or 0.0
         log(f"resumed {cfg.name} at step {step} ({elapsed / 60:.1f} min done)")
 
     def save():
         _save_atomic({"model": model.state_dict(), "opt": opt.state_dict(), "step": step,
                       "elapsed_s": elapsed, "history": history, "config": vars(cfg),
+                      "cpu_s": cpu_done + time.process_time() - cpu_start,
                       "frames": n_frames, "val_frames": n_val}, ckpt_path)
 
     def progress():
@@ -235,6 +248,7 @@ def train_teacher(cfg: TeacherTrainConfig, bank: FrameBank | None = None, log=pr
     text_emb_needed = BUNDLED_TEACHERS[cfg.name]["readout"]
     tower_size = crop_size(cfg.name)
     t_last, t_ckpt, t_eval = time.time(), time.time(), time.time()
+    cpu_start = time.process_time()  # CPU time of this process's loop (validation included)
     loss_avg = None
     model.train()
     while progress() < 1.0:
@@ -284,14 +298,20 @@ def train_teacher(cfg: TeacherTrainConfig, bank: FrameBank | None = None, log=pr
     return ckpt_path
 
 
-def export_teacher(ckpt_path, name: str, dest=None) -> Path:
-    """Write a checkpoint's weights as fp16 to ``data/synthetic/<file>`` (what :func:`clip.load` reads)."""
+def export_teacher(ckpt_path, name: str, dest=None, run_facts: dict | None = None) -> Path:
+    """Write a checkpoint's weights as fp16 to ``data/synthetic/<file>`` (what :func:`clip.load` reads).
+
+    ``run_facts`` (e.g. ``{"cpu_minutes": 51.2, "meanwhile": "..."}``) is stored beside the training
+    facts; the model card quotes it.
+    """
     ck = torch.load(ckpt_path, weights_only=False)
     sd = {k: v.half() if v.is_floating_point() else v for k, v in ck["model"].items()}
     dest = Path(dest) if dest else DATA_DIR / BUNDLED_TEACHERS[name]["file"]
     dest.parent.mkdir(parents=True, exist_ok=True)
+    cpu_s = ck.get("cpu_s")
     meta = {"name": name, "steps": ck["step"], "train_minutes": round(ck["elapsed_s"] / 60, 1),
-            "config": ck["config"], "history": ck["history"]}
+            "cpu_minutes": None if cpu_s is None else round(cpu_s / 60, 1),
+            "config": ck["config"], "history": ck["history"], **(run_facts or {})}
     _save_atomic({"state_dict": sd, "openess_teacher": json.dumps(meta)}, dest)
     return dest
 
@@ -315,20 +335,27 @@ def evaluate_teacher(name: str, test: FrameBank, train_labels: np.ndarray, model
             "image_auc": image_level_auc(model, temb, test)}
 
 
+CARD_FILE, CARD_RESULTS_FILE = "TEACHER_CARD.md", "teacher_card.json"
+THIN = ("person", "pole", "traffic-sign")  # the classes the targets single out
+
+
 def _fmt_row(label, m):
-    iou = " | ".join("-" if math.isnan(v) else f"{v:.1f}" for v in m["iou"])
+    iou = " | ".join("-" if v is None or math.isnan(v) else f"{v:.1f}" for v in m["iou"])
     return f"| {label} | {m['miou']:.1f} | {m['acc']:.1f} | {iou} |"
 
 
 def card_tables(results: dict) -> str:
-    """Markdown tables (mIoU, accuracy, per-class IoU; image-level AUC) of :func:`evaluate_teacher` results."""
-    head = ("| readout | mIoU | Acc | " + " | ".join(DSEC11_NAMES) + " |\n|" + "---|" * (3 + NUM_CLASSES))
+    """Markdown tables (mIoU, accuracy, per-class IoU; image-level AUC) of :func:`card_results` results."""
+    head = ("| readout | held-out mIoU | mIoU | Acc | " + " | ".join(DSEC11_NAMES) + " |\n|"
+            + "---|" * (4 + NUM_CLASSES))
     lines = []
     for name, r in results.items():
-        lines += [f"**{name}** ({BUNDLED_TEACHERS[name]['about']})", "", head]
-        lines.append(_fmt_row("location prior (no image)", r["location_prior"]))
+        lines += [f"**{name}** ({BUNDLED_TEACHERS[name]['about']}); readout chosen on the held-out teacher "
+                  f"frames: `{r['chosen_readout']}`", "", head]
+        lines.append(_fmt_row("location prior (no image) | -", r["location_prior"]))
         for ro, m in r["readouts"].items():
-            lines.append(_fmt_row(ro, m))
+            mark = " (chosen)" if ro == r["chosen_readout"] else ""
+            lines.append(_fmt_row(f"{ro}{mark} | {r['heldout_miou'][ro]:.1f}", m))
         auc = r["image_auc"]
         lines += ["", f"Image level (which classes does a crop show; ROC AUC per class, mean "
                       f"{auc['mean_auc']:.1f}): " + ", ".join(
@@ -345,44 +372,120 @@ CARD_READOUTS = {
 """Which densification variants the model card measures for each teacher."""
 
 
-def teacher_meta(name: str) -> dict:
+def teacher_meta(name: str, path=None) -> dict:
     """Training facts stored beside the bundled weights (steps, minutes, config, history)."""
-    return json.loads(torch.load(bundled_weight_path(name), weights_only=False)["openess_teacher"])
+    path = path or bundled_weight_path(name)
+    return json.loads(torch.load(path, weights_only=False)["openess_teacher"])
+
+
+def heldout_frames(meta: dict) -> FrameBank:
+    """The teacher frames a bundled teacher's training held out (re-rendered if not cached)."""
+    known = {f.name for f in fields(TeacherTrainConfig)}
+    cfg = TeacherTrainConfig(**{k: v for k, v in meta["config"].items() if k in known})
+    cfg.bank_cache = str(CACHE_DIR / f"teacher_bank_{cfg.scenes}x{cfg.frames_per_scene}.npz")
+    return split_heldout(teacher_bank(cfg), cfg.val_frames)[0]
+
+
+def card_results(names=tuple(BUNDLED_TEACHERS)) -> dict:
+    """Everything the model card reports, for each bundled teacher.
+
+    The readout is chosen on the teacher frames held out from its training (never on test); then every
+    readout, the location prior and the image-level AUC are measured on the bundled test split.
+    Returns ``{name: {chosen_readout, heldout_miou, readouts, location_prior, image_auc, training}}``.
+    """
+    test = bank_from_sample_file(split_path("test"))
+    with SampleFile(split_path("train")) as sf:
+        train_labels = sf.labels()
+    out = {}
+    for name in names:
+        meta = teacher_meta(name)
+        model, _, tokenizer = load(name)
+        readouts = {k: READOUTS[k] for k in CARD_READOUTS[name]}
+        val = heldout_frames(meta)
+        held = evaluate_readouts(model, class_text_embeddings(model, tokenizer), val.rgb, val.labels, readouts)
+        chosen = max(held, key=lambda k: held[k]["miou"])
+        measured = evaluate_teacher(name, test, train_labels, model=model, readouts=readouts)
+        training = {k: meta.get(k) for k in ("steps", "train_minutes", "cpu_minutes", "wall_minutes", "meanwhile")}
+        training.update(batch_size=meta["config"]["batch_size"], history=meta["history"],
+                        file_mb=round(bundled_weight_path(name).stat().st_size / 1e6, 1),
+                        heldout_frames=len(val))
+        out[name] = {"chosen_readout": chosen, "heldout_miou": {k: v["miou"] for k, v in held.items()},
+                     **measured, "training": training}
+    return out
+
+
+def target_checks(results: dict) -> list[tuple[str, bool, str]]:
+    """The issue's targets against the measured results: ``[(target, met, measured)]`` (test split)."""
+    dense, vit = results["openess-synthetic-dense"], results["openess-synthetic-vit"]
+    d = dense["readouts"][dense["chosen_readout"]]
+    prior = dense["location_prior"]["miou"]
+    thin = {c: d["iou"][DSEC11_NAMES.index(c)] for c in THIN}
+    v = vit["readouts"][vit["chosen_readout"]]["miou"]
+    naive = vit["readouts"]["tokens-whole"]["miou"]
+    return [
+        ("dense teacher >= 45 % mIoU", d["miou"] >= 45, f"{d['miou']:.1f}"),
+        ("dense teacher >= 2.5x the location prior", d["miou"] >= 2.5 * prior, f"{d['miou'] / prior:.2f}x"),
+        *[(f"dense teacher {c} >= 10 % IoU", thin[c] >= 10, f"{thin[c]:.1f}") for c in THIN],
+        ("MaskCLIP >= 2x the naive patch readout (tokens-whole)", v >= 2 * naive, f"{v / max(naive, 1e-9):.2f}x"),
+        ("MaskCLIP >= location prior + 5", v >= prior + 5, f"{v:.1f} vs {prior:.1f}"),
+    ]
+
+
+def readme_summary(results: dict) -> str:
+    """The sentence README.md quotes for the teachers (a test checks README against this)."""
+    dense, vit = results["openess-synthetic-dense"], results["openess-synthetic-vit"]
+    d = dense["readouts"][dense["chosen_readout"]]
+    prior = dense["location_prior"]["miou"]
+    v = vit["readouts"][vit["chosen_readout"]]
+    naive = vit["readouts"]["tokens-whole"]["miou"]
+    thin = " / ".join(f"{d['iou'][DSEC11_NAMES.index(c)]:.1f}" for c in THIN)
+    return (f"Zero-shot on the bundled test split (mIoU / pixel accuracy, %; each readout chosen on held-out "
+            f"teacher frames): dense teacher {d['miou']:.1f} / {d['acc']:.1f} (`{dense['chosen_readout']}`), "
+            f"{d['miou'] / prior:.1f}x the location prior ({prior:.1f}), person / pole / traffic-sign {thin} % IoU; "
+            f"CLS-pooled teacher with MaskCLIP {v['miou']:.1f} (`{vit['chosen_readout']}`) against {naive:.1f} for "
+            f"its naive patch tokens on the whole frame.")
 
 
 def write_card(results: dict, path=None, notes: str = "") -> Path:
-    """Write ``TEACHER_CARD.md``: configs, data, training facts and the measured metrics."""
-    path = Path(path) if path else DATA_DIR / "TEACHER_CARD.md"
+    """Write ``teacher_card.json`` (the measurements) and ``TEACHER_CARD.md`` rendered from it."""
+    path = Path(path) if path else DATA_DIR / CARD_FILE
+    path.with_name(CARD_RESULTS_FILE).write_text(json.dumps(json_safe(results), indent=1) + "\n")
     lines = ["# Model card: the bundled synthetic CLIP teachers", "",
              "Two tiny open_clip CLIP models trained by `openess train-teacher` on this kit's synthetic",
              "world, contrastively, from image crops paired with captions only (no label map is ever a",
              "training target). Weights: fp16 state dicts in `data/synthetic/`; load with",
-             "`openess_lite.clip.load(name)`.", ""]
-    for name in results:
-        meta = teacher_meta(name)
+             f"`openess_lite.clip.load(name)`. Every figure below is in `{CARD_RESULTS_FILE}`.", ""]
+    for name, r in results.items():
+        meta, tr = teacher_meta(name), r["training"]
         cfg = meta["config"]
-        size = (DATA_DIR / BUNDLED_TEACHERS[name]["file"]).stat().st_size / 1e6
+        cpu = f"{tr['cpu_minutes']} CPU-min" if tr.get("cpu_minutes") is not None else "CPU time not recorded"
         lines += [f"## `{name}`: {BUNDLED_TEACHERS[name]['about']}", "",
-                  f"* file `data/synthetic/{BUNDLED_TEACHERS[name]['file']}` ({size:.1f} MB, fp16)",
+                  f"* file `data/synthetic/{BUNDLED_TEACHERS[name]['file']}` ({tr['file_mb']:.1f} MB, fp16)",
                   f"* open_clip config: `{json.dumps(teacher_config(name))}`",
-                  f"* training: {meta['steps']} steps of batch {cfg['batch_size']} "
-                  f"({meta['steps'] * cfg['batch_size']:,} crop-caption pairs), {meta['train_minutes']} min wall-clock "
-                  f"on the 2-core CI machine shared with other jobs, {cfg['threads']} thread; AdamW lr {cfg['lr']} "
+                  f"* training: {tr['steps']} steps of batch {tr['batch_size']} "
+                  f"({tr['steps'] * tr['batch_size']:,} crop-caption pairs), {tr['train_minutes']} min of training "
+                  f"loop ({cpu}; wall clock of the whole command {tr.get('wall_minutes') or '-'} min), "
+                  f"{cfg['threads']} thread; meanwhile: {tr.get('meanwhile') or 'not recorded'}; AdamW lr {cfg['lr']} "
                   f"(warm-up {cfg['warmup_steps']} steps, cosine over the time budget), weight decay "
                   f"{cfg['weight_decay']}, seed {cfg['seed']}",
                   f"* data: {cfg['scenes']} scenes of `world.TEACHER_SEEDS` x {cfg['frames_per_scene']} frames "
-                  f"(112 x 160), {cfg['val_frames']} held out for validation; square crops of {cfg['min_size']}-"
-                  f"{cfg['max_size']} px resized to {crop_size(name)}, {cfg['object_fraction']:.0%} centred on a rare class",
+                  f"(112 x 160), {tr['heldout_frames']} held out; square crops of {cfg['min_size']}-"
+                  f"{cfg['max_size']} px resized to {crop_size(name)}, {cfg['object_fraction']:.0%} centred on a "
+                  f"rare class; captions always name the person / pole / traffic-sign a crop shows",
                   "* validation during training (held-out teacher frames, mIoU): " + "; ".join(
                       f"step {h['step']}: " + ", ".join(f"{k} {v}" for k, v in h.items() if k in READOUTS)
-                      for h in meta["history"]), ""]
+                      for h in tr["history"]), ""]
     lines += ["## Zero-shot quality on the bundled test split (`test.h5`, 80 frames, 112 x 160)", "",
               "Pseudo-label of a pixel = the class (DSEC-11, the paper's vocabulary x 85 templates) whose",
               "text embedding has the highest cosine with the pixel's feature. mIoU / Acc / IoU in percent;",
               "'-' = class absent from target and prediction. The location prior is the majority training",
-              "class at each pixel (it never looks at the image).", "", card_tables(results), "",
-              "Reproduce: `openess train-teacher --teacher NAME --minutes 70 --export`, then",
-              "`openess train-teacher --card` (re-measures these tables).", ""]
+              "class at each pixel (it never looks at the image). The readout of each teacher is the one with",
+              "the best mIoU on the held-out teacher frames (column 2); the kit's pseudo-labels use it.", "",
+              card_tables(results), "", "## Targets (issue 12), measured on test with the chosen readouts", ""]
+    lines += [f"* {'met' if ok else 'NOT met'}: {t} (measured {m})" for t, ok, m in target_checks(results)]
+    lines += ["", f"README quotes: {readme_summary(results)}", "",
+              "Reproduce: `openess train-teacher --teacher NAME --minutes M --export`, then",
+              "`openess train-teacher --card` (re-measures everything above and rewrites both files).", ""]
     if notes:
         lines += ["## Notes", "", notes.strip(), ""]
     path.write_text("\n".join(lines))
@@ -403,32 +506,31 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out-dir", default=TeacherTrainConfig.out_dir, help="checkpoints (resumed if present)")
     p.add_argument("--bank-cache", default=TeacherTrainConfig.bank_cache, help="rendered frames cache (.npz)")
     p.add_argument("--export", action="store_true", help="write fp16 weights to data/synthetic/ at the end")
+    p.add_argument("--meanwhile", default="", help="what else ran on the machine (recorded in the model card)")
     p.add_argument("--card", action="store_true",
-                   help="do not train: measure both bundled teachers on test.h5 and write TEACHER_CARD.md")
+                   help="do not train: choose each bundled teacher's readout on its held-out frames, measure it "
+                        "on test.h5 and write teacher_card.json and TEACHER_CARD.md")
 
 
 def main(args) -> int:
     if args.card:
         torch.set_num_threads(args.threads)
-        test = bank_from_sample_file(split_path("test"))
-        with SampleFile(split_path("train")) as sf:
-            train_labels = sf.labels()
-        results = {n: evaluate_teacher(n, test, train_labels, readouts={k: READOUTS[k] for k in CARD_READOUTS[n]})
-                   for n in BUNDLED_TEACHERS}
-        card = DATA_DIR / "TEACHER_CARD.md"
+        card = DATA_DIR / CARD_FILE
         old = card.read_text() if card.exists() else ""
         notes = old.split("## Notes\n", 1)[1] if "## Notes\n" in old else ""  # hand-written notes are kept
-        print("wrote", write_card(results, card, notes=notes))
+        print("wrote", write_card(card_results(), card, notes=notes))
         return 0
     cfg = TeacherTrainConfig(name=args.teacher, minutes=args.minutes, steps=args.steps, batch_size=args.batch_size,
                       lr=args.lr, threads=args.threads, seed=args.seed, out_dir=args.out_dir,
                       bank_cache=args.bank_cache)
     ckpt = train_teacher(cfg, log=lambda s: print(s, flush=True))
     if args.export:
-        print("wrote", export_teacher(ckpt, args.teacher))
+        facts = {"meanwhile": args.meanwhile} if args.meanwhile else {}
+        print("wrote", export_teacher(ckpt, args.teacher, run_facts=facts))
     return 0
 
 
 __all__ = ["positives", "multi_positive_clip_loss", "class_text_embeddings", "evaluate_readouts", "image_level_auc",
            "TeacherTrainConfig", "train_teacher", "export_teacher", "evaluate_teacher", "card_tables",
-           "CARD_READOUTS", "teacher_meta", "write_card", "configure_parser", "main"]
+           "CARD_READOUTS", "CARD_FILE", "CARD_RESULTS_FILE", "teacher_meta", "heldout_frames", "split_heldout",
+           "teacher_bank", "card_results", "target_checks", "readme_summary", "write_card", "configure_parser", "main"]
