@@ -52,6 +52,7 @@ def check_targets(result: dict) -> dict:
                                       "met": bool(both >= rows["F2E only"]["miou"] and both >= rows["T2E only"]["miou"])}
     return out
 
+
 def table3_markdown(result: dict, dataset: str = "synthetic") -> str:
     """The paper's Table 3 layout: one row per initialisation, LP and the budgets as columns."""
     budgets = result.get("budgets") or {}
@@ -75,6 +76,7 @@ def table3_markdown(result: dict, dataset: str = "synthetic") -> str:
               "samples of each sequence, exactly counted: see `datasets.splits.budget_mask`)."]
     return "\n".join(lines)
 
+
 def table4_markdown(result: dict) -> str:
     """The paper's Table 4 layout: F2E / T2E check marks, linear-probing mIoU per representation."""
     settings = list(result["ablation"])
@@ -91,12 +93,14 @@ def table4_markdown(result: dict) -> str:
               "OpenESS's own T2E uses)."]
     return "\n".join(lines)
 
+
 def per_class_markdown(rows: dict, class_names) -> str:
     """Per-class IoU (percent) of several named results."""
     lines = ["| Run | mIoU | " + " | ".join(class_names) + " |", "|" + "---|" * (len(class_names) + 2)]
     for name, m in rows.items():
         lines.append(f"| {name} | {fmt_cell(m['miou'])} | " + " | ".join(fmt_cell(v, 1) for v in m["iou"]) + " |")
     return "\n".join(lines)
+
 
 def superpixel_markdown(result: dict) -> str:
     lines = ["OpenESS pre-training with M superpixels per frame; linear-probing mIoU (%) on the test split.", "",
@@ -105,6 +109,7 @@ def superpixel_markdown(result: dict) -> str:
         lines.append(f"| {name} | {fmt_cell(m['miou'])} | {fmt_cell(m['acc'])} |")
     lines += ["", result.get("superpixel_note", "")]
     return "\n".join(lines)
+
 
 def plot_budgets(result: dict, ax=None):
     """mIoU against the label budget, one line per initialisation (LP as a dashed level)."""
@@ -125,6 +130,7 @@ def plot_budgets(result: dict, ax=None):
     ax.set_title("fine-tuning under a label budget (dotted: linear probing)", fontsize=9)
     ax.legend(fontsize=7)
     return ax
+
 
 def write_efficient(result: dict, out_dir) -> dict:
     """Write the tables (markdown + JSON), ``efficient.json`` and the figures; returns the paths."""
@@ -183,6 +189,7 @@ def write_efficient(result: dict, out_dir) -> dict:
     paths["json"].write_text(json.dumps(json_safe(result), indent=2))
     return paths
 
+
 def merge_studies(paths, out_dir) -> dict:
     """Merge the ``efficient.json`` of several runs (e.g. parts run in parallel into separate
     folders) into one, and write its tables into ``out_dir``.
@@ -230,6 +237,7 @@ def merge_studies(paths, out_dir) -> dict:
     merged["targets"] = check_targets(merged)
     write_efficient(merged, out_dir)
     return merged
+
 
 def load_efficient(path) -> dict:
     """Read a previous run's ``efficient.json`` (``FileNotFoundError`` if absent)."""

@@ -198,8 +198,8 @@ def _budget_part(study: _Study, setting: str, tr, te, ckpts: dict) -> tuple[dict
                 budgets[init][f"{f:g}"] = r
             else:
                 full[init] = r
-        study.log(f"[{setting}] fine-tuning {init}: " + ", ".join(f"{k} {v['miou']:.1f}" for k, v in budgets[init].items())
-                  + (f", full {full[init]['miou']:.1f}" if init in full else ""))
+        rows = ", ".join(f"{k} {v['miou']:.1f}" for k, v in budgets[init].items())
+        study.log(f"[{setting}] fine-tuning {init}: {rows}" + (f", full {full[init]['miou']:.1f}" if init in full else ""))
     return budgets, full
 
 
