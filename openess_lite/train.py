@@ -114,9 +114,11 @@ class TrainConfig:
     event_mask : bool
         Restrict both losses to pixels that carry events (the official code does not).
     loss_stride : int
-        Compute both losses on a grid subsampled by this factor (features average-pooled,
-        superpixel / label maps subsampled): the event networks predict at half resolution
-        anyway, and on a CPU the per-pixel losses would otherwise cost more than the network.
+        Compute both losses on a grid subsampled by this factor (superpixel / label maps
+        subsampled): the event networks predict at half resolution anyway, and on a CPU the
+        per-pixel losses would otherwise cost more than the network. At the network's own stride
+        (2) its half-resolution map is used directly; another factor average-pools the
+        full-resolution features.
     flip : bool
         Random horizontal flips (seeded per step).
     seed : int
@@ -358,10 +360,14 @@ def make_batch(data: DistillData, cfg: TrainConfig, step: int, supervised_mask: 
 
 def compute_losses(model: EventSegModel, batch: dict, data: DistillData, cfg: TrainConfig) -> dict:
     """The method's loss terms for one batch: ``{'loss', 'f2e', 't2e', 'ce'}`` (scalar tensors)."""
-    feats = model.features(batch["input"])
     s = cfg.loss_stride
+    # At the network's own stride (2) its last map is used as is: upsampling it to full resolution
+    # only to average-pool it back cost a fifth of a step (benchmarks/bench_train_step.py).
+    native = s > 1 and s == getattr(model.backbone, "native_stride", 1)
+    feats = model.features(batch["input"], full_resolution=not native)
     if s > 1:  # the losses on a coarser grid (see TrainConfig.loss_stride)
-        feats = F.avg_pool2d(feats, s, ceil_mode=True)
+        if not native:
+            feats = F.avg_pool2d(feats, s, ceil_mode=True)
         batch = {k: (v[..., ::s, ::s] if k in ("superpixels", "pseudo_labels", "labels", "event_mask") else v)
                  for k, v in batch.items()}
     mask = batch["event_mask"] if cfg.event_mask else None

@@ -72,8 +72,10 @@ class EventSegModel(nn.Module):
         self.text_head = text_head(config.feat_dim, config.text_dim)
         self.classifier = ProjectionHead(config.feat_dim, config.num_classes, normalize=False)
 
-    def features(self, x: torch.Tensor) -> torch.Tensor:
-        return self.backbone(x)
+    def features(self, x: torch.Tensor, full_resolution: bool = True) -> torch.Tensor:
+        """The network's features ``(B, feat_dim, H, W)``; ``full_resolution=False``: its own
+        coarser map at stride ``self.backbone.native_stride`` (2), before the final upsampling."""
+        return self.backbone(x, full_resolution=full_resolution)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.text_head(self.backbone(x))

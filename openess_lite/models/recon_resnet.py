@@ -59,7 +59,12 @@ class ReconResNet(nn.Module):
         self.fuse = conv_bn_relu(w1, w1)
         self.pred = nn.Conv2d(w1, feat_dim, 1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    native_stride = 2
+    """The head's fused map is at half the input resolution (stage 1)."""
+
+    def forward(self, x: torch.Tensor, full_resolution: bool = True) -> torch.Tensor:
+        """``(B, feat_dim, H, W)``, or the half-resolution map before the final upsampling
+        (``full_resolution=False``, see :meth:`VoxelUNet.forward`)."""
         if x.ndim != 4 or x.shape[1] != self.in_channels:
             raise ValueError(f"expected reconstructions (B, {self.in_channels}, H, W), got {tuple(x.shape)}")
         x, (h, w) = pad_to_multiple(x, 8)
@@ -70,5 +75,7 @@ class ReconResNet(nn.Module):
         fused = sum(F.interpolate(lat(s), size=size, mode="bilinear", align_corners=False)
                     for lat, s in zip(self.lateral, (s1, s2, s3)))
         out = self.pred(self.fuse(fused))
+        if not full_resolution:
+            return out[..., :-(-h // 2), :-(-w // 2)]
         out = F.interpolate(out, size=x.shape[-2:], mode="bilinear", align_corners=False)
         return out[..., :h, :w]

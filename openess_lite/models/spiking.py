@@ -68,7 +68,12 @@ class SpikingFCN(nn.Module):
         raise ValueError(f"expected spikes (B, T, {self.in_channels}, H, W) or an analog map "
                          f"(B, {self.in_channels}, H, W), got {tuple(x.shape)}")
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    native_stride = 2
+    """The first stage has stride 2; its rate map is where the readouts are summed."""
+
+    def forward(self, x: torch.Tensor, full_resolution: bool = True) -> torch.Tensor:
+        """``(B, feat_dim, H, W)``, or the summed readouts at the first stage's resolution before
+        the final upsampling (``full_resolution=False``, see :meth:`VoxelUNet.forward`)."""
         seq = self._as_sequence(x.float())
         T, B, C, H, W = seq.shape
         padded, (h, w) = pad_to_multiple(seq.reshape(T * B, C, H, W), 8)
@@ -84,5 +89,7 @@ class SpikingFCN(nn.Module):
         feats = sum(F.interpolate(read(r / T), size=size, mode="bilinear", align_corners=False)
                     if r.shape[-2:] != size else read(r / T)
                     for read, r in zip(self.readout, rates))
+        if not full_resolution:
+            return feats[..., :-(-h // 2), :-(-w // 2)]
         feats = F.interpolate(feats, size=padded.shape[-2:], mode="bilinear", align_corners=False)
         return feats[..., :h, :w]

@@ -82,7 +82,14 @@ class VoxelUNet(nn.Module):
         self.decoders = nn.ModuleList(conv_bn_relu(chans[i + 1], chans[i], k=3) for i in range(levels))
         self.pred = nn.Conv2d(base, feat_dim, 1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    native_stride = 2
+    """The decoder's last map is at half the input resolution (the head has stride 2)."""
+
+    def forward(self, x: torch.Tensor, full_resolution: bool = True) -> torch.Tensor:
+        """``(B, feat_dim, H, W)``; with ``full_resolution=False`` the decoder's own half-resolution
+        map ``(B, feat_dim, ceil(H / 2), ceil(W / 2))``, without the final bilinear upsampling (what
+        training's losses at ``loss_stride=2`` use: upsampling only to pool back down costs a
+        fifth of a training step)."""
         if x.ndim != 4 or x.shape[1] != self.in_channels:
             raise ValueError(f"expected voxel grids (B, {self.in_channels}, H, W), got {tuple(x.shape)}")
         x, (h, w) = pad_to_multiple(x, 2 ** (self.levels + 1))
@@ -96,5 +103,7 @@ class VoxelUNet(nn.Module):
         for i in reversed(range(self.levels)):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
             x = self.decoders[i](x) + skips[i]
+        if not full_resolution:
+            return self.pred(x)[..., :-(-h // 2), :-(-w // 2)]
         x = F.interpolate(self.pred(x), size=size, mode="bilinear", align_corners=False)
         return x[..., :h, :w]
