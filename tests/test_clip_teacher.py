@@ -45,12 +45,12 @@ def test_captions_only_assert_what_the_crop_shows(bank):
 
 
 def test_captions_always_name_the_thin_classes_a_crop_shows():
-    """Issue 12: a caption never leaves out a person, pole or traffic sign that is in the crop."""
+    """With always_name, a caption never leaves out a person, pole or traffic sign that is in the crop."""
     writer = TD.CaptionWriter((), (), min_pixels=2, min_fraction=0.0)
     labels = np.array([[4, 4, 5, 5], [10, 10, 5, 5], [0, 0, 1, 1]], np.uint8)  # pole, sign, road, bg, building
     counts = writer.crop_counts(labels, np.full_like(labels, 255), np.full_like(labels, 255))
     for seed in range(50):
-        _, facts = writer.caption(np.random.default_rng(seed), counts, labels.size)
+        _, facts = writer.caption(np.random.default_rng(seed), counts, labels.size, always_name=TD.THIN_CLASSES)
         assert {4, 10} <= set(facts)          # both thin classes, every time
         assert set(facts) & {0, 1, 5}          # on top of (not instead of) a drawn class
         assert set(facts) <= {0, 1, 4, 5, 10}  # and nothing that is not there

@@ -54,7 +54,8 @@ from ..datasets.synthetic import split_path
 from ..evaluate import confusion_matrix, json_safe, metrics_from_confusion
 from ..synthetic import world as synthetic_world
 from .teacher_data import (NUM_CLASSES, CaptionWriter, FrameBank, bank_from_sample_file, load_or_render_bank,
-                           location_prior, make_caption_batch, rare_pixel_index, sample_boxes)
+                           location_prior, make_caption_batch, rare_pixel_index, sample_boxes,
+                           THIN_CLASSES)
 
 
 def positives(cap_facts: torch.Tensor, crop_facts: torch.Tensor) -> torch.Tensor:
@@ -165,7 +166,8 @@ class TeacherTrainConfig:
     warmup_steps: int = 100
     min_size: int = 16
     max_size: int = 112
-    object_fraction: float = 0.25
+    object_fraction: float = 0.5
+    always_name_thin: bool = False  # captions name every person / pole / sign shown (see CaptionWriter.caption)
     seed: int = 0
     threads: int = 1
     ckpt_every_s: float = 180.0
@@ -255,7 +257,8 @@ def train_teacher(cfg: TeacherTrainConfig, bank: FrameBank | None = None, log=pr
         rng = np.random.default_rng([cfg.seed, step])
         crops, captions, cap_f, crop_f = make_caption_batch(
             rng, train, writer, rare, cfg.batch_size, crop_size=tower_size, min_size=cfg.min_size,
-            max_size=cfg.max_size, object_fraction=cfg.object_fraction)
+            max_size=cfg.max_size, object_fraction=cfg.object_fraction,
+            always_name=THIN_CLASSES if cfg.always_name_thin else ())
         pos = positives(cap_f, crop_f)
         pos |= torch.eye(len(pos), dtype=torch.bool)
         for g in opt.param_groups:
@@ -471,7 +474,8 @@ def write_card(results: dict, path=None, notes: str = "") -> Path:
                   f"* data: {cfg['scenes']} scenes of `world.TEACHER_SEEDS` x {cfg['frames_per_scene']} frames "
                   f"(112 x 160), {tr['heldout_frames']} held out; square crops of {cfg['min_size']}-"
                   f"{cfg['max_size']} px resized to {crop_size(name)}, {cfg['object_fraction']:.0%} centred on a "
-                  f"rare class; captions always name the person / pole / traffic-sign a crop shows",
+                  f"rare class; captions {'always' if cfg.get('always_name_thin') else 'do not always'} name the "
+                  f"person / pole / traffic-sign a crop shows",
                   "* validation during training (held-out teacher frames, mIoU): " + "; ".join(
                       f"step {h['step']}: " + ", ".join(f"{k} {v}" for k, v in h.items() if k in READOUTS)
                       for h in tr["history"]), ""]

@@ -148,13 +148,15 @@ class CaptionWriter:
             facts.append(NUM_CLASSES + c * self.K + k)
         return noun, facts
 
-    def caption(self, rng, counts, area: int, always_name=THIN_CLASSES, max_mentions: int = 4):
-        """``(text, fact ids)`` for one crop: the thin classes it shows, plus 1-3 drawn classes.
+    def caption(self, rng, counts, area: int, always_name=(), max_mentions: int = 4):
+        """``(text, fact ids)`` for one crop: 1-3 of its classes drawn by ``CAPTION_WEIGHT``.
 
-        Every class of ``always_name`` that the crop shows is named, *on top of* 1-3 mentions drawn
-        among the other classes by ``CAPTION_WEIGHT`` (a first version let the thin classes take
-        the place of the drawn ones: captions of large crops then named only poles and people, and
-        cars stayed at 0 IoU; see the card). At most ``max_mentions`` phrases, so a caption fits the
+        ``always_name`` (e.g. :data:`THIN_CLASSES`): classes named whenever the crop shows them, *on
+        top of* the drawn mentions. The bundled teachers do not use it: poles and people stand in
+        most crops, so their names then join nearly every caption, single-class prompts ("a photo of
+        a building") become captions the text tower never sees, and on held-out frames the class text
+        embeddings collapsed together (cosine 0.9+ between building, pole and sign) and cars fell to
+        0 IoU; the card lists the runs. At most ``max_mentions`` phrases, so a caption fits the
         32-token context and no asserted fact is truncated away.
         """
         thr = max(self.min_pixels, self.min_fraction * area)
@@ -227,7 +229,7 @@ def rare_pixel_index(bank: FrameBank, classes=RARE_CLASSES, per_frame: int = 16,
 
 
 def make_caption_batch(rng, bank: FrameBank, writer: CaptionWriter, rare_pixels, batch_size: int, *,
-                       crop_size: int, **box_kw):
+                       crop_size: int, always_name=(), **box_kw):
     """One training batch: crops ``(B, 3, crop_size, crop_size)`` in [0, 1], captions, caption facts, crop facts.
 
     ``crop_size``: the tower's input size, :func:`openess_lite.clip.teacher.crop_size` of the teacher.
@@ -240,7 +242,7 @@ def make_caption_batch(rng, bank: FrameBank, writer: CaptionWriter, rare_pixels,
         counts = writer.crop_counts(bank.labels[sl], bank.colour[sl], bank.subtype[sl])
         area = (y1 - y0) * (x1 - x0)
         crop_facts[i] = writer.crop_facts(counts, area)
-        text, facts = writer.caption(rng, counts, area)
+        text, facts = writer.caption(rng, counts, area, always_name=always_name)
         captions.append(text)
         cap_facts[i, facts] = True
     imgs = torch.from_numpy(bank.rgb[frames]).permute(0, 3, 1, 2).float().div_(255)
