@@ -12,21 +12,43 @@ Notation (shapes are per batch; ``B`` samples of ``H x W`` event pixels):
 
 **F2E** (superpixel-driven contrastive distillation). Superpixel :math:`k` of the batch gives
 a mean event feature :math:`\bar e_k` and a mean frame feature :math:`\bar f_k` (both L2
-normalised); with :math:`\tau = 0.07`,
+normalised); with :math:`s_{kj} = \langle \bar e_k, \bar f_j\rangle/\tau` and :math:`\tau = 0.07`,
+two forms (:func:`f2e_loss`, argument ``denominator``):
 
-.. math::  L_{F2E} = -\frac{1}{M}\sum_{k=1}^{M} \log
-           \frac{\exp(\langle \bar e_k, \bar f_k\rangle/\tau)}{\sum_{j=1}^{M}\exp(\langle \bar e_k, \bar f_j\rangle/\tau)}
+* ``'all'`` (**training**: standard InfoNCE, as SLidR and the official OpenESS code compute it, a
+  cross-entropy against the diagonal): the positive is part of its own denominator,
 
-**T2E** (text-to-event consistency), as the paper writes it: for every class :math:`q` present
-in the pseudo-labels, the event pixels labelled :math:`q` are the positives of its text
-embedding and all other pixels its negatives,
+  .. math::  L_{F2E} = -\frac{1}{M}\sum_{k} \log \frac{e^{s_{kk}}}{\sum_{j=1}^{M} e^{s_{kj}}}
 
-.. math::  L_{T2E} = -\frac{1}{|Q|}\sum_{q\in Q} \log
-           \frac{\sum_{i:\hat y_i = q}\exp(\langle e_i, h^{txt}_q\rangle/\tau)}{\sum_{i}\exp(\langle e_i, h^{txt}_q\rangle/\tau)}
+* ``'negatives'`` (**the paper's Eq. 4 as printed**): the denominator sums over :math:`j \ne k`,
 
-The official code instead trains a per-pixel classifier (``variant='official'``, see
-:func:`t2e_loss`). The objective is :math:`L = L_{F2E} + \alpha L_{T2E}` (:func:`total_loss`,
-:class:`OpenESSLoss`).
+  .. math::  L^{Eq.4}_{F2E} = -\frac{1}{M}\sum_{k} \log \frac{e^{s_{kk}}}{\sum_{j \ne k} e^{s_{kj}}}
+
+  (the "decoupled" contrastive loss of Yeh et al., 2022). It is not bounded below by 0: once the
+  positive wins, it keeps pulling with the same force (gradient :math:`-1/\tau` on
+  :math:`s_{kk}`), where InfoNCE's pull fades as the softmax saturates.
+
+**T2E** (text-to-event consistency). For every class :math:`q` present in the pseudo-labels, the
+event pixels labelled :math:`q` (:math:`P_q`) are the positives of its text embedding and the other
+valid pixels its negatives; :math:`s_{iq} = \langle \hat e_i, \hat h^{txt}_q\rangle/\tau`.
+Three forms (:func:`t2e_loss`):
+
+* ``variant='official'`` (**training**, what the released code trains): per-pixel cross-entropy
+  over classes plus soft Dice against the pseudo-labels, the frozen text embeddings as classifier.
+* ``variant='paper', denominator='negatives'`` (**the paper's Eq. 6 as printed**): the
+  denominator sums over the negatives only,
+
+  .. math::  L^{Eq.6}_{T2E} = -\frac{1}{|Q|}\sum_{q\in Q} \log
+             \frac{\sum_{i \in P_q} e^{s_{iq}}}{\sum_{i \notin P_q} e^{s_{iq}}}
+
+* ``variant='paper', denominator='all'`` (the kit's earlier reading of Eq. 6, a softmax over
+  pixels): the same with the positives in the denominator too, :math:`\sum_i e^{s_{iq}}`.
+
+The objective is :math:`L = L_{F2E} + \alpha L_{T2E}` (:func:`total_loss`, :class:`OpenESSLoss`).
+
+**Superpixels without events.** Both losses take an optional ``event_mask``. Training does not
+use it (``TrainConfig.event_mask=False``), as the official code does not: every superpixel takes
+part in F2E whether or not events fell inside it, and T2E scores every pixel.
 """
 from __future__ import annotations
 
@@ -71,6 +93,16 @@ def _check_mask(event_mask, batch: int, height: int, width: int):
 def _check_tau(tau: float) -> None:
     if not tau > 0:
         raise ValueError(f"temperature tau must be positive, got {tau}")
+
+
+DENOMINATORS = ("all", "negatives")
+"""Contrastive denominators: ``'all'`` (positives included: InfoNCE / softmax) or ``'negatives'``
+(the paper's Eq. 4 and Eq. 6 as printed)."""
+
+
+def _check_denominator(denominator: str) -> None:
+    if denominator not in DENOMINATORS:
+        raise ValueError(f"unknown denominator {denominator!r}; expected one of {DENOMINATORS}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -154,14 +186,15 @@ def _match_frame_features(frame_feats: torch.Tensor, event_feats: torch.Tensor) 
 # --------------------------------------------------------------------------------------------
 def f2e_loss(event_feats: torch.Tensor, frame_feats: torch.Tensor, superpixels: torch.Tensor,
              tau: float = 0.07, event_mask: torch.Tensor | None = None,
-             return_details: bool = False):
-    r"""Frame-to-event contrastive distillation over superpixels (InfoNCE).
+             return_details: bool = False, denominator: str = "all"):
+    r"""Frame-to-event contrastive distillation over superpixels.
 
     Both feature maps are mean-pooled over every superpixel of the batch (ids offset per
-    sample, so all superpixels of all samples are distinct), L2-normalised, and scored with
-    InfoNCE: superpixel :math:`k`'s event feature must pick its own frame feature out of
-    *all* superpixels of the batch,
-    :math:`L = -\frac1M\sum_k \log \mathrm{softmax}_j(\langle \bar e_k, \bar f_j\rangle/\tau)_k`.
+    sample, so all superpixels of all samples are distinct), L2-normalised, and contrasted:
+    superpixel :math:`k`'s event feature must pick its own frame feature out of the others.
+    ``denominator='all'`` is standard InfoNCE (SLidR, the official code; what training uses),
+    :math:`L = -\frac1M\sum_k \log \mathrm{softmax}_j(s_{kj})_k`; ``'negatives'`` is the paper's
+    Eq. 4 as printed, :math:`L = -\frac1M\sum_k [s_{kk} - \log\sum_{j\ne k} e^{s_{kj}}]`.
 
     Superpixels that own no pixel, and (given ``event_mask``) superpixels with no event
     pixel, are left out of both sides: a region without events gives the event network
@@ -182,11 +215,15 @@ def f2e_loss(event_feats: torch.Tensor, frame_feats: torch.Tensor, superpixels: 
         Pixels that carry events; superpixels without any are masked.
     return_details : bool
         Also return a dict with the logits (M, M), the kept global ids and the counts.
+    denominator : {'all', 'negatives'}
+        ``'all'``: InfoNCE, the positive in its own denominator (training); ``'negatives'``: the
+        paper's Eq. 4 literally (sum over j != k; can go below 0).
 
     Returns
     -------
     loss : scalar Tensor (0 when fewer than 2 superpixels remain: no negatives, nothing to contrast)
     """
+    _check_denominator(denominator)
     _check_feature_map("event_feats", event_feats)
     _check_feature_map("frame_feats", frame_feats)
     _check_tau(tau)
@@ -211,7 +248,11 @@ def f2e_loss(event_feats: torch.Tensor, frame_feats: torch.Tensor, superpixels: 
         f = F.normalize(fr_pooled[kept], dim=1)
         logits = e @ f.t() / tau                               # (M, M): row k, column j
         target = torch.arange(kept.numel(), device=logits.device)
-        loss = F.cross_entropy(logits, target)
+        if denominator == "all":
+            loss = F.cross_entropy(logits, target)
+        else:  # Eq. 4: the diagonal (each row's positive) leaves the row's log-sum-exp
+            diagonal = torch.eye(kept.numel(), dtype=torch.bool, device=logits.device)
+            loss = -(logits.diagonal() - torch.logsumexp(logits.masked_fill(diagonal, float("-inf")), dim=1)).mean()
     if return_details:
         return loss, {"logits": logits, "kept_ids": kept, "pixel_counts": pixel_counts,
                       "event_counts": event_counts}
@@ -268,35 +309,42 @@ def dice_loss(logits: torch.Tensor, labels: torch.Tensor, ignore_index: int = IG
 
 def t2e_loss(event_feats: torch.Tensor, text_embeddings: torch.Tensor, pseudo_labels: torch.Tensor,
              tau: float = 0.07, *, variant: str = "paper", positives: str = "sum",
-             ignore_index: int = IGNORE_INDEX, event_mask: torch.Tensor | None = None,
-             dice_weight: float = 1.0) -> torch.Tensor:
+             denominator: str = "all", ignore_index: int = IGNORE_INDEX,
+             event_mask: torch.Tensor | None = None, dice_weight: float = 1.0) -> torch.Tensor:
     r"""Text-to-event consistency: pull event features towards the CLIP text embedding of their class.
 
-    ``variant='paper'`` - the class-grouped contrastive objective the paper writes. For each
-    class :math:`q` present in the pseudo-labels, the event pixels labelled :math:`q` are the
-    positives of text embedding :math:`h^{txt}_q`, every other valid pixel a negative:
+    ``variant='paper'`` - the class-grouped contrastive objective of the paper's Eq. 6. For each
+    class :math:`q` present in the pseudo-labels, the event pixels labelled :math:`q`
+    (:math:`P_q`) are the positives of text embedding :math:`h^{txt}_q`, every other valid pixel
+    a negative; :math:`s_{iq} = \langle \hat e_i, \hat h^{txt}_q\rangle/\tau` (hats =
+    L2-normalised). The denominator is
 
-    .. math:: L = -\frac{1}{|Q|}\sum_{q\in Q}\Big[\log\sum_{i:\hat y_i=q} e^{s_{iq}} - \log\sum_i e^{s_{iq}}\Big],
-              \qquad s_{iq} = \langle \hat e_i, \hat h^{txt}_q\rangle/\tau
+    * ``denominator='negatives'``: the negatives only, **Eq. 6 as printed**,
+      :math:`L = -\frac{1}{|Q|}\sum_{q}\big[\log\sum_{i\in P_q} e^{s_{iq}} - \log\sum_{i\notin P_q} e^{s_{iq}}\big]`
+      (a class without negatives, one that covers every valid pixel, contrasts nothing and is
+      left out; the loss can go below 0);
+    * ``denominator='all'``: every valid pixel, positives included (a softmax over pixels, the
+      InfoNCE-style reading the kit used so far),
+      :math:`L = -\frac{1}{|Q|}\sum_{q}\big[\log\sum_{i\in P_q} e^{s_{iq}} - \log\sum_i e^{s_{iq}}\big]`.
 
-    (hats = L2-normalised). Each text embedding "retrieves" its class among the pixels, so
-    pixels of one class are never pushed apart from each other: the remedy for the F2E
-    self-conflict, where two superpixels of one class are negatives.
+    Each text embedding "retrieves" its class among the pixels, so pixels of one class are never
+    pushed apart from each other: the remedy for the F2E self-conflict, where two superpixels of
+    one class are negatives.
 
-    Read literally (``positives='sum'``), the positives are summed *inside* the log: the term
-    of class :math:`q` is already small when a few of its pixels score far above all
-    negatives, and pixels that score low get almost no gradient (each positive's share is its
-    softmax weight among the positives). ``positives='each'`` gives every positive its own
-    term, :math:`-\frac{1}{|P_q|}\sum_{i \in P_q} \log \frac{e^{s_{iq}}}{\sum_j e^{s_{jq}}}`
-    (SupCon's "outside" form), so every pixel of the class is pulled toward the text embedding.
-    Notebook 05 shows the difference.
+    With ``positives='sum'`` (as written) the positives are summed *inside* the log: the term of
+    class :math:`q` is already small when a few of its pixels score far above the rest, and
+    pixels that score low get almost no gradient (each positive's share is its softmax weight
+    among the positives). ``positives='each'`` gives every positive its own term,
+    :math:`-\frac{1}{|P_q|}\sum_{i \in P_q} [s_{iq} - \log \mathrm{den}_q]` (SupCon's "outside"
+    form), so every pixel of the class is pulled toward the text embedding. Notebook 05 shows
+    the difference.
 
-    ``variant='official'`` - what the released code trains: per-pixel logits
-    :math:`s_{iq}` (features convolved with the frozen text embeddings), cross-entropy plus
-    ``dice_weight`` x soft Dice against the pseudo-labels. Each *pixel* picks its class among
-    the text embeddings (a softmax over classes), where the paper's form has each *text
-    embedding* pick its pixels (a softmax over pixels). Both pull pixel features toward their
-    class's text embedding; the official one is a segmentation loss with a fixed classifier.
+    ``variant='official'`` - what the released code trains (and the kit's training default):
+    per-pixel logits :math:`s_{iq}` (features convolved with the frozen text embeddings),
+    cross-entropy plus ``dice_weight`` x soft Dice against the pseudo-labels. Each *pixel* picks
+    its class among the text embeddings (a softmax over classes), where the paper's form has each
+    *text embedding* pick its pixels (a softmax over pixels). Both pull pixel features toward
+    their class's text embedding; the official one is a segmentation loss with a fixed classifier.
 
     Parameters
     ----------
@@ -312,6 +360,8 @@ def t2e_loss(event_feats: torch.Tensor, text_embeddings: torch.Tensor, pseudo_la
     positives : {'sum', 'each'}
         Paper variant only: positives summed inside the log (the equation as written) or one
         log term per positive.
+    denominator : {'all', 'negatives'}
+        Paper variant only: ``'negatives'`` is Eq. 6 literally; ``'all'`` keeps the positives in.
     event_mask : BoolTensor (B, H, W), optional
         Use only pixels that carry events (both variants).
     dice_weight : float
@@ -319,12 +369,16 @@ def t2e_loss(event_feats: torch.Tensor, text_embeddings: torch.Tensor, pseudo_la
 
     Returns
     -------
-    scalar Tensor (0, still attached to the graph, when no pixel is valid)
+    scalar Tensor (0, still attached to the graph, when no pixel is valid or nothing contrasts)
     """
     if variant not in ("paper", "official"):
         raise ValueError(f"unknown T2E variant {variant!r}; expected 'paper' or 'official'")
     if positives not in ("sum", "each"):
         raise ValueError(f"unknown positives mode {positives!r}; expected 'sum' or 'each'")
+    _check_denominator(denominator)
+    if variant == "official" and denominator != "all":
+        raise ValueError("denominator='negatives' belongs to the paper's Eq. 6 (variant='paper'); the official "
+                         "variant is a per-pixel cross-entropy + Dice and has no pixel denominator")
     _check_tau(tau)
     _check_text_inputs(event_feats, text_embeddings, pseudo_labels, ignore_index)
     B, D, H, W = event_feats.shape
@@ -343,15 +397,20 @@ def t2e_loss(event_feats: torch.Tensor, text_embeddings: torch.Tensor, pseudo_la
     s = logits.permute(0, 2, 3, 1)[valid]                              # (P, C) valid pixels
     y = labels[valid]                                                  # (P,)
     positive = F.one_hot(y, s.shape[1]).bool()                         # (P, C)
-    log_den = torch.logsumexp(s, dim=0)                                # (C,) over all valid pixels
     present = positive.any(dim=0)
+    if denominator == "all":
+        log_den = torch.logsumexp(s, dim=0)                            # (C,) over all valid pixels
+    else:  # Eq. 6: negatives only; a class without negatives has -inf here and is left out
+        log_den = torch.logsumexp(s.masked_fill(positive, float("-inf")), dim=0)
+        present = present & (~positive).any(dim=0)
+        if not present.any():
+            return logits.sum() * 0.0
     if positives == "sum":
         log_num = torch.logsumexp(s.masked_fill(~positive, float("-inf")), dim=0)  # (C,) -inf if absent
         return -(log_num[present] - log_den[present]).mean()
-    # 'each': mean over a class's positives of log(e^{s_iq} / sum_j e^{s_jq}), i.e. pixel i's own term
-    log_prob = s - log_den                                             # (P, C)
-    per_class = (log_prob * positive).sum(0) / positive.sum(0).clamp(min=1)
-    return -per_class[present].mean()
+    # 'each': mean over a class's positives of s_iq - log den_q, i.e. pixel i's own term
+    mean_pos = (s * positive).sum(0) / positive.sum(0).clamp(min=1)   # (C,)
+    return -(mean_pos[present] - log_den[present]).mean()
 
 
 # --------------------------------------------------------------------------------------------
@@ -374,30 +433,40 @@ class OpenESSLoss(nn.Module):
     tau_f2e, tau_t2e : float
         Temperatures of the two losses.
     t2e_variant : {'paper', 'official'}
+    t2e_positives : {'sum', 'each'}
+    f2e_denominator, t2e_denominator : {'all', 'negatives'}
+        ``'negatives'``: the paper's Eq. 4 / Eq. 6 as printed (see :func:`f2e_loss`, :func:`t2e_loss`).
     """
 
     def __init__(self, alpha: float = 1.0, tau_f2e: float = 0.07, tau_t2e: float = 0.07,
-                 t2e_variant: str = "paper", t2e_positives: str = "sum"):
+                 t2e_variant: str = "paper", t2e_positives: str = "sum", f2e_denominator: str = "all",
+                 t2e_denominator: str = "all"):
         super().__init__()
         if t2e_variant not in ("paper", "official"):
             raise ValueError(f"unknown T2E variant {t2e_variant!r}; expected 'paper' or 'official'")
         if t2e_positives not in ("sum", "each"):
             raise ValueError(f"unknown positives mode {t2e_positives!r}; expected 'sum' or 'each'")
+        _check_denominator(f2e_denominator)
+        _check_denominator(t2e_denominator)
         self.alpha, self.tau_f2e, self.tau_t2e, self.t2e_variant = alpha, tau_f2e, tau_t2e, t2e_variant
         self.t2e_positives = t2e_positives
+        self.f2e_denominator, self.t2e_denominator = f2e_denominator, t2e_denominator
 
     def forward(self, event_f2e_feats, frame_feats, superpixels, event_text_feats, text_embeddings,
                 pseudo_labels, event_mask=None) -> dict:
         """Both losses and their sum: ``{'loss', 'f2e', 't2e'}`` (scalar tensors)."""
-        l_f2e = f2e_loss(event_f2e_feats, frame_feats, superpixels, tau=self.tau_f2e, event_mask=event_mask)
+        l_f2e = f2e_loss(event_f2e_feats, frame_feats, superpixels, tau=self.tau_f2e, event_mask=event_mask,
+                         denominator=self.f2e_denominator)
         l_t2e = t2e_loss(event_text_feats, text_embeddings, pseudo_labels, tau=self.tau_t2e,
-                         variant=self.t2e_variant, positives=self.t2e_positives, event_mask=event_mask)
+                         variant=self.t2e_variant, positives=self.t2e_positives,
+                         denominator=self.t2e_denominator, event_mask=event_mask)
         return {"loss": total_loss(l_f2e, l_t2e, self.alpha), "f2e": l_f2e, "t2e": l_t2e}
 
     def extra_repr(self) -> str:
         return (f"alpha={self.alpha}, tau_f2e={self.tau_f2e}, tau_t2e={self.tau_t2e}, "
-                f"t2e_variant={self.t2e_variant!r}, t2e_positives={self.t2e_positives!r}")
+                f"t2e_variant={self.t2e_variant!r}, t2e_positives={self.t2e_positives!r}, "
+                f"f2e_denominator={self.f2e_denominator!r}, t2e_denominator={self.t2e_denominator!r}")
 
 
-__all__ = ["offset_superpixels", "superpixel_mean_pool", "f2e_loss", "t2e_loss", "dice_loss", "total_loss",
+__all__ = ["DENOMINATORS", "offset_superpixels", "superpixel_mean_pool", "f2e_loss", "t2e_loss", "dice_loss", "total_loss",
            "OpenESSLoss"]

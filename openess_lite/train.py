@@ -63,7 +63,7 @@ from .datasets.splits import budget_mask
 from .encodings import VoxelEncoder, leaky_integration, poisson_encode
 from .encodings.recon import log_to_display
 from .evaluate import ConfusionMatrix, predict_zero_shot
-from .losses import f2e_loss, t2e_loss, total_loss
+from .losses import DENOMINATORS, f2e_loss, t2e_loss, total_loss
 from .models import EventSegModel, ModelConfig
 from .models.recon_net import load_recon_net, reconstruct
 
@@ -104,6 +104,10 @@ class TrainConfig:
         similarities, while zero-shot inference is an argmax over *classes* per pixel; on a held-out
         part of the synthetic train split it distilled far worse (3.8 vs ~18 mIoU after 100-150 steps
         with interim teachers), so the kit follows the official code.
+    f2e_denominator, t2e_denominator : str
+        ``'all'`` (default: InfoNCE for F2E, as SLidR and the official code) or ``'negatives'`` (the
+        paper's Eq. 4 / Eq. 6 as printed; T2E's only with ``t2e_variant='paper'``), see
+        :mod:`openess_lite.losses`.
     pseudo_labels : str
         Pseudo-label source (cache role) of OpenESS's T2E; the baselines use their own.
     text_space : str or None
@@ -112,7 +116,8 @@ class TrainConfig:
     feat_dim, f2e_dim : int
         Event-network output channels; shared F2E space.
     event_mask : bool
-        Restrict both losses to pixels that carry events (the official code does not).
+        Restrict both losses to pixels that carry events. Off by default, as in the official code
+        (every superpixel takes part in F2E, every pixel in T2E).
     loss_stride : int
         Compute both losses on a grid subsampled by this factor (superpixel / label maps
         subsampled): the event networks predict at half resolution anyway, and on a CPU the
@@ -146,6 +151,8 @@ class TrainConfig:
     tau_f2e: float = 0.07
     tau_t2e: float = 0.07
     t2e_variant: str = "official"
+    f2e_denominator: str = "all"
+    t2e_denominator: str = "all"
     pseudo_labels: str = "dense_teacher"
     text_space: str | None = None
     feat_dim: int = 64
@@ -168,6 +175,9 @@ class TrainConfig:
             raise ValueError(f"steps must be >= 0 and batch_size >= 1, got {self.steps}, {self.batch_size}")
         if not 0.0 < self.label_fraction <= 1.0:
             raise ValueError(f"label_fraction must be in (0, 1], got {self.label_fraction}")
+        for name in ("f2e_denominator", "t2e_denominator"):
+            if getattr(self, name) not in DENOMINATORS:
+                raise ValueError(f"{name} must be one of {DENOMINATORS}, got {getattr(self, name)!r}")
 
     @property
     def label_source(self) -> str:
@@ -375,10 +385,12 @@ def compute_losses(model: EventSegModel, batch: dict, data: DistillData, cfg: Tr
     out = {"f2e": zero, "t2e": zero, "ce": zero}
     if cfg.method in ("openess", "f2e_only"):
         out["f2e"] = f2e_loss(model.f2e_head(feats), model.frame_head(batch["frame_features"]),
-                              batch["superpixels"], tau=cfg.tau_f2e, event_mask=mask)
+                              batch["superpixels"], tau=cfg.tau_f2e, event_mask=mask,
+                              denominator=cfg.f2e_denominator)
     if cfg.method in ("openess", "maskclip", "dense_teacher"):
         out["t2e"] = t2e_loss(model.text_head(feats), data.text_embeddings[cfg.text_role],
-                              batch["pseudo_labels"], tau=cfg.tau_t2e, variant=cfg.t2e_variant, event_mask=mask)
+                              batch["pseudo_labels"], tau=cfg.tau_t2e, variant=cfg.t2e_variant, event_mask=mask,
+                              denominator=cfg.t2e_denominator)
     if cfg.method == "supervised":
         out["ce"] = F.cross_entropy(model.classifier(feats), batch["labels"], ignore_index=IGNORE_INDEX)
     alpha = cfg.alpha if cfg.method == "openess" else 1.0
