@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy import stats
 
 from .clip.dense import pixel_text_cosine
 from .datasets.labels import IGNORE_INDEX, confusion_matrix, metrics_from_confusion
@@ -104,6 +105,37 @@ def predict_zero_shot(features: torch.Tensor, text_embeddings: torch.Tensor) -> 
     ``features (B, D, H, W)`` and ``text_embeddings (C, D)`` -> class ids ``(B, H, W)`` int64.
     """
     return zero_shot_logits(features, text_embeddings).argmax(dim=1)
+
+
+def paired_difference_interval(a, b, confidence: float = 0.95) -> dict:
+    r"""Mean paired difference ``a - b`` over seeds with its Student-t confidence interval.
+
+    The runs are paired by seed (seed ``s`` of ``a`` and of ``b`` share the data order and, for
+    fine-tuning, the head's initialisation), so the interval is on the per-seed differences
+    :math:`d_s = a_s - b_s`: :math:`\bar d \pm t_{(1+\gamma)/2,\,n-1}\, s_d / \sqrt n`, with
+    :math:`s_d` the sample standard deviation (``ddof=1``). With 3 seeds, :math:`t = 4.30` at 95 %.
+
+    Parameters
+    ----------
+    a, b : sequence of float, shape (n,), n >= 2
+        Per-seed scores (e.g. mIoU in percent), in the same seed order.
+    confidence : float in (0, 1)
+
+    Returns
+    -------
+    dict: ``mean``, ``low``, ``high`` (same unit as the scores), ``std`` (of the differences),
+    ``n``, ``confidence`` and the per-seed ``diffs``.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 1 or len(a) < 2:
+        raise ValueError(f"need two equal-length 1-d score lists with >= 2 seeds, got shapes {a.shape} and {b.shape}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    d = a - b
+    n, mean, std = len(d), float(d.mean()), float(d.std(ddof=1))
+    half = float(stats.t.ppf((1 + confidence) / 2, n - 1)) * std / math.sqrt(n)
+    return {"mean": mean, "low": mean - half, "high": mean + half, "std": std, "n": n,
+            "confidence": confidence, "diffs": d.tolist()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -244,6 +276,7 @@ def write_tables(results: dict, out_dir, class_names, *, setting: str = "frame2v
 
 
 __all__ = ["confusion_matrix", "metrics_from_confusion", "segmentation_metrics", "ConfusionMatrix",
+           "paired_difference_interval",
            "zero_shot_logits", "predict_zero_shot", "annotation_free_table", "per_class_table",
            "write_tables", "json_safe", "fmt_cell", "PAPER_TABLE1_ANNOTATION_FREE", "PAPER_PER_CLASS_DSEC",
            "TABLE1_ROWS"]

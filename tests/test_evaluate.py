@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from scipy import stats
 
 from openess_lite import evaluate as ev
 
@@ -123,3 +124,34 @@ def test_tables_written_with_paper_numbers_and_null_for_nan(tmp_path):
     assert "| n/a |" in paths["per_class_md"].read_text()
     with pytest.raises(ValueError, match="class names"):
         ev.per_class_table(results, names[:2])
+
+
+# --- paired difference over seeds ---------------------------------------------------------------
+
+
+def test_paired_difference_interval_hand_worked():
+    # d = (2, 3, 4): mean 3, sample std 1; the t quantile for 2 degrees of freedom at 97.5 % is
+    # 4.303 (printed t tables), so the 95 % half-width is 4.303 / sqrt(3) = 2.484.
+    r = ev.paired_difference_interval([3.0, 5.0, 7.0], [1.0, 2.0, 3.0])
+    assert r["mean"] == pytest.approx(3.0) and r["std"] == pytest.approx(1.0) and r["n"] == 3
+    assert r["high"] - r["mean"] == pytest.approx(4.303 / math.sqrt(3), abs=1e-3)
+    assert r["mean"] - r["low"] == pytest.approx(r["high"] - r["mean"])
+    assert r["diffs"] == [2.0, 3.0, 4.0]
+
+
+@pytest.mark.parametrize("conf", [0.9, 0.95, 0.99])
+def test_paired_difference_interval_matches_scipy_paired_t_test(conf):
+    g = np.random.default_rng(3)
+    a, b = g.normal(30, 2, 5), g.normal(27, 2, 5)
+    r = ev.paired_difference_interval(a, b, conf)
+    ci = stats.ttest_rel(a, b).confidence_interval(conf)   # scipy's own paired-t code path
+    assert (r["low"], r["high"]) == pytest.approx((ci.low, ci.high))
+
+
+def test_paired_difference_interval_rejects_bad_input():
+    with pytest.raises(ValueError, match="equal-length"):
+        ev.paired_difference_interval([1.0, 2.0], [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match=">= 2 seeds"):
+        ev.paired_difference_interval([1.0], [2.0])
+    with pytest.raises(ValueError, match="confidence"):
+        ev.paired_difference_interval([1.0, 2.0], [0.0, 0.0], 1.5)
