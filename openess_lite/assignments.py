@@ -6,7 +6,17 @@ The notebooks mark their exercises with nbgrader's markers, so this module needs
   student writes sits between a line ``### BEGIN SOLUTION`` and a line ``### END SOLUTION``;
 * its **test cell** (after it) has the first line ``# TEST: <name>``: visible asserts, then
   hidden asserts between ``### BEGIN HIDDEN TESTS`` and ``### END HIDDEN TESTS``. An optional
-  line ``# POINTS: <n>`` in the test cell sets its weight (default 1).
+  line ``# POINTS: <n>`` in the test cell sets its weight (default 1). The hidden tests run the
+  student's function inside :class:`forbid` (the library function the exercise asks for raises
+  :class:`ForbiddenCallError` there), so an answer that calls the library scores zero;
+* a **written answer** ("predict, then check" questions, graded by hand) is a *markdown* cell
+  whose first line is ``<!-- ANSWER: <name> -->`` (optionally a line ``<!-- POINTS: <n> -->``),
+  with the model answer between ``### BEGIN SOLUTION`` and ``### END SOLUTION``. Students get
+  ``YOUR ANSWER HERE`` in its place; the manifest lists it with ``"kind": "manual"``; nbgrader
+  sees a manually graded answer cell; ``openess grade`` reports it as "manual" with the answer.
+
+:func:`assert_close` is the comparison the test cells use: on failure it says by how much (the
+largest absolute difference and where), not just that two arrays differ.
 
 ``openess assignments --out DIR`` writes::
 
@@ -21,12 +31,16 @@ The notebooks mark their exercises with nbgrader's markers, so this module needs
 from __future__ import annotations
 
 import copy
+import importlib
+import inspect
 import json
 import re
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import nbformat
+import numpy as np
 
 from . import PACKAGE_DIR
 
@@ -42,6 +56,8 @@ MARKDOWN_STUB = "YOUR ANSWER HERE"
 _EXERCISE_RE = re.compile(r"^#\s*EXERCISE:\s*(?P<name>\S.*?)\s*$")
 _TEST_RE = re.compile(r"^#\s*TEST:\s*(?P<name>\S.*?)\s*$")
 _POINTS_RE = re.compile(r"^\s*#\s*POINTS:\s*(?P<points>\d+(\.\d+)?)\s*$", re.MULTILINE)
+_ANSWER_RE = re.compile(r"^<!--\s*ANSWER:\s*(?P<name>\S.*?)\s*-->$")
+_MD_POINTS_RE = re.compile(r"^\s*<!--\s*POINTS:\s*(?P<points>\d+(\.\d+)?)\s*-->\s*$", re.MULTILINE)
 
 
 @dataclass
@@ -50,13 +66,17 @@ class Exercise:
 
     ``exercise_cell`` and ``test_cell`` are indices into ``nb.cells`` of the notebook it was
     found in (``exercise_cell`` is None for a test cell without an exercise cell before it).
+    ``kind`` is ``"auto"`` (a code exercise and its test cell, graded by running the tests) or
+    ``"manual"`` (a written answer, graded by hand: ``exercise_cell`` is the answer cell and
+    ``test_cell`` is None).
     """
 
     name: str
     points: float
     exercise_cell: int | None
-    test_cell: int
+    test_cell: int | None
     hidden_tests: bool
+    kind: str = "auto"
 
     @property
     def grade_id(self) -> str:
@@ -92,11 +112,21 @@ def test_name(cell) -> str | None:
     return _marker(cell, _TEST_RE)
 
 
+def answer_name(cell) -> str | None:
+    """The name of a written-answer cell (markdown, first line ``<!-- ANSWER: name -->``), or None."""
+    if cell.cell_type != "markdown":
+        return None
+    first = next((line.strip() for line in cell.source.splitlines() if line.strip()), "")
+    match = _ANSWER_RE.match(first)
+    return match.group("name") if match else None
+
+
 def _points(cell) -> float:
     meta = cell.get("metadata", {}).get("nbgrader", {})
     if "points" in meta:
         return float(meta["points"])
-    match = _POINTS_RE.search(cell.source)
+    pattern = _MD_POINTS_RE if cell.cell_type == "markdown" else _POINTS_RE
+    match = pattern.search(cell.source)
     return float(match.group("points")) if match else 1.0
 
 
@@ -120,6 +150,17 @@ def find_exercises(nb, where: str = "notebook") -> list[Exercise]:
     open_exercises: dict[str, int] = {}  # exercise name -> cell index, until its test cell
     for index, cell in enumerate(nb.cells):
         _check_regions(cell, f"{where} cell {index}")
+        name = answer_name(cell)
+        if name is not None:
+            if any(e.name == name for e in exercises) or name in open_exercises:
+                raise ValueError(f"{where}: exercise {name!r} appears twice (cell {index}); "
+                                 "every exercise needs its own name")
+            if BEGIN_SOLUTION not in cell.source:
+                raise ValueError(f"{where}: answer cell {name!r} (cell {index}) has no "
+                                 f"{BEGIN_SOLUTION!r} ... {END_SOLUTION!r} model answer")
+            exercises.append(Exercise(name=name, points=_points(cell), exercise_cell=index,
+                                      test_cell=None, hidden_tests=False, kind="manual"))
+            continue
         name = exercise_name(cell)
         if name is not None:
             earlier_test = next((e.test_cell for e in exercises if e.name == name), None)
@@ -169,6 +210,146 @@ def _check_regions(cell, where: str) -> None:
             raise ValueError(f"{where}: {begin!r} is never closed by {end!r}")
 
 
+# --------------------------------------------------------------------------- helpers for test cells
+class ForbiddenCallError(RuntimeError):
+    """A student's answer called the library function the exercise asks them to write."""
+
+
+def _resolve(target: str):
+    """The object a dotted path names: ``openess_lite.events.slice_count``, or a method,
+    ``openess_lite.datasets.dsec.EventsH5.index_at``. Returns ``(owner, attribute, object)``."""
+    parts = target.split(".")
+    obj = importlib.import_module(parts[0])
+    owner = None
+    for depth, part in enumerate(parts[1:], start=1):
+        owner = obj
+        if hasattr(obj, part):
+            obj = getattr(obj, part)
+        else:
+            try:
+                obj = importlib.import_module(".".join(parts[: depth + 1]))
+            except ImportError:
+                raise ValueError(f"forbid({target!r}): {'.'.join(parts[:depth])} has no attribute {part!r}") from None
+    if owner is None or inspect.ismodule(obj):
+        raise ValueError(f"forbid({target!r}) names a module; name the function to forbid")
+    return owner, parts[-1], obj
+
+
+class forbid:
+    """Within the ``with`` block, calling any of ``targets`` raises :class:`ForbiddenCallError`.
+
+    The hidden tests of an exercise run the student's function inside this block, with the library
+    function the exercise asks for as the target, so an answer that simply calls the library
+    scores zero and the grader says why. Every binding of the function is replaced: its module
+    attribute, re-exports in other ``openess_lite`` modules, and names in the notebook's own
+    namespace (``from openess_lite.events import slice_count`` is caught too). A forbidden call
+    that the answer catches and hides still fails the test when the block ends.
+
+    Parameters
+    ----------
+    *targets : str
+        Dotted paths of functions or methods, e.g. ``"openess_lite.events.slice_count"``.
+    namespace : dict, optional
+        The namespace of the code under test; default: the caller's globals (the notebook's).
+
+    Examples
+    --------
+    >>> import openess_lite.events as E
+    >>> with forbid("openess_lite.events.slice_time", namespace={}):
+    ...     E.slice_time(E.empty(), 0, 1)
+    Traceback (most recent call last):
+    ...
+    openess_lite.assignments.ForbiddenCallError: your answer calls openess_lite.events.slice_time, ...
+    """
+
+    def __init__(self, *targets: str, namespace: dict | None = None):
+        if not targets:
+            raise ValueError("forbid() needs at least one dotted function name")
+        self.targets = targets
+        self.namespace = namespace if namespace is not None else sys._getframe(1).f_globals
+        self.calls: list[str] = []
+        self._undo: list = []
+
+    def _blocker(self, target: str):
+        def blocked(*args, **kwargs):
+            self.calls.append(target)
+            raise ForbiddenCallError(
+                f"your answer calls {target}, the library function this exercise asks you to write "
+                "yourself; it is switched off while your answer is tested (build it from the "
+                "steps the exercise names)")
+        blocked.__name__ = blocked.__qualname__ = f"forbidden_{target.rsplit('.', 1)[-1]}"
+        return blocked
+
+    def __enter__(self):
+        try:
+            for target in self.targets:
+                owner, attribute, original = _resolve(target)
+                blocker = self._blocker(target)
+                if inspect.isclass(owner):   # a method: patch the class
+                    self._undo.append((owner, attribute, owner.__dict__[attribute], True))
+                    setattr(owner, attribute, blocker)
+                    continue
+                spaces = [vars(m) for name, m in list(sys.modules.items())
+                          if m is not None and (name == "openess_lite" or name.startswith("openess_lite."))]
+                for space in spaces + [self.namespace]:
+                    for key, value in list(space.items()):
+                        if value is original:
+                            self._undo.append((space, key, value, False))
+                            space[key] = blocker
+        except BaseException:
+            self._restore()
+            raise
+        return self
+
+    def _restore(self) -> None:
+        for where, key, value, is_class in reversed(self._undo):
+            if is_class:
+                setattr(where, key, value)
+            else:
+                where[key] = value
+        self._undo.clear()
+
+    def __exit__(self, exc_type, exc, tb):
+        self._restore()
+        if exc_type is None and self.calls:
+            raise ForbiddenCallError(f"your answer called {self.calls[0]} (and hid the error it raised); "
+                                     "this exercise asks you to write it yourself")
+        return False
+
+
+def assert_close(actual, expected, *, atol: float = 1e-5, rtol: float = 0.0, what: str = "your result",
+                 equal_nan: bool = False) -> None:
+    """Assert that two arrays (numpy, torch or numbers) agree; say how much they differ if not.
+
+    Raises
+    ------
+    AssertionError
+        On a shape mismatch (both shapes named) or when ``|actual - expected| > atol + rtol *
+        |expected|`` anywhere: the message gives the largest absolute difference, where it is,
+        both values there, and how many entries are off.
+    """
+    a, b = _as_float_array(actual), _as_float_array(expected)
+    if a.shape != b.shape:
+        raise AssertionError(f"{what} has shape {a.shape}, expected {b.shape}")
+    close = np.isclose(a, b, atol=atol, rtol=rtol, equal_nan=equal_nan)
+    if close.all():
+        return
+    diff = np.abs(a - b)
+    diff = np.where(np.isnan(diff), np.inf, diff)   # a NaN on one side only counts as far off
+    worst = np.unravel_index(int(np.argmax(diff)), a.shape) if a.ndim else ()
+    where = f" at index {tuple(int(i) for i in worst)}" if a.ndim else ""
+    raise AssertionError(f"{what} differs from the expected value: max |difference| {diff[worst]:.3g}{where} "
+                         f"(yours {a[worst]:.6g}, expected {b[worst]:.6g}); {int((~close).sum())} of "
+                         f"{close.size} entries off (atol={atol:g}, rtol={rtol:g})")
+
+
+def _as_float_array(x) -> np.ndarray:
+    """A float64 numpy copy of a numpy array, torch tensor (detached, on the CPU) or number."""
+    if hasattr(x, "detach"):   # a torch tensor; torch is not imported here (no heavy import)
+        x = x.detach().cpu().double().numpy()
+    return np.asarray(x, dtype=np.float64)
+
+
 # --------------------------------------------------------------------------- rewriting cells
 def replace_regions(source: str, begin: str, end: str, stub: tuple[str, ...]) -> tuple[str, int]:
     """Replace every ``begin`` ... ``end`` line region of ``source`` by ``stub`` lines.
@@ -203,7 +384,7 @@ def student_version(nb, where: str = "notebook"):
     test cells are marked not deletable and not editable (Jupyter honours both flags).
     """
     exercises = find_exercises(nb, where)
-    test_cells = {e.test_cell for e in exercises}
+    test_cells = {e.test_cell for e in exercises if e.test_cell is not None}
     student = copy.deepcopy(nb)
     for index, cell in enumerate(student.cells):
         stub = CODE_STUB if cell.cell_type == "code" else (MARKDOWN_STUB,)
@@ -224,11 +405,17 @@ def solution_version(nb, where: str = "notebook"):
     """The notebook as it is, plus nbgrader cell metadata on its exercise and test cells.
 
     With that metadata the solution set is a valid nbgrader *source* notebook:
-    ``nbgrader generate_assignment`` recognises the same markers this module uses.
+    ``nbgrader generate_assignment`` recognises the same markers this module uses. A written
+    answer becomes nbgrader's manually graded answer cell (``solution`` and ``grade`` both true).
     """
     exercises = find_exercises(nb, where)
     solution = copy.deepcopy(nb)
     for e in exercises:
+        if e.kind == "manual":
+            solution.cells[e.exercise_cell].metadata["nbgrader"] = {
+                "grade": True, "grade_id": e.grade_id, "locked": False, "points": e.points,
+                "schema_version": 3, "solution": True, "task": False}
+            continue
         if e.exercise_cell is not None:
             solution.cells[e.exercise_cell].metadata["nbgrader"] = {
                 "grade": False, "grade_id": e.grade_id, "locked": False, "schema_version": 3,
@@ -256,7 +443,7 @@ def notebooks_with_exercises(notebook_dir) -> list[Path]:
     found = []
     for path in sorted(notebook_dir.glob("*.ipynb")):
         nb = nbformat.read(path, as_version=4)
-        if any(test_name(cell) for cell in nb.cells):
+        if any(test_name(cell) or answer_name(cell) for cell in nb.cells):
             found.append(path)
     return found
 
@@ -304,11 +491,14 @@ def write_assignments(out_dir, notebook_dir=None, only=None) -> dict:
         exercises = find_exercises(nb, path.name)
         nbformat.write(student_version(nb, path.name), out_dir / "student" / path.name)
         nbformat.write(solution_version(nb, path.name), out_dir / "solutions" / path.name)
-        entries.append({"notebook": path.name,
-                        "points": sum(e.points for e in exercises),
+        auto = sum(e.points for e in exercises if e.kind == "auto")
+        manual = sum(e.points for e in exercises if e.kind == "manual")
+        entries.append({"notebook": path.name, "points": auto + manual,
+                        "auto_points": auto, "manual_points": manual,
                         "exercises": [asdict(e) | {"grade_id": e.grade_id} for e in exercises]})
     manifest = {"format": MANIFEST_FORMAT, "source": str(notebook_dir),
-                "total_points": sum(entry["points"] for entry in entries), "notebooks": entries}
+                "total_points": sum(entry["points"] for entry in entries),
+                "manual_points": sum(entry["manual_points"] for entry in entries), "notebooks": entries}
     (out_dir / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
     (out_dir / "README.md").write_text(_readme(manifest))
     return manifest
@@ -316,7 +506,11 @@ def write_assignments(out_dir, notebook_dir=None, only=None) -> dict:
 
 def _readme(manifest: dict) -> str:
     """The instructor's note written next to the assignments."""
-    rows = "\n".join(f"| {entry['notebook']} | {', '.join(e['name'] for e in entry['exercises'])} "
+    def named(e):
+        kind = ", by hand" if e["kind"] == "manual" else ""
+        return f"{e['name']} ({e['points']:g}{kind})"
+
+    rows = "\n".join(f"| {entry['notebook']} | {'; '.join(named(e) for e in entry['exercises'])} "
                      f"| {entry['points']:g} |" for entry in manifest["notebooks"])
     return f"""# openess-lite assignments
 
@@ -325,7 +519,9 @@ Written by `openess assignments`.
 * `student/`: hand these out. Solutions are replaced by `raise NotImplementedError()`, hidden
   tests are removed, test cells are locked. Students fill in the `# YOUR CODE HERE` parts.
 * `solutions/`: keep these. They are the kit's notebooks, plus nbgrader cell metadata.
-* `manifest.json`: every exercise, its points and its cells.
+* `manifest.json`: every exercise, its points and its cells. Exercises of kind `manual`
+  ("predict, then check" questions, marked "by hand" below) are written answers you grade by
+  hand: `openess grade` prints each answer and leaves its points to you.
 
 Grade returned notebooks (they are only read, never modified):
 
@@ -337,7 +533,7 @@ openess grade submissions/*.ipynb --solutions solutions --timeout 120 --json gra
 |---|---|---|
 {rows}
 
-Total: {manifest['total_points']:g} points.
+Total: {manifest['total_points']:g} points, {manifest['manual_points']:g} of them graded by hand.
 """
 
 
@@ -362,6 +558,7 @@ def main(args) -> int:
     return 0
 
 
-__all__ = ["Exercise", "find_exercises", "exercise_name", "test_name", "replace_regions",
+__all__ = ["Exercise", "find_exercises", "exercise_name", "test_name", "answer_name", "replace_regions",
+           "forbid", "ForbiddenCallError", "assert_close",
            "student_version", "solution_version", "notebooks_with_exercises", "write_assignments",
            "default_notebook_dir"]

@@ -10,7 +10,11 @@
    time limit per cell; an error or a timeout in one cell does not stop the cells after it
    (a cell that hangs is interrupted; a kernel that does not recover is restarted);
 4. give each exercise its points when its test cell ran without error, zero otherwise with the
-   reason: the exercise cell raised or timed out, the test failed, or the test cell is missing.
+   reason: the exercise cell raised or timed out, the test failed, the answer called the library
+   function the exercise asks for (the hidden tests switch it off with
+   :class:`~openess_lite.assignments.forbid`), or the test cell is missing;
+5. list each written answer ("predict, then check", kind ``manual``) with its text and its
+   points as **manual**: the instructor grades those by hand; they are not in the automatic score.
 
 The submission file is only read, never written.
 """
@@ -59,10 +63,15 @@ class CellRun:
 
 @dataclass
 class ExerciseResult:
+    """One exercise's result; ``kind`` ``manual`` = graded by hand (``score`` is None, ``answer``
+    holds the submitted text)."""
+
     name: str
     points: float
-    score: float
+    score: float | None
     reason: str
+    kind: str = "auto"
+    answer: str = ""
 
 
 @dataclass
@@ -76,11 +85,18 @@ class GradeReport:
 
     @property
     def score(self) -> float:
-        return sum(r.score for r in self.results)
+        """The automatic score (written answers are graded by hand and not in it)."""
+        return sum(r.score for r in self.results if r.kind == "auto")
 
     @property
     def total(self) -> float:
-        return sum(r.points for r in self.results)
+        """The points the automatic score is out of."""
+        return sum(r.points for r in self.results if r.kind == "auto")
+
+    @property
+    def manual_points(self) -> float:
+        """The points of the written answers, left to the instructor."""
+        return sum(r.points for r in self.results if r.kind == "manual")
 
     def table(self) -> str:
         """A plain-text per-exercise score table."""
@@ -89,14 +105,20 @@ class GradeReport:
                  f"{'exercise':<{width}}  points  score  result",
                  f"{'-' * width}  ------  -----  ------"]
         for r in self.results:
-            lines.append(f"{r.name:<{width}}  {r.points:>6g}  {r.score:>5g}  {r.reason}")
-        lines.append(f"{'total':<{width}}  {self.total:>6g}  {self.score:>5g}")
+            score = "manual" if r.kind == "manual" else f"{r.score:g}"
+            lines.append(f"{r.name:<{width}}  {r.points:>6g}  {score:>5}  {r.reason}")
+        lines.append(f"{'total':<{width}}  {self.total:>6g}  {self.score:>5g}"
+                     + (f"  (+ {self.manual_points:g} points graded by hand)" if self.manual_points else ""))
+        for r in self.results:
+            if r.kind == "manual" and r.answer:
+                lines.append(f"answer to {r.name!r}:\n    " + "\n    ".join(r.answer.splitlines()))
         lines.extend(f"note: {note}" for note in self.notes)
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
         return {"submission": self.submission, "solution": self.solution, "score": self.score,
-                "total": self.total, "results": [asdict(r) for r in self.results], "notes": self.notes}
+                "total": self.total, "manual_points": self.manual_points,
+                "results": [asdict(r) for r in self.results], "notes": self.notes}
 
 
 # --------------------------------------------------------------------------- preparing the run
@@ -147,6 +169,8 @@ def restore_tests(submission_nb, solution_nb, where: str = "solution"):
             by_name[name] = index
     missing = []
     for e in exercises:
+        if e.kind == "manual":
+            continue   # a written answer is the student's own text; nothing to restore
         if e.name not in by_name:
             missing.append(e.name)
             continue
@@ -310,8 +334,12 @@ def grade_notebook(submission, solution=None, *, solution_dir=None, timeout_s: f
 
     runs = _execute(graded, Path(cwd) if cwd is not None else solution.parent, timeout_s, report)
     exercise_cells = _exercise_cells_by_name(graded)
+    answers = _answers_by_name(graded)
     for e in exercises:
-        report.results.append(_score(e, graded, runs, exercise_cells, missing))
+        if e.kind == "manual":
+            report.results.append(_manual(e, answers))
+        else:
+            report.results.append(_score(e, graded, runs, exercise_cells, missing))
 
     if executed_out is not None:
         nbformat.write(graded, executed_out)
@@ -341,6 +369,29 @@ def _exercise_cells_by_name(nb) -> dict[str, int]:
     return cells
 
 
+def _answers_by_name(nb) -> dict[str, str]:
+    """The text of each written-answer cell, by name, without its marker lines."""
+    answers = {}
+    for cell in nb.cells:
+        name = A.answer_name(cell)
+        if name is not None and name not in answers:
+            lines = [line for line in cell.source.splitlines() if not line.strip().startswith("<!--")]
+            answers[name] = "\n".join(lines).strip()
+    return answers
+
+
+def _manual(e: A.Exercise, answers: dict[str, str]) -> ExerciseResult:
+    """A written answer: its text for the instructor, the points left to them."""
+    if e.name not in answers:
+        return ExerciseResult(e.name, e.points, None, "answer cell deleted: grade by hand (0 unless "
+                              "answered elsewhere)", kind="manual")
+    text = answers[e.name]
+    if not text or text == A.MARKDOWN_STUB:
+        return ExerciseResult(e.name, e.points, None, "not answered (still 'YOUR ANSWER HERE')",
+                              kind="manual", answer=text)
+    return ExerciseResult(e.name, e.points, None, "written answer: grade by hand", kind="manual", answer=text)
+
+
 def _score(e: A.Exercise, nb, runs: dict[int, CellRun], exercise_cells: dict[str, int],
            missing: list[str]) -> ExerciseResult:
     """Full points when the test cell ran cleanly; otherwise zero and the first cause found."""
@@ -356,6 +407,9 @@ def _score(e: A.Exercise, nb, runs: dict[int, CellRun], exercise_cells: dict[str
         return ExerciseResult(e.name, e.points, 0, f"exercise cell: {exercise_run.describe()}")
     if test_run.status == "timeout":
         return ExerciseResult(e.name, e.points, 0, f"test cell: {test_run.describe()}")
+    if test_run.ename == A.ForbiddenCallError.__name__:
+        return ExerciseResult(e.name, e.points, 0, f"answer calls the library instead of doing the work: "
+                              f"{test_run.describe()}")
     if test_run.ename == "AssertionError":
         return ExerciseResult(e.name, e.points, 0, f"test failed: {test_run.describe()}")
     # a failure in a plain (non-exercise, non-test) cell before the test is often the real cause

@@ -212,8 +212,8 @@ def test_generator_writes_student_solutions_and_manifest(tmp_path, capsys):
     student = nbformat.read(tmp_path / "student" / TINY.name, as_version=4)
     _check_student_version(_tiny(), student)
     assert student.metadata["openess_assignment"]["source"] == TINY.name
-    assert "| tiny_assignment.ipynb | clip to unit range, mean of squares, count positives | 4 |" in (
-        tmp_path / "README.md").read_text()
+    assert ("| tiny_assignment.ipynb | clip to unit range (1); mean of squares (2); count positives (1) | 4 |"
+            in (tmp_path / "README.md").read_text())
 
 
 def test_generator_refuses_missing_folders_and_unknown_names(tmp_path):
@@ -386,3 +386,181 @@ def test_real_notebook_with_one_exercise_answered_gets_partial_marks(tmp_path):
     report = _grade_against(_write(student, tmp_path / "answered_one.ipynb"), FIRST_LESSON)
     expected = {e.name: (e.points if e is first else 0) for e in exercises}
     assert _scores(report) == expected, report.table()
+
+
+# --------------------------------------------------------------------------- forbid, assert_close
+def test_forbid_blocks_every_binding_and_restores_them():
+    import openess_lite.events as E
+    from openess_lite.events import slice_count
+
+    original = E.slice_count
+    namespace = {"slice_count": slice_count, "E": E}
+    ev = E.make_events([0, 1, 2], [0, 0, 0], [1, 2, 3], [1, 1, -1])
+    answers = {
+        "module attribute": lambda: E.slice_count(ev, 1, 3),
+        "imported name": lambda: namespace["slice_count"](ev, 1, 3),
+    }
+    for how, answer in answers.items():
+        with pytest.raises(A.ForbiddenCallError, match="openess_lite.events.slice_count"):
+            with A.forbid("openess_lite.events.slice_count", namespace=namespace):
+                answer()
+        assert E.slice_count is original and namespace["slice_count"] is original, how
+
+    def hides_it():
+        try:
+            return E.slice_count(ev, 1, 3)
+        except Exception:
+            return ev[:0]
+
+    with pytest.raises(A.ForbiddenCallError, match="hid the error"):
+        with A.forbid("openess_lite.events.slice_count", namespace=namespace):
+            hides_it()
+    # other functions, and the forbidden one outside the block, still work
+    with A.forbid("openess_lite.events.slice_count", namespace=namespace):
+        assert len(E.slice_time(ev, 0, 10)) == 3
+    assert len(E.slice_count(ev, 2, 3)) == 2
+
+
+def test_forbid_patches_methods_and_refuses_bad_names():
+    from openess_lite.datasets import dsec
+    original = dsec.EventsH5.index_at
+    with pytest.raises(A.ForbiddenCallError, match="EventsH5.index_at"):
+        with A.forbid("openess_lite.datasets.dsec.EventsH5.index_at", namespace={}):
+            dsec.EventsH5.index_at(None, 0)
+    assert dsec.EventsH5.index_at is original
+    with pytest.raises(ValueError, match="has no attribute"):
+        A.forbid("openess_lite.events.no_such_function", namespace={}).__enter__()
+    with pytest.raises(ValueError, match="names a module"):
+        A.forbid("openess_lite.events", namespace={}).__enter__()
+
+
+def test_assert_close_reports_the_largest_difference():
+    import numpy as np
+    import torch
+    A.assert_close(np.ones(3), torch.ones(3))
+    with pytest.raises(AssertionError, match=r"max \|difference\| 0.5 at index \(1,\).*1 of 3 entries"):
+        A.assert_close(np.array([1.0, 2.0, 3.0]), np.array([1.0, 2.5, 3.0]))
+    with pytest.raises(AssertionError, match=r"shape \(2,\), expected \(3,\)"):
+        A.assert_close(np.ones(2), np.ones(3))
+    with pytest.raises(AssertionError, match="loss differs"):
+        A.assert_close(torch.tensor(0.0), 0.1, what="loss")
+
+
+# --------------------------------------------------------------------------- library calls, written answers
+_LIBRARY_NB = [
+    nbformat.v4.new_code_cell("import numpy as np\nimport openess_lite.events as E\n"
+                              "from openess_lite.assignments import assert_close, forbid\n"
+                              "ev = E.make_events(np.arange(6), np.zeros(6), [1, 2, 2, 3, 5, 8], [1, -1, 1, 1, -1, 1])"),
+    nbformat.v4.new_code_cell("# EXERCISE: count slice\ndef my_slice_count(ev, n, t_end_us):\n"
+                              "    ### BEGIN SOLUTION\n"
+                              "    end = int(np.searchsorted(ev['t'], t_end_us, side='left'))\n"
+                              "    return ev[max(0, end - n):end]\n"
+                              "    ### END SOLUTION"),
+    nbformat.v4.new_code_cell("# TEST: count slice\n# POINTS: 3\n"
+                              "assert len(my_slice_count(ev, 2, 5)) == 2\n"
+                              "### BEGIN HIDDEN TESTS\n"
+                              "with forbid('openess_lite.events.slice_count', 'openess_lite.events.slice_time'):\n"
+                              "    mine = [my_slice_count(ev, n, t) for n, t in ((2, 5), (9, 2), (0, 8))]\n"
+                              "for m, (n, t) in zip(mine, ((2, 5), (9, 2), (0, 8))):\n"
+                              "    assert np.array_equal(m, E.slice_count(ev, n, t))\n"
+                              "### END HIDDEN TESTS"),
+    nbformat.v4.new_markdown_cell("**Predict, then check.** How many events does a window of 2 ending at 2 hold?"),
+    nbformat.v4.new_markdown_cell("<!-- ANSWER: predict the window -->\n<!-- POINTS: 2 -->\n"
+                                  "### BEGIN SOLUTION\nOne: only the event at t = 1 is before 2.\n### END SOLUTION"),
+]
+
+
+def _library_notebook(tmp_path):
+    nb = nbformat.v4.new_notebook(cells=copy_cells(_LIBRARY_NB))
+    (tmp_path / "src").mkdir(exist_ok=True)
+    return _write(nb, tmp_path / "src" / "library.ipynb")
+
+
+def copy_cells(cells):
+    return [nbformat.from_dict(json.loads(json.dumps(c))) for c in cells]
+
+
+def test_written_answers_are_manual_exercises_in_student_version_and_manifest(tmp_path):
+    _library_notebook(tmp_path)
+    manifest = A.write_assignments(tmp_path / "out", tmp_path / "src")
+    entry = manifest["notebooks"][0]
+    kinds = {e["name"]: (e["kind"], e["points"]) for e in entry["exercises"]}
+    assert kinds == {"count slice": ("auto", 3.0), "predict the window": ("manual", 2.0)}
+    assert (entry["auto_points"], entry["manual_points"], entry["points"]) == (3, 2, 5)
+    student = nbformat.read(tmp_path / "out" / "student" / "library.ipynb", as_version=4)
+    answer = student.cells[4].source
+    assert A.MARKDOWN_STUB in answer and "One: only" not in answer and "<!-- ANSWER:" in answer
+    solution = nbformat.read(tmp_path / "out" / "solutions" / "library.ipynb", as_version=4)
+    assert solution.cells[4].metadata["nbgrader"] == {
+        "grade": True, "grade_id": "predict_the_window", "locked": False, "points": 2.0,
+        "schema_version": 3, "solution": True, "task": False}
+    assert "by hand" in (tmp_path / "out" / "README.md").read_text()
+
+
+def test_answer_that_calls_the_library_scores_zero_with_a_clear_reason(tmp_path):
+    solution = _library_notebook(tmp_path)
+    report = _grade_against(solution, solution)
+    assert _scores(report) == {"count slice": 3, "predict the window": None}
+    assert report.score == report.total == 3 and report.manual_points == 2
+    manual = next(r for r in report.results if r.kind == "manual")
+    assert manual.reason.startswith("written answer") and "One: only" in manual.answer
+    assert re.search(r"^predict the window\s+2\s+manual", report.table(), re.MULTILINE), report.table()
+
+    for cheat in ("    return E.slice_count(ev, n, t_end_us)",
+                  "    return E.slice_time(ev, -1, t_end_us)[-n:] if n else ev[:0]",
+                  "    from openess_lite.events import slice_count\n    return slice_count(ev, n, t_end_us)"):
+        nb = A.student_version(nbformat.read(solution, as_version=4), solution.name)
+        nb.cells[1].source = f"# EXERCISE: count slice\ndef my_slice_count(ev, n, t_end_us):\n{cheat}"
+        report = _grade_against(_write(nb, tmp_path / "cheat.ipynb"), solution)
+        result = report.results[0]
+        assert result.score == 0, (cheat, result)
+        assert "calls the library" in result.reason and "openess_lite.events.slice_" in result.reason, result.reason
+        assert report.results[1].reason.startswith("not answered")
+
+
+# --------------------------------------------------------------------------- the kit's exercises
+SOURCES = NOTEBOOKS / "src"
+# notebooks whose exercises other work is still converting to forbid() / # POINTS (issue 18)
+PENDING_FORBID = {"02_event_representations", "08_annotation_efficient"}
+
+
+def _source_points(path: Path) -> dict[str, float]:
+    """Points per exercise read from a jupytext source with plain regexes (not the module's parser)."""
+    points = {}
+    for cell in re.split(r"^# %%", path.read_text(), flags=re.MULTILINE)[1:]:
+        lines = [line[2:] if line.startswith("# ") else line for line in cell.splitlines()[1:]]
+        body = "\n".join(lines) if cell.startswith(" [markdown]") else "\n".join(cell.splitlines()[1:])
+        test = re.search(r"^# TEST: (.+?)\s*$", body, re.MULTILINE)
+        answer = re.search(r"^<!-- ANSWER: (.+?) -->\s*$", body, re.MULTILINE)
+        if cell.startswith(" [markdown]") and answer:
+            value = re.search(r"^<!-- POINTS: ([\d.]+) -->", body, re.MULTILINE)
+            points[answer.group(1)] = float(value.group(1)) if value else 1.0
+        elif not cell.startswith(" [markdown]") and test and body.lstrip().startswith("# TEST:"):
+            value = re.search(r"^# POINTS: ([\d.]+)\s*$", body, re.MULTILINE)
+            points[test.group(1)] = float(value.group(1)) if value else 1.0
+    return points
+
+
+def test_manifest_points_match_the_points_lines_of_the_sources(tmp_path):
+    manifest = A.write_assignments(tmp_path, NOTEBOOKS)
+    for entry in manifest["notebooks"]:
+        source = SOURCES / (Path(entry["notebook"]).stem + ".py")
+        expected = _source_points(source)
+        got = {e["name"]: e["points"] for e in entry["exercises"]}
+        assert got == expected, entry["notebook"]
+        assert entry["points"] == sum(expected.values())
+    assert manifest["total_points"] == sum(e["points"] for e in manifest["notebooks"])
+
+
+@pytest.mark.parametrize("path", [p for p in KIT_NOTEBOOKS if not p.name.startswith("00_")
+                                  and p.stem not in PENDING_FORBID], ids=lambda p: p.stem)
+def test_every_exercise_is_weighted_and_its_hidden_tests_forbid_the_library(path):
+    nb = nbformat.read(path, as_version=4)
+    exercises = A.find_exercises(nb, path.name)
+    auto = [e for e in exercises if e.kind == "auto"]
+    assert any(e.kind == "manual" for e in exercises), f"{path.name} has no 'predict, then check' question"
+    for e in auto:
+        source = nb.cells[e.test_cell].source
+        assert re.search(r"^# POINTS: ", source, re.MULTILINE), f"{e.name}: no '# POINTS:' line"
+        hidden = source.split(A.BEGIN_HIDDEN, 1)[1]
+        assert "with forbid(" in hidden, f"{e.name}: the hidden tests do not run the answer inside forbid(...)"
