@@ -16,6 +16,17 @@ with ``<teacher>`` = ``maskclip`` (the CLS-pooled ViT teacher densified by MaskC
 and ``dense_teacher`` (the dense-friendly tower: the kit's stand-in for FC-CLIP's frozen
 convolutional CLIP; it is *not* FC-CLIP).
 
+**Which readout.** Each CLIP teacher is read out densely the way that won on its *held-out teacher
+frames* (the model card's selection, never the test split): :func:`chosen_readout` reads it from
+``data/synthetic/teacher_card.json`` (``{teacher name: {"chosen_readout": ...}}``, written with the
+card), falling back to the choice the card's notes record (:data:`FALLBACK_READOUTS`). Pseudo-labels
+and stored features both come from that readout, computed once; its name is part of the key.
+
+**Which frame teacher** (F2E's frame features, :data:`FRAME_TEACHERS`): ``'ssl'`` (default, as in
+the paper's experiments: a frozen ResNet trained self-supervised, here the kit's own
+:mod:`openess_lite.models.frame_encoder`, ``data/synthetic/frame_teacher_ssl.pt``), or the stored
+features of a CLIP teacher, ``'dense'`` or ``'vit'`` (the paper's method section allows CLIP too).
+
 **Provenance and invalidation.** The provenance records the teachers' names and a hash of their
 weights, the split file's identity (name, size, sha256 of its label and frame data) and every
 parameter that changes an output (M, SLIC compactness, prompt set). Its sha256 is the cache
@@ -47,11 +58,53 @@ from . import clip
 from .clip.teacher import BUNDLED_TEACHERS, READOUTS
 from .datasets.labels import class_names as dataset_class_names
 from .datasets.samples import SampleFile
+from .models.frame_encoder import FRAME_TEACHER_FILE, build_frame_encoder, load_frame_teacher
 from .superpixels import slic
 
 CACHE_FORMAT = "openess-lite-teacher-cache/1"
 TEACHER_ROLES = {"maskclip": "openess-synthetic-vit", "dense_teacher": "openess-synthetic-dense"}
 """Cache role -> bundled teacher name (see :func:`openess_lite.clip.load`)."""
+
+FRAME_TEACHERS = {"ssl": "frame_ssl", "dense": "dense_teacher", "vit": "maskclip"}
+"""F2E frame-teacher choice -> the teachers-dict role whose dense features become ``frame_features``:
+the self-supervised frame encoder (``'ssl'``, the paper's experiments) or a CLIP teacher's stored
+features (``'dense'``, ``'vit'``)."""
+_LEGACY_FRAME_TEACHERS = {"dense_teacher": "dense", "maskclip": "vit"}  # names runs recorded before
+
+TEACHER_CARD_JSON = "teacher_card.json"
+FALLBACK_READOUTS = {"openess-synthetic-vit": "maskclip-win32", "openess-synthetic-dense": "tokens-win32"}
+"""The readouts that won on the 48 held-out teacher frames, as ``TEACHER_CARD.md``'s notes record
+them; used until ``data/synthetic/teacher_card.json`` records the choice itself."""
+
+
+def chosen_readout(teacher_name: str, card_json=None) -> str:
+    """The readout a CLIP teacher's pseudo-labels use: the one that won on its held-out teacher frames.
+
+    Parameters
+    ----------
+    teacher_name : str
+        A bundled teacher (``'openess-synthetic-vit'``, ``'openess-synthetic-dense'``) or a cache role.
+    card_json : path, optional
+        Default ``data/synthetic/teacher_card.json``: ``{teacher_name: {"chosen_readout": str, ...}}``,
+        written with the teacher card. Without the file (or the teacher in it), the choice in
+        :data:`FALLBACK_READOUTS`.
+
+    Returns
+    -------
+    A key of :data:`openess_lite.clip.teacher.READOUTS` (e.g. ``'tokens-win32'``).
+    """
+    name = TEACHER_ROLES.get(teacher_name, teacher_name)
+    path = Path(card_json) if card_json is not None else DATA_DIR / TEACHER_CARD_JSON
+    entry = json.loads(path.read_text()).get(name) if path.exists() else None
+    if entry is None:
+        if name not in FALLBACK_READOUTS:
+            raise ValueError(f"no chosen readout for teacher {name!r}: not in {path} and not one of "
+                             f"{sorted(FALLBACK_READOUTS)}")
+        return FALLBACK_READOUTS[name]
+    readout = entry.get("chosen_readout") if isinstance(entry, dict) else None
+    if readout not in READOUTS:
+        raise ValueError(f"{path}: teacher {name!r} has chosen_readout {readout!r}; expected one of {sorted(READOUTS)}")
+    return readout
 
 
 # ---------------------------------------------------------------------------------------------
@@ -174,12 +227,17 @@ def load_teacher(role_or_name: str, *, image_size=(112, 160), readout: str = "de
         warnings.warn(f"teacher {name!r} unavailable ({err.__class__.__name__}: {err}); "
                       "using a randomly initialised STAND-IN (results are meaningless)", stacklevel=2)
         return standin_teacher(name, image_size)
+    if readout == "chosen":
+        readout = chosen_readout(name)
     if readout == "default":
-        dense_kw = {"mode": BUNDLED_TEACHERS.get(name, {}).get("readout", "maskclip")}
+        dense_kw, logits_kw = {"mode": BUNDLED_TEACHERS.get(name, {}).get("readout", "maskclip")}, {}
     elif readout in READOUTS:
-        dense_kw = dict(READOUTS[readout])
+        dense_kw, logits_kw = (dict(kw) for kw in READOUTS[readout])
     else:
-        raise ValueError(f"unknown readout {readout!r}; expected 'default' or one of {sorted(READOUTS)}")
+        raise ValueError(f"unknown readout {readout!r}; expected 'default', 'chosen' or one of {sorted(READOUTS)}")
+    if dense_kw.pop("return_keys", False):
+        raise ValueError(f"readout {readout!r} needs MaskCLIP+ key smoothing at the pseudo-label step; the cache "
+                         "stores features without keys, so choose a readout without '+'")
 
     def dense_fn(m, images):
         return clip.dense_features(m, images, **dense_kw)
@@ -187,8 +245,8 @@ def load_teacher(role_or_name: str, *, image_size=(112, 160), readout: str = "de
     def text_fn(m, dataset):
         return clip.text_embeddings(m, tokenizer, dataset)
 
-    def pseudo_fn(feats, text, size):
-        return clip.pseudo_labels(clip.dense_logits(feats, text), size).long()
+    def pseudo_fn(feats, text, size):  # the same two calls as the teacher card's evaluation
+        return clip.pseudo_labels(clip.dense_logits(feats, text, **logits_kw), size).long()
 
     return FrozenTeacher(name, model, dense_fn, text_fn, pseudo_fn=pseudo_fn)
 
@@ -208,6 +266,49 @@ def teachers_available() -> bool:
     return all((DATA_DIR / f"teacher_{k}.pt").exists() for k in ("vit", "dense"))
 
 
+class FrozenFrameTeacher:
+    """The self-supervised frame encoder as the cache sees a teacher: a name, a weights hash, dense features.
+
+    ``dense_features(images (B, 3, H, W) in [0, 1]) -> (B, D, ceil(H / 4), ceil(W / 4))`` (stride 4,
+    already the cache's feature stride).
+    """
+
+    def __init__(self, encoder: torch.nn.Module, name: str = "frame-teacher-ssl", standin: bool = False):
+        self.name, self.model, self.standin = name, encoder.eval(), standin
+        self.model.requires_grad_(False)
+        self.weights_hash = state_dict_hash(self.model)
+
+    @torch.no_grad()
+    def dense_features(self, images: torch.Tensor) -> torch.Tensor:
+        return self.model(images).float()
+
+    def __repr__(self) -> str:
+        return f"FrozenFrameTeacher({self.name!r}, weights={self.weights_hash}{', STAND-IN' if self.standin else ''})"
+
+
+def load_frame_teacher_role(path=None, *, allow_standin: bool = True, seed: int = 0) -> FrozenFrameTeacher:
+    """The bundled self-supervised frame teacher (:func:`openess_lite.models.frame_encoder.load_frame_teacher`).
+
+    If ``data/synthetic/frame_teacher_ssl.pt`` (or ``path``) is missing: with ``allow_standin``
+    (the default, as for the CLIP teachers in :func:`load_teacher`) a randomly initialised
+    encoder of the default architecture with a loud warning (the provenance records
+    ``standin``); otherwise the FileNotFoundError that names ``openess train-frame-teacher --export``.
+    """
+    try:
+        return FrozenFrameTeacher(load_frame_teacher(path))
+    except FileNotFoundError as err:
+        if not allow_standin or path is not None:
+            raise
+        warnings.warn(f"frame teacher unavailable ({err}); using a randomly initialised STAND-IN "
+                      "(F2E results are meaningless)", stacklevel=2)
+        return FrozenFrameTeacher(build_frame_encoder(None, seed), name="frame-teacher-ssl-standin", standin=True)
+
+
+def frame_teacher_available() -> bool:
+    """True when the bundled self-supervised frame teacher exists in ``data/synthetic/``."""
+    return (DATA_DIR / FRAME_TEACHER_FILE).exists()
+
+
 # ---------------------------------------------------------------------------------------------
 # Provenance
 # ---------------------------------------------------------------------------------------------
@@ -224,11 +325,16 @@ class CacheParams:
     slic_compactness : float
     dataset : str
         Class set whose prompts make the text embeddings / pseudo-labels (``'synthetic'`` = DSEC-11).
-    frame_teacher : str
-        Cache role (or clip name) whose dense features are the F2E frame features (default: the
-        dense teacher, whose patch features are the better-localised of the two bundled towers).
+    frame_teacher : {'ssl', 'dense', 'vit'}
+        Whose dense features are the F2E frame features (:data:`FRAME_TEACHERS`): the
+        self-supervised frame encoder (default, as in the paper's experiments) or a CLIP
+        teacher's stored features (the readout below). The names runs recorded before,
+        ``'dense_teacher'`` and ``'maskclip'``, are read as ``'dense'`` and ``'vit'``.
     maskclip_readout, dense_readout : str
-        How each teacher is densified (see :func:`load_teacher`).
+        How each CLIP teacher is densified for its pseudo-labels and stored features (see
+        :func:`load_teacher`): ``'chosen'`` (default) = the readout that won on its held-out
+        teacher frames (:func:`chosen_readout`), replaced by that readout's name when the params
+        are made, so the key and ``run.json`` record the readout itself.
     feature_stride : int
         Stored features are average-pooled to at most ``(H / stride, W / stride)`` (a sliding-window
         readout gives full-resolution features, too big to keep for every sample); pseudo-labels
@@ -238,10 +344,43 @@ class CacheParams:
     n_superpixels: int = 100
     slic_compactness: float = 10.0
     dataset: str = "synthetic"
-    frame_teacher: str = "dense_teacher"
-    maskclip_readout: str = "default"
-    dense_readout: str = "default"
+    frame_teacher: str = "ssl"
+    maskclip_readout: str = "chosen"
+    dense_readout: str = "chosen"
     feature_stride: int = 4
+
+    def __post_init__(self):
+        frame = _LEGACY_FRAME_TEACHERS.get(self.frame_teacher, self.frame_teacher)
+        if frame not in FRAME_TEACHERS:
+            raise ValueError(f"unknown frame teacher {self.frame_teacher!r}; expected one of {sorted(FRAME_TEACHERS)}")
+        object.__setattr__(self, "frame_teacher", frame)
+        for field_name, role in (("maskclip_readout", "maskclip"), ("dense_readout", "dense_teacher")):
+            readout = getattr(self, field_name)
+            if readout == "chosen":
+                object.__setattr__(self, field_name, chosen_readout(role))
+            elif readout != "default" and readout not in READOUTS:
+                raise ValueError(f"unknown {field_name} {readout!r}; expected 'chosen', 'default' or one of "
+                                 f"{sorted(READOUTS)}")
+
+    @property
+    def frame_role(self) -> str:
+        """The teachers-dict role whose features are the F2E frame features."""
+        return FRAME_TEACHERS[self.frame_teacher]
+
+    def readout(self, role: str) -> str:
+        """The readout of a CLIP cache role (``'maskclip'`` or ``'dense_teacher'``)."""
+        return {"maskclip": self.maskclip_readout, "dense_teacher": self.dense_readout}[role]
+
+
+def with_frame_teacher(teachers: dict, params: CacheParams) -> dict:
+    """``teachers`` plus the self-supervised frame teacher when ``params`` asks for it and it is absent;
+    minus a frame teacher that ``params`` does not use (so it stays out of the provenance)."""
+    teachers = dict(teachers)
+    if params.frame_role == "frame_ssl" and "frame_ssl" not in teachers:
+        teachers["frame_ssl"] = load_frame_teacher_role()
+    if params.frame_role != "frame_ssl":
+        teachers.pop("frame_ssl", None)
+    return teachers
 
 
 def split_fingerprint(path) -> dict:
@@ -304,7 +443,7 @@ def default_cache_path(split_path) -> Path:
     return root / f"{split_path.stem}-{folder}.teacher_cache.h5"
 
 
-def build_cache(split_path, cache_path=None, params: CacheParams = CacheParams(), *,
+def build_cache(split_path, cache_path=None, params: CacheParams | None = None, *,
                 teachers: dict | None = None, indices=None, batch_size: int = 16, progress: bool = True) -> Path:
     """Compute the teacher outputs for every sample of a split and store them (once).
 
@@ -314,10 +453,13 @@ def build_cache(split_path, cache_path=None, params: CacheParams = CacheParams()
         A sample file (:mod:`openess_lite.datasets.samples`).
     cache_path : path, optional
         Where to write; default :func:`default_cache_path`.
-    params : CacheParams
+    params : CacheParams, optional
+        Default ``CacheParams()`` (made at call time: the chosen readouts are read then).
     teachers : dict, optional
-        ``{'maskclip': FrozenTeacher, 'dense_teacher': FrozenTeacher}``; default
-        :func:`load_teacher` for both roles (plus the frame teacher if it is another model).
+        ``{'maskclip': FrozenTeacher, 'dense_teacher': FrozenTeacher}`` and, for
+        ``params.frame_teacher='ssl'``, ``'frame_ssl': FrozenFrameTeacher``; default
+        :func:`load_teacher` for both CLIP roles at their ``params`` readouts. A missing
+        ``'frame_ssl'`` is loaded (:func:`load_frame_teacher_role`).
     indices : sequence of int, optional
         Cache only these samples (in this order), e.g. a notebook-sized subset; part of the key.
     batch_size : int
@@ -328,15 +470,14 @@ def build_cache(split_path, cache_path=None, params: CacheParams = CacheParams()
     Path of the valid cache (reused unchanged if its provenance matches).
     """
     split_path = Path(split_path)
+    params = CacheParams() if params is None else params
     cache_path = Path(cache_path) if cache_path is not None else default_cache_path(split_path)
     with SampleFile(split_path) as samples:
         if teachers is None:
             size = (samples.height, samples.width)
-            readouts = {"maskclip": params.maskclip_readout, "dense_teacher": params.dense_readout}
-            teachers = {role: load_teacher(role, image_size=size, readout=readouts[role]) for role in TEACHER_ROLES}
-            if params.frame_teacher not in teachers:
-                teachers[params.frame_teacher] = load_teacher(params.frame_teacher, image_size=size)
-        missing = [r for r in ("maskclip", "dense_teacher", params.frame_teacher) if r not in teachers]
+            teachers = {role: load_teacher(role, image_size=size, readout=params.readout(role)) for role in TEACHER_ROLES}
+        teachers = with_frame_teacher(teachers, params)
+        missing = [r for r in ("maskclip", "dense_teacher") if r not in teachers]
         if missing:
             raise ValueError(f"teachers dict lacks role(s) {missing}; got {sorted(teachers)}")
         if indices is not None:
@@ -389,7 +530,7 @@ def _write_cache(tmp: Path, samples: SampleFile, params: CacheParams, teachers: 
                 feats = teachers[r].dense_features(images)
                 outputs[f"pseudo_labels/{r}"] = teachers[r].pseudo_labels(feats, texts[r], (H, W))
                 outputs[f"clip_features/{r}"] = _pool_features(feats, H, W, params.feature_stride)
-            frame_role = params.frame_teacher
+            frame_role = params.frame_role
             outputs["frame_features"] = (outputs[f"clip_features/{frame_role}"] if frame_role in roles else
                                          _pool_features(teachers[frame_role].dense_features(images), H, W,
                                                         params.feature_stride))
@@ -464,6 +605,8 @@ class TeacherCache:
                 "teachers": self.provenance["teachers"], "params": self.provenance["params"]}
 
 
-__all__ = ["CACHE_FORMAT", "TEACHER_ROLES", "FrozenTeacher", "load_teacher", "standin_teacher", "teachers_available", "CacheParams",
+__all__ = ["CACHE_FORMAT", "TEACHER_ROLES", "FRAME_TEACHERS", "TEACHER_CARD_JSON", "FALLBACK_READOUTS",
+           "chosen_readout", "FrozenFrameTeacher", "load_frame_teacher_role", "frame_teacher_available",
+           "with_frame_teacher", "FrozenTeacher", "load_teacher", "standin_teacher", "teachers_available", "CacheParams",
            "provenance", "provenance_key", "read_provenance", "cache_is_valid", "build_cache",
            "default_cache_path", "TeacherCache", "state_dict_hash", "split_fingerprint", "default_pseudo_labels"]

@@ -5,10 +5,11 @@ import pytest
 import torch
 
 from openess_lite import cache as C
+from openess_lite.models.frame_encoder import build_frame_encoder
 from openess_lite.superpixels import slic
 
 
-from toy_data import H, W
+from toy_data import H, TINY_FRAME_ENCODER, W
 from toy_data import make_toy_split as _toy
 
 
@@ -24,7 +25,8 @@ def split(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def teachers():
-    return {role: C.standin_teacher(name, (H, W)) for role, name in C.TEACHER_ROLES.items()}
+    clip_teachers = {role: C.standin_teacher(name, (H, W)) for role, name in C.TEACHER_ROLES.items()}
+    return {**clip_teachers, "frame_ssl": C.FrozenFrameTeacher(build_frame_encoder(TINY_FRAME_ENCODER, 0))}
 
 
 PARAMS = C.CacheParams(n_superpixels=8)
@@ -48,9 +50,13 @@ def test_cache_contents(split, teachers, tmp_path):
         feats = t.dense_features(images)
         expect = t.pseudo_labels(feats, t.text_embeddings("synthetic"), (H, W))
         assert (tc.pseudo_labels[role][0] == expect[0]).float().mean() > 0.99  # float16 storage may flip ties
-    assert tc.frame_features.shape == tc.clip_features["maskclip"].shape
+    # default frame teacher 'ssl': the frame encoder's stride-4 map, exactly what it says on the frames
+    assert tc.frame_features.shape == (5, TINY_FRAME_ENCODER["feat_dim"], -(-H // 4), -(-W // 4))
+    images = torch.from_numpy(frame0).permute(2, 0, 1)[None].float() / 255
+    torch.testing.assert_close(tc.frame_features[0], teachers["frame_ssl"].dense_features(images)[0].half().float())
     s = tc.summary()
     assert s["teachers"]["maskclip"]["standin"] is True and s["params"]["n_superpixels"] == 8
+    assert s["params"]["frame_teacher"] == "ssl" and s["teachers"]["frame_ssl"]["standin"] is False
 
 
 def test_reused_when_unchanged(split, teachers, tmp_path, monkeypatch):

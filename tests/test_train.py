@@ -7,14 +7,14 @@ from openess_lite import cache as C
 from openess_lite import train as T
 
 
-from toy_data import H, W, make_toy_split
+from toy_data import H, W, make_toy_split, toy_teachers
 
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     d = tmp_path_factory.mktemp("train")
     split = make_toy_split(d / "toy.h5")
-    teachers = {role: C.standin_teacher(name, (H, W)) for role, name in C.TEACHER_ROLES.items()}
+    teachers = toy_teachers(H, W)
     cache = C.build_cache(split, d / "cache.h5", C.CacheParams(n_superpixels=8), teachers=teachers, progress=False)
     return T.load_distill_data(split, cache, "frame2voxel", progress=False)
 
@@ -140,7 +140,9 @@ def test_random_and_evaluation(data):
     r = T.train(small(method="random"), data, progress=False)
     assert r.history == []
     m = T.evaluate_model(r.model, data, r.config)
-    assert set(m) == {"miou", "acc", "iou"} and len(m["iou"]) == 11
+    assert set(m) == {"miou", "acc", "iou", "miou_official"} and len(m["iou"]) == 11
+    # the official form: every class counts, an absent one (NaN here) as 0
+    assert m["miou_official"] == pytest.approx(sum(0.0 if v != v else v for v in m["iou"]) / 11)
     pl = T.evaluate_pseudo_labels(data)
     assert set(pl) == {"maskclip", "dense_teacher"}
 
@@ -160,7 +162,7 @@ def test_bad_configs():
 
 def test_subset_cache_gives_matching_data(tmp_path):
     split = make_toy_split(tmp_path / "toy.h5")
-    teachers = {role: C.standin_teacher(name, (H, W)) for role, name in C.TEACHER_ROLES.items()}
+    teachers = toy_teachers(H, W)
     cache = C.build_cache(split, tmp_path / "c.h5", C.CacheParams(n_superpixels=8), teachers=teachers,
                           indices=[5, 2], progress=False)
     sub = T.load_distill_data(split, cache, "frame2voxel", progress=False)

@@ -5,7 +5,9 @@ labels that follow the split, and random events.
 """
 import numpy as np
 
+from openess_lite import cache as C
 from openess_lite import events as E
+from openess_lite.models.frame_encoder import build_frame_encoder
 from openess_lite.datasets.samples import SampleWriter
 
 H, W = 32, 48
@@ -35,3 +37,14 @@ def make_toy_split(path, n=8, seed=0, *, events_per_sample=400, events_right_onl
                                rng.choice([-1, 1], k), height=H, width=W)
             wr.add(ev, frame, labels, 10001 + i, sequence=i % 2 if alternate_sequences else i // max(1, n // 2))
     return path
+
+
+TINY_FRAME_ENCODER = dict(widths=(8, 8, 16, 16), blocks=(1, 1, 1, 1), feat_dim=16, head_width=8)
+"""A frame-encoder config small enough for tests (the bundled frame teacher's architecture, narrower)."""
+
+
+def toy_teachers(height=H, width=W, seed=0):
+    """Stand-ins for every teacher role: the two tiny random CLIP towers and a tiny frame encoder."""
+    teachers = {role: C.standin_teacher(name, (height, width)) for role, name in C.TEACHER_ROLES.items()}
+    teachers["frame_ssl"] = C.FrozenFrameTeacher(build_frame_encoder(TINY_FRAME_ENCODER, seed))
+    return teachers
