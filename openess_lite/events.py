@@ -18,6 +18,8 @@ time window is found by binary search instead of a scan.
 """
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 
 EVENT_DTYPE = np.dtype([("x", np.uint16), ("y", np.uint16), ("t", np.int64), ("p", np.int8)])
@@ -143,11 +145,7 @@ def validate(ev: np.ndarray, *, height: int | None = None, width: int | None = N
         raise ValueError(f"event array must be 1-D, got shape {ev.shape}")
     if len(ev) == 0:
         return ev
-    dt = np.diff(ev["t"])
-    if (dt < 0).any():
-        i = int(np.argmax(dt < 0))
-        raise ValueError(f"timestamps t are not sorted: t[{i}]={ev['t'][i]} > t[{i + 1}]={ev['t'][i + 1]} "
-                         "(pass sort=True when building, or sort by t)")
+    sorted_timestamps(ev)
     if not np.isin(ev["p"], (-1, 1)).all():
         raise ValueError("polarity p must be -1 or +1 in an event array")
     if width is not None and ev["x"].max() >= width:
@@ -157,26 +155,61 @@ def validate(ev: np.ndarray, *, height: int | None = None, width: int | None = N
     return ev
 
 
-def slice_time(ev: np.ndarray, t0_us: int, t1_us: int) -> np.ndarray:
+def sorted_timestamps(ev: np.ndarray) -> np.ndarray:
+    """The timestamps of ``ev`` as a contiguous int64 array (N,), after checking they are sorted.
+
+    Raises ``ValueError`` naming the first decreasing pair. One vectorised pass over a copy of
+    ``t`` (``ev["t"]`` is a strided view into the 13-byte records).
+    """
+    t = np.ascontiguousarray(ev["t"])
+    decreasing = t[1:] < t[:-1]
+    if decreasing.any():
+        i = int(np.argmax(decreasing))
+        raise ValueError(f"timestamps t are not sorted: t[{i}]={t[i]} > t[{i + 1}]={t[i + 1]} "
+                         "(build with make_events(..., sort=True), or sort with np.sort(ev, order='t', kind='stable'))")
+    return t
+
+
+def _first_at_or_after(ev: np.ndarray, t_us: int, lo: int = 0) -> int:
+    """Index of the first event with ``t >= t_us`` by bisection on the strided ``t`` view: it reads
+    about log2(N) timestamps and copies nothing (``np.searchsorted`` would copy the whole field)."""
+    return bisect.bisect_left(ev["t"], t_us, lo=lo)
+
+
+def slice_time(ev: np.ndarray, t0_us: int, t1_us: int, *, check_sorted: bool = True) -> np.ndarray:
     """Events with ``t0_us <= t < t1_us`` (half-open), found by binary search on sorted ``t``.
 
     Returns a view; an empty array when nothing falls in the window.
+
+    On unsorted timestamps a binary search silently returns a wrong window, so ``t`` is first
+    checked (:func:`sorted_timestamps`) and unsorted input raises ``ValueError``. The check reads
+    every timestamp, the search about log2(N) of them. With 1M events the checked slice took
+    1.6x what this function cost before it checked (then ``np.searchsorted`` copied the strided
+    field, also a pass over every timestamp) and the unchecked one over 1000x less: a few µs
+    (``benchmarks/bench_slice_check.py`` prints the times and both ratios; measured on a shared
+    core, not alone). Pass ``check_sorted=False`` in a loop over an array checked once already (by
+    :func:`validate`, :func:`make_events` or :func:`sorted_timestamps`).
     """
     if t1_us < t0_us:
         raise ValueError(f"time window is reversed: t0_us={t0_us} > t1_us={t1_us}")
-    i0, i1 = np.searchsorted(ev["t"], [t0_us, t1_us], side="left")
-    return ev[i0:i1]
+    if check_sorted:
+        sorted_timestamps(ev)
+    i0 = _first_at_or_after(ev, t0_us)
+    return ev[i0:_first_at_or_after(ev, t1_us, lo=i0)]
 
 
-def slice_count(ev: np.ndarray, n: int, t_end_us: int) -> np.ndarray:
+def slice_count(ev: np.ndarray, n: int, t_end_us: int, *, check_sorted: bool = True) -> np.ndarray:
     """The last ``n`` events strictly before ``t_end_us`` (fewer if fewer exist).
 
     This is how ESS builds a DSEC sample: a fixed *number* of events, not a fixed duration,
-    so a fast scene yields a short window and a slow one a long window.
+    so a fast scene yields a short window and a slow one a long window. Unsorted timestamps raise
+    ``ValueError``; ``check_sorted`` and its cost as in :func:`slice_time`.
     """
     if n < 0:
         raise ValueError(f"event count n must be >= 0, got {n}")
-    i1 = int(np.searchsorted(ev["t"], t_end_us, side="left"))
+    if check_sorted:
+        sorted_timestamps(ev)
+    i1 = _first_at_or_after(ev, t_end_us)
     return ev[max(0, i1 - n):i1]
 
 
