@@ -142,20 +142,49 @@ def paired_difference_interval(a, b, confidence: float = 0.95) -> dict:
 # Result tables in the paper's layout
 # ---------------------------------------------------------------------------------------------
 
-# The paper's real-data numbers, for display beside the kit's synthetic ones.
-# !!! MUST BE CHECKED AGAINST THE PAPER (Kong et al., CVPR 2024, Table 1 and its per-class table).
-# Only the two OpenESS headline mIoUs are confirmed (from the paper's abstract: "53.93% and 43.31%
-# mIoU on DDD17 and DSEC-Semantic without using either event or frame labels"); which event
-# representation they belong to, the baseline rows and the accuracies were not available offline
-# when this was written and are left as None (printed as "?"). Fill them in from the paper.
+# The paper's real-data numbers (Kong et al., CVPR 2024, Table 1 and its per-class appendix table
+# tab:per_class_dsec11), copied from the paper's own tables (../shared/PAPER_TABLES.md), for display
+# beside the kit's synthetic ones; percent. None = "-" in the paper (not reported). Not comparable
+# in absolute terms (see NOT_COMPARABLE). Tables 2-4 and the annotation-efficient per-class tables:
+# openess_lite.experiments.paper_tables.
 PAPER_TABLE1_ANNOTATION_FREE = {
-    # method row: {dataset: {"miou": float|None, "acc": float|None}}
-    "MaskCLIP": {"DDD17-Seg": {"miou": None, "acc": None}, "DSEC-Semantic": {"miou": None, "acc": None}},
-    "FC-CLIP": {"DDD17-Seg": {"miou": None, "acc": None}, "DSEC-Semantic": {"miou": None, "acc": None}},
-    "OpenESS (best)": {"DDD17-Seg": {"miou": 53.93, "acc": None}, "DSEC-Semantic": {"miou": 43.31, "acc": None}},
+    'MaskCLIP': {'DDD17-Seg': {'miou': 31.9, 'acc': 81.29}, 'DSEC-Semantic': {'miou': 21.97, 'acc': 58.96}},
+    'FC-CLIP': {'DDD17-Seg': {'miou': 51.12, 'acc': 88.66}, 'DSEC-Semantic': {'miou': 39.42, 'acc': 79.2}},
+    'OpenESS (best)': {'DDD17-Seg': {'miou': 53.93, 'acc': 90.51}, 'DSEC-Semantic': {'miou': 43.31, 'acc': 86.18}},
 }
-# Per-class IoU of the paper on DSEC-Semantic (11 classes): not available offline, to be filled in.
-PAPER_PER_CLASS_DSEC = {"OpenESS (best)": None, "MaskCLIP": None, "FC-CLIP": None}
+# Table 1's other blocks: fully-supervised ESS methods, and open-vocabulary ESS (= Table 3's Full column).
+PAPER_TABLE1_FULLY_SUPERVISED = {
+    'Ev-SegNet': {'DDD17-Seg': {'miou': 54.81, 'acc': 89.76}, 'DSEC-Semantic': {'miou': 51.76, 'acc': 88.61}},
+    'E2VID': {'DDD17-Seg': {'miou': 48.47, 'acc': 85.84}, 'DSEC-Semantic': {'miou': 44.08, 'acc': 80.06}},
+    'Vid2E': {'DDD17-Seg': {'miou': 56.01, 'acc': 90.19}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
+    'EVDistill': {'DDD17-Seg': {'miou': 58.02, 'acc': None}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
+    'DTL': {'DDD17-Seg': {'miou': 58.8, 'acc': None}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
+    'PVT-FPN': {'DDD17-Seg': {'miou': 53.89, 'acc': 94.28}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
+    'SpikingFCN': {'DDD17-Seg': {'miou': 34.2, 'acc': None}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
+    'EV-Transfer': {'DDD17-Seg': {'miou': 15.52, 'acc': 51.9}, 'DSEC-Semantic': {'miou': 24.37, 'acc': 63.0}},
+    'ESS': {'DDD17-Seg': {'miou': 53.09, 'acc': 88.43}, 'DSEC-Semantic': {'miou': 45.38, 'acc': 84.17}},
+    'ESS-Sup': {'DDD17-Seg': {'miou': 61.37, 'acc': 91.08}, 'DSEC-Semantic': {'miou': 53.29, 'acc': 89.37}},
+    'P2T-FPN': {'DDD17-Seg': {'miou': 54.64, 'acc': 94.57}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
+    'EvSegformer': {'DDD17-Seg': {'miou': 54.41, 'acc': 94.72}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
+    'HMNet-B': {'DDD17-Seg': {'miou': None, 'acc': None}, 'DSEC-Semantic': {'miou': 51.2, 'acc': 88.7}},
+    'HMNet-L': {'DDD17-Seg': {'miou': None, 'acc': None}, 'DSEC-Semantic': {'miou': 55.0, 'acc': 89.8}},
+    'HALSIE': {'DDD17-Seg': {'miou': 60.66, 'acc': 92.5}, 'DSEC-Semantic': {'miou': 52.43, 'acc': 89.01}},
+}
+PAPER_TABLE1_OPEN_VOCABULARY = {
+    'MaskCLIP': {'DDD17-Seg': {'miou': 61.27, 'acc': 90.5}, 'DSEC-Semantic': {'miou': 55.01, 'acc': 89.81}},
+    'FC-CLIP': {'DDD17-Seg': {'miou': 62.01, 'acc': 90.68}, 'DSEC-Semantic': {'miou': 55.67, 'acc': 89.97}},
+    'OpenESS': {'DDD17-Seg': {'miou': 63.0, 'acc': 91.05}, 'DSEC-Semantic': {'miou': 57.21, 'acc': 90.21}},
+}
+# Per-class IoU of the annotation-free methods on DSEC-Semantic (the 11 classes of
+# datasets.labels.class_names('dsec11'), in that order), with their mIoU and accuracy.
+PAPER_PER_CLASS_DSEC = {
+    "MaskCLIP": {"miou": 21.97, "acc": 58.96,
+                "iou": [26.45, 52.59, 0.2, 0.04, 4.19, 65.76, 2.96, 48.02, 40.67, 0.67, 0.08]},
+    "FC-CLIP": {"miou": 39.42, "acc": 79.2,
+               "iou": [87.49, 69.68, 14.39, 17.53, 0.29, 71.76, 34.56, 71.3, 63.19, 2.98, 0.5]},
+    "OpenESS (best)": {"miou": 43.31, "acc": 86.18,
+                      "iou": [92.53, 74.22, 11.96, 0.0, 0.41, 87.32, 55.09, 74.23, 64.25, 7.98, 8.47]},
+}
 
 # The kit's methods, in table order, and what they correspond to in the paper.
 TABLE1_ROWS = {
@@ -171,7 +200,7 @@ NOT_COMPARABLE = ("Paper numbers are on real DSEC-Semantic / DDD17-Seg with full
 
 
 def fmt_cell(v, digits: int = 2) -> str:
-    """A table cell: a number with ``digits`` decimals, ``?`` for None (a paper value not filled in),
+    """A table cell: a number with ``digits`` decimals, ``?`` for None (a value not reported),
     ``n/a`` for NaN (a class absent from labels and prediction); a string is kept as it is."""
     if isinstance(v, str):
         return v
@@ -210,8 +239,7 @@ def annotation_free_table(results: dict, *, setting: str = "frame2voxel", datase
         lines.append(f"| {label} | {paper_row} | " + " | ".join(p) +
                      f" | {setting} | {fmt_cell(metrics['miou'])} | {fmt_cell(metrics['acc'])} |")
     lines.append("")
-    lines.append(f"*{NOT_COMPARABLE}* \"?\" = paper value not yet filled in (see "
-                 "`evaluate.PAPER_TABLE1_ANNOTATION_FREE`).")
+    lines.append(f"*{NOT_COMPARABLE}* Paper values: `evaluate.PAPER_TABLE1_ANNOTATION_FREE`.")
     return "\n".join(lines)
 
 
@@ -278,5 +306,6 @@ def write_tables(results: dict, out_dir, class_names, *, setting: str = "frame2v
 __all__ = ["confusion_matrix", "metrics_from_confusion", "segmentation_metrics", "ConfusionMatrix",
            "paired_difference_interval",
            "zero_shot_logits", "predict_zero_shot", "annotation_free_table", "per_class_table",
-           "write_tables", "json_safe", "fmt_cell", "PAPER_TABLE1_ANNOTATION_FREE", "PAPER_PER_CLASS_DSEC",
+           "write_tables", "json_safe", "fmt_cell", "PAPER_TABLE1_ANNOTATION_FREE", "PAPER_TABLE1_FULLY_SUPERVISED",
+           "PAPER_TABLE1_OPEN_VOCABULARY", "PAPER_PER_CLASS_DSEC",
            "TABLE1_ROWS"]
