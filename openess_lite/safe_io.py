@@ -86,7 +86,7 @@ def open_h5(path, what: str, remedy: str) -> h5py.File:
     try:
         return h5py.File(path, "r")
     except OSError as err:
-        raise CorruptFileError(f"{what} {path} is truncated or not an HDF5 file ({err}); {remedy}") from err
+        raise CorruptFileError(f"{what} {path} is truncated or not a readable HDF5 file ({err}); {remedy}") from err
 
 
 def set_aside(path) -> Path:

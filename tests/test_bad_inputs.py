@@ -1,8 +1,12 @@
 """Bad inputs give one clear error (or a warning and a rebuild), and nothing is lost (issue 16, item 5)."""
+import h5py
 import numpy as np
 import pytest
 
 from openess_lite import events as E
+from openess_lite.datasets.samples import SampleFile, SampleWriter
+from openess_lite.safe_io import CorruptFileError
+from test_safe_io import damaged_copies
 
 
 def unsorted_events():
@@ -39,3 +43,57 @@ def test_slices_agree_with_a_scan_on_sorted_events():
             assert np.array_equal(E.slice_time(ev, t0, t1, check_sorted=check), slow_slice_time(ev, t0, t1))
             before = ev[ev["t"] < t1]
             assert np.array_equal(E.slice_count(ev, 7, t1, check_sorted=check), before[-7:])
+
+
+# --- sample files ------------------------------------------------------------------------------
+
+
+def write_samples(path, *, n=3, height=8, width=12, class_set="dsec11", seed=0):
+    """A small sample file written with the kit's writer (any class set and resolution)."""
+    rng = np.random.default_rng(seed)
+    with SampleWriter(path, height=height, width=width, dataset="test", class_set=class_set) as w:
+        for i in range(n):
+            k = 50
+            ev = E.make_events(rng.integers(0, width, k), rng.integers(0, height, k),
+                               np.sort(rng.integers(0, 1000, k)), rng.choice([-1, 1], k))
+            labels = rng.integers(0, 5, (height, width)).astype(np.uint8)
+            w.add(ev, rng.integers(0, 255, (height, width, 3), dtype=np.uint8), labels, 1000 + i)
+    return path
+
+
+def test_truncated_or_garbage_sample_file_names_file_and_remedy(tmp_path):
+    good = write_samples(tmp_path / "good.h5")
+    for kind, bad in damaged_copies(good, tmp_path).items():
+        before = bad.read_bytes()
+        with pytest.raises(CorruptFileError) as info:
+            SampleFile(bad)
+        msg = str(info.value)
+        assert str(bad) in msg and "openess synth" in msg and "git checkout" in msg, (kind, msg)
+        assert bad.read_bytes() == before                   # the damaged file is left as it was
+    assert len(SampleFile(good)) == 3                        # and the good one still reads
+
+
+def test_damaged_chunk_is_reported_with_the_sample(tmp_path):
+    path = write_samples(tmp_path / "s.h5")
+    with h5py.File(path, "r") as f:                         # where HDF5 put labels[1] (gzip chunk)
+        info = f["labels"].id.get_chunk_info(1)
+        offset, size = info.byte_offset, info.size
+    data = bytearray(path.read_bytes())
+    data[offset:offset + size] = b"\xff" * size
+    path.write_bytes(bytes(data))
+    sf = SampleFile(path)                                    # the metadata is intact: it opens
+    assert sf[0]["labels"].shape == (8, 12)                  # sample 0 is fine
+    with pytest.raises(CorruptFileError, match=r"s\.h5: cannot read sample 1 .*the file is damaged"):
+        sf[1]
+    with pytest.raises(CorruptFileError, match="cannot read labels"):
+        sf.labels()
+
+
+def test_sample_file_cut_short_while_written(tmp_path):
+    path = write_samples(tmp_path / "s.h5")
+    with h5py.File(path, "a") as f:                          # two frames where there are three samples
+        frames = f["frames"][:2]
+        del f["frames"]
+        f["frames"] = frames
+    with pytest.raises(ValueError, match=r"inconsistent .*'frames': 2.*cut short"):
+        SampleFile(path)

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from .. import events as E
+from ..safe_io import CorruptFileError, open_h5
 from .labels import IGNORE_INDEX
 
 FORMAT = "openess-lite-samples/1"
@@ -151,24 +152,43 @@ class SampleWriter:
         return False
 
 
+SAMPLE_FILE_REMEDY = ("re-create it with the command that wrote it (`openess synth`, `openess dsec-subsample`, "
+                      "`openess ddd17-subsample`), or restore a bundled split with `git checkout -- data/synthetic/`")
+
+
 def check_sample_file(path) -> None:
-    """Raise ``ValueError`` naming what is wrong if ``path`` is not a complete sample file."""
+    """Raise an error naming what is wrong if ``path`` is not a complete sample file.
+
+    ``FileNotFoundError`` if it is missing (naming an interrupted ``.partial`` beside it);
+    :class:`~openess_lite.safe_io.CorruptFileError` (a ``ValueError``) if it is truncated or not
+    HDF5; ``ValueError`` if it is another format, lacks a dataset, or its datasets disagree on the
+    number of samples or events (a file cut short while it was written).
+    """
     path = Path(path)
     if not path.exists():
         partial = path.with_name(path.name + ".partial")
         hint = f" (an unfinished {partial.name} exists: the write was interrupted; rerun it)" if partial.exists() else ""
         raise FileNotFoundError(f"sample file {path} does not exist{hint}")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as err:
-        raise ValueError(f"{path} is not a readable HDF5 file ({err})") from err
-    with f:
+    with open_h5(path, "sample file", SAMPLE_FILE_REMEDY) as f:
         if f.attrs.get("format") != FORMAT:
             raise ValueError(f"{path} is not an openess-lite sample file (format attr "
                              f"{f.attrs.get('format')!r}, expected {FORMAT!r})")
         missing = [k for k in _REQUIRED if k not in f]
         if missing:
-            raise ValueError(f"{path} is missing dataset(s) {missing}")
+            raise ValueError(f"{path} is missing dataset(s) {missing}; {SAMPLE_FILE_REMEDY}")
+        n = f["events_offsets"].shape[0] - 1
+        lengths = {k: f[k].shape[0] for k in ("frames", "labels", "timestamps_us", "sequence") + tuple(
+            k for k in _OPTIONAL if k in f)}
+        n_events = {k: f[f"events/{k}"].shape[0] for k in ("x", "y", "t", "p")}
+        try:
+            last_offset = int(f["events_offsets"][-1]) if n >= 0 else None
+        except OSError as err:
+            raise CorruptFileError(f"sample file {path}: cannot read events_offsets ({err}); {SAMPLE_FILE_REMEDY}") from err
+        if (set(lengths.values()) != {n} or len(set(n_events.values())) != 1
+                or last_offset != n_events["x"]):
+            raise ValueError(f"sample file {path} is inconsistent ({n} samples by events_offsets, "
+                             f"{lengths} per dataset, {n_events} events, last offset {last_offset}): "
+                             f"it was cut short while written; {SAMPLE_FILE_REMEDY}")
 
 
 class SampleFile:
@@ -200,18 +220,34 @@ class SampleFile:
         return self._f
 
     def events(self, i: int) -> np.ndarray:
+        """The event window of sample ``i``, sorted by t."""
+        return self._read(f"the events of sample {i}", lambda: self._events(i))
+
+    def _events(self, i: int) -> np.ndarray:
         i0, i1 = int(self.offsets[i]), int(self.offsets[i + 1])
         ev = E.empty(i1 - i0)
         for name in ("x", "y", "t", "p"):
             ev[name] = self.file[f"events/{name}"][i0:i1]
         return ev
 
+    def _read(self, what: str, read):
+        """``read()``, with a damaged chunk (HDF5's "filter returned failure", a bad checksum)
+        reported as :class:`~openess_lite.safe_io.CorruptFileError` naming the file and the remedy."""
+        try:
+            return read()
+        except OSError as err:
+            raise CorruptFileError(f"sample file {self.path}: cannot read {what} ({err}); the file is "
+                                   f"damaged: {SAMPLE_FILE_REMEDY}") from err
+
     def __getitem__(self, i: int) -> dict:
         if not -len(self) <= i < len(self):
             raise IndexError(f"sample {i} out of range for {len(self)} samples in {self.path.name}")
         i = i % len(self)
+        return self._read(f"sample {i}", lambda: self._sample(i))
+
+    def _sample(self, i: int) -> dict:
         f = self.file
-        out = {"index": i, "events": self.events(i), "frame": f["frames"][i], "labels": f["labels"][i],
+        out = {"index": i, "events": self._events(i), "frame": f["frames"][i], "labels": f["labels"][i],
                "timestamp_us": int(f["timestamps_us"][i]), "sequence": int(f["sequence"][i])}
         for k in self.optional:
             out[k] = f[k][i]
@@ -219,15 +255,15 @@ class SampleFile:
 
     def labels(self) -> np.ndarray:
         """All label maps, (N, H, W) uint8."""
-        return self.file["labels"][:]
+        return self._read("labels", lambda: self.file["labels"][:])
 
     def frames(self) -> np.ndarray:
         """All frames, (N, H, W, 3) uint8."""
-        return self.file["frames"][:]
+        return self._read("frames", lambda: self.file["frames"][:])
 
     def sequences(self) -> np.ndarray:
         """Sequence id of every sample, (N,) int64, in file order."""
-        return self.file["sequence"][:].astype(np.int64)
+        return self._read("sequence ids", lambda: self.file["sequence"][:].astype(np.int64))
 
     def close(self) -> None:
         if self._f is not None:
