@@ -6,11 +6,14 @@ As in nanoGPT, the config sits beside the model and travels with it: every train
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from .. import DATA_DIR
 from .heads import ProjectionHead, f2e_heads, text_head
@@ -80,6 +83,104 @@ class EventSegModel(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.text_head(self.backbone(x))
 
+    def class_scores(self, x: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
+        """Un-normalised zero-shot class scores ``(B, C, H, W)`` whose per-pixel argmax is the
+        zero-shot prediction, computed at the network's half resolution and upsampled last.
+
+        ``forward`` upsamples ``feat_dim`` channels to full resolution and maps every full-resolution
+        pixel into CLIP's ``text_dim``-wide space (at 640x440 that is most of the inference time).
+        Both steps are linear per pixel (a 1x1 conv, bilinear weights summing to 1) and so commute:
+        ``t_c . head(up(f)) = up(t_c . head(f))``. The text head's per-pixel L2 normalisation scales
+        all classes of a pixel by the same positive factor, so it does not change the argmax and is
+        skipped. Here the text head and the (normalised) text embeddings are folded into one
+        ``feat_dim -> C`` 1x1 conv on the half-resolution map, and only the ``C`` class channels are
+        upsampled. Predictions equal ``argmax(cosine(forward(x), text))`` up to float rounding
+        (a pixel whose two best classes tie within rounding may flip; ``tests/test_fast_zero_shot.py``).
+
+        A text head with a hidden layer is not linear: then this falls back to ``forward``'s cosines.
+
+        Parameters
+        ----------
+        x : Tensor ``(B, C_in, H, W)`` (or ``(B, T, C_in, H, W)`` spikes)
+        text_embeddings : Tensor ``(C, text_dim)``, any scale (normalised here)
+        """
+        text = F.normalize(text_embeddings.float().to(x.device), dim=1)
+        proj = self.text_head.proj
+        if not isinstance(proj, nn.Conv2d):
+            return torch.einsum("bdhw,cd->bchw", self.forward(x), text)
+        h, w = x.shape[-2:]
+        multiple = self.backbone.pad_multiple
+        ph, pw = (-h) % multiple, (-w) % multiple
+        # pad as the network would, so its half map is the one its full-resolution output upsamples
+        padded = F.pad(x, (0, pw, 0, ph)) if ph or pw else x
+        half = self.backbone(padded, full_resolution=False)
+        weight = text @ proj.weight.flatten(1).to(text.dtype)          # (C, feat_dim)
+        bias = text @ proj.bias.to(text.dtype)                         # (C,)
+        # the folded 1x1 conv as one matrix product (torch's CPU conv takes a slow path for it)
+        scores = torch.einsum("cd,bdhw->bchw", weight, half.to(text.dtype)) + bias[:, None, None]
+        scores = F.interpolate(scores, size=padded.shape[-2:], mode="bilinear", align_corners=False)
+        return scores[..., :h, :w]
+
+    @torch.no_grad()
+    def predict_zero_shot(self, x: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
+        """Zero-shot class ids ``(B, H, W)`` int64: the argmax of :meth:`class_scores` (the event
+        branch at inference: no full-resolution features, no CLIP on frames)."""
+        return channel_argmax(self.class_scores(x, text_embeddings))
+
+    def for_inference(self) -> "EventSegModel":
+        """A copy in eval mode with every BatchNorm folded into the convolution before it.
+
+        In eval mode a BatchNorm is a per-channel affine map, so ``bn(conv(x))`` is one convolution
+        with rescaled weights and a bias (:func:`torch.nn.utils.fusion.fuse_conv_bn_eval`); the
+        outputs equal the original's up to float rounding, one pass over each feature map fewer.
+        The network's 1x1 convolutions become :class:`PointwiseConv` (the same map, faster on a CPU).
+        """
+        model = copy.deepcopy(self).eval()
+        for module in list(model.backbone.modules()):  # the heads stay: class_scores folds the text head
+            if isinstance(module, nn.Sequential):
+                layers = list(module)
+                for i in range(len(layers) - 1):
+                    if isinstance(layers[i], nn.Conv2d) and isinstance(layers[i + 1], nn.BatchNorm2d):
+                        module[i] = fuse_conv_bn_eval(layers[i], layers[i + 1])
+                        module[i + 1] = nn.Identity()
+            for name, child in module.named_children():
+                if PointwiseConv.can_replace(child):
+                    setattr(module, name, PointwiseConv(child))
+        return model
+
+
+class PointwiseConv(nn.Module):
+    """A 1x1 convolution (stride 1, no groups) as one matrix product per image: the same map as the
+    :class:`~torch.nn.Conv2d` it replaces, computed faster on a CPU (torch's conv takes a slow,
+    bias-copying path for 1x1 kernels; at 640x440 the event network's last layer cost 12 ms there)."""
+
+    def __init__(self, conv: nn.Conv2d):
+        super().__init__()
+        self.weight = nn.Parameter(conv.weight.detach().flatten(1).clone(), requires_grad=False)
+        self.bias = None if conv.bias is None else nn.Parameter(conv.bias.detach().clone(), requires_grad=False)
+
+    @staticmethod
+    def can_replace(module: nn.Module) -> bool:
+        return (type(module) is nn.Conv2d and module.kernel_size == (1, 1) and module.stride == (1, 1)
+                and module.padding == (0, 0) and module.groups == 1 and module.dilation == (1, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = torch.einsum("oi,bihw->bohw", self.weight, x)
+        return y if self.bias is None else y + self.bias[:, None, None]
+
+
+def channel_argmax(scores: torch.Tensor) -> torch.Tensor:
+    """``scores.argmax(dim=1)`` for ``(B, C, H, W)`` -> ``(B, H, W)`` int64 (the first maximum on ties),
+    as a running maximum over the C channels: each pass reads one contiguous map, where torch's
+    argmax over the channel axis strides through memory (at 640x440 it cost more than the network)."""
+    best, index = scores[:, 0].clone(), torch.zeros(scores.shape[:1] + scores.shape[2:], dtype=torch.long,
+                                                    device=scores.device)
+    for c in range(1, scores.shape[1]):
+        better = scores[:, c] > best
+        best = torch.maximum(best, scores[:, c])
+        index.masked_fill_(better, c)
+    return index
+
 
 def save_model(path, model: EventSegModel, *, half: bool = True, **record) -> Path:
     """Write an exported model (fp16 weights by default) with its ``model_config`` and any extra
@@ -120,4 +221,4 @@ def load_model(path=None) -> tuple[EventSegModel, dict]:
     return model.eval(), record
 
 
-__all__ = ["ModelConfig", "EventSegModel", "save_model", "load_model", "BUNDLED_MODEL"]
+__all__ = ["ModelConfig", "EventSegModel", "save_model", "load_model", "channel_argmax", "BUNDLED_MODEL"]

@@ -61,13 +61,15 @@ class ReconResNet(nn.Module):
 
     native_stride = 2
     """The head's fused map is at half the input resolution (stage 1)."""
+    pad_multiple = 8
+    """The input is zero-padded (bottom/right) so H and W divide this (three stride-2 stages)."""
 
     def forward(self, x: torch.Tensor, full_resolution: bool = True) -> torch.Tensor:
         """``(B, feat_dim, H, W)``, or the half-resolution map before the final upsampling
         (``full_resolution=False``, see :meth:`VoxelUNet.forward`)."""
         if x.ndim != 4 or x.shape[1] != self.in_channels:
             raise ValueError(f"expected reconstructions (B, {self.in_channels}, H, W), got {tuple(x.shape)}")
-        x, (h, w) = pad_to_multiple(x, 8)
+        x, (h, w) = pad_to_multiple(x, self.pad_multiple)
         s1 = self.stage1(self.stem(x))
         s2 = self.stage2(s1)
         s3 = self.stage3(s2)

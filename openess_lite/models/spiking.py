@@ -70,13 +70,15 @@ class SpikingFCN(nn.Module):
 
     native_stride = 2
     """The first stage has stride 2; its rate map is where the readouts are summed."""
+    pad_multiple = 8
+    """The input is zero-padded (bottom/right) so H and W divide this (three stride-2 stages)."""
 
     def forward(self, x: torch.Tensor, full_resolution: bool = True) -> torch.Tensor:
         """``(B, feat_dim, H, W)``, or the summed readouts at the first stage's resolution before
         the final upsampling (``full_resolution=False``, see :meth:`VoxelUNet.forward`)."""
         seq = self._as_sequence(x.float())
         T, B, C, H, W = seq.shape
-        padded, (h, w) = pad_to_multiple(seq.reshape(T * B, C, H, W), 8)
+        padded, (h, w) = pad_to_multiple(seq.reshape(T * B, C, H, W), self.pad_multiple)
         seq = padded.reshape(T, B, C, *padded.shape[-2:])
         mems = [None, None, None]
         rates = [0.0, 0.0, 0.0]

@@ -85,6 +85,11 @@ class VoxelUNet(nn.Module):
     native_stride = 2
     """The decoder's last map is at half the input resolution (the head has stride 2)."""
 
+    @property
+    def pad_multiple(self) -> int:
+        """The input is zero-padded (bottom/right) so H and W divide this (``2 ** (levels + 1)``)."""
+        return 2 ** (self.levels + 1)
+
     def forward(self, x: torch.Tensor, full_resolution: bool = True) -> torch.Tensor:
         """``(B, feat_dim, H, W)``; with ``full_resolution=False`` the decoder's own half-resolution
         map ``(B, feat_dim, ceil(H / 2), ceil(W / 2))``, without the final bilinear upsampling (what
@@ -92,7 +97,7 @@ class VoxelUNet(nn.Module):
         fifth of a training step)."""
         if x.ndim != 4 or x.shape[1] != self.in_channels:
             raise ValueError(f"expected voxel grids (B, {self.in_channels}, H, W), got {tuple(x.shape)}")
-        x, (h, w) = pad_to_multiple(x, 2 ** (self.levels + 1))
+        x, (h, w) = pad_to_multiple(x, self.pad_multiple)
         size = x.shape[-2:]
         x = self.head(x)
         skips = [x]

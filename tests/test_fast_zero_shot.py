@@ -1,0 +1,93 @@
+"""The fast zero-shot path (:meth:`EventSegModel.class_scores`) against the full-resolution one.
+
+Reference, computed the slow way: the network's full-resolution features, the text head's 1x1 conv
+on every full-resolution pixel, then the dot product with each normalised text embedding. The fast
+path folds head and text into one conv on the half-resolution map and upsamples the class scores.
+"""
+import pytest
+import torch
+import torch.nn.functional as F
+
+from openess_lite.evaluate import predict_zero_shot
+from openess_lite.models import EventSegModel, ModelConfig
+from openess_lite.models.event_seg import PointwiseConv, channel_argmax
+
+INPUTS = {"frame2voxel": lambda b, h, w: torch.randn(b, 5, h, w),
+          "frame2recon": lambda b, h, w: torch.rand(b, 1, h, w),
+          "frame2spike": lambda b, h, w: (torch.rand(b, 3, 5, h, w) < 0.3).float()}
+CHANNELS = {"frame2voxel": 5, "frame2recon": 1, "frame2spike": 5}
+
+
+def model_and_text(setting, seed=0):
+    torch.manual_seed(seed)
+    model = EventSegModel(ModelConfig(setting, CHANNELS[setting], frame_dim=16, text_dim=32, num_classes=7,
+                                      feat_dim=24)).eval()
+    for m in model.modules():  # BatchNorm statistics that are not the identity
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+    return model, torch.randn(7, 32) * torch.rand(7, 1) * 3  # text embeddings of unequal norms
+
+
+@pytest.mark.parametrize("setting", sorted(INPUTS))
+@pytest.mark.parametrize("hw", [(44, 64), (37, 50)])  # the second is padded by the network
+def test_class_scores_equal_the_full_resolution_head(setting, hw):
+    model, text = model_and_text(setting)
+    x = INPUTS[setting](2, *hw)
+    with torch.no_grad():
+        full = model.features(x)                                       # (B, feat_dim, H, W)
+        reference = torch.einsum("bdhw,cd->bchw", model.text_head.proj(full), F.normalize(text, dim=1))
+        fast = model.class_scores(x, text)
+    assert fast.shape == reference.shape == (2, 7) + hw
+    scale = reference.abs().max()
+    assert (fast - reference).abs().max() <= 1e-5 * scale
+    # predictions: identical wherever the two best classes are not tied within rounding
+    top2 = reference.topk(2, dim=1).values
+    clear = (top2[:, 0] - top2[:, 1]) > 1e-4 * scale
+    pred_fast = model.predict_zero_shot(x, text)
+    with torch.no_grad():
+        pred_full = predict_zero_shot(model(x), text)
+    assert clear.float().mean() > 0.95
+    assert torch.equal(pred_fast[clear], pred_full[clear])
+
+
+def test_hidden_layer_text_head_falls_back_to_cosines():
+    model, text = model_and_text("frame2voxel")
+    model.text_head.proj = torch.nn.Sequential(torch.nn.Conv2d(24, 8, 1), torch.nn.ReLU(), torch.nn.Conv2d(8, 32, 1))
+    x = torch.randn(1, 5, 32, 48)
+    with torch.no_grad():
+        expected = torch.einsum("bdhw,cd->bchw", model(x), F.normalize(text, dim=1))
+        assert torch.allclose(model.class_scores(x, text), expected)
+
+
+def test_channel_argmax_is_torch_argmax_first_maximum_on_ties():
+    g = torch.Generator().manual_seed(0)
+    scores = torch.randint(0, 4, (3, 6, 9, 11), generator=g).float()  # many ties
+    assert torch.equal(channel_argmax(scores), scores.argmax(dim=1))
+    assert torch.equal(channel_argmax(scores[:, :1]), torch.zeros(3, 9, 11, dtype=torch.long))
+
+
+@pytest.mark.parametrize("setting", sorted(INPUTS))
+def test_for_inference_folds_batchnorm_without_changing_the_map(setting):
+    model, text = model_and_text(setting)
+    fused = model.for_inference()
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.backbone.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.backbone.modules())  # a copy
+    x = INPUTS[setting](2, 37, 50)
+    with torch.no_grad():
+        ref, out = model.class_scores(x, text), fused.class_scores(x, text)
+    scale = ref.abs().max()
+    assert (out - ref).abs().max() <= 1e-4 * scale
+    top2 = ref.topk(2, dim=1).values
+    clear = (top2[:, 0] - top2[:, 1]) > 1e-3 * scale
+    assert torch.equal(fused.predict_zero_shot(x, text)[clear], model.predict_zero_shot(x, text)[clear])
+
+
+def test_pointwise_conv_is_the_conv_it_replaces():
+    torch.manual_seed(0)
+    conv = torch.nn.Conv2d(6, 4, 1)
+    x = torch.randn(2, 6, 5, 7)
+    with torch.no_grad():
+        assert torch.allclose(PointwiseConv(conv)(x), conv(x), atol=1e-6)
+    assert not PointwiseConv.can_replace(torch.nn.Conv2d(6, 4, 3))
+    assert not PointwiseConv.can_replace(torch.nn.Conv2d(6, 4, 1, stride=2))
