@@ -45,24 +45,31 @@ paper's budget protocol; :func:`openess_lite.datasets.splits.budget_mask`).
 """
 from __future__ import annotations
 
+import argparse
+import contextlib
+import json
 import math
 import os
 import warnings
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+import h5py
 import numpy as np
 import torch
+import torch.distributed as dist
 import torch.nn.functional as F
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
 
-from .cache import TeacherCache
+from .cache import TeacherCache, read_provenance
 from .datasets.labels import IGNORE_INDEX
 from .datasets.samples import SampleFile
 from .datasets.splits import budget_mask
 from .encodings import VoxelEncoder, leaky_integration, poisson_encode
 from .encodings.recon import log_to_display
-from .evaluate import ConfusionMatrix, predict_zero_shot
+from .evaluate import ConfusionMatrix
 from .losses import DENOMINATORS, f2e_loss, t2e_loss, total_loss
 from .models import EventSegModel, ModelConfig
 from .models.recon_net import load_recon_net, reconstruct
@@ -240,11 +247,22 @@ class DistillData:
     def num_classes(self) -> int:
         return len(self.class_names)
 
+    @property
+    def frame_dim(self) -> int:
+        return self.frame_features.shape[1]
+
     def event_mask(self, idx) -> torch.Tensor:
         """(B, H, W) bool: pixels where the encoding is non-zero (some event fell there)."""
+        return event_mask_of(self.inputs[idx].float())
+
+    def batch(self, idx, label_role: str) -> dict:
+        """The tensors of samples ``idx`` (unflipped): ``input`` float, ``superpixels``,
+        ``frame_features``, ``labels``, ``pseudo_labels`` (of ``label_role``), ``event_mask``."""
+        idx = torch.as_tensor(idx, dtype=torch.long)
         x = self.inputs[idx].float()
-        dims = tuple(range(1, x.ndim - 2))
-        return x.abs().amax(dim=dims) > 0
+        return {"input": x, "superpixels": self.superpixels[idx], "frame_features": self.frame_features[idx],
+                "labels": self.labels[idx], "pseudo_labels": self.pseudo_labels[label_role][idx],
+                "event_mask": event_mask_of(x)}
 
     def subset(self, idx) -> "DistillData":
         idx = torch.as_tensor(idx, dtype=torch.long)
@@ -253,35 +271,56 @@ class DistillData:
                            self.sequence[idx], self.class_names)
 
 
+def event_mask_of(x: torch.Tensor) -> torch.Tensor:
+    """``(B, H, W)`` bool from encoded inputs ``(B, [T,] C, H, W)``: pixels where the encoding is non-zero."""
+    return x.abs().amax(dim=tuple(range(1, x.ndim - 2))) > 0
+
+
+class SampleEncoder:
+    """The encoding of one event window for a setting: ``encoder(events, i) -> Tensor``.
+
+    ``frame2voxel``: 5-bin voxel grid normalised by the mean/std of its non-zero cells (5, H, W);
+    ``frame2recon``: the bundled ReconNet's reconstruction (1, H, W) (leaky integration if the
+    network is missing); ``frame2spike``: Poisson spikes of the voxel grid scaled to [-1, 1],
+    (T, 5, H, W) int8, seeded by ``(seed, i)`` with ``i`` the sample's id in its split (so an
+    encoding is the same whether a whole split is encoded up front or one sample at a time).
+    """
+
+    def __init__(self, setting: str, height: int, width: int, *, num_bins: int = 5, spike_steps: int = 4,
+                 seed: int = 0):
+        if setting not in ("frame2voxel", "frame2recon", "frame2spike"):
+            raise ValueError(f"unknown setting {setting!r}")
+        self.setting, self.height, self.width = setting, height, width
+        self.spike_steps, self.seed = spike_steps, seed
+        self.voxel = VoxelEncoder(num_bins, normalize=setting == "frame2voxel", empty_ok=True)
+        self.channels = 1 if setting == "frame2recon" else num_bins
+        self._reconstruct = None  # ReconNet, loaded on first use (in the process that encodes)
+
+    def __call__(self, ev: np.ndarray, i: int) -> torch.Tensor:
+        H, W = self.height, self.width
+        if self.setting == "frame2voxel":
+            return self.voxel(ev, H, W)
+        if self.setting == "frame2recon":
+            if self._reconstruct is None:
+                self._reconstruct = _reconstructor(H, W)
+            return self._reconstruct(ev)
+        g = self.voxel(ev, H, W)
+        g = g / g.abs().max().clamp(min=1e-6)
+        gen = torch.Generator().manual_seed(self.seed * 100003 + int(i))
+        return poisson_encode(g, self.spike_steps, generator=gen).to(torch.int8)
+
+
 def encode_split(split_path, setting: str, *, indices=None, num_bins: int = 5, spike_steps: int = 4,
                  seed: int = 0, progress: bool = True) -> torch.Tensor:
-    """Encode every event window of a split for a setting.
-
-    ``frame2voxel``: 5-bin voxel grids normalised by the mean/std of their non-zero cells (N, 5, H, W);
-    ``frame2recon``: the bundled ReconNet's reconstruction (N, 1, H, W) (leaky integration if the
-    network is missing); ``frame2spike``: Poisson spikes of the voxel grid scaled to [-1, 1],
-    (N, T, 5, H, W) int8, seeded per sample. ``indices``: encode only these samples (in order).
-    """
+    """Encode every event window of a split for a setting (see :class:`SampleEncoder`), stacked:
+    ``(N, 5, H, W)``, ``(N, 1, H, W)`` or ``(N, T, 5, H, W)`` int8. ``indices``: only these samples (in order)."""
     out = []
     with SampleFile(split_path) as samples:
-        H, W = samples.height, samples.width
-        if setting == "frame2recon":
-            reconstruct_fn = _reconstructor(H, W)
-        voxel = VoxelEncoder(num_bins, normalize=setting == "frame2voxel", empty_ok=True)
+        encode = SampleEncoder(setting, samples.height, samples.width, num_bins=num_bins,
+                               spike_steps=spike_steps, seed=seed)
         ids = range(len(samples)) if indices is None else [int(i) for i in indices]
         for i in tqdm(ids, desc=f"encode ({setting})", disable=not progress):
-            ev = samples.events(i)
-            if setting == "frame2voxel":
-                out.append(voxel(ev, H, W))
-            elif setting == "frame2recon":
-                out.append(reconstruct_fn(ev))
-            elif setting == "frame2spike":
-                g = voxel(ev, H, W)
-                g = g / g.abs().max().clamp(min=1e-6)
-                gen = torch.Generator().manual_seed(seed * 100003 + i)
-                out.append(poisson_encode(g, spike_steps, generator=gen).to(torch.int8))
-            else:
-                raise ValueError(f"unknown setting {setting!r}")
+            out.append(encode(samples.events(i), i))
     return torch.stack(out)
 
 
@@ -311,6 +350,97 @@ def load_distill_data(split_path, cache_path, setting: str = "frame2voxel", *, i
                        cache.text_embeddings, sequence, cache.class_names)
 
 
+def _check_cache_for_split(cache_path, split_path, n_split: int) -> dict:
+    prov = read_provenance(cache_path)
+    if prov is None:
+        raise ValueError(f"{cache_path} is not a complete teacher cache (missing, partial or another format); "
+                         "build it with openess_lite.cache.build_cache")
+    idx = prov.get("indices")
+    if prov["split"]["name"] != Path(split_path).name or (idx is not None and max(idx) >= n_split):
+        raise ValueError(f"cache {cache_path} was made for {prov['split']['name']}, not for {split_path}")
+    return prov
+
+
+class StreamingDistillData(Dataset):
+    """A split and its teacher cache read from their files sample by sample, never held whole.
+
+    The same samples, in the same order, as :func:`load_distill_data` (the cache's rows), with the
+    same :meth:`batch` interface as :class:`DistillData`: events are read from the sample file and
+    encoded on the fly (:class:`SampleEncoder`), superpixels, frame features and pseudo-labels are
+    read from the cache's HDF5 rows of the batch. Memory is then set by the batch, not the split.
+    Only the small arrays stay in memory: text embeddings ``(C, D)``, sequence ids ``(N,)``.
+
+    HDF5 files are opened lazily in the process that reads them, so the object can be handed to
+    :class:`torch.utils.data.DataLoader` workers. ``dataset[i]`` is one sample's dict (all pseudo-label
+    roles, under ``'pseudo_labels/<role>'``).
+    """
+
+    def __init__(self, split_path, cache_path, setting: str = "frame2voxel", *, num_bins: int = 5,
+                 spike_steps: int = 4, seed: int = 0):
+        self.split_path, self.cache_path = Path(split_path), Path(cache_path)
+        self.samples = SampleFile(split_path)
+        n_split = len(self.samples)
+        prov = _check_cache_for_split(cache_path, split_path, n_split)
+        with h5py.File(self.cache_path, "r") as f:
+            n = int(f["superpixels"].shape[0])
+            self.text_embeddings = {r: torch.from_numpy(f[f"text_embeddings/{r}"][:]) for r in f["text_embeddings"]}
+            self.class_names = [str(c) for c in f["text_embeddings"].attrs["class_names"]]
+            self.roles = sorted(f["pseudo_labels"])
+            self.frame_dim = int(f["frame_features"].shape[1])
+        self.indices = np.asarray(prov.get("indices") or range(n), np.int64)
+        self.sequence = torch.from_numpy(self.samples.sequences()[self.indices])
+        self.encoder = SampleEncoder(setting, self.samples.height, self.samples.width, num_bins=num_bins,
+                                     spike_steps=spike_steps, seed=seed)
+        self.in_channels = self.encoder.channels
+        self._cache = None
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    @property
+    def num_classes(self) -> int:
+        return len(self.class_names)
+
+    @property
+    def cache(self) -> h5py.File:
+        if self._cache is None:
+            self._cache = h5py.File(self.cache_path, "r")
+        return self._cache
+
+    def __getstate__(self):  # DataLoader workers open their own handles
+        state = self.__dict__.copy()
+        state["_cache"] = None
+        return state
+
+    def __getitem__(self, i: int) -> dict:
+        i = int(i)
+        j = int(self.indices[i])  # the sample's id in the split file
+        f, c = self.samples.file, self.cache
+        item = {"input": self.encoder(self.samples.events(j), j),
+                "labels": torch.from_numpy(f["labels"][j].astype(np.int64)),
+                "superpixels": torch.from_numpy(c["superpixels"][i].astype(np.int64)),
+                "frame_features": torch.from_numpy(c["frame_features"][i].astype(np.float32))}
+        for r in self.roles:
+            item[f"pseudo_labels/{r}"] = torch.from_numpy(c[f"pseudo_labels/{r}"][i].astype(np.int64))
+        return item
+
+    def batch(self, idx, label_role: str) -> dict:
+        """As :meth:`DistillData.batch`: the samples ``idx`` read from the files and stacked."""
+        items = [self[i] for i in np.asarray(idx).reshape(-1)]
+        x = torch.stack([it["input"] for it in items]).float()
+        out = {"input": x, "event_mask": event_mask_of(x),
+               "pseudo_labels": torch.stack([it[f"pseudo_labels/{label_role}"] for it in items])}
+        for k in ("superpixels", "frame_features", "labels"):
+            out[k] = torch.stack([it[k] for it in items])
+        return out
+
+    def close(self) -> None:
+        self.samples.close()
+        if self._cache is not None:
+            self._cache.close()
+            self._cache = None
+
+
 # ---------------------------------------------------------------------------------------------
 # Model
 # ---------------------------------------------------------------------------------------------
@@ -318,7 +448,7 @@ def load_distill_data(split_path, cache_path, setting: str = "frame2voxel", *, i
 
 def model_config(cfg: TrainConfig, data: DistillData) -> ModelConfig:
     """The :class:`~openess_lite.models.ModelConfig` of a run: its config's sizes, the data's shapes."""
-    return ModelConfig(cfg.setting, data.in_channels, data.frame_features.shape[1],
+    return ModelConfig(cfg.setting, data.in_channels, data.frame_dim,
                        data.text_embeddings[cfg.text_role].shape[1], data.num_classes,
                        cfg.feat_dim, cfg.f2e_dim, dict(cfg.network_kwargs))
 
@@ -349,18 +479,26 @@ def batch_indices(step: int, n: int, batch_size: int, seed: int) -> np.ndarray:
     return np.asarray(out)
 
 
-def make_batch(data: DistillData, cfg: TrainConfig, step: int, supervised_mask: torch.Tensor | None = None) -> dict:
-    """The tensors of one step (flipped left-right per sample with probability 1/2 if ``cfg.flip``)."""
+def make_batch(data: DistillData, cfg: TrainConfig, step: int, supervised_mask: torch.Tensor | None = None,
+               shard: tuple[int, int] | None = None) -> dict:
+    """The tensors of one step (flipped left-right per sample with probability 1/2 if ``cfg.flip``).
+
+    ``data``: a :class:`DistillData` or a :class:`StreamingDistillData` (same batches, same values).
+    ``shard=(rank, world)``: only samples ``rank::world`` of the step's global batch (and their
+    flips), so ``world`` processes together see exactly the one-process batch.
+    """
     pool = torch.nonzero(supervised_mask).squeeze(1).numpy() if supervised_mask is not None else None
     n = len(pool) if pool is not None else len(data)
     idx = batch_indices(step, n, cfg.batch_size, cfg.seed)
     idx = torch.as_tensor(pool[idx] if pool is not None else idx)
-    batch = {"input": data.inputs[idx].float(), "superpixels": data.superpixels[idx],
-             "frame_features": data.frame_features[idx], "labels": data.labels[idx],
-             "pseudo_labels": data.pseudo_labels[cfg.label_source][idx],
-             "event_mask": data.event_mask(idx)}
+    if shard is not None:  # this process's part of the global batch (multi-process training)
+        rank, world = shard
+        idx = idx[rank::world]
+    batch = data.batch(idx, cfg.label_source)
     if cfg.flip:
-        flips = torch.from_numpy(np.random.default_rng([cfg.seed, step, 7]).random(len(idx)) < 0.5)
+        flips = torch.from_numpy(np.random.default_rng([cfg.seed, step, 7]).random(cfg.batch_size) < 0.5)
+        if shard is not None:
+            flips = flips[shard[0]::shard[1]]
         for k, v in batch.items():
             v = v.clone()
             v[flips] = v[flips].flip(-1)
@@ -388,7 +526,7 @@ def compute_losses(model: EventSegModel, batch: dict, data: DistillData, cfg: Tr
                               batch["superpixels"], tau=cfg.tau_f2e, event_mask=mask,
                               denominator=cfg.f2e_denominator)
     if cfg.method in ("openess", "maskclip", "dense_teacher"):
-        out["t2e"] = t2e_loss(model.text_head(feats), data.text_embeddings[cfg.text_role],
+        out["t2e"] = t2e_loss(model.text_head(feats), data.text_embeddings[cfg.text_role].to(feats.device),
                               batch["pseudo_labels"], tau=cfg.tau_t2e, variant=cfg.t2e_variant, event_mask=mask,
                               denominator=cfg.t2e_denominator)
     if cfg.method == "supervised":
@@ -451,6 +589,48 @@ def _init_from(model: EventSegModel, path) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
+# Devices
+# ---------------------------------------------------------------------------------------------
+
+DEVICES = ("auto", "cpu", "cuda", "mps")
+
+
+def resolve_device(name="auto") -> torch.device:
+    """``'auto'``: CUDA when available (this process's GPU under torchrun: ``LOCAL_RANK``), else
+    the CPU; ``'cpu'``, ``'cuda'``, ``'cuda:1'``, ``'mps'`` as named (ValueError if not available)."""
+    if isinstance(name, torch.device):
+        return name
+    kind = str(name).split(":")[0]
+    if kind not in DEVICES:
+        raise ValueError(f"unknown device {name!r}; expected one of {DEVICES}")
+    if kind == "auto":
+        kind = "cuda" if torch.cuda.is_available() else "cpu"
+        name = kind
+    if kind == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError("device 'cuda' requested but torch sees no CUDA GPU")
+        if str(name) == "cuda":
+            return torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+    if kind == "mps" and not torch.backends.mps.is_available():
+        raise ValueError("device 'mps' requested but torch's MPS backend is not available")
+    return torch.device(name)
+
+
+def add_device_args(parser: argparse.ArgumentParser) -> None:
+    """``--device auto|cpu|cuda|mps``, ``--amp``, ``--workers N``: the options every training and
+    evaluation command takes (read them back with :func:`device_kwargs`)."""
+    parser.add_argument("--device", default="cpu", help="auto | cpu | cuda | mps (default cpu: deterministic; "
+                        "auto = CUDA when available)")
+    parser.add_argument("--amp", action="store_true", help="mixed precision (CUDA only)")
+    parser.add_argument("--workers", type=int, default=0, help="DataLoader worker processes (default 0)")
+
+
+def device_kwargs(args) -> dict:
+    """``{'device', 'amp', 'workers'}`` from parsed :func:`add_device_args` options (for :func:`train`)."""
+    return {"device": resolve_device(args.device), "amp": bool(args.amp), "workers": int(args.workers)}
+
+
+# ---------------------------------------------------------------------------------------------
 # The loop
 # ---------------------------------------------------------------------------------------------
 
@@ -463,14 +643,60 @@ class TrainResult:
     resumed_from: int = 0
 
 
+class StepBatches(Dataset):
+    """Item ``s`` is the whole (flipped) batch of step ``s``: what a :class:`DataLoader` prefetches.
+
+    Batches stay a pure function of ``(seed, step)`` (:func:`batch_indices`), so a resumed run, a
+    run with data-loading workers and a multi-process run (each process its ``shard``) all see
+    the batches of an uninterrupted one-process run.
+    """
+
+    def __init__(self, data, cfg: TrainConfig, supervised_mask=None, shard=None):
+        self.data, self.cfg, self.mask, self.shard = data, cfg, supervised_mask, shard
+
+    def __len__(self) -> int:
+        return self.cfg.steps
+
+    def __getitem__(self, step: int) -> dict:
+        return make_batch(self.data, self.cfg, int(step), self.mask, self.shard)
+
+
+def batch_loader(data, cfg: TrainConfig, steps, *, supervised_mask=None, shard=None, workers: int = 0,
+                 device: torch.device = torch.device("cpu")) -> DataLoader:
+    """A :class:`DataLoader` yielding the batches of ``steps`` in order (``workers`` processes read
+    and encode ahead; pinned memory when training on CUDA)."""
+    return DataLoader(StepBatches(data, cfg, supervised_mask, shard), batch_size=None, sampler=list(steps),
+                      num_workers=workers, pin_memory=device.type == "cuda", persistent_workers=False,
+                      prefetch_factor=2 if workers else None)
+
+
+class _Objective(torch.nn.Module):
+    """The model and its loss as one module, so DistributedDataParallel sees the whole forward."""
+
+    def __init__(self, model: EventSegModel, data, cfg: TrainConfig):
+        super().__init__()
+        self.model, self.data, self.cfg = model, data, cfg
+
+    def forward(self, batch: dict) -> dict:
+        return compute_losses(self.model, batch, self.data, self.cfg)
+
+
+def process_group() -> tuple[int, int]:
+    """``(rank, world_size)`` of the running torch.distributed job, ``(0, 1)`` without one."""
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
 def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None, progress: bool = True,
-          callback=None) -> TrainResult:
+          callback=None, device="cpu", amp: bool = False, workers: int = 0) -> TrainResult:
     """Run (or resume) one training run.
 
     Parameters
     ----------
     cfg : TrainConfig
-    data : DistillData
+    data : DistillData or StreamingDistillData
+        In memory, or read from the files batch by batch (same batches, same values).
     stop_after : int, optional
         Stop after this many steps *of this call* (simulates an interruption; a checkpoint is
         written before returning).
@@ -478,17 +704,36 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
         Show a tqdm bar.
     callback : callable, optional
         ``callback(step, losses_dict)`` after every step (e.g. live plotting).
+    device : str or torch.device
+        ``'cpu'`` (default: deterministic, as always), ``'cuda'``, ``'mps'`` or ``'auto'``
+        (:func:`resolve_device`).
+    amp : bool
+        Mixed precision on CUDA (bfloat16 autocast where supported, else float16 with loss scaling).
+    workers : int
+        DataLoader worker processes reading and encoding batches ahead (0: in this process).
+
+    Inside a torch.distributed job (``torchrun``, see :func:`main`) the model is wrapped in
+    DistributedDataParallel, each process trains on its shard ``rank::world`` of every global batch
+    of ``cfg.batch_size`` samples (which must divide by the world size), the logged losses are the
+    mean over processes, and only rank 0 writes checkpoints (every rank resumes from them).
 
     Returns
     -------
-    TrainResult with the model (eval mode) and the loss history.
+    TrainResult with the model (eval mode, on ``device``) and the loss history.
     """
+    device = resolve_device(device)
+    if amp and device.type != "cuda":
+        raise ValueError(f"amp (mixed precision) needs a CUDA device, got {device.type!r}")
+    rank, world = process_group()
+    if cfg.batch_size % world:
+        raise ValueError(f"batch_size {cfg.batch_size} must be a multiple of the {world} processes")
     model = build_model(cfg, data)
     if cfg.init_from:
         _init_from(model, cfg.init_from)
     if cfg.freeze_backbone:
         for p in model.backbone.parameters():
             p.requires_grad_(False)
+    model.to(device)
     opt, sched = make_optimizer(model, cfg)
     start, history = 0, []
     ckpt_path = Path(cfg.checkpoint) if cfg.checkpoint else None
@@ -506,18 +751,32 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
     supervised_mask = budget_mask(data.sequence, cfg.label_fraction) if cfg.method == "supervised" else None
     steps = 0 if cfg.method == "random" else cfg.steps
     end = steps if stop_after is None else min(steps, start + stop_after)
+    objective = _Objective(model, data, cfg)
+    if world > 1:  # gradients averaged over processes; heads a method does not train get none
+        objective = DistributedDataParallel(objective, device_ids=[device.index] if device.type == "cuda" else None,
+                                            find_unused_parameters=True)
+    amp_dtype = torch.bfloat16 if amp and torch.cuda.is_bf16_supported() else torch.float16
+    scaler = torch.amp.GradScaler(device.type, enabled=amp and amp_dtype == torch.float16)
     model.train()
     if cfg.freeze_backbone:
         model.backbone.eval()  # frozen BatchNorm statistics too
-    bar = tqdm(range(start, end), initial=start, total=steps, desc=cfg.method, disable=not progress)
-    step = start
-    for step in bar:
-        batch = make_batch(data, cfg, step, supervised_mask)
-        losses = compute_losses(model, batch, data, cfg)
+    loader = batch_loader(data, cfg, range(start, end), supervised_mask=supervised_mask,
+                          shard=(rank, world) if world > 1 else None, workers=workers, device=device)
+    bar = tqdm(loader, initial=start, total=steps, desc=cfg.method, disable=not progress or rank != 0)
+    for step, batch in enumerate(bar, start):
+        batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+        with torch.autocast(device.type, dtype=amp_dtype) if amp else contextlib.nullcontext():
+            losses = objective(batch)
         opt.zero_grad(set_to_none=True)
-        losses["loss"].backward()
-        opt.step()
-        record = {"step": step, "lr": sched.get_last_lr()[0], **{k: float(v.detach()) for k, v in losses.items()}}
+        scaler.scale(losses["loss"]).backward()
+        scaler.step(opt)
+        scaler.update()
+        values = torch.stack([v.detach().float() for v in losses.values()])
+        if world > 1:  # the loss curve of the global batch: mean over processes
+            dist.all_reduce(values)
+            values /= world
+        record = {"step": step, "lr": sched.get_last_lr()[0],
+                  **{k: float(v) for k, v in zip(losses, values.cpu())}}
         sched.step()
         history.append(record)
         bar.set_postfix(loss=f"{record['loss']:.3f}")
@@ -525,11 +784,19 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
             callback(step, record)
         done = step + 1
         if ckpt_path is not None and (done % cfg.checkpoint_every == 0 or done == end):
-            save_checkpoint(ckpt_path, model, opt, sched, done, history, cfg)
+            _save_on_rank0(ckpt_path, model, opt, sched, done, history, cfg, rank, world)
     if ckpt_path is not None and end == start and not ckpt_path.exists():
-        save_checkpoint(ckpt_path, model, opt, sched, start, history, cfg)
+        _save_on_rank0(ckpt_path, model, opt, sched, start, history, cfg, rank, world)
     model.eval()
     return TrainResult(model, history, cfg, resumed_from)
+
+
+def _save_on_rank0(path, model, opt, sched, step, history, cfg, rank: int, world: int) -> None:
+    """Rank 0 writes the checkpoint; the others wait for it (so a resume finds it complete)."""
+    if rank == 0:
+        save_checkpoint(path, model, opt, sched, step, history, cfg)
+    if world > 1:
+        dist.barrier()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -537,27 +804,69 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
 # ---------------------------------------------------------------------------------------------
 
 
+class _EvalBatches(Dataset):
+    """Item ``j``: inputs and labels of samples ``j * batch_size ...`` in split order (for a DataLoader)."""
+
+    def __init__(self, data, batch_size: int, label_role: str):
+        self.data, self.batch_size, self.role = data, batch_size, label_role
+
+    def __len__(self) -> int:
+        return -(-len(self.data) // self.batch_size)
+
+    def __getitem__(self, j: int) -> dict:
+        idx = np.arange(j * self.batch_size, min(len(self.data), (j + 1) * self.batch_size))
+        b = self.data.batch(idx, self.role)
+        return {"input": b["input"], "labels": b["labels"]}
+
+
 @torch.no_grad()
-def predict(model: EventSegModel, data: DistillData, text_embeddings: torch.Tensor | None = None,
-            batch_size: int = 16, classifier: bool = False) -> torch.Tensor:
-    """Zero-shot predictions ``(N, H, W)`` (or through the linear classifier if ``classifier``)."""
+def iter_predictions(model: EventSegModel, data, text_embeddings: torch.Tensor | None = None, *,
+                     batch_size: int = 16, classifier: bool = False, workers: int = 0):
+    """Yield ``(pred (B, H, W), labels (B, H, W))`` batch by batch, in split order, on the CPU.
+
+    Zero-shot through :meth:`EventSegModel.predict_zero_shot` (class scores at the network's half
+    resolution, upsampled last; the same argmax as the full-resolution cosines up to float
+    rounding), or through the linear classifier if ``classifier``. Runs on the model's device.
+    """
     model.eval()
-    out = []
-    for i in range(0, len(data), batch_size):
-        x = data.inputs[i:i + batch_size].float()
+    device = next(model.parameters()).device
+    role = next(iter(data.text_embeddings))  # any role: only inputs and labels are used
+    loader = DataLoader(_EvalBatches(data, batch_size, role), batch_size=None, num_workers=workers,
+                        pin_memory=device.type == "cuda")
+    for b in loader:
+        x = b["input"].to(device, non_blocking=True)
         if classifier:
-            out.append(model.classifier(model.features(x)).argmax(1))
+            pred = model.classifier(model.features(x)).argmax(1)
         else:
-            out.append(predict_zero_shot(model(x), text_embeddings))
-    return torch.cat(out)
+            pred = model.predict_zero_shot(x, text_embeddings)
+        yield pred.cpu(), b["labels"]
 
 
-def evaluate_model(model: EventSegModel, data: DistillData, cfg: TrainConfig) -> dict:
-    """mIoU / acc / per-class IoU of a trained model on a split (zero-shot unless ``supervised``)."""
-    pred = predict(model, data, data.text_embeddings[cfg.text_role], classifier=cfg.method == "supervised")
+def predict(model: EventSegModel, data, text_embeddings: torch.Tensor | None = None,
+            batch_size: int = 16, classifier: bool = False) -> torch.Tensor:
+    """Zero-shot predictions ``(N, H, W)`` (or through the linear classifier if ``classifier``);
+    for a large split use :func:`iter_predictions` (this holds all N maps)."""
+    return torch.cat([p for p, _ in iter_predictions(model, data, text_embeddings, batch_size=batch_size,
+                                                     classifier=classifier)])
+
+
+def official_miou(iou) -> float:
+    """mIoU the way ESS / OpenESS's ``evaluation/metrics.py`` reports it: the mean over *all* classes,
+    a class absent from both labels and predictions (IoU ``NaN`` here) counting as 0."""
+    return float(np.nan_to_num(np.asarray(iou, np.float64), nan=0.0).mean())
+
+
+def evaluate_model(model: EventSegModel, data, cfg: TrainConfig, *, workers: int = 0) -> dict:
+    """mIoU / acc / per-class IoU of a trained model on a split (zero-shot unless ``supervised``),
+    accumulated batch by batch; ``miou_official``: :func:`official_miou` beside the kit's ``miou``
+    (which leaves absent classes out)."""
     cm = ConfusionMatrix(data.num_classes)
-    cm.update(pred, data.labels)
-    return cm.metrics()
+    for pred, labels in iter_predictions(model, data, data.text_embeddings[cfg.text_role],
+                                         classifier=cfg.method == "supervised", workers=workers):
+        cm.update(pred, labels)
+    metrics = cm.metrics()
+    metrics["miou_official"] = official_miou(metrics["iou"])
+    return metrics
 
 
 def evaluate_pseudo_labels(data: DistillData) -> dict:
