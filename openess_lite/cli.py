@@ -3,12 +3,19 @@
 Each sub-command lives in the module that does the work, as two functions:
 ``configure_parser(parser)`` adds its options and ``main(args)`` runs it. Only the module of
 the command you type is imported, so ``openess --help`` is instant.
+
+Ctrl-C during a command prints one line, not a traceback: where it stopped (the kit's innermost
+function and the progress bar that was running), what was kept, and the exact command that resumes;
+the exit status is 130, as a shell gives a command killed by SIGINT.
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import shlex
 import sys
+import traceback
+from pathlib import Path
 
 # command -> (module, one-line help)
 COMMANDS = {
@@ -22,6 +29,20 @@ COMMANDS = {
     "assignments": ("openess_lite.assignments", "write student and solution versions of the notebooks"),
     "grade": ("openess_lite.grade", "grade a submitted assignment notebook"),
 }
+
+
+# command -> what an interrupted run keeps (and so what rerunning the same command does)
+KEPT_ON_INTERRUPT = {
+    "reproduce": "finished caches and the training checkpoints under --out are kept; the same command resumes from them",
+    "train-teacher": "checkpoints under --out-dir are kept; the same command resumes from the last one",
+    "train-frame-teacher": "checkpoints under --out-dir are kept; the same command resumes from the last one",
+    "train-recon": "its checkpoint is kept; the same command resumes from it",
+    "dsec-subsample": "finished sequences are kept as part files; the same command resumes after them",
+    "ddd17-subsample": "finished recordings are kept as part files; the same command resumes after them",
+}
+NOT_KEPT = "nothing half-written was left under the output name; the same command starts again"
+# options that would throw the kept work away: left out of the resume command
+DISCARDING_OPTIONS = ("--no-resume",)
 
 
 def _top_parser() -> argparse.ArgumentParser:
@@ -39,12 +60,61 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     top = _top_parser().parse_args(argv)
     module_name, helptext = COMMANDS[top.command]
-    module = importlib.import_module(module_name)
-    parser = argparse.ArgumentParser(prog=f"openess {top.command}", description=helptext)
-    module.configure_parser(parser)
-    args = parser.parse_args(top.rest)
-    result = module.main(args)
+    try:
+        module = importlib.import_module(module_name)
+        parser = argparse.ArgumentParser(prog=f"openess {top.command}", description=helptext)
+        module.configure_parser(parser)
+        args = parser.parse_args(top.rest)
+        result = module.main(args)
+    except KeyboardInterrupt as interrupt:
+        print(interrupted_message(top.command, argv, interrupt), file=sys.stderr)
+        return 130
     return int(result or 0)
+
+
+def interrupted_message(command: str, argv: list, interrupt: KeyboardInterrupt) -> str:
+    """One line: where ``openess COMMAND`` stopped, what was kept, and the command that resumes."""
+    resume = shlex.join(["openess", *(a for a in argv if a not in DISCARDING_OPTIONS)])
+    kept = KEPT_ON_INTERRUPT.get(command, NOT_KEPT)
+    return f"openess {command}: interrupted {where_it_stopped(interrupt)}; {kept}. Resume with: {resume}"
+
+
+def where_it_stopped(exc: BaseException) -> str:
+    """``in openess_lite/train.py:503 train(), at 'openess' 123/500``: the innermost frame of the
+    kit's code (or of the traceback) and where its progress bars had got to."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    own = [f for f in frames if "openess_lite" in Path(f.filename).parts and Path(f.filename).name != "cli.py"]
+    place = ""
+    if own or frames:
+        frame = (own or frames)[-1]
+        parts = Path(frame.filename).parts
+        name = "/".join(parts[parts.index("openess_lite"):]) if frame in own else Path(frame.filename).name
+        place = f"in {name}:{frame.lineno} {frame.name}()"
+    bars = [f"'{bar.desc}' {bar.n}" + (f"/{bar.total}" if bar.total is not None else "") if bar.desc else
+            f"{bar.n}" + (f"/{bar.total}" if bar.total is not None else "") for bar in _progress_bars(exc)]
+    return place + (f", at {', '.join(bars)}" if bars else "") if place or bars else "before it started"
+
+
+def _progress_bars(exc: BaseException) -> list:
+    """The tqdm bars that were showing when ``exc`` was raised, outermost first.
+
+    A loop ``for step in bar`` closes its bar on the way out (tqdm's iterator does, in a
+    ``finally``), keeping the count it reached; a bar bound to a name, as the kit's loops bind
+    theirs, is still in the locals of the traceback's frames. A bar made with ``disable=True``
+    never showed (it has no ``last_print_n``) and is left out.
+    """
+    tqdm = getattr(sys.modules.get("tqdm"), "tqdm", None)     # tqdm never imported: no bar ran
+    if tqdm is None:
+        return []
+    found, tb = {}, exc.__traceback__
+    while tb is not None:
+        for value in tb.tb_frame.f_locals.values():
+            if isinstance(value, tqdm) and hasattr(value, "last_print_n"):
+                found.setdefault(id(value), value)
+        tb = tb.tb_next
+    for bar in list(found.values()):
+        bar.close()                                            # an open one ends its line before ours
+    return list(found.values())
 
 
 if __name__ == "__main__":

@@ -1,8 +1,13 @@
 """Bad inputs give one clear error (or a warning and a rebuild), and nothing is lost (issue 16, item 5)."""
+import os
+import subprocess
+import sys
+
 import h5py
 import numpy as np
 import pytest
 
+from openess_lite import cli
 from openess_lite import events as E
 from openess_lite.datasets.samples import SampleFile, SampleWriter
 from openess_lite.safe_io import CorruptFileError
@@ -97,3 +102,69 @@ def test_sample_file_cut_short_while_written(tmp_path):
         f["frames"] = frames
     with pytest.raises(ValueError, match=r"inconsistent .*'frames': 2.*cut short"):
         SampleFile(path)
+
+
+# --- Ctrl-C ------------------------------------------------------------------------------------
+
+FAKE_COMMAND = '''
+from tqdm import tqdm
+
+
+def configure_parser(parser):
+    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--no-resume", action="store_true")
+
+
+def main(args):
+    bar = tqdm(range(args.steps), desc="fake-train")   # bound to a name, as train.py's loop does
+    for step in bar:
+        if step == 4:
+            raise KeyboardInterrupt   # what Ctrl-C raises in the middle of a step
+'''
+
+
+@pytest.fixture
+def fake_command(tmp_path, monkeypatch):
+    """A sub-command ``openess fake`` whose main is interrupted at step 4 of a tqdm loop."""
+    (tmp_path / "fake_cmd.py").write_text(FAKE_COMMAND)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(cli.COMMANDS, "fake", ("fake_cmd", "a command that gets interrupted"))
+    monkeypatch.setitem(cli.KEPT_ON_INTERRUPT, "fake", "its checkpoints are kept")
+    return tmp_path
+
+
+def test_ctrl_c_prints_one_line_with_the_resume_command(fake_command, capsys):
+    code = cli.main(["fake", "--steps", "9", "--no-resume"])
+    assert code == 130
+    err = capsys.readouterr().err
+    last = err.strip().splitlines()[-1]
+    assert "Traceback" not in err
+    assert last.startswith("openess fake: interrupted in fake_cmd.py:")
+    assert "main()" in last and "'fake-train' 4/9" in last and "its checkpoints are kept" in last
+    assert last.endswith("Resume with: openess fake --steps 9")   # --no-resume would throw the work away
+
+
+def test_ctrl_c_in_a_real_process_gives_no_traceback(fake_command):
+    script = ("import sys; from openess_lite import cli; cli.COMMANDS['fake'] = ('fake_cmd', 'x'); "
+              "sys.exit(cli.main(['fake', '--steps', '6']))")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(fake_command), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 130, proc.stderr
+    assert "Traceback" not in proc.stderr and "KeyboardInterrupt" not in proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert "'fake-train' 4/6" in last and cli.NOT_KEPT in last and last.endswith("Resume with: openess fake --steps 6")
+
+
+def test_where_it_stopped_names_the_kits_innermost_function():
+    try:
+        E.slice_time(E.empty(3), 0, 1, check_sorted=KeyboardInterruptOnRead())
+    except KeyboardInterrupt as interrupt:
+        where = cli.where_it_stopped(interrupt)
+    assert where.startswith("in openess_lite/events.py:") and where.endswith("slice_time()")
+
+
+class KeyboardInterruptOnRead:
+    """A flag whose truth test raises KeyboardInterrupt: an interrupt inside the kit's own code."""
+
+    def __bool__(self):
+        raise KeyboardInterrupt
