@@ -10,6 +10,7 @@ import pytest
 from openess_lite import cli
 from openess_lite import events as E
 from openess_lite.datasets.samples import SampleFile, SampleWriter
+from openess_lite.datasets.splits import resolve_splits
 from openess_lite.safe_io import CorruptFileError
 from test_safe_io import damaged_copies
 
@@ -168,3 +169,24 @@ class KeyboardInterruptOnRead:
 
     def __bool__(self):
         raise KeyboardInterrupt
+
+
+# --- openess reproduce --data A --test B ------------------------------------------------------
+
+
+@pytest.mark.parametrize("test_kwargs, problem", [
+    ({"class_set": "ddd17"}, r"class set 'dsec11' \(train .*a\.h5\) vs 'ddd17' \(test .*b\.h5\)"),
+    ({"height": 10, "width": 12}, r"resolution 8x12 \(train .*a\.h5\) vs 10x12 \(test .*b\.h5\)"),
+], ids=["class set", "resolution"])
+def test_reproduce_refuses_a_test_file_of_another_layout(tmp_path, test_kwargs, problem):
+    a = write_samples(tmp_path / "a.h5")
+    b = write_samples(tmp_path / "b.h5", **test_kwargs)
+    with pytest.raises(ValueError, match=problem):
+        resolve_splits(str(a), str(b))
+    out = tmp_path / "results"
+    for protocol in ("annotation-free", "efficient"):       # both protocols refuse before any work
+        with pytest.raises(ValueError, match=problem):
+            cli.main(["reproduce", "--protocol", protocol, "--data", str(a), "--test", str(b), "--out", str(out),
+                      "--no-progress", "--threads", "1"])
+    assert not [p for p in out.rglob("*") if p.is_file()]    # refused before any file was written
+    assert resolve_splits(str(a), str(write_samples(tmp_path / "c.h5", seed=1)))[1] == tmp_path / "c.h5"

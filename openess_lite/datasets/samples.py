@@ -191,6 +191,29 @@ def check_sample_file(path) -> None:
                              f"it was cut short while written; {SAMPLE_FILE_REMEDY}")
 
 
+def check_same_layout(train_path, test_path) -> None:
+    """Refuse a train / test pair that do not share a class set and a resolution.
+
+    Label ids mean classes of the file's ``class_set``, and a network trained at one resolution
+    is evaluated at that one: a pair that differs would give numbers that mean nothing. Raises
+    ``ValueError`` naming both files and both values.
+    """
+    layouts = {}
+    for role, path in (("train", train_path), ("test", test_path)):
+        with SampleFile(path) as sf:
+            layouts[role] = (Path(path), str(sf.attrs.get("class_set")), sf.height, sf.width)
+    (a, ca, ha, wa), (b, cb, hb, wb) = layouts["train"], layouts["test"]
+    problems = []
+    if ca != cb:
+        problems.append(f"class set {ca!r} (train {a}) vs {cb!r} (test {b})")
+    if (ha, wa) != (hb, wb):
+        problems.append(f"resolution {ha}x{wa} (train {a}) vs {hb}x{wb} (test {b})")
+    if problems:
+        raise ValueError("train and test files do not match: " + "; ".join(problems)
+                         + ". Use a test file made the same way as the train file (the same subsample command with "
+                           "the same --classes and --scale).")
+
+
 class SampleFile:
     """Read-only access to a sample file; opens lazily so it can be used by DataLoader workers.
 
@@ -317,4 +340,5 @@ class EventSegDataset:
         return item
 
 
-__all__ = ["FORMAT", "SampleWriter", "SampleFile", "EventSegDataset", "check_sample_file", "IGNORE_INDEX"]
+__all__ = ["FORMAT", "SampleWriter", "SampleFile", "EventSegDataset", "check_sample_file", "check_same_layout",
+           "IGNORE_INDEX"]

@@ -11,20 +11,23 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .samples import SampleFile
+from .samples import SampleFile, check_same_layout
 from .synthetic import split_path
 
 
 def resolve_splits(data: str, test: str | None) -> tuple[Path, Path | None, str]:
     """(train file, test file or None = split the train file by sequence, class set for prompts).
 
-    ``data`` is ``'synthetic'`` (the bundled split) or a sample FILE; ``test`` a sample file or None.
+    ``data`` is ``'synthetic'`` (the bundled split) or a sample FILE; ``test`` a sample file or None,
+    refused (``ValueError`` naming both) if its class set or resolution differs from ``data``'s.
     """
     if data == "synthetic":
         return split_path("train"), split_path("test"), "synthetic"
     path = Path(data)
     with SampleFile(path) as sf:  # raises FileNotFoundError / ValueError with a clear message
         class_set = str(sf.attrs.get("class_set", "dsec11"))
+    if test:
+        check_same_layout(path, test)   # another class set or resolution: refused, both named
     return path, (Path(test) if test else None), class_set
 
 
