@@ -158,7 +158,8 @@ def _check_student_version(original, student):
             ast.parse(_python_source(new.source))  # still valid Python after the surgery
         if index in exercise_cells:
             assert regions >= 1, f"exercise cell {index} has no solution region"
-            assert new.source.count(STUB) == old.source.count(STUB) + regions
+            stub = STUB if new.cell_type == "code" else A.MARKDOWN_STUB
+            assert new.source.count(stub) == old.source.count(stub) + regions
         elif index in test_cells:
             kept = A.replace_regions(old.source, A.BEGIN_HIDDEN, A.END_HIDDEN, ())[0]
             assert new.source == kept
@@ -564,3 +565,14 @@ def test_every_exercise_is_weighted_and_its_hidden_tests_forbid_the_library(path
         assert re.search(r"^# POINTS: ", source, re.MULTILINE), f"{e.name}: no '# POINTS:' line"
         hidden = source.split(A.BEGIN_HIDDEN, 1)[1]
         assert "with forbid(" in hidden, f"{e.name}: the hidden tests do not run the answer inside forbid(...)"
+
+
+def test_instructor_page_lists_every_exercise_with_its_manifest_points(tmp_path):
+    manifest = A.write_assignments(tmp_path, NOTEBOOKS)
+    expected = {(entry["notebook"].split("_")[0], e["name"], e["kind"], e["points"])
+                for entry in manifest["notebooks"] for e in entry["exercises"]}
+    page = (NOTEBOOKS / "README.md").read_text()
+    rows = re.findall(r"^\| (\d\d\w?) \| [^|]+ \| (.+?) \((auto|manual)\) \| ([\d.]+) \|$", page, re.MULTILINE)
+    listed = {(number, name, kind, float(points)) for number, name, kind, points in rows}
+    assert listed == expected
+    assert "contain the solutions" in page and "openess assignments" in page

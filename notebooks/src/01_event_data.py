@@ -232,8 +232,10 @@ assert 0.2 < on_share < 0.8
 # * **by time**, `events.slice_time(ev, t0_us, t1_us)`: the events with $t_0 \le t < t_1$.
 #   Half-open, so consecutive windows share nothing and miss nothing;
 # * **by count**, `events.slice_count(ev, n, t_end_us)`: the last $n$ events before $t_\text{end}$.
-#   ESS and OpenESS build DSEC samples this way (a fixed number of events ending at the labelled
-#   frame), so a busy scene gives a short window and a calm scene a long one.
+#   ESS (Sun et al., ECCV 2022, the event segmentation method whose data pipeline OpenESS reuses)
+#   and OpenESS build samples of DSEC (a driving dataset with an event camera and an RGB camera;
+#   notebook 00's glossary) this way: a fixed number of events ending at the labelled frame, so a
+#   busy scene gives a short window and a calm scene a long one.
 
 # %%
 t0, t1, t2 = 50_000, 80_000, 120_000
@@ -271,7 +273,9 @@ assert corr < -0.3
 #
 # Write `my_slice_count(ev, n, t_end_us)`: the last `n` events with `t < t_end_us` (all of them if
 # fewer exist), as a slice of `ev`. Use `np.searchsorted` on `ev["t"]` (which side? think of an
-# event exactly at `t_end_us`), not a loop or a boolean mask.
+# event exactly at `t_end_us`), not a loop or a boolean mask. The graded tests switch
+# `events.slice_count` and `events.slice_time` off while they run your function: write it from
+# `np.searchsorted`.
 
 # %%
 # EXERCISE: slice events by count
@@ -284,16 +288,21 @@ def my_slice_count(ev, n, t_end_us):
 
 # %%
 # TEST: slice events by count
+# POINTS: 2
 for n, t_end in [(100, 60_000), (N, int(ends[-1])), (5, int(ev["t"][1000]))]:
     assert np.array_equal(my_slice_count(ev, n, t_end), E.slice_count(ev, n, t_end)), (n, t_end)
 assert (my_slice_count(ev, 100, 60_000)["t"] < 60_000).all()
 print("slice by count: visible tests pass")
 ### BEGIN HIDDEN TESTS
-for n, t_end in [(0, 60_000), (10**9, 60_000), (10, 0), (10, int(ev["t"][-1]) + 1), (3, int(ev["t"][0]))]:
-    assert np.array_equal(my_slice_count(ev, n, t_end), E.slice_count(ev, n, t_end)), (n, t_end)
+from openess_lite.assignments import forbid
+cases = [(100, 60_000), (0, 60_000), (10**9, 60_000), (10, 0), (10, int(ev["t"][-1]) + 1), (3, int(ev["t"][0]))]
 tie = E.make_events([0, 1, 2, 3], [0, 0, 0, 0], [10, 20, 20, 30], [1, -1, 1, 1])
-assert np.array_equal(my_slice_count(tie, 2, 20), tie[:1])
-assert np.array_equal(my_slice_count(tie, 2, 21), tie[1:3])
+with forbid("openess_lite.events.slice_count", "openess_lite.events.slice_time"):   # no library shortcut
+    answers = [my_slice_count(ev, n, t_end) for n, t_end in cases]
+    tie_answers = my_slice_count(tie, 2, 20), my_slice_count(tie, 2, 21)
+for (n, t_end), mine in zip(cases, answers):
+    assert np.array_equal(mine, E.slice_count(ev, n, t_end)), (n, t_end)
+assert np.array_equal(tie_answers[0], tie[:1]) and np.array_equal(tie_answers[1], tie[1:3])
 ### END HIDDEN TESTS
 
 # %% [markdown]
@@ -305,6 +314,21 @@ assert np.array_equal(my_slice_count(tie, 2, 21), tie[1:3])
 # $\alpha = 0$ is a parked camera looking at a frozen scene. We also add a little sensor noise
 # (`noise_rate_hz`, random events at a fixed rate per pixel) to the frozen scene: then noise is
 # all a static camera reports.
+#
+# **Predict, then check.** Before you run the next cell, write down (1) how many events per second
+# the parked camera ($\alpha = 0$, no noise) will send, and (2) roughly how the mean event rate of
+# the drive at $\alpha = 2$ compares with $\alpha = 1$, and why. Then run it and compare.
+
+# %% [markdown]
+# <!-- ANSWER: predict the event rate -->
+# <!-- POINTS: 1 -->
+# ### BEGIN SOLUTION
+# (1) None at all: in a frozen scene no pixel's brightness changes, so no pixel crosses its
+# threshold (only the sensor noise of the grey line would remain). (2) About twice as many: the
+# same edges sweep past the pixels twice as fast, so each pixel's log intensity travels the same
+# distance in half the time, and the count per second is that distance over $C$. (Not exactly
+# twice: new objects enter the view, and a few fast edges lose events between rendered frames.)
+# ### END SOLUTION
 
 # %%
 SPEEDS = (0.0, 0.5, 1.0, 2.0)
@@ -348,7 +372,8 @@ assert abs(noise_rate - NOISE_HZ * H * W) < 0.15 * NOISE_HZ * H * W
 #
 # `events.event_frame(ev, H, W)` sums polarities per pixel. Write it yourself as
 # `my_event_frame(ev, height, width)` returning a float32 `(height, width)` array, without a Python
-# loop over events (hint: `np.add.at`, or `np.bincount` on the flat index `y * width + x`).
+# loop over events (hint: `np.add.at`, or `np.bincount` on the flat index `y * width + x`). The
+# graded tests switch `events.event_frame` off while they run your function.
 
 # %%
 # EXERCISE: event frame by hand
@@ -362,14 +387,18 @@ def my_event_frame(ev, height, width):
 
 # %%
 # TEST: event frame by hand
+# POINTS: 2
 mine = my_event_frame(window, H, W)
 assert mine.shape == (H, W)
 assert np.array_equal(mine, E.event_frame(window, H, W))
 print("event frame: visible tests pass")
 ### BEGIN HIDDEN TESTS
-assert mine.dtype == np.float32
-assert np.array_equal(my_event_frame(ev, H, W), E.event_frame(ev, H, W))
-assert np.array_equal(my_event_frame(E.empty(), 3, 4), np.zeros((3, 4), np.float32))
+from openess_lite.assignments import forbid
+with forbid("openess_lite.events.event_frame", "openess_lite.events.event_frame_rgb"):
+    mine, whole, empty = my_event_frame(window, H, W), my_event_frame(ev, H, W), my_event_frame(E.empty(), 3, 4)
+assert mine.dtype == np.float32 and np.array_equal(mine, E.event_frame(window, H, W))
+assert np.array_equal(whole, E.event_frame(ev, H, W))
+assert np.array_equal(empty, np.zeros((3, 4), np.float32))
 ### END HIDDEN TESTS
 
 # %% [markdown]

@@ -188,7 +188,9 @@ print("event pixels per superpixel (first 10):", pixels_with_events[:10])
 # * it must be a **scatter** (`index_add_`), not a Python loop over superpixels: a batch of 8 DSEC
 #   samples at M = 100 has 800 regions, every training step.
 #
-# Write `superpixel_mean_pool(features, superpixels)`; ids that own no pixel get a zero row.
+# Write `superpixel_mean_pool(features, superpixels)`; ids that own no pixel get a zero row. The
+# graded tests switch `losses.superpixel_mean_pool` and `losses.offset_superpixels` off while they
+# run your function.
 
 # %%
 # EXERCISE: superpixel mean-pool
@@ -215,23 +217,30 @@ def superpixel_mean_pool(features, superpixels):
 
 # %%
 # TEST: superpixel mean-pool
+# POINTS: 2
+from openess_lite.assignments import assert_close
 g = torch.Generator().manual_seed(0)
 feats = torch.randn(2, 4, H, W, generator=g)
 sp_batch = torch.from_numpy(np.stack([maps[25], maps[50]]))
 mine = superpixel_mean_pool(feats, sp_batch)
 reference, pixel_counts = losses.superpixel_mean_pool(feats, sp_batch)
 assert mine.shape == reference.shape == (regions[25] + regions[50], 4)
-assert torch.allclose(mine, reference, atol=1e-5)
+assert_close(mine, reference, atol=1e-5, what="your pooled features")
 # the mean of superpixel 3 of sample 1, by hand
 mask = sp_batch[1] == 3
-assert torch.allclose(mine[regions[25] + 3], feats[1][:, mask].mean(dim=1), atol=1e-5)
+assert_close(mine[regions[25] + 3], feats[1][:, mask].mean(dim=1), atol=1e-5, what="superpixel 3 of sample 1")
 ### BEGIN HIDDEN TESTS
+from openess_lite.assignments import forbid
 gappy = sp_batch * 2 + 1                       # ids 0, 2, 4, ... own no pixel
-out = superpixel_mean_pool(feats, gappy)
-assert torch.allclose(out, losses.superpixel_mean_pool(feats, gappy)[0], atol=1e-5)
-assert torch.all(out[0] == 0)
 ones = torch.ones(3, 2, 5, 5)
-assert torch.allclose(superpixel_mean_pool(ones, torch.zeros(3, 5, 5, dtype=torch.long)), torch.ones(3, 2))
+with forbid("openess_lite.losses.superpixel_mean_pool", "openess_lite.losses.offset_superpixels"):
+    mine = superpixel_mean_pool(feats, sp_batch)
+    out = superpixel_mean_pool(feats, gappy)
+    flat = superpixel_mean_pool(ones, torch.zeros(3, 5, 5, dtype=torch.long))
+assert_close(mine, reference, atol=1e-5, what="your pooled features")
+assert_close(out, losses.superpixel_mean_pool(feats, gappy)[0], atol=1e-5, what="with ids that own no pixel")
+assert torch.all(out[0] == 0)
+assert_close(flat, torch.ones(3, 2), what="one superpixel per sample")
 ### END HIDDEN TESTS
 print("your mean-pool matches openess_lite.losses.superpixel_mean_pool")
 
@@ -284,6 +293,21 @@ assert ev_stats["mean"] > ev_stats["median"]    # superevents are skewed: a few 
 # this on CLIP's frame pseudo-labels. Running the CLIP teacher would take most of this notebook's
 # time budget, so **we use the synthetic world's exact labels as a proxy for the pseudo-labels**;
 # a later cell repeats the count on the teachers' cached pseudo-labels when that cache exists.
+#
+# **Predict, then check.** Before running the next cell: as M grows from 25 to 200, will the
+# *share* of negative pairs that are same-class go up, down, or stay about the same? And the
+# *number* of same-class negatives per superpixel? Write one sentence of reasoning for each.
+
+# %% [markdown]
+# <!-- ANSWER: predict the self-conflict -->
+# <!-- POINTS: 1 -->
+# ### BEGIN SOLUTION
+# The share stays about the same: it is roughly the chance that two random superpixels share a
+# class, which depends on how the scene splits into classes (mostly road and background), not on
+# how finely each class is cut. The number per superpixel grows about in proportion to M: every
+# anchor has about M times that share of same-class negatives, so finer superpixels bring more
+# conflicting pairs each.
+# ### END SOLUTION
 
 # %%
 BATCH = 4
