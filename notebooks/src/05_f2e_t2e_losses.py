@@ -23,18 +23,26 @@
 #
 # * **F2E** (frame-to-event contrastive distillation): the mean event feature of every superpixel
 #   must match the mean feature a frozen *frame* network gives the same superpixel, and not any
-#   other superpixel's.
+#   other superpixel's. (The **F2E frame network**: in the paper a frozen self-supervised
+#   ResNet-50, DINO / MoCo v2 / SwAV; in the kit its own self-supervised MoCo v2 frame encoder,
+#   `openess_lite.models.frame_encoder`. See notebook 00 for the three teacher roles.)
 # * **T2E** (text-to-event consistency): event features, projected into CLIP's text space, must
-#   agree with the CLIP text embedding of the class CLIP's pseudo-labels give their pixel.
+#   agree with the CLIP text embedding of the class that the **pseudo-label teacher** (in the
+#   official code FC-CLIP's dense CLIP; in the kit `openess-synthetic-dense`) gives their pixel.
 #
 # **What you will learn**
 #
-# 1. each equation next to the code of `openess_lite.losses` that implements it (and a check that
-#    they agree);
-# 2. to write the F2E InfoNCE yourself (exercise);
-# 3. why superpixels without events are masked, and where our losses differ from the official code;
-# 4. the paper's T2E against the official code's T2E, and what the difference does in a toy
+# 1. each equation next to the code of `openess_lite.losses` that implements it;
+# 2. to write the F2E InfoNCE yourself (exercise 1);
+# 3. why superpixels without events can be masked, and where our losses differ from the official code;
+# 4. to turn CLIP text embeddings into per-pixel logits and write the official T2E, cross-entropy
+#    plus Dice, yourself (exercise 2);
+# 5. the paper's T2E against the official code's T2E, and what the difference does in a toy
 #    optimisation where the losses pull features into alignment.
+#
+# One notation for temperature throughout the kit: $\tau$ **divides** a cosine, $s = \cos/\tau$
+# with $\tau = 0.07$ (a logit scale $1/\tau \approx 14.3$; notebook 03's CLIP classifier uses
+# logit scale $1/\tau = 100$, $\tau = 0.01$).
 #
 # Inputs here: two frames of the synthetic world with SLIC superpixels (notebook 04) and their
 # simulated events. The CLIP text embeddings are **stand-ins** (fixed random unit vectors, one per
@@ -99,8 +107,9 @@ print(f"batch: images {tuple(images.shape)}, superpixels {tuple(superpixels.shap
 #
 # That is a cross-entropy over the rows of the $M\times M$ logit matrix $\bar e\bar f^\top/\tau$,
 # with the diagonal as the target. Unrelated features do no better than guessing, $\log M$ (with
-# a small $\tau$ random cosines spread the logits, which makes it worse still). The frame side here is a frozen random convolution at a quarter
-# of the resolution (a stand-in for the frozen DINO ResNet); `f2e_loss` resizes it bilinearly.
+# a small $\tau$ random cosines spread the logits, which makes it worse still). The frame side
+# here is a frozen random convolution at a quarter of the resolution (a stand-in for the F2E frame
+# network); `f2e_loss` resizes it bilinearly.
 
 # %%
 frame_teacher = torch.nn.Conv2d(3, D, kernel_size=8, stride=4, padding=2).requires_grad_(False)
@@ -112,23 +121,18 @@ loss, details = losses.f2e_loss(event_feats, frame_feats, superpixels, tau=0.07,
 logits = details["logits"]
 M = logits.shape[0]
 print(f"F2E over M = {M} superpixels: {loss.item():.3f}   (uniform logits would give log M = {np.log(M):.3f})")
-
-# the equation, written out: pool, normalise, InfoNCE with the diagonal as positives
-frame_up = F.interpolate(frame_feats, size=(H, W), mode="bilinear", align_corners=False)
-e_bar, counts = losses.superpixel_mean_pool(event_feats, superpixels)
-f_bar, _ = losses.superpixel_mean_pool(frame_up, superpixels)
-e_bar, f_bar = F.normalize(e_bar[counts > 0], dim=1), F.normalize(f_bar[counts > 0], dim=1)
-by_hand = -(torch.diagonal(e_bar @ f_bar.T / 0.07) - torch.logsumexp(e_bar @ f_bar.T / 0.07, dim=1)).mean()
-assert torch.allclose(by_hand, loss, atol=1e-5)
+assert logits.shape == (M, M)                       # one row per superpixel, one column per candidate
 assert loss.item() > np.log(M) - 0.2               # unrelated features do no better than guessing
+frame_up = F.interpolate(frame_feats, size=(H, W), mode="bilinear", align_corners=False)   # as f2e_loss does
 
 
 # %% [markdown]
-# ## 2 · Exercise: write the F2E InfoNCE
+# ## 2 · Exercise 1: write the F2E InfoNCE
 #
-# Use `losses.superpixel_mean_pool` (the exercise of notebook 04) for the pooling. Drop superpixel
-# ids that own no pixel, L2-normalise, build the logits and return the mean negative log-softmax
-# of the diagonal. (No event mask here.)
+# Write the equation above. Use `losses.superpixel_mean_pool` (the exercise of notebook 04) for
+# the pooling. Drop superpixel ids that own no pixel, L2-normalise, build the $M \times M$
+# logits and return the mean negative log-softmax of the diagonal. (No event mask here.) The
+# graded tests switch `losses.f2e_loss` and `OpenESSLoss` off while they run your function.
 
 # %%
 # EXERCISE: F2E InfoNCE
@@ -147,21 +151,28 @@ def f2e_infonce(event_feats, frame_feats, superpixels, tau=0.07):
 
 # %%
 # TEST: F2E InfoNCE
+# POINTS: 3
+from openess_lite.assignments import assert_close
 mine = f2e_infonce(event_feats, frame_up, superpixels)
 assert mine.ndim == 0, "return a scalar"
-assert torch.allclose(mine, losses.f2e_loss(event_feats, frame_up, superpixels), atol=1e-5)
+assert_close(mine, losses.f2e_loss(event_feats, frame_up, superpixels), atol=1e-5, what="your F2E loss")
 aligned = frame_up + 0.05 * torch.randn_like(frame_up)
 assert f2e_infonce(aligned, frame_up, superpixels) < mine       # aligned features: lower loss
 ### BEGIN HIDDEN TESTS
-assert torch.allclose(f2e_infonce(event_feats, frame_up, superpixels, tau=0.5),
-                      losses.f2e_loss(event_feats, frame_up, superpixels, tau=0.5), atol=1e-5)
+from openess_lite.assignments import forbid
 gappy = superpixels * 2                                           # empty ids must be dropped
-assert torch.allclose(f2e_infonce(event_feats, frame_up, gappy), losses.f2e_loss(event_feats, frame_up, gappy), atol=1e-5)
 x = event_feats.clone().requires_grad_(True)
-f2e_infonce(x, frame_up, superpixels).backward()
+with forbid("openess_lite.losses.f2e_loss", "openess_lite.losses.OpenESSLoss.forward"):
+    mine = f2e_infonce(event_feats, frame_up, superpixels)
+    hot = f2e_infonce(event_feats, frame_up, superpixels, tau=0.5)
+    gaps = f2e_infonce(event_feats, frame_up, gappy)
+    f2e_infonce(x, frame_up, superpixels).backward()
+assert_close(mine, losses.f2e_loss(event_feats, frame_up, superpixels), atol=1e-5, what="your F2E loss")
+assert_close(hot, losses.f2e_loss(event_feats, frame_up, superpixels, tau=0.5), atol=1e-5, what="tau = 0.5")
+assert_close(gaps, losses.f2e_loss(event_feats, frame_up, gappy), atol=1e-5, what="with empty superpixel ids")
 y = event_feats.clone().requires_grad_(True)
 losses.f2e_loss(y, frame_up, superpixels).backward()
-assert torch.allclose(x.grad, y.grad, atol=1e-6)
+assert_close(x.grad, y.grad, atol=1e-6, what="the gradient of your loss")
 ### END HIDDEN TESTS
 print("your F2E InfoNCE matches openess_lite.losses.f2e_loss")
 
@@ -205,32 +216,86 @@ assert torch.allclose(losses.f2e_loss(event_feats, frame_feats, cut), masked, at
 # each *pixel* picks its class (a softmax over classes), cross-entropy plus Dice,
 #
 # $$L_{T2E}^{official} = -\frac{1}{N}\sum_i \log\frac{\exp(s_{i\hat y_i})}{\sum_q \exp(s_{iq})}
-#   + \Big(1 - \frac{1}{C}\sum_q \frac{2\sum_i p_{iq} y_{iq} + 1}{\sum_i p_{iq} + \sum_i y_{iq} + 1}\Big).$$
+#   + \Big(1 - \frac{1}{C}\sum_q \frac{2\sum_i p_{iq} y_{iq} + 1}{\sum_i p_{iq} + \sum_i y_{iq} + 1}\Big),$$
 #
-# Ignored pixels (255) take part in neither. The code below is each equation, literally, checked
-# against `losses.t2e_loss`.
+# with $p_{iq} = \mathrm{softmax}_q(s_{iq})$ and $y_{iq}$ the one-hot pseudo-label. The second
+# term is the soft **Dice** loss (1 minus the Dice overlap of the predicted and the pseudo-label
+# masks, per class, averaged): it weighs every class equally, however few pixels it has, where the
+# cross-entropy is dominated by road and sky. Ignored pixels (255) take part in neither.
+#
+# ### Exercise 2: text embeddings as a per-pixel classifier (the official T2E)
+#
+# Write `t2e_official(event_feats, text_embeddings, pseudo_labels, tau)`: turn the $C$ text
+# embeddings into per-pixel logits $s_{iq}$ (normalise features and embeddings, take the dot
+# product at every pixel: an `einsum`, or a 1x1 convolution, which is what the official code
+# does), then return cross-entropy plus Dice over the pixels whose label is not 255. The graded
+# tests switch `losses.t2e_loss` and `losses.dice_loss` off while they run your function.
 
 # %%
+# EXERCISE: official T2E
+def t2e_official(event_feats, text_embeddings, pseudo_labels, tau=0.07):
+    '''event_feats: (B, D, H, W) float, in CLIP's text space; text_embeddings: (C, D) float;
+    pseudo_labels: (B, H, W) long, 255 = ignore. Returns the scalar CE + Dice loss.'''
+    ### BEGIN SOLUTION
+    e = F.normalize(event_feats, dim=1)
+    t = F.normalize(text_embeddings, dim=1)
+    logits = torch.einsum("bdhw,qd->bqhw", e, t) / tau               # (B, C, H, W) per-pixel logits
+    valid = pseudo_labels != 255
+    s_valid = logits.permute(0, 2, 3, 1)[valid]                       # (N, C) valid pixels
+    y_valid = pseudo_labels[valid]                                    # (N,)
+    probs = s_valid.softmax(dim=1)
+    onehot = F.one_hot(y_valid, text_embeddings.shape[0]).to(probs.dtype)
+    dice = (2 * (probs * onehot).sum(0) + 1) / (probs.sum(0) + onehot.sum(0) + 1)
+    return F.cross_entropy(s_valid, y_valid) + 1 - dice.mean()
+    ### END SOLUTION
+
+
+# %%
+# TEST: official T2E
+# POINTS: 3
 text_feats = torch.randn(B, D, H, W)                          # event features in the text space, untrained
+official = losses.t2e_loss(text_feats, text, labels, tau=0.07, variant="official")
+mine = t2e_official(text_feats, text, labels)
+assert mine.ndim == 0, "return a scalar"
+assert_close(mine, official, atol=1e-4, what="your T2E loss")
+### BEGIN HIDDEN TESTS
+from openess_lite.assignments import forbid
+holes = labels.clone()
+holes[:, ::3] = 255                                           # ignored pixels take no part
+big = 5.0 * text_feats                                       # lengths must not matter
+x = text_feats.clone().requires_grad_(True)
+with forbid("openess_lite.losses.t2e_loss", "openess_lite.losses.dice_loss",
+            "openess_lite.losses.OpenESSLoss.forward"):
+    mine = t2e_official(text_feats, text, labels)
+    hot = t2e_official(text_feats, 3.0 * text, holes, tau=0.5)
+    scaled = t2e_official(big, text, labels)
+    t2e_official(x, text, labels).backward()
+assert_close(mine, official, atol=1e-4, what="your T2E loss")
+assert_close(hot, losses.t2e_loss(text_feats, text, holes, tau=0.5, variant="official"), atol=1e-4,
+             what="tau = 0.5, with ignored pixels")
+assert_close(scaled, official, atol=1e-4, what="with features 5x longer")
+y = text_feats.clone().requires_grad_(True)
+losses.t2e_loss(y, text, labels, tau=0.07, variant="official").backward()
+assert_close(x.grad, y.grad, atol=1e-5, what="the gradient of your loss")
+### END HIDDEN TESTS
+print("your T2E matches losses.t2e_loss(variant='official')")
+
+# %% [markdown]
+# The paper's form, written out the same way: for each present class, log-sum-exp of its pixels'
+# logits minus log-sum-exp over all pixels (a softmax over *pixels*, per class), checked against
+# `losses.t2e_loss`.
+
+# %%
 s = torch.einsum("bdhw,qd->bqhw", F.normalize(text_feats, dim=1), F.normalize(text, dim=1)) / 0.07
 valid = labels != 255
 s_valid, y_valid = s.permute(0, 2, 3, 1)[valid], labels[valid]        # (N, C), (N,)
-
-# paper: for each present class, log-sum-exp over its pixels minus log-sum-exp over all pixels
 terms = [torch.logsumexp(s_valid[y_valid == q, q], 0) - torch.logsumexp(s_valid[:, q], 0)
          for q in y_valid.unique()]
 paper_by_hand = -torch.stack(terms).mean()
-# official: per-pixel cross-entropy plus soft Dice
-p, onehot = s_valid.softmax(dim=1), F.one_hot(y_valid, C).float()
-dice = (2 * (p * onehot).sum(0) + 1) / (p.sum(0) + onehot.sum(0) + 1)
-official_by_hand = F.cross_entropy(s_valid, y_valid) + 1 - dice.mean()
-
 paper = losses.t2e_loss(text_feats, text, labels, tau=0.07)
-official = losses.t2e_loss(text_feats, text, labels, tau=0.07, variant="official")
 print(f"T2E paper {paper.item():.3f}, official {official.item():.3f} on random features; "
       f"{len(terms)} classes present")
-assert torch.allclose(paper, paper_by_hand, atol=1e-4)
-assert torch.allclose(official, official_by_hand, atol=1e-4)
+assert_close(paper, paper_by_hand, atol=1e-4, what="the paper's T2E by hand")
 
 # %% [markdown]
 # Read literally, the paper's numerator is a **sum** over the class's pixels inside the log. One
@@ -238,7 +303,8 @@ assert torch.allclose(official, official_by_hand, atol=1e-4)
 # satisfied, and the other pixels of the class, each weighted by its softmax share *among the
 # positives*, get almost no gradient. A variant gives every positive its own log term,
 # $-\frac{1}{|P_q|}\sum_{i\in P_q}\log\frac{e^{s_{iq}}}{\sum_j e^{s_{jq}}}$
-# (`positives="each"`, SupCon's "outside" form). A two-class example with one good and two bad
+# (`positives="each"`, the "outside" form of SupCon, Khosla et al. 2020's supervised contrastive
+# loss with several positives per anchor). A two-class example with one good and two bad
 # class-0 pixels:
 
 # %%
@@ -269,6 +335,22 @@ assert tiny["sum"] < 0.01 < 1 < tiny["each"]     # the literal form does not see
 #
 # Runs: F2E alone, then F2E + T2E in the paper's literal form, with `positives="each"`, and the
 # official form. (The optimisation loop is the lesson here, so it is written out.)
+#
+# **Predict, then check.** Before you run the next cells, write down which of the four runs you
+# expect to reach the highest zero-shot accuracy, whether "F2E only" will beat chance ($1/11$),
+# and whether the literal paper form ("sum") will do better or worse than "each". One sentence
+# of reasoning each.
+
+# %% [markdown]
+# <!-- ANSWER: predict the toy optimisation -->
+# <!-- POINTS: 2 -->
+# ### BEGIN SOLUTION
+# The official form wins (close to 100 %): each pixel is trained to pick its class among the text
+# embeddings, which is exactly the zero-shot argmax. F2E alone stays near chance: it only matches
+# event and frame features per superpixel and never sees a text embedding. The literal "sum" form
+# is worse than "each": its summed numerator is satisfied by a few well-placed pixels per class,
+# so most pixels get almost no gradient, while "each" gives every positive its own term.
+# ### END SOLUTION
 
 # %%
 ids, n_ids = losses.offset_superpixels(superpixels)
