@@ -26,7 +26,9 @@
 # 2. how one training step computes $L = L_{F2E} + \alpha\, L_{T2E}$ from a batch;
 # 3. how to run a (small) distillation on a CPU and read its loss curves;
 # 4. why the kit's training runs can be **interrupted and resumed** with bit-identical results;
-# 5. how the paper's annotation-free baselines differ from OpenESS: only in the objective.
+# 5. how the paper's annotation-free baselines differ from OpenESS: only in the objective;
+# 6. to assemble the OpenESS objective of one batch yourself: which features go to which head,
+#    against which teacher (exercise).
 
 # %%
 # %matplotlib inline
@@ -39,6 +41,7 @@ import torch
 from skimage.segmentation import mark_boundaries
 
 from openess_lite import cache as C
+from openess_lite import losses as L
 from openess_lite import train as T
 from openess_lite.datasets.labels import colorize, class_names
 from openess_lite.datasets.synthetic import split_path
@@ -64,7 +67,7 @@ print("bundled teachers present:", C.teachers_available())
 # | `pseudo_labels/dense_teacher` | (N, H, W) | class per pixel from the dense-friendly teacher (the kit's stand-in for FC-CLIP) |
 # | `clip_features/<teacher>` | (N, D, h, w) | the densified CLIP features on a coarse grid |
 # | `text_embeddings/<teacher>` | (C, D) | one CLIP text embedding per class (prompt ensemble) |
-# | `frame_features` | (N, D, h, w) | the frame teacher's features (F2E's targets) |
+# | `frame_features` | (N, D, h, w) | the F2E frame network's features (F2E's targets) |
 #
 # Its **provenance** (teacher names and weight hashes, the split's fingerprint, every parameter)
 # is hashed into a key: change the teacher or M and the cache is recomputed; nothing changed, it is
@@ -133,12 +136,17 @@ print("superpixels in this frame:", int(tc.superpixels[i].max()) + 1)
 # event feature $\bar e_k$ to pick its own frame feature $\bar f_k$ among all of them:
 # $$L_{F2E} = -\frac{1}{M}\sum_{k} \log \frac{\exp(\langle \bar e_k, \bar f_k\rangle/\tau)}{\sum_j \exp(\langle \bar e_k, \bar f_j\rangle/\tau)}$$
 #
-# **T2E** asks, for every class $q$ in the pseudo-labels, that the text embedding $t_q$ retrieve the
-# event pixels labelled $q$ among all pixels:
-# $$L_{T2E} = -\frac{1}{|Q|}\sum_{q} \log \frac{\sum_{i:\hat y_i = q} \exp(\langle e_i, t_q\rangle/\tau)}{\sum_i \exp(\langle e_i, t_q\rangle/\tau)}$$
+# **T2E**, as training computes it by default (`TrainConfig.t2e_variant='official'`, the form of
+# the released code, the one notebook 05 showed to work): the frozen text embeddings $t_q$ are a
+# per-pixel classifier, $s_{iq} = \langle \hat e_i, \hat t_q\rangle/\tau$, trained against the
+# pseudo-labels $\hat y_i$ with cross-entropy plus soft Dice ($p_{iq} = \mathrm{softmax}_q\, s_{iq}$):
+# $$L_{T2E} = -\frac{1}{N}\sum_i \log\frac{\exp(s_{i\hat y_i})}{\sum_q \exp(s_{iq})}
+#   + \Big(1 - \frac{1}{C}\sum_q \frac{2\sum_i p_{iq} y_{iq} + 1}{\sum_i p_{iq} + \sum_i y_{iq} + 1}\Big)$$
 #
-# and $L = L_{F2E} + \alpha L_{T2E}$. `train.compute_losses` is exactly that (on a stride-2 grid, as
-# the network predicts at half resolution):
+# and $L = L_{F2E} + \alpha L_{T2E}$: that is what `train.compute_losses` computes (on a stride-2
+# grid, as the network predicts at half resolution). The paper's class-grouped contrastive T2E
+# (each text embedding retrieving its pixels, notebook 05) is `t2e_variant='paper'`; it distils
+# far worse for zero-shot argmax, so training does not use it by default.
 
 # %%
 data = T.load_distill_data(train_file, cache_path, "frame2voxel", progress=False)
@@ -146,14 +154,33 @@ cfg = T.TrainConfig(method="openess", steps=STEPS, batch_size=8, alpha=1.0, warm
 model = T.build_model(cfg, data)
 batch = T.make_batch(data, cfg, step=0)
 print({k: tuple(v.shape) for k, v in batch.items()})
-losses = T.compute_losses(model, batch, data, cfg)
-print({k: round(float(v), 3) for k, v in losses.items()})
-assert torch.isclose(losses["loss"], losses["f2e"] + cfg.alpha * losses["t2e"])
+step_losses = T.compute_losses(model, batch, data, cfg)
+print({k: round(float(v), 3) for k, v in step_losses.items()})
+assert cfg.t2e_variant == "official"                     # the claim above: CE + Dice by default
+assert torch.isclose(step_losses["loss"], step_losses["f2e"] + cfg.alpha * step_losses["t2e"])
 
 # %% [markdown]
 # The baselines of the paper's annotation-free table use the same network, batches, optimiser and
 # schedule; only the objective changes. `maskclip` and `dense_teacher` distil one teacher's
-# pseudo-labels (T2E alone), `random` is not trained at all:
+# pseudo-labels (T2E alone), `random` is not trained at all.
+#
+# **Predict, then check.** The live run below trains for a few dozen steps. Before running it,
+# write down (1) whether the T2E loss or the F2E loss should fall faster at the start, and (2)
+# whether 30 steps will beat the untrained network's zero-shot pixel accuracy, its mIoU, or both.
+
+# %% [markdown]
+# <!-- ANSWER: predict the live run -->
+# <!-- POINTS: 1 -->
+# ### BEGIN SOLUTION
+# (1) T2E: it is a per-pixel classification against fixed text embeddings, and the large classes
+# (road, background) are learnt in a few steps; F2E must tell about a hundred superpixels per
+# sample apart and starts near $\log M$, so it falls slowly. (2) Pixel accuracy, yes (getting road
+# and sky right already moves it a lot); mIoU barely, because it weighs the small classes, which a
+# short run has not learnt (notebook 07 scores the full run).
+# ### END SOLUTION
+
+# %% [markdown]
+# The baselines' objectives, on one batch:
 
 # %%
 for method in ("maskclip", "dense_teacher"):
@@ -165,7 +192,7 @@ for method in ("maskclip", "dense_teacher"):
 # %% [markdown]
 # ## 3 · A live run
 #
-# AdamW, a linear warm-up then cosine decay of the learning rate, a fixed batch size (the same
+# AdamW, a linear warm-up then cosine decay of the learning rate (`train.lr_factor`), a fixed batch size (the same
 # tensor shapes every step: no allocator fragmentation in long CPU runs), seeded batches.
 # A few dozen steps on a few dozen samples: enough to see both losses fall.
 
@@ -222,40 +249,66 @@ assert resumed.resumed_from == 2 and same
 print("identical weights:", same)
 
 # %% [markdown]
-# ## 5 · Exercise: the learning-rate schedule
+# ## 5 · Exercise: the OpenESS objective of one batch
 #
-# `TrainConfig` asks for a linear warm-up over `warmup_steps` steps (step 0 gets `1/warmup_steps`
-# of the rate, step `warmup_steps - 1` the full rate), then a cosine decay from the full rate at
-# step `warmup_steps` down to `min_lr_ratio` at step `steps`:
-# $$f(s) = r + (1 - r)\,\tfrac12\Big(1 + \cos\big(\pi\,\tfrac{s - w}{S - w}\big)\Big),\qquad s \ge w$$
-# Write `my_lr_factor(step, steps, warmup_steps, min_lr_ratio)` returning the factor that multiplies
-# the base learning rate.
+# Write `openess_objective(model, batch, data, cfg)`, the loss of one training step of
+# `method="openess"`, from the pieces of notebooks 04-05 (`L.f2e_loss` and `L.t2e_loss` of
+# `openess_lite.losses`, which you may call) and the model's parts:
+#
+# * the event network's features at its own half resolution, `model.features(batch["input"],
+#   full_resolution=False)`, and the per-pixel maps of the batch (`superpixels`, `pseudo_labels`)
+#   subsampled to that grid, `[..., ::2, ::2]` (`cfg.loss_stride` is 2);
+# * **F2E** between the event features through `model.f2e_head` and the cached frame features
+#   through `model.frame_head` (the two heads map both into one shared space), over the
+#   superpixels, at temperature `cfg.tau_f2e`;
+# * **T2E** between the event features through `model.text_head` (into CLIP's text space) and the
+#   text embeddings of the pseudo-label teacher, `data.text_embeddings[cfg.text_role]`, against the
+#   batch's pseudo-labels, in the form training uses (`variant=cfg.t2e_variant`), at `cfg.tau_t2e`;
+# * $L = L_{F2E} + \alpha L_{T2E}$ with $\alpha$ = `cfg.alpha`.
+#
+# Return `{"loss": ..., "f2e": ..., "t2e": ...}`. The graded tests switch `train.compute_losses`
+# and `losses.OpenESSLoss` off while they run your function.
 
 # %%
-# EXERCISE: cosine schedule with warm-up
-import math
-
-def my_lr_factor(step, steps, warmup_steps, min_lr_ratio):
+# EXERCISE: the OpenESS objective
+def openess_objective(model, batch, data, cfg):
     ### BEGIN SOLUTION
-    if step < warmup_steps:
-        return (step + 1) / warmup_steps
-    progress = min(1.0, (step - warmup_steps) / max(1, steps - warmup_steps))
-    return min_lr_ratio + (1 - min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
+    feats = model.features(batch["input"], full_resolution=False)          # (B, F, H/2, W/2)
+    superpixels = batch["superpixels"][..., ::2, ::2]
+    pseudo_labels = batch["pseudo_labels"][..., ::2, ::2]
+    f2e = L.f2e_loss(model.f2e_head(feats), model.frame_head(batch["frame_features"]), superpixels,
+                     tau=cfg.tau_f2e)
+    t2e = L.t2e_loss(model.text_head(feats), data.text_embeddings[cfg.text_role], pseudo_labels,
+                     tau=cfg.tau_t2e, variant=cfg.t2e_variant)
+    return {"loss": f2e + cfg.alpha * t2e, "f2e": f2e, "t2e": t2e}
     ### END SOLUTION
 
 
 # %%
-# TEST: cosine schedule with warm-up
-c = T.TrainConfig(steps=100, warmup_steps=10, min_lr_ratio=0.05)
-for s in (0, 5, 9, 10, 40, 99, 100):
-    assert abs(my_lr_factor(s, 100, 10, 0.05) - T.lr_factor(s, c)) < 1e-9, s
+# TEST: the OpenESS objective
+# POINTS: 3
+from openess_lite.assignments import assert_close
+check_model = T.build_model(cfg, data).eval()            # eval: BatchNorm statistics stay fixed
+check_batch = T.make_batch(data, cfg, step=1)
+mine = openess_objective(check_model, check_batch, data, cfg)
+reference = T.compute_losses(check_model, check_batch, data, cfg)
+for key in ("f2e", "t2e", "loss"):
+    assert_close(mine[key], reference[key], atol=1e-4, what=f"your {key}")
+print("your objective matches train.compute_losses")
 ### BEGIN HIDDEN TESTS
-for steps, w, r in ((50, 1, 0.0), (300, 10, 0.1), (7, 3, 0.5)):
-    c = T.TrainConfig(steps=steps, warmup_steps=w, min_lr_ratio=r)
-    for s in range(steps + 1):
-        assert abs(my_lr_factor(s, steps, w, r) - T.lr_factor(s, c)) < 1e-9, (steps, w, r, s)
+from openess_lite.assignments import forbid
+import dataclasses
+heavy = dataclasses.replace(cfg, alpha=2.5, tau_f2e=0.2)
+other_batch = T.make_batch(data, heavy, step=2)
+with forbid("openess_lite.train.compute_losses", "openess_lite.losses.OpenESSLoss.forward"):
+    mine = openess_objective(check_model, check_batch, data, cfg)
+    mine_heavy = openess_objective(check_model, other_batch, data, heavy)
+for key in ("f2e", "t2e", "loss"):
+    assert_close(mine[key], reference[key], atol=1e-4, what=f"your {key}")
+ref_heavy = T.compute_losses(check_model, other_batch, data, heavy)
+for key in ("f2e", "t2e", "loss"):
+    assert_close(mine_heavy[key], ref_heavy[key], atol=1e-4, what=f"your {key} with alpha 2.5, tau_f2e 0.2")
 ### END HIDDEN TESTS
-print("schedule matches train.lr_factor")
 
 # %%
 elapsed = time.time() - t_notebook
