@@ -130,7 +130,8 @@ plt.show()
 #
 # Write `my_miou(cm)` returning `(miou, iou)` in percent from a `(C, C)` confusion matrix, with
 # `iou[c] = nan` for a class that appears neither in the target nor in the prediction, and that
-# class left out of the mean.
+# class left out of the mean. The graded tests switch `evaluate.metrics_from_confusion` and
+# `evaluate.segmentation_metrics` off while they run your function.
 
 # %%
 # EXERCISE: compute mIoU from a confusion matrix
@@ -147,6 +148,8 @@ def my_miou(cm):
 
 # %%
 # TEST: compute mIoU from a confusion matrix
+# POINTS: 2
+from openess_lite.assignments import assert_close
 hand = np.array([[1, 0, 0, 0], [1, 2, 0, 0], [0, 0, 1, 0], [0, 0, 0, 0]])   # class 3 never appears
 m, iou = my_miou(hand)
 assert abs(m - (50 + 200 / 3 + 100) / 3) < 1e-9 and np.isnan(iou[3])
@@ -154,14 +157,19 @@ m2, iou2 = my_miou(cm)
 lib = ev.metrics_from_confusion(cm)
 assert abs(m2 - lib["miou"]) < 1e-9
 ### BEGIN HIDDEN TESTS
+from openess_lite.assignments import forbid
 rng = np.random.default_rng(0)
+matrices = []
 for _ in range(5):
     c = rng.integers(0, 20, size=(6, 6))
     c[rng.integers(0, 6)] = 0; c[:, 2] = 0 if rng.random() < 0.5 else c[:, 2]
+    matrices.append(c)
+with forbid("openess_lite.evaluate.metrics_from_confusion", "openess_lite.evaluate.segmentation_metrics"):
+    answers = [my_miou(c) for c in matrices + [cm, hand]]
+for c, (mm, ii) in zip(matrices + [cm, hand], answers):
     lib = ev.metrics_from_confusion(c)
-    mm, ii = my_miou(c)
-    assert abs(mm - lib["miou"]) < 1e-9
-    assert np.allclose(np.nan_to_num(ii, nan=-1), np.nan_to_num(np.array(lib["iou"]), nan=-1))
+    assert abs(mm - lib["miou"]) < 1e-9, (mm, lib["miou"])
+    assert_close(ii, np.array(lib["iou"]), atol=1e-9, equal_nan=True, what="your per-class IoU")
 ### END HIDDEN TESTS
 print("my_miou agrees with evaluate.metrics_from_confusion")
 
@@ -170,25 +178,38 @@ print("my_miou agrees with evaluate.metrics_from_confusion")
 #
 # The paper's Table 1 (annotation-free block) compares, without any label, pseudo-label baselines
 # (MaskCLIP, FC-CLIP) with OpenESS. The kit's rows: a random-init network, the event network
-# distilled from each teacher's pseudo-labels alone (from the last `openess reproduce` run, if
-# `results/summary.json` is there), OpenESS, and the teachers' own **frame** pseudo-labels on these
-# test frames (what the teachers see with the RGB image; the event network never does).
-# The paper's real-DSEC / DDD17 columns stand beside: different data, different models, so compare
-# orderings, not values. Paper cells marked "?" are still to be filled in from the paper
-# (`evaluate.PAPER_TABLE1_ANNOTATION_FREE`).
+# distilled from each teacher's pseudo-labels alone, OpenESS, and the teachers' own **frame**
+# pseudo-labels on these test frames (what the teachers see with the RGB image; the event network
+# never does). The baselines come from a full `openess reproduce` run: your own
+# (`results/summary.json`) if you ran one, else the run bundled with the kit
+# (`data/annotation_free/summary.json`, written by `openess reproduce --bundle`); the OpenESS row is
+# the bundled model scored here. The paper's real-DSEC / DDD17 columns stand beside, from the kit's
+# constants (`evaluate.PAPER_TABLE1_ANNOTATION_FREE`, copied from the paper's Table 1): different
+# data, different models, so compare orderings, not values.
 
 # %%
 teachers_on_frames = {f"{r} pseudo-labels on frames (teacher)": m for r, m in T.evaluate_pseudo_labels(test).items()}
 results = {"openess": ours}
-summary_file = DATA_DIR.parents[1] / "results" / "summary.json"   # written by `openess reproduce` (run from the repo root)
-if summary_file.exists():   # the full job's numbers for the baselines (same test split)
+candidates = [DATA_DIR.parents[1] / "results" / "summary.json",         # your own `openess reproduce` run
+              DATA_DIR.parent / "annotation_free" / "summary.json"]      # the run bundled with the kit
+summary_file = next((f for f in candidates if f.exists()), None)
+if summary_file is not None:   # the full job's numbers for the baselines (same test split)
     full = json.loads(summary_file.read_text())
     nan = lambda v: np.nan if v is None else v   # JSON stores NaN as null
     for m in ("random", "maskclip", "dense_teacher"):
         if m in full:
             results[m] = {"miou": nan(full[m]["miou"]), "acc": nan(full[m]["acc"]),
                           "iou": [nan(v) for v in full[m]["iou"]]}
-display(Markdown(ev.annotation_free_table(results, extra_rows=teachers_on_frames)))
+    print(f"baselines from {summary_file.relative_to(DATA_DIR.parents[1])}")
+    display(Markdown(ev.annotation_free_table(results, extra_rows=teachers_on_frames)))
+else:
+    print("No run to read the baselines from: neither results/summary.json (run `openess reproduce`) nor the\n"
+          "bundled data/annotation_free/summary.json exists. Shown: OpenESS (the bundled model, scored above)\n"
+          "and the teachers' frame pseudo-labels, beside the paper's numbers.")
+    display(Markdown(ev.annotation_free_table(results, extra_rows=teachers_on_frames)))
+# the paper's columns come from the kit's constants, not from this notebook
+paper_row = ev.PAPER_TABLE1_ANNOTATION_FREE[ev.TABLE1_ROWS["openess"][1]]
+print("paper, OpenESS:", {d: v.get("miou") for d, v in paper_row.items()})
 
 # %% [markdown]
 # ## 5 · Per class: the event network against its teacher
@@ -197,6 +218,21 @@ display(Markdown(ev.annotation_free_table(results, extra_rows=teachers_on_frames
 # event network (which never sees the frame) compare with the pseudo-labels its teacher makes from
 # the frame? Where they differ, look at the class: thin or small things (poles, signs, people)
 # suffer from the coarse teacher features on one side and from sparse events on the other.
+#
+# **Predict, then check.** Before running the next cell, write down two classes on which you expect
+# the events-only network to beat its teacher's frame pseudo-labels and two on which you expect it
+# to lose, with one sentence of reasoning.
+
+# %% [markdown]
+# <!-- ANSWER: predict the per-class comparison -->
+# <!-- POINTS: 1 -->
+# ### BEGIN SOLUTION
+# Beat: large classes such as road and background (sky). The student is trained on many frames,
+# so it averages out the teacher's frame-by-frame noise on big regions, and it predicts at full
+# event resolution where the teacher's features are coarse. Lose: thin classes such as pole and
+# traffic sign: the teacher's pseudo-labels rarely get them right, so there is little correct
+# signal to distil, and a thin static object sends few events.
+# ### END SOLUTION
 
 # %%
 teacher_iou = np.nan_to_num(np.array(T.evaluate_pseudo_labels(test)[text_role]["iou"], float))
@@ -238,7 +274,7 @@ print(f"notebook compute: {time.time() - t_notebook:.0f} s")
 # ## What to try next
 #
 # * Run `openess reproduce --quick` and re-run this notebook: section 4 then shows the baselines
-#   of your own run beside the bundled model.
+#   of your own run (`results/summary.json`) instead of the bundled run's.
 # * Swap the text embeddings: evaluate the same model against the *other* teacher's text space
 #   (`test.text_embeddings['maskclip']`). The text head was trained into one space: what happens?
 # * Notebook 09 types arbitrary prompts ("red car", "vehicle") against the same features.
