@@ -59,6 +59,7 @@ from .clip.teacher import BUNDLED_TEACHERS, READOUTS
 from .datasets.labels import class_names as dataset_class_names
 from .datasets.samples import SampleFile
 from .models.frame_encoder import FRAME_TEACHER_FILE, build_frame_encoder, load_frame_teacher
+from .safe_io import CorruptFileError
 from .superpixels import slic
 
 CACHE_FORMAT = "openess-lite-teacher-cache/1"
@@ -488,6 +489,9 @@ def build_cache(split_path, cache_path=None, params: CacheParams | None = None, 
         prov = provenance(split_path, params, teachers, indices)
         if cache_is_valid(cache_path, prov):
             return cache_path
+        if cache_path.exists() and read_provenance(cache_path) is None:
+            warnings.warn(f"teacher cache {cache_path} is truncated, unfinished or unreadable: rebuilding it",
+                          stacklevel=2)
         # one temp name per process: two runs building the same cache at once never share a file
         tmp = cache_path.with_name(f"{cache_path.name}.{os.getpid()}.partial")
         cache_path.parent.mkdir(parents=True, exist_ok=True)
@@ -573,18 +577,22 @@ class TeacherCache:
         cache_path = Path(cache_path)
         prov = read_provenance(cache_path)
         if prov is None:
-            raise ValueError(f"{cache_path} is not a complete teacher cache (missing, partial or another format); "
+            raise ValueError(f"{cache_path} is not a complete teacher cache (missing, unfinished, truncated or another format); "
                              "build it with openess_lite.cache.build_cache")
         self.path, self.provenance = cache_path, prov
-        with h5py.File(cache_path, "r") as f:
-            self.superpixels = torch.from_numpy(f["superpixels"][:].astype(np.int64))
-            self.pseudo_labels = {r: torch.from_numpy(f[f"pseudo_labels/{r}"][:].astype(np.int64))
-                                  for r in f["pseudo_labels"]}
-            self.clip_features = {r: torch.from_numpy(f[f"clip_features/{r}"][:].astype(np.float32))
-                                  for r in f["clip_features"]}
-            self.text_embeddings = {r: torch.from_numpy(f[f"text_embeddings/{r}"][:]) for r in f["text_embeddings"]}
-            self.class_names = [str(n) for n in f["text_embeddings"].attrs["class_names"]]
-            self.frame_features = torch.from_numpy(f["frame_features"][:].astype(np.float32))
+        try:   # a damaged chunk fails the whole load: a cache is never half-used
+            with h5py.File(cache_path, "r") as f:
+                self.superpixels = torch.from_numpy(f["superpixels"][:].astype(np.int64))
+                self.pseudo_labels = {r: torch.from_numpy(f[f"pseudo_labels/{r}"][:].astype(np.int64))
+                                      for r in f["pseudo_labels"]}
+                self.clip_features = {r: torch.from_numpy(f[f"clip_features/{r}"][:].astype(np.float32))
+                                      for r in f["clip_features"]}
+                self.text_embeddings = {r: torch.from_numpy(f[f"text_embeddings/{r}"][:]) for r in f["text_embeddings"]}
+                self.class_names = [str(n) for n in f["text_embeddings"].attrs["class_names"]]
+                self.frame_features = torch.from_numpy(f["frame_features"][:].astype(np.float32))
+        except (OSError, KeyError) as err:
+            raise CorruptFileError(f"teacher cache {cache_path} is damaged ({err}); delete it: the next "
+                                   "build_cache (or openess reproduce) rebuilds it") from err
 
     def __len__(self) -> int:
         return len(self.superpixels)

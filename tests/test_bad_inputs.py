@@ -6,13 +6,16 @@ import sys
 import h5py
 import numpy as np
 import pytest
+import torch
 
+from openess_lite import cache as C
 from openess_lite import cli
 from openess_lite import events as E
 from openess_lite.datasets.samples import SampleFile, SampleWriter
 from openess_lite.datasets.splits import resolve_splits
 from openess_lite.safe_io import CorruptFileError
 from test_safe_io import damaged_copies
+from toy_data import make_toy_split, toy_teachers
 
 
 def unsorted_events():
@@ -190,3 +193,48 @@ def test_reproduce_refuses_a_test_file_of_another_layout(tmp_path, test_kwargs, 
                       "--no-progress", "--threads", "1"])
     assert not [p for p in out.rglob("*") if p.is_file()]    # refused before any file was written
     assert resolve_splits(str(a), str(write_samples(tmp_path / "c.h5", seed=1)))[1] == tmp_path / "c.h5"
+
+
+# --- teacher cache -----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def toy_cache(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cache")
+    split = make_toy_split(d / "toy.h5", n=4, seed=5, events_per_sample=100)
+    teachers = toy_teachers()
+    params = C.CacheParams(n_superpixels=8)
+    path = C.build_cache(split, d / "good.h5", params, teachers=teachers, progress=False)
+    return {"split": split, "teachers": teachers, "params": params, "path": path}
+
+
+def cache_arrays(path):
+    c = C.TeacherCache(path)
+    return {"superpixels": c.superpixels, "frame_features": c.frame_features, **{
+        f"pl/{r}": v for r, v in c.pseudo_labels.items()}, **{f"cf/{r}": v for r, v in c.clip_features.items()}}
+
+
+def test_truncated_or_garbage_cache_is_rebuilt_with_a_warning(toy_cache, tmp_path):
+    expected = cache_arrays(toy_cache["path"])
+    for kind, bad in damaged_copies(toy_cache["path"], tmp_path).items():
+        with pytest.raises(ValueError, match=rf"{bad.name} is not a complete teacher cache .*truncated.*build_cache"):
+            C.TeacherCache(bad)                              # never read as a cache
+        with pytest.warns(UserWarning, match=rf"teacher cache .*{bad.name} is truncated.*rebuilding it"):
+            path = C.build_cache(toy_cache["split"], bad, toy_cache["params"], teachers=toy_cache["teachers"],
+                                 progress=False)
+        rebuilt = cache_arrays(path)
+        assert rebuilt.keys() == expected.keys(), kind
+        for key in expected:                                  # the same cache as one built from scratch
+            assert torch.equal(rebuilt[key], expected[key]), (kind, key)
+
+
+def test_damaged_cache_chunk_fails_the_whole_load(toy_cache, tmp_path):
+    path = tmp_path / "cache.h5"
+    path.write_bytes(toy_cache["path"].read_bytes())
+    with h5py.File(path, "r") as f:
+        info = f["superpixels"].id.get_chunk_info(2)        # gzip-compressed: a bad chunk fails to inflate
+    data = bytearray(path.read_bytes())
+    data[info.byte_offset:info.byte_offset + info.size] = b"\x00" * info.size
+    path.write_bytes(bytes(data))
+    with pytest.raises(CorruptFileError, match=rf"teacher cache .*cache\.h5 is damaged .*delete it: the next "):
+        C.TeacherCache(path)
