@@ -50,15 +50,20 @@ Run ``python -m openess_lite.experiments --help`` (the same options as
 """
 from .annotation_free import method_configs, run_annotation_free
 from .budgets import BUDGETS, budget_mask, labelled_data
-from .finetune import checkpoint_from_model, finetune, model_from_checkpoint, openess_model, pretrain
+from .finetune import (OFFICIAL_EPOCHS, OFFICIAL_LR, checkpoint_from_model, finetune, model_from_checkpoint,
+                       official_steps, openess_model, pretrain)
+from .paper_tables import PAPER_PER_CLASS_EFFICIENT, PAPER_TABLE2, PAPER_TABLE3, PAPER_TABLE4
 from .probe import fit_linear_head, linear_probe, random_model, sample_pixel_features, set_classifier
-from .report import (INITS, PAPER_TABLE3, PAPER_TABLE4, check_targets, load_efficient, merge_studies, plot_budgets,
+from .report import (ABLATION_INITS, INITS, cell_mean, check_targets, efficient_sentence, load_efficient,
+                     merge_studies, per_class_markdown, plot_budgets, schedules_markdown, summarise,
                      superpixel_markdown, table3_markdown, table4_markdown, write_efficient)
-from .study import ABLATION, PARTS, SUPERPIXEL_COUNTS, EfficientConfig, run_efficient
+from .study import PARTS, SUPERPIXEL_COUNTS, EfficientConfig, run_efficient, study_cells
 
-__all__ = ["BUDGETS", "INITS", "ABLATION", "PARTS", "SUPERPIXEL_COUNTS", "budget_mask", "labelled_data",
+__all__ = ["BUDGETS", "INITS", "ABLATION_INITS", "PARTS", "SUPERPIXEL_COUNTS", "budget_mask", "labelled_data",
            "sample_pixel_features", "fit_linear_head", "set_classifier", "linear_probe", "random_model", "pretrain",
-           "model_from_checkpoint", "checkpoint_from_model", "openess_model", "finetune", "EfficientConfig",
-           "run_efficient", "check_targets", "table3_markdown", "table4_markdown", "superpixel_markdown",
-           "plot_budgets", "write_efficient", "merge_studies", "load_efficient", "PAPER_TABLE3", "PAPER_TABLE4",
-           "method_configs", "run_annotation_free"]
+           "model_from_checkpoint", "checkpoint_from_model", "openess_model", "finetune", "official_steps",
+           "OFFICIAL_EPOCHS", "OFFICIAL_LR", "EfficientConfig", "run_efficient", "study_cells", "summarise",
+           "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
+           "superpixel_markdown", "schedules_markdown", "plot_budgets", "write_efficient", "merge_studies",
+           "load_efficient", "efficient_sentence", "PAPER_TABLE2", "PAPER_TABLE3", "PAPER_TABLE4",
+           "PAPER_PER_CLASS_EFFICIENT", "method_configs", "run_annotation_free"]

@@ -6,6 +6,7 @@ the main job, :func:`~openess_lite.experiments.annotation_free.method_configs`);
 """
 from __future__ import annotations
 
+import math
 import tempfile
 import warnings
 from dataclasses import replace
@@ -110,9 +111,28 @@ def openess_model(path=None, *, setting: str = "frame2voxel", fallback_sequences
             "checkpoint": Path(cfg.checkpoint)}
 
 
+# The official fine-tuning configs (config/finetunes): epochs per label budget, so that every budget
+# sees a similar number of optimiser steps (lr 1e-5, batch 8); see ../shared/REFERENCE.md.
+OFFICIAL_EPOCHS = {0.01: 1000, 0.05: 200, 0.10: 100, 0.20: 50, 1.0: 20}
+OFFICIAL_LR = 1e-5
+
+
+def official_steps(fraction: float, n_labelled: int, batch_size: int = 8, scale: float = 1.0) -> int:
+    """Optimiser steps of the official schedule for a budget: ``epochs * n_labelled / batch_size``.
+
+    ``epochs`` is :data:`OFFICIAL_EPOCHS` (``10 / fraction`` for a budget the configs do not list),
+    times ``scale`` (the kit's CPU-sized runs use a fraction of the official length; the shape,
+    similar steps for every budget and twice as many for full supervision, is kept).
+    """
+    if n_labelled < 1 or batch_size < 1 or scale <= 0:
+        raise ValueError(f"need n_labelled >= 1, batch_size >= 1, scale > 0; got {n_labelled}, {batch_size}, {scale}")
+    epochs = OFFICIAL_EPOCHS.get(round(float(fraction), 4), 10.0 / float(fraction))
+    return max(1, int(math.ceil(scale * epochs * n_labelled / batch_size)))
+
+
 def finetune(init: str | None, train_data, test_data, fraction: float = 1.0, *, setting: str = "frame2voxel",
              steps: int = 150, seed: int = 0, batch_size: int = 8, lr: float = 2e-3, progress: bool = True,
-             **arch) -> dict:
+             holdout=None, eval_every: int = 25, patience: int = 3, **arch) -> dict:
     """Fine-tune the whole network + a linear head with cross-entropy on a label budget.
 
     Parameters
@@ -122,11 +142,18 @@ def finetune(init: str | None, train_data, test_data, fraction: float = 1.0, *, 
     fraction : float in (0, 1]
         Label budget: the samples of :func:`budget_mask` are the only ones trained on.
     setting, steps, seed, batch_size, lr : see :class:`~openess_lite.train.TrainConfig`
+        ``steps`` is the most steps (the cosine schedule spans it).
+    holdout : DistillData, optional
+        A labelled hold-out taken from the *training* split (never the test split). Given, the run
+        is evaluated on it every ``eval_every`` steps, stops after ``patience`` evaluations without
+        a better hold-out mIoU (early stopping), and the test metrics are those of the weights with
+        the best hold-out mIoU. Without it, the run trains ``steps`` steps.
     **arch : ``feat_dim``, ``network_kwargs`` (taken from ``init``'s config when given)
 
     Returns
     -------
-    dict: test ``miou``, ``acc``, ``iou`` plus ``labelled`` (samples trained on).
+    dict: test ``miou``, ``acc``, ``iou``; ``labelled`` (samples trained on); with a hold-out also
+    ``best_step``, ``steps_run``, ``holdout_miou`` (best) and ``holdout_curve`` ([step, mIoU] pairs).
     """
     if init is not None:
         icfg = load_checkpoint(init)["config"]
@@ -136,11 +163,39 @@ def finetune(init: str | None, train_data, test_data, fraction: float = 1.0, *, 
     keep = torch.nonzero(budget_mask(train_data.sequence, fraction)).squeeze(1)
     subset = train_data.subset(keep)
     cfg = TrainConfig(method="supervised", setting=setting, steps=steps, batch_size=batch_size, lr=lr, seed=seed,
-                      init_from=str(init) if init else None, **arch)
+                      warmup_steps=min(10, max(1, steps // 10)), init_from=str(init) if init else None, **arch)
     if init is not None:
         _check_backbone_loads(init, cfg, subset)
-    r = train(cfg, subset, progress=progress)
-    return {**evaluate_model(r.model, test_data, cfg), "labelled": int(len(keep))}
+    if holdout is None:
+        r = train(cfg, subset, progress=progress)
+        return {**evaluate_model(r.model, test_data, cfg), "labelled": int(len(keep))}
+    model, info = _train_early_stopped(cfg, subset, holdout, eval_every, patience, progress)
+    return {**evaluate_model(model, test_data, cfg), "labelled": int(len(keep)), **info}
+
+
+def _train_early_stopped(cfg: TrainConfig, data, holdout, eval_every: int, patience: int, progress: bool):
+    """Train in chunks of ``eval_every`` steps (resuming a temporary checkpoint: the same run as an
+    uninterrupted one), keep the weights of the best hold-out mIoU, stop after ``patience``
+    evaluations without improvement. Returns (best model, record)."""
+    if eval_every < 1 or patience < 1:
+        raise ValueError(f"eval_every and patience must be >= 1, got {eval_every}, {patience}")
+    curve, best, best_state, best_step, since = [], -1.0, None, 0, 0
+    with tempfile.TemporaryDirectory() as tmp:
+        run = replace(cfg, checkpoint=str(Path(tmp) / "finetune.pt"), checkpoint_every=eval_every)
+        done = 0
+        while done < cfg.steps and since < patience:
+            r = train(run, data, stop_after=eval_every, progress=progress)
+            done = min(cfg.steps, done + eval_every)
+            score = evaluate_model(r.model, holdout, cfg)["miou"]
+            curve.append([done, score])
+            if score > best:
+                best, best_step, since = score, done, 0
+                best_state = {k: v.clone() for k, v in r.model.state_dict().items()}
+            else:
+                since += 1
+        model = r.model
+    model.load_state_dict(best_state)
+    return model.eval(), {"best_step": best_step, "steps_run": done, "holdout_miou": best, "holdout_curve": curve}
 
 
 def _check_backbone_loads(init, cfg, data) -> None:
@@ -153,5 +208,5 @@ def _check_backbone_loads(init, cfg, data) -> None:
                          f"tensors differ, e.g. {missing[0]})")
 
 
-__all__ = ["finished_checkpoint", "pretrain", "model_from_checkpoint", "checkpoint_from_model", "openess_model",
+__all__ = ["OFFICIAL_EPOCHS", "OFFICIAL_LR", "official_steps", "finished_checkpoint", "pretrain", "model_from_checkpoint", "checkpoint_from_model", "openess_model",
            "finetune"]

@@ -1,8 +1,11 @@
-"""Tables, figures and files of the annotation-efficient study (the paper's Tables 3 and 4).
+"""Tables, figures and files of the annotation-efficient study (the paper's Tables 3 and 4, its
+per-class appendix tables and its superpixel figure), from the study's per-seed cells.
 
-:func:`write_efficient` writes ``table3_annotation_efficient.{md,json}``, ``table4_ablation.{md,json}``,
-``superpixels.{md,json}``, ``efficient.json`` and the figures; :func:`merge_studies` merges runs made
-in parts; :func:`load_efficient` reads a previous run back.
+:func:`summarise` turns the cells into means ± std and paired differences; :func:`write_efficient`
+writes ``table3_annotation_efficient.{md,json}``, ``table4_ablation.{md,json}``,
+``per_class.md``, ``superpixels.{md,json}``, ``efficient.json`` and the figures; :func:`merge_studies`
+merges studies run in parts; :func:`load_efficient` reads one back; :func:`efficient_sentence`
+is the README's sentence about it.
 """
 from __future__ import annotations
 
@@ -10,124 +13,312 @@ import json
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 
-from ..evaluate import fmt_cell, json_safe
-from ..models import SETTINGS
+from ..evaluate import fmt_cell, json_safe, paired_difference_interval
+from .paper_tables import PAPER_PER_CLASS_EFFICIENT, PAPER_TABLE3, PAPER_TABLE4
 
 INITS = ("random", "maskclip", "dense_teacher", "openess")
+ABLATION_INITS = ("random", "f2e_only", "dense_teacher", "openess")
 INIT_LABELS = {"random": "Random init.", "maskclip": "MaskCLIP pseudo-labels (distilled)",
                "dense_teacher": "Dense-teacher pseudo-labels (distilled; stand-in for FC-CLIP)",
-               "openess": "OpenESS (F2E + T2E)"}
+               "openess": "OpenESS (F2E + T2E)", "f2e_only": "F2E only"}
+ABLATION_ROWS = {"random": "Random init.", "f2e_only": "F2E only", "dense_teacher": "T2E only",
+                 "openess": "F2E + T2E"}
+PAPER_INIT = {"random": "random", "maskclip": "maskclip", "dense_teacher": "dense_teacher", "openess": "openess"}
+PAPER_NAMES = {"random": "Random", "maskclip": "MaskCLIP", "dense_teacher": "FC-CLIP", "openess": "OpenESS"}
+SETTING_ORDER = ("frame2voxel", "frame2recon", "frame2spike")
 
-# The paper's real-data numbers for display beside the kit's, in the same style as
-# evaluate.PAPER_TABLE1_ANNOTATION_FREE. !!! MUST BE FILLED IN FROM THE PAPER (Kong et al., CVPR
-# 2024, Tables 3 and 4): they were not available offline when this was written, so every value is
-# None (printed "?"). Never guess them.
-PAPER_TABLE3 = {init: {ds: {col: None for col in ("LP", "1%", "5%", "10%", "20%", "Full")}
-                       for ds in ("DDD17-Seg", "DSEC-Semantic")} for init in INITS}
+PAPER_NOTE = ("The paper's numbers (side tables) are on real DDD17-Seg / DSEC-Semantic with full-size CLIP "
+              "models; the kit's are on its synthetic world with tiny teachers and CPU-sized runs: they are "
+              "not comparable in absolute terms. Compare orderings and gaps.")
 
-PAPER_TABLE4 = {row: {s: None for s in SETTINGS} for row in ("F2E only", "T2E only", "F2E + T2E")}
+CONFIDENCE = 0.95
 
-PAPER_NOTE = ("Paper numbers are on real DDD17-Seg / DSEC-Semantic with full-size CLIP models; the "
-              "kit's are on its synthetic world with tiny teachers and CPU-sized runs. Compare "
-              "orderings, not absolute values. \"?\" = paper value not yet filled in "
-              "(openess_lite.experiments.report.PAPER_TABLE3 / PAPER_TABLE4).")
+
+def column_label(protocol: str) -> str:
+    """``'LP'``, ``'0.01'`` ... ``'full'`` -> the paper's column names ``LP``, ``1%``, ``Full``."""
+    if protocol in ("LP", "full"):
+        return {"LP": "LP", "full": "Full"}[protocol]
+    return f"{float(protocol) * 100:g}%"
+
+
+def _protocol_order(p: str) -> float:
+    """LP first, then the budgets by size, then full supervision."""
+    return {"LP": -1.0, "full": 2.0}[p] if p in ("LP", "full") else float(p)
+
+
+# ---------------------------------------------------------------------------------------------
+# From cells to summaries
+# ---------------------------------------------------------------------------------------------
+
+
+def summarise(cells: list, config: dict, schedules: dict, *, class_names) -> dict:
+    """The study's result from its per-seed cells.
+
+    Parameters
+    ----------
+    cells : list of dict
+        One per ``(setting, init, protocol, seed)``: ``miou``, ``acc``, ``iou`` (percent) and the
+        run's record (``labelled``, ``best_step`` ...).
+    config : dict
+        ``{part: the configuration that produced it}`` (one entry per part the cells belong to).
+    schedules : dict
+        ``{protocol: chosen fine-tuning schedule}``.
+
+    Returns
+    -------
+    dict: ``cells``, ``summary`` (setting -> init -> protocol -> ``miou_mean``, ``miou_std``,
+    ``acc_mean``, ``acc_std``, ``iou_mean``, ``miou_seeds``, ``seeds``), ``differences`` (setting ->
+    protocol -> ``'openess - X'`` -> :func:`~openess_lite.evaluate.paired_difference_interval`, for
+    X every other initialisation measured on the same seeds), ``schedules``, ``config``,
+    ``class_names``, ``targets``.
+    """
+    groups = {}
+    for c in cells:
+        groups.setdefault((c["setting"], c["init"], c["protocol"]), []).append(c)
+    summary = {}
+    def order(kv):
+        (s, i, p) = kv[0]
+        return (SETTING_ORDER.index(s) if s in SETTING_ORDER else len(SETTING_ORDER), s, i, _protocol_order(p))
+
+    for (s, i, p), cs in sorted(groups.items(), key=order):
+        cs = sorted(cs, key=lambda c: c["seed"])
+        miou = [c["miou"] for c in cs]
+        iou = np.array([[np.nan if v is None else v for v in c["iou"]] for c in cs], dtype=float)
+        summary.setdefault(s, {}).setdefault(i, {})[p] = {
+            "miou_mean": float(np.mean(miou)), "miou_std": float(np.std(miou, ddof=1)) if len(cs) > 1 else None,
+            "acc_mean": float(np.mean([c["acc"] for c in cs])),
+            "acc_std": float(np.std([c["acc"] for c in cs], ddof=1)) if len(cs) > 1 else None,
+            "iou_mean": [float(np.mean(col[np.isfinite(col)])) if np.isfinite(col).any() else None for col in iou.T],
+            "miou_seeds": miou, "seeds": [c["seed"] for c in cs]}
+    differences = {}
+    for s, inits in summary.items():
+        for p in sorted({p for v in inits.values() for p in v}, key=_protocol_order):
+            own = (inits.get("openess") or {}).get(p)
+            for other, rows in inits.items():
+                if other == "openess" or own is None or p not in rows or rows[p]["seeds"] != own["seeds"] \
+                        or len(own["seeds"]) < 2:
+                    continue
+                differences.setdefault(s, {}).setdefault(p, {})[f"openess - {other}"] = paired_difference_interval(
+                    own["miou_seeds"], rows[p]["miou_seeds"], CONFIDENCE)
+    result = {"cells": list(cells), "summary": summary, "differences": differences, "schedules": schedules,
+              "config": config, "class_names": list(class_names)}
+    result["targets"] = check_targets(result)
+    return json_safe(result)
+
+
+def cell_mean(result: dict, setting: str, init: str, protocol: str):
+    """Mean mIoU of a cell over seeds (None if not measured)."""
+    return ((result.get("summary") or {}).get(setting, {}).get(init, {}).get(protocol) or {}).get("miou_mean")
 
 
 def check_targets(result: dict) -> dict:
-    """The issue's targets on the measured numbers: LP gap >= 15, 1 % gap >= 5, F2E+T2E >= each alone."""
-    out = {}
-    lp = result.get("linear_probe") or {}
-    if "openess" in lp and "random" in lp:
-        gap = lp["openess"]["miou"] - lp["random"]["miou"]
-        out["lp_pretrain_minus_random"] = {"value": gap, "target": 15.0, "met": bool(gap >= 15.0)}
-    b = result.get("budgets") or {}
-    if "openess" in b and "random" in b and "0.01" in b["openess"]:
-        gap = b["openess"]["0.01"]["miou"] - b["random"]["0.01"]["miou"]
-        out["budget1_pretrain_minus_random"] = {"value": gap, "target": 5.0, "met": bool(gap >= 5.0)}
-    for setting, rows in (result.get("ablation") or {}).items():
-        both = rows["F2E + T2E"]["miou"]
-        out[f"ablation_{setting}"] = {"both": both, "f2e_only": rows["F2E only"]["miou"],
-                                      "t2e_only": rows["T2E only"]["miou"],
-                                      "met": bool(both >= rows["F2E only"]["miou"] and both >= rows["T2E only"]["miou"])}
+    """The issue's targets on the measured numbers (means over seeds; interval bounds where the
+    target names them). Each entry holds the measured values and ``met``."""
+    out, diffs = {}, result.get("differences") or {}
+    for setting, per in diffs.items():
+        for p, target in (("LP", 15.0), ("0.01", 5.0)):
+            d = (per.get(p) or {}).get("openess - random")
+            if d:
+                out[f"{setting}_{column_label(p)}_openess_minus_random"] = {
+                    "mean": d["mean"], "low": d["low"], "target_mean": target,
+                    "met": bool(d["mean"] >= target and d["low"] > 0)}
+    summary = result.get("summary") or {}
+    for setting, inits in summary.items():
+        for p in ("LP", "0.01"):
+            own = cell_mean(result, setting, "openess", p)
+            others = {i: cell_mean(result, setting, i, p) for i in ("maskclip", "dense_teacher")}
+            others = {i: v for i, v in others.items() if v is not None}
+            if own is not None and others:
+                out[f"{setting}_{column_label(p)}_openess_ge_pseudo_labels"] = {
+                    "openess": own, **others, "met": bool(all(own >= v for v in others.values()))}
+        both = cell_mean(result, setting, "openess", "LP")
+        alone = {i: cell_mean(result, setting, i, "LP") for i in ("f2e_only", "dense_teacher")}
+        if both is not None and None not in alone.values():
+            out[f"{setting}_LP_f2e_t2e_ge_each_alone"] = {"both": both, **alone,
+                                                           "met": bool(all(both >= v for v in alone.values()))}
+        for init in inits:
+            full, lp = cell_mean(result, setting, init, "full"), cell_mean(result, setting, init, "LP")
+            if full is not None and lp is not None:
+                out[f"{setting}_{init}_full_ge_lp_plus_10"] = {"full": full, "lp": lp, "met": bool(full >= lp + 10)}
     return out
 
 
-def table3_markdown(result: dict, dataset: str = "synthetic") -> str:
-    """The paper's Table 3 layout: one row per initialisation, LP and the budgets as columns."""
-    budgets = result.get("budgets") or {}
-    fractions = sorted({f for rows in budgets.values() for f in rows}, key=float)
-    cols = ["LP"] + [f"{float(f) * 100:g}%" for f in fractions] + ["Full"]
-    head = "| Initialisation | " + " | ".join(f"Kit {c}" for c in cols) + " | " + \
-           " | ".join(f"Paper DSEC {c}" for c in cols) + " |"
-    lines = [f"Kit: {dataset}, {result['setting']}, mIoU (%) on the test split; - = not run.", "", head,
-             "|" + "---|" * (1 + 2 * len(cols))]
-    lp = result.get("linear_probe") or {}
+# ---------------------------------------------------------------------------------------------
+# Tables
+# ---------------------------------------------------------------------------------------------
+
+
+def _mean_std(row: dict | None) -> str:
+    if not row:
+        return "-"
+    if row.get("miou_std") is None:
+        return fmt_cell(row["miou_mean"], 1)
+    return f"{row['miou_mean']:.1f} ± {row['miou_std']:.1f}"
+
+
+def _interval(d: dict | None) -> str:
+    if not d:
+        return "-"
+    return f"{d['mean']:+.1f} [{d['low']:+.1f}, {d['high']:+.1f}]"
+
+
+def _seeds_line(result: dict, setting: str) -> str:
+    seeds = sorted({c["seed"] for c in result.get("cells", []) if c["setting"] == setting})
+    return (f"mean ± std over {len(seeds)} seed{'s' if len(seeds) != 1 else ''} ({', '.join(map(str, seeds))}); differences are paired by seed, "
+            f"with the {CONFIDENCE:.0%} Student-t interval [low, high]")
+
+
+def part_protocols(result: dict, part: str) -> list:
+    """The columns a part of the study was run with: ``['LP', '0.01', ..., 'full']``."""
+    cfg = (result.get("config") or {}).get(part) or {}
+    full = ["full"] if part == "table3" and cfg.get("full", True) else []
+    return ["LP"] + [f"{float(f):g}" for f in cfg.get("budgets") or ()] + full
+
+
+def table3_markdown(result: dict, setting: str = "frame2voxel") -> str:
+    """The paper's Table 3 for one setting: initialisations x LP, budgets, Full (kit: mean ± std),
+    the paired differences OpenESS - each initialisation, and the paper's block beside."""
+    inits = (result.get("summary") or {}).get(setting, {})
+    protocols = [p for p in part_protocols(result, "table3") if any(p in inits.get(i, {}) for i in INITS)]
+    cols = [column_label(p) for p in protocols]
+    lines = [f"**Kit, {setting}** (synthetic test split, mIoU %; {_seeds_line(result, setting)}; - = not run)", "",
+             "| Initialisation | " + " | ".join(cols) + " |", "|" + "---|" * (1 + len(cols))]
     for init in INITS:
-        if init not in budgets and init not in lp:
-            continue
-        kit = [lp.get(init, {}).get("miou", "-")] + \
-              [budgets.get(init, {}).get(f, {}).get("miou", "-") for f in fractions] + \
-              [(result.get("full") or {}).get(init, {}).get("miou", "-")]
-        paper = PAPER_TABLE3[init]["DSEC-Semantic"]
-        lines.append(f"| {INIT_LABELS[init]} | " + " | ".join(fmt_cell(v) for v in kit) + " | " +
-                     " | ".join(fmt_cell(paper.get(c)) for c in cols) + " |")
-    lines += ["", f"*{PAPER_NOTE}*", "Budget = fraction of the training samples that keep labels (the first "
-              "samples of each sequence, exactly counted: see `datasets.splits.budget_mask`)."]
+        if init in inits:
+            lines.append(f"| {INIT_LABELS[init]} | " + " | ".join(_mean_std(inits[init].get(p)) for p in protocols)
+                         + " |")
+    diffs = (result.get("differences") or {}).get(setting, {})
+    for other in ("random", "maskclip", "dense_teacher"):
+        if any(f"openess - {other}" in diffs.get(p, {}) for p in protocols):
+            lines.append(f"| OpenESS − {INIT_LABELS[other].split(' (')[0]} | " +
+                         " | ".join(_interval(diffs.get(p, {}).get(f"openess - {other}")) for p in protocols) + " |")
+    paper = PAPER_TABLE3.get(setting)
+    if paper:
+        pcols = ["LP", "1%", "5%", "10%", "20%", "Full"]
+        lines += ["", f"**Paper, {setting}** (real data, mIoU %; FC-CLIP row = the kit's dense teacher)", "",
+                  "| Initialisation | " + " | ".join(f"DSEC {c}" for c in pcols) + " | " +
+                  " | ".join(f"DDD17 {c}" for c in pcols) + " |", "|" + "---|" * 13]
+        for init in INITS:
+            r = paper[PAPER_INIT[init]]
+            lines.append(f"| {INIT_LABELS[init]} | " + " | ".join(fmt_cell(r["DSEC-Semantic"][c]) for c in pcols) +
+                         " | " + " | ".join(fmt_cell(r["DDD17-Seg"][c]) for c in pcols) + " |")
     return "\n".join(lines)
 
 
 def table4_markdown(result: dict) -> str:
-    """The paper's Table 4 layout: F2E / T2E check marks, linear-probing mIoU per representation."""
-    settings = list(result["ablation"])
-    lines = ["Linear-probing mIoU (%) on the test split.", "",
-             "| F2E | T2E | " + " | ".join(f"Kit {s}" for s in settings) + " | " +
-             " | ".join(f"Paper {s}" for s in settings) + " |", "|" + "---|" * (2 + 2 * len(settings))]
-    for row, (f2e, t2e) in (("Random init.", (False, False)), ("F2E only", (True, False)),
-                            ("T2E only", (False, True)), ("F2E + T2E", (True, True))):
-        paper = PAPER_TABLE4.get(row, {})
-        lines.append(f"| {'✓' if f2e else ' '} | {'✓' if t2e else ' '} | " +
-                     " | ".join(fmt_cell(result["ablation"][s][row]["miou"]) for s in settings) + " | " +
-                     " | ".join(fmt_cell(paper.get(s)) if row in PAPER_TABLE4 else "-" for s in settings) + " |")
-    lines += ["", f"*{PAPER_NOTE}*", "T2E only = distilling the dense teacher's pseudo-labels (the pseudo-labels "
-              "OpenESS's own T2E uses)."]
+    """The paper's Table 4: F2E / T2E rows x LP and budgets, per setting, the paper's DDD17 beside."""
+    summary = result.get("summary") or {}
+    blocks = []
+    for setting, inits in summary.items():
+        if not all(i in inits for i in ("f2e_only", "dense_teacher", "openess")):
+            continue
+        protocols = [p for p in part_protocols(result, "table4") if any(p in inits.get(i, {}) for i in ABLATION_INITS)]
+        cols = [column_label(p) for p in protocols]
+        paper = PAPER_TABLE4.get(setting, {})
+        lines = [f"**{setting}** ({_seeds_line(result, setting)})", "",
+                 "| F2E | T2E | " + " | ".join(f"Kit {c}" for c in cols) + " | " +
+                 " | ".join(f"Paper DDD17 {c}" for c in cols) + " |", "|" + "---|" * (2 + 2 * len(cols))]
+        for init in ABLATION_INITS:
+            row = ABLATION_ROWS[init]
+            f2e, t2e = init in ("f2e_only", "openess"), init in ("dense_teacher", "openess")
+            lines.append(f"| {'✓' if f2e else ' '} | {'✓' if t2e else ' '} | " +
+                         " | ".join(_mean_std(inits.get(init, {}).get(p)) for p in protocols) + " | " +
+                         " | ".join(fmt_cell(paper.get(row, {}).get(c)) for c in cols) + " |")
+        blocks.append("\n".join(lines))
+    blocks.append("T2E only = distilling the dense teacher's pseudo-labels (what OpenESS's own T2E uses). The paper's "
+                  "ablation is on DDD17-Seg only.")
+    return "\n\n".join(blocks)
+
+
+def per_class_markdown(result: dict, setting: str, protocol: str) -> str:
+    """The paper's per-class appendix table for one setting and protocol: per-class IoU (mean over
+    seeds), mIoU and Acc per initialisation, the paper's DSEC rows beside (same 11 classes)."""
+    names = result["class_names"]
+    inits = (result.get("summary") or {}).get(setting, {})
+    lines = [f"**{setting}, {column_label(protocol)}** (IoU %, mean over seeds)", "",
+             "| Run | mIoU | " + " | ".join(names) + " | Acc |", "|" + "---|" * (len(names) + 3)]
+    for init in INITS:
+        r = inits.get(init, {}).get(protocol)
+        if r:
+            lines.append(f"| Kit {INIT_LABELS[init]} | {fmt_cell(r['miou_mean'])} | " +
+                         " | ".join("n/a" if v is None else fmt_cell(v, 1) for v in r["iou_mean"]) +
+                         f" | {fmt_cell(r['acc_mean'])} |")
+    paper = PAPER_PER_CLASS_EFFICIENT.get(setting, {}).get(column_label(protocol), {})
+    for init in INITS:
+        r = paper.get(PAPER_INIT[init])
+        if r and len(r["iou"]) == len(names):
+            lines.append(f"| Paper DSEC {PAPER_NAMES[init]} | {fmt_cell(r['miou'])} | " +
+                         " | ".join(fmt_cell(v, 1) for v in r["iou"]) + f" | {fmt_cell(r['acc'])} |")
     return "\n".join(lines)
 
 
-def per_class_markdown(rows: dict, class_names) -> str:
-    """Per-class IoU (percent) of several named results."""
-    lines = ["| Run | mIoU | " + " | ".join(class_names) + " |", "|" + "---|" * (len(class_names) + 2)]
-    for name, m in rows.items():
-        lines.append(f"| {name} | {fmt_cell(m['miou'])} | " + " | ".join(fmt_cell(v, 1) for v in m["iou"]) + " |")
-    return "\n".join(lines)
+def superpixel_rows(result: dict) -> dict:
+    """``{'SLIC M=25': {protocol: summary row}, ..., 'SAM': ...}`` of the superpixel study."""
+    cfg = (result.get("config") or {}).get("superpixels")
+    if not cfg:
+        return {}
+    setting = (cfg.get("settings") or ["frame2voxel"])[0]
+    inits = (result.get("summary") or {}).get(setting, {})
+    rows = {}
+    for m in cfg.get("superpixel_counts") or ():
+        init = "openess" if m == 100 else f"openess_M{m}"
+        if init in inits:
+            rows[f"SLIC M={m}"] = inits[init]
+    if "openess_SAM" in inits:
+        rows["SAM"] = inits["openess_SAM"]
+    return rows
 
 
 def superpixel_markdown(result: dict) -> str:
-    lines = ["OpenESS pre-training with M superpixels per frame; linear-probing mIoU (%) on the test split.", "",
-             "| Superpixels | LP mIoU | LP Acc |", "|---|---|---|"]
-    for name, m in result["superpixels"].items():
-        lines.append(f"| {name} | {fmt_cell(m['miou'])} | {fmt_cell(m['acc'])} |")
-    lines += ["", result.get("superpixel_note", "")]
+    rows = superpixel_rows(result)
+    lines = ["OpenESS pre-trained with M superpixels per frame, then linear-probed and fine-tuned with 1 % "
+             "labels (as the paper's figure); mIoU (%) on the test split, mean ± std over seeds.", "",
+             "| Superpixels | LP | 1% |", "|---|---|---|"]
+    for name, r in rows.items():
+        lines.append(f"| {name} | {_mean_std(r.get('LP'))} | {_mean_std(r.get('0.01'))} |")
+    sam = any(c.get("init") == "openess_SAM" for c in result.get("cells", []))
+    lines += ["", "SAM: see the SAM row" if sam else "SAM: not run (no checkpoint given; pass --sam-checkpoint PATH "
+              "with segment_anything installed)"]
     return "\n".join(lines)
 
 
-def plot_budgets(result: dict, ax=None):
-    """mIoU against the label budget, one line per initialisation (LP as a dashed level)."""
+def schedules_markdown(result: dict) -> str:
+    """The fine-tuning schedule chosen per budget on the training split's hold-out."""
+    lines = ["| Budget | lr chosen | max steps | hold-out mIoU by lr | stopped at (mean step) |", "|---|---|---|---|---|"]
+    for p, s in sorted((result.get("schedules") or {}).items(), key=lambda kv: _protocol_order(kv[0])):
+        steps = [c.get("best_step") for c in result.get("cells", []) if c["protocol"] == p and c.get("best_step")]
+        grid = ", ".join(f"{k}: {v:.1f}" for k, v in s["holdout_mean_miou"].items()) or s.get("legacy", "-")
+        stopped = f"{np.mean(steps):.0f}" if steps else "-"
+        lines.append(f"| {column_label(p)} | {s['lr']:g} | {s['max_steps']} | {grid} | {stopped} |")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures and files
+# ---------------------------------------------------------------------------------------------
+
+
+def plot_budgets(result: dict, setting: str = "frame2voxel", ax=None):
+    """mIoU against the label budget (mean ± std over seeds), one line per initialisation; LP dotted."""
     if ax is None:
         _, ax = plt.subplots(figsize=(5.5, 3.6))
-    for j, init in enumerate(INITS):
-        if init not in (result.get("budgets") or {}):
+    inits = (result.get("summary") or {}).get(setting, {})
+    for init in INITS:
+        rows = {p: r for p, r in inits.get(init, {}).items() if p != "LP"}
+        if not rows:
             continue
-        full = (result.get("full") or {}).get(init)
-        fr = [float(f) * 100 for f in result["budgets"][init]] + ([100.0] if full else [])
-        miou = [r["miou"] for r in result["budgets"][init].values()] + ([full["miou"]] if full else [])
-        line, = ax.plot(fr, miou, "o-", label=INIT_LABELS[init][:34])
-        if init in (result.get("linear_probe") or {}):
-            ax.axhline(result["linear_probe"][init]["miou"], color=line.get_color(), ls=":", lw=1)
+        ps = sorted(rows, key=_protocol_order)
+        x = [100.0 if p == "full" else float(p) * 100 for p in ps]
+        line = ax.errorbar(x, [rows[p]["miou_mean"] for p in ps], yerr=[rows[p]["miou_std"] or 0 for p in ps],
+                           fmt="o-", capsize=2, label=INIT_LABELS[init][:34])[0]
+        if "LP" in inits[init]:
+            ax.axhline(inits[init]["LP"]["miou_mean"], color=line.get_color(), ls=":", lw=1)
     ax.set_xscale("log")
     ax.set_xlabel("labelled training samples (%)")
     ax.set_ylabel("test mIoU (%)")
-    ax.set_title("fine-tuning under a label budget (dotted: linear probing)", fontsize=9)
+    ax.set_title(f"{setting}: fine-tuning under a label budget (dotted: linear probing)", fontsize=9)
     ax.legend(fontsize=7)
     return ax
 
@@ -136,51 +327,61 @@ def write_efficient(result: dict, out_dir) -> dict:
     """Write the tables (markdown + JSON), ``efficient.json`` and the figures; returns the paths."""
     out = Path(out_dir)
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    paths = {}
-    names = result["class_names"]
-    if result.get("budgets") or result.get("linear_probe"):
-        rows = {f"LP {INIT_LABELS[i]}": m for i, m in (result.get("linear_probe") or {}).items()}
-        rows.update({f"{float(f) * 100:g}% {INIT_LABELS[i]}": r for i, rs in (result.get("budgets") or {}).items()
-                     for f, r in rs.items() if f == min(rs, key=float)})
-        md = ("# Annotation-efficient ESS (layout of the paper's Table 3)\n\n" + table3_markdown(result) +
-              "\n\n## Per-class IoU (%)\n\n" + per_class_markdown(rows, names) + "\n")
+    paths, summary = {}, result.get("summary") or {}
+    t3 = [s for s, inits in summary.items() if "maskclip" in inits]
+    if t3:
+        md = "# Annotation-efficient ESS (layout of the paper's Table 3)\n\n" + f"*{PAPER_NOTE}*\n\n" + \
+             "\n\n".join(table3_markdown(result, s) for s in t3) + \
+             "\n\n## Fine-tuning schedules (chosen on the training split's hold-out)\n\n" + schedules_markdown(result) + \
+             "\n\nBudget = fraction of the training samples that keep labels (the first samples of each sequence, " \
+             "exactly counted: `datasets.splits.budget_mask`).\n"
         paths["table3_md"] = out / "table3_annotation_efficient.md"
         paths["table3_md"].write_text(md)
         paths["table3_json"] = out / "table3_annotation_efficient.json"
         paths["table3_json"].write_text(json.dumps(json_safe({
-            "note": PAPER_NOTE, "setting": result["setting"], "class_names": names,
-            "kit": {"linear_probe": result.get("linear_probe"), "budgets": result.get("budgets"),
-                    "full": result.get("full")},
-            "paper_real_data": PAPER_TABLE3}), indent=2))
-        fig, ax = plt.subplots(figsize=(5.5, 3.6))
-        plot_budgets(result, ax)
-        fig.tight_layout()
-        paths["budget_png"] = out / "figures" / "miou_vs_budget.png"
-        fig.savefig(paths["budget_png"], dpi=100)
-        plt.close(fig)
-    if result.get("ablation"):
-        rows = {f"{s} {r}": m for s, rs in result["ablation"].items() for r, m in rs.items()}
+            "note": PAPER_NOTE, "kit": {s: summary[s] for s in t3},
+            "differences": {s: (result.get("differences") or {}).get(s) for s in t3},
+            "schedules": result.get("schedules"), "paper_real_data": PAPER_TABLE3}), indent=2))
+        pc = []
+        for s in t3:
+            pc += [per_class_markdown(result, s, p) for p in part_protocols(result, "table3")
+                   if any(p in summary[s].get(i, {}) for i in INITS)]
+        paths["per_class_md"] = out / "per_class.md"
+        paths["per_class_md"].write_text("# Per-class IoU (the paper's appendix tables)\n\n" + f"*{PAPER_NOTE}*\n\n" +
+                                         "\n\n".join(pc) + "\n")
+        for s in t3:
+            fig, ax = plt.subplots(figsize=(5.5, 3.6))
+            plot_budgets(result, s, ax)
+            fig.tight_layout()
+            paths[f"budget_png_{s}"] = out / "figures" / f"miou_vs_budget_{s}.png"
+            fig.savefig(paths[f"budget_png_{s}"], dpi=100)
+            plt.close(fig)
+    t4 = table4_markdown(result)
+    if "|" in t4:
         paths["table4_md"] = out / "table4_ablation.md"
-        paths["table4_md"].write_text("# F2E / T2E ablation (layout of the paper's Table 4)\n\n" +
-                                      table4_markdown(result) + "\n\n## Per-class IoU (%)\n\n" +
-                                      per_class_markdown(rows, names) + "\n")
+        paths["table4_md"].write_text("# F2E / T2E ablation (layout of the paper's Table 4)\n\n" + f"*{PAPER_NOTE}*\n\n"
+                                      + t4 + "\n")
         paths["table4_json"] = out / "table4_ablation.json"
         paths["table4_json"].write_text(json.dumps(json_safe({
-            "note": PAPER_NOTE, "class_names": names, "kit_linear_probe": result["ablation"],
+            "note": PAPER_NOTE, "kit": {s: {ABLATION_ROWS[i]: v.get(i) for i in ABLATION_INITS}
+                                        for s, v in summary.items()},
             "paper_real_data": PAPER_TABLE4}), indent=2))
-    if result.get("superpixels"):
+    sp = superpixel_rows(result)
+    if sp:
         paths["superpixels_md"] = out / "superpixels.md"
         paths["superpixels_md"].write_text("# Superpixel count (the paper's ablation figure)\n\n" +
                                            superpixel_markdown(result) + "\n")
         paths["superpixels_json"] = out / "superpixels.json"
-        paths["superpixels_json"].write_text(json.dumps(json_safe(
-            {"note": result.get("superpixel_note"), "kit_linear_probe": result["superpixels"]}), indent=2))
+        paths["superpixels_json"].write_text(json.dumps(json_safe({"kit": sp}), indent=2))
         fig, ax = plt.subplots(figsize=(4.5, 3.2))
-        names_sp = list(result["superpixels"])
-        ax.plot(range(len(names_sp)), [result["superpixels"][n]["miou"] for n in names_sp], "o-")
-        ax.set_xticks(range(len(names_sp)), [n.replace("SLIC ", "") for n in names_sp], fontsize=8)
-        ax.set_ylabel("LP mIoU (%)")
+        for p, label in (("LP", "LP"), ("0.01", "1 % labels")):
+            names = [n for n in sp if p in sp[n]]
+            ax.errorbar(range(len(names)), [sp[n][p]["miou_mean"] for n in names],
+                        yerr=[sp[n][p]["miou_std"] or 0 for n in names], fmt="o-", capsize=2, label=label)
+        ax.set_xticks(range(len(sp)), [n.replace("SLIC ", "") for n in sp], fontsize=8)
+        ax.set_ylabel("test mIoU (%)")
         ax.set_title("OpenESS pre-training vs superpixel count", fontsize=9)
+        ax.legend(fontsize=7)
         fig.tight_layout()
         paths["superpixels_png"] = out / "figures" / "superpixels.png"
         fig.savefig(paths["superpixels_png"], dpi=100)
@@ -191,64 +392,128 @@ def write_efficient(result: dict, out_dir) -> dict:
 
 
 def merge_studies(paths, out_dir) -> dict:
-    """Merge the ``efficient.json`` of several runs (e.g. parts run in parallel into separate
-    folders) into one, and write its tables into ``out_dir``.
+    """Merge the ``efficient.json`` of several studies (e.g. parts run one after the other or on
+    two machines) into one and write its tables into ``out_dir``.
 
-    All runs must share the sizes and teacher weights (``ValueError`` otherwise). Later files
-    add what earlier ones lack: ablation settings, superpixel rows, budgets. The OpenESS
-    linear probe of the main setting is the ``SLIC M=100`` row when that row is missing (the same
-    run: the cache's default M).
+    The cells are united (a cell measured twice must agree on its identity: same sizes and
+    teachers; ``ValueError`` otherwise); ``config`` keeps every part's own configuration, so the
+    merged file describes each part it holds; schedules must agree.
     """
     studies = [load_efficient(p) for p in paths]
     if not studies:
         raise ValueError("no study to merge")
-    keys = ("pretrain_steps", "finetune_steps", "probe_steps", "probe_pixels", "train_sequences",
-            "test_sequences", "seed", "train_overrides")
-    first = studies[0]
+    cells, config, schedules = {}, {}, {}
     for p, s in zip(paths, studies):
-        if {k: s["config"].get(k) for k in keys} != {k: first["config"].get(k) for k in keys} or \
-                s.get("teachers") != first.get("teachers"):
-            raise ValueError(f"{p}: other sizes or teacher weights than {paths[0]}; cannot merge")
-    merged = json.loads(json.dumps(first))
-    for s in studies[1:]:
-        for k in ("linear_probe", "setting", "class_names", "num_train", "num_test"):
-            if not merged.get(k) and s.get(k):
-                merged[k] = s[k]
-        for init, rows in (s.get("budgets") or {}).items():      # budgets: union of the fractions
-            merged.setdefault("budgets", {}).setdefault(init, {}).update(rows)
-            merged["budgets"][init] = dict(sorted(merged["budgets"][init].items(), key=lambda kv: float(kv[0])))
-        merged.setdefault("full", {}).update(s.get("full") or {})
-        merged.setdefault("ablation", {}).update({k: v for k, v in (s.get("ablation") or {}).items()
-                                                  if k not in merged["ablation"]})
-        merged.setdefault("superpixels", {}).update(s.get("superpixels") or {})
-        if s.get("superpixel_note"):
-            merged["superpixel_note"] = s["superpixel_note"]
-        for k, v in (s.get("checkpoints") or {}).items():
-            merged.setdefault("checkpoints", {}).setdefault(k, {}).update(v)
-        merged.setdefault("timings_s", {}).update({f"{k} ({Path(paths[studies.index(s)]).parent.name})": v
-                                                   for k, v in (s.get("timings_s") or {}).items()})
-    sp = merged.get("superpixels") or {}
-    if sp and "SLIC M=100" not in sp and "openess" in (merged.get("linear_probe") or {}):
-        sp["SLIC M=100"] = merged["linear_probe"]["openess"]
-    if sp:
-        merged["superpixels"] = dict(sorted(sp.items(), key=lambda kv: (not kv[0].startswith("SLIC"),
-                                                                       int(kv[0].split("=")[-1]) if "=" in kv[0] else 0)))
+        for part, c in s["config"].items():
+            if part in config and config[part].get("identity") != c.get("identity"):
+                raise ValueError(f"{p}: part {part!r} was run with other sizes or teachers than in an earlier file; "
+                                 "cannot merge")
+            config[part] = {**c, "source": str(p)}
+        for k, v in (s.get("schedules") or {}).items():
+            if k in schedules and schedules[k]["lr"] != v["lr"]:
+                raise ValueError(f"{p}: schedule {k} differs from an earlier file's; cannot merge")
+            schedules[k] = v
+        for c in s["cells"]:
+            key = (c["setting"], c["init"], c["protocol"], c["seed"])
+            if key in cells and cells[key].get("identity") != c.get("identity"):
+                raise ValueError(f"{p}: cell {key} was measured with other sizes or teachers; cannot merge")
+            cells[key] = c
+    merged = summarise(list(cells.values()), config, schedules, class_names=studies[0]["class_names"])
     merged["merged_from"] = [str(p) for p in paths]
-    merged["targets"] = check_targets(merged)
+    merged["timings_s"] = {str(p): s.get("timings_s") for p, s in zip(paths, studies)}
     write_efficient(merged, out_dir)
     return merged
 
 
 def load_efficient(path) -> dict:
-    """Read a previous run's ``efficient.json`` (``FileNotFoundError`` if absent)."""
+    """Read a study's ``efficient.json`` (``FileNotFoundError`` if absent)."""
     path = Path(path)
     if path.is_dir():
         path = path / "efficient.json"
     if not path.exists():
-        raise FileNotFoundError(f"{path} not found; make it with `openess reproduce --protocol efficient`")
-    return json.loads(path.read_text())
+        raise FileNotFoundError(f"{path} not found; make it with `python -m openess_lite.experiments`")
+    result = json.loads(path.read_text())
+    return result if "cells" in result else from_legacy(result)
 
 
-__all__ = ["INITS", "INIT_LABELS", "PAPER_TABLE3", "PAPER_TABLE4", "PAPER_NOTE", "check_targets", "table3_markdown",
-           "table4_markdown", "per_class_markdown", "superpixel_markdown", "plot_budgets", "write_efficient",
-           "merge_studies", "load_efficient"]
+LEGACY_ROWS = {"Random init.": "random", "F2E only": "f2e_only", "T2E only": "dense_teacher", "F2E + T2E": "openess"}
+
+
+def from_legacy(old: dict) -> dict:
+    """A study file of the old format (one seed, fixed 40-step fine-tuning, four runs merged with
+    only the first run's config) as cells, summarised like a new one. Every part gets the shared
+    sizes (the old merge checked they agreed) and a ``legacy`` note; what each part ran is read
+    from what it holds."""
+    cfg, seed = old["config"], old["config"].get("seed", 0)
+    main = old.get("setting", "frame2voxel")
+    cells = []
+
+    def add(setting, init, protocol, m):
+        cells.append({**m, "setting": setting, "init": init, "protocol": protocol, "seed": seed})
+
+    for init, m in (old.get("linear_probe") or {}).items():
+        add(main, init, "LP", m)
+    for setting, rows in (old.get("ablation") or {}).items():
+        for row, m in rows.items():
+            if not (setting == main and LEGACY_ROWS[row] in (old.get("linear_probe") or {})):
+                add(setting, LEGACY_ROWS[row], "LP", m)
+    for init, rows in (old.get("budgets") or {}).items():
+        for f, m in rows.items():
+            add(main, init, f, m)
+    for init, m in (old.get("full") or {}).items():
+        add(main, init, "full", m)
+    counts = []
+    for name, m in (old.get("superpixels") or {}).items():
+        if name.startswith("SLIC M="):
+            counts.append(int(name.split("=")[1]))
+            if counts[-1] != 100:
+                add(main, f"openess_M{counts[-1]}", "LP", m)
+    note = ("converted on load from the old one-seed format: fine-tuning ran a fixed "
+            f"{cfg.get('finetune_steps')} steps at lr 2e-3 with no hold-out; the superpixel study was linear-probed only; "
+            f"merged from {len(old.get('merged_from') or [1])} runs sharing these sizes")
+    shared = {k: cfg.get(k) for k in ("pretrain_steps", "finetune_steps", "probe_steps", "probe_pixels",
+                                      "train_sequences", "test_sequences", "train_overrides")}
+    settings = [main] + [s for s in (old.get("ablation") or {}) if s != main]
+    config = {"table3": {**shared, "settings": [main], "table3_settings": [main], "seeds": [seed],
+                         "budgets": sorted({float(f) for r in (old.get("budgets") or {}).values() for f in r}),
+                         "inits": list(old.get("budgets") or {}), "full": bool(old.get("full")), "legacy": note},
+              "table4": {**shared, "settings": settings, "seeds": [seed], "budgets": [], "legacy": note},
+              "superpixels": {**shared, "settings": [main], "seeds": [seed], "superpixel_counts": counts,
+                              "legacy": note}}
+    schedules = {f: {"lr": 2e-3, "max_steps": cfg.get("finetune_steps"), "holdout_mean_miou": {},
+                     "legacy": "fixed steps, no hold-out (old format)"}
+                 for f in sorted({c["protocol"] for c in cells if c["protocol"] != "LP"}, key=_protocol_order)}
+    result = summarise(cells, config, schedules, class_names=old["class_names"])
+    result.update(legacy=True, teachers=old.get("teachers"), timings_s=old.get("timings_s"),
+                  merged_from=old.get("merged_from"), num_train=old.get("num_train"), num_test=old.get("num_test"))
+    return result
+
+
+def efficient_sentence(result: dict) -> str:
+    """The README's sentence about a study file, rendered from its numbers (a test checks the README
+    holds exactly this sentence for the bundled file)."""
+    cfg = next(iter(result["config"].values()))
+    setting = cfg["settings"][0]
+    n = len(cfg["seeds"])
+    diffs = (result.get("differences") or {}).get(setting, {})
+    parts = []
+    for p in ("LP", "0.01"):
+        d = diffs.get(p, {}).get("openess - random")
+        own, rnd = cell_mean(result, setting, "openess", p), cell_mean(result, setting, "random", p)
+        if d:
+            parts.append(f"{d['mean']:+.1f} mIoU at {column_label(p)} (95 % interval {d['low']:+.1f} to {d['high']:+.1f})")
+        elif own is not None and rnd is not None:
+            parts.append(f"{own - rnd:+.1f} mIoU at {column_label(p)} (one seed: no interval)")
+    full = {i: cell_mean(result, setting, i, "full") for i in INITS}
+    lp = {i: cell_mean(result, setting, i, "LP") for i in INITS}
+    above = [i for i in INITS if full[i] is not None and lp[i] is not None and full[i] > lp[i]]
+    text = (f"In the bundled study ({setting}, {n} seed{'s' if n != 1 else ''}, {len(result['cells'])} cells), OpenESS pre-training "
+            f"minus random initialisation is " + " and ".join(parts) + "; full supervision scores above linear "
+            f"probing for {len(above)} of {sum(v is not None for v in full.values())} initialisations.")
+    return text
+
+
+__all__ = ["INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
+           "summarise", "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
+           "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets", "write_efficient",
+           "merge_studies", "load_efficient", "from_legacy", "efficient_sentence"]

@@ -1,9 +1,25 @@
-"""The annotation-efficient study: pre-train each initialisation, then linear probing, fine-tuning
-under label budgets, the F2E / T2E ablation and the superpixel-count study (``openess reproduce
---protocol efficient``; the same options as ``python -m openess_lite.experiments``).
+"""The annotation-efficient study as a grid of *cells*, run once each, resumable cell by cell
+(``openess reproduce --protocol efficient``; the same options as ``python -m openess_lite.experiments``).
 
-See :mod:`openess_lite.experiments` for what each part measures. Results go to ``results/``
-(:func:`~openess_lite.experiments.report.write_efficient`).
+A cell is one measurement: ``(setting, initialisation, protocol, seed)``, with protocol ``LP``
+(linear probing), a label budget (``0.01`` ... ``0.2``) or ``full``. The parts of the study are
+sets of cells (shared cells run once):
+
+``table3``       the paper's Table 3: every initialisation of :data:`~.report.INITS` x LP, every
+                 budget, full supervision, for each setting of ``table3_settings`` (voxel, recon);
+``table4``       the paper's Table 4: random / F2E only / T2E only / F2E + T2E x LP and every
+                 budget, for each setting of ``settings`` (voxel, recon, spike);
+``superpixels``  OpenESS pre-trained with SLIC at M = 25 ... 200 (and SAM with a checkpoint) x
+                 LP and 1 % labels (the paper fine-tunes its superpixel study with 1 %).
+
+Fine-tuning follows the official configs' shape (:func:`~.finetune.official_steps`: epochs scaled
+inversely to the budget, times ``epoch_scale``); the learning rate of each budget is chosen on a
+hold-out taken from the training split (the last sequences, ``holdout_fraction``), never on test,
+from ``lr_grid`` (which starts at the official 1e-5), by the mean hold-out mIoU of the random and
+OpenESS initialisations at the first seed; every run then stops early on the same hold-out and is
+scored on test with its best hold-out weights. The chosen schedules are recorded
+(``schedules`` in ``efficient.json``). Every cell's result is written to ``OUT/cells/`` as soon as it
+is measured, so an interrupted study resumes at the next cell.
 """
 from __future__ import annotations
 
@@ -11,6 +27,8 @@ import argparse
 import functools
 import hashlib
 import json
+import shlex
+import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -21,98 +39,149 @@ from tqdm.auto import tqdm
 
 from .. import cache as C
 from ..datasets.samples import SampleFile
-from ..datasets.splits import holdout_by_sequence, resolve_splits, sequence_indices, split_size
+from ..datasets.splits import budget_mask, holdout_by_sequence, resolve_splits, sequence_indices, split_size
+from ..evaluate import json_safe
 from ..models import SETTINGS
 from ..superpixels import sam_superpixels
 from ..train import load_distill_data
 from .budgets import BUDGETS, labelled_data
-from .finetune import finetune, model_from_checkpoint, pretrain
+from .finetune import OFFICIAL_LR, finetune, model_from_checkpoint, official_steps, pretrain
 from .probe import linear_probe, random_model
-from .report import INITS, check_targets, merge_studies, write_efficient
-
-ABLATION = {(False, False): "random", (True, False): "f2e_only", (False, True): "dense_teacher",
-            (True, True): "openess"}
-
+from .report import (ABLATION_INITS, INITS, efficient_sentence, load_efficient, merge_studies, summarise,
+                     write_efficient)
 
 SUPERPIXEL_COUNTS = (25, 50, 100, 150, 200)
-
-
-PARTS = ("probe", "budgets", "superpixels")
+DEFAULT_M = 100            # the teacher cache's SLIC count: the OpenESS run of Tables 3 and 4
+PARTS = ("table3", "table4", "superpixels")
+SELECTION_INITS = ("random", "openess")
 
 
 @dataclass
 class EfficientConfig:
-    """Sizes of one ``run_efficient`` (the defaults are the kit's measured run, sized for a shared
-    2-core CPU: short pre-training and fine-tuning runs; ``quick`` shrinks further).
+    """Sizes of one study (the defaults are the bundled study's; ``quick`` shrinks them).
 
     Attributes
     ----------
     settings : tuple of str
-        Event representations of the ablation (the budget study uses ``settings[0]``).
-    pretrain_steps, finetune_steps : int
-        Optimiser steps of every pre-training and fine-tuning run.
+        Event representations of Table 4 (the first is the main one: schedules, superpixels).
+    table3_settings : tuple of str
+        Event representations of Table 3 (the paper's voxel and reconstruction blocks).
+    seeds : tuple of int
+        One run of every cell per seed (pre-training, probe and fine-tuning all take the seed).
+    pretrain_steps : int
+        Optimiser steps of every pre-training run.
+    epoch_scale : float
+        Fine-tuning length as a fraction of the official epochs (:func:`~.finetune.official_steps`).
+    lr_grid : tuple of float
+        Learning rates tried per budget on the hold-out (the official value first).
+    eval_every, patience : int
+        Early stopping: hold-out evaluation period (steps) and evaluations without improvement.
+    holdout_fraction : float
+        Part of the training split (its last sequences) held out for selection and early stopping.
     probe_steps, probe_pixels : int
         Full-batch Adam steps and sampled pixels of every linear probe.
     budgets : tuple of float
+    full : bool
+        Table 3's full-supervision column.
     superpixel_counts : tuple of int
-        SLIC M of the superpixel study (empty: skip it).
     train_sequences, test_sequences : int or None
         Use only the first sequences of each split (None = all).
     sam_checkpoint : str or None
         A local SAM checkpoint: adds a SAM row to the superpixel study.
-    seed : int
     parts : tuple of str
-        Which parts to run (of :data:`PARTS`): ``probe`` (linear probing of every pre-training, for
-        every setting: the ablation), ``budgets`` (fine-tuning, first setting), ``superpixels``.
-        A run into a folder that holds an earlier run of the same sizes keeps the other parts.
+        Of :data:`PARTS`.
     inits : tuple of str
-        Initialisations fine-tuned under the budgets (of :data:`INITS`).
-    full : bool
-        Also fine-tune with every label (full supervision).
+        Table 3's initialisations.
     train_overrides : dict
-        Extra :class:`~openess_lite.train.TrainConfig` fields of every run (e.g. ``feat_dim``,
+        Extra :class:`~openess_lite.train.TrainConfig` fields of every run (``feat_dim``,
         ``network_kwargs``, ``batch_size``: a smaller network for tests).
     """
 
     settings: tuple = SETTINGS
+    table3_settings: tuple = ("frame2voxel", "frame2recon")
+    seeds: tuple = (0, 1, 2)
     pretrain_steps: int = 60
-    finetune_steps: int = 40
+    epoch_scale: float = 0.4
+    lr_grid: tuple = (OFFICIAL_LR, 1e-4, 1e-3)
+    eval_every: int = 20
+    patience: int = 3
+    holdout_fraction: float = 0.2
     probe_steps: int = 300
     probe_pixels: int = 100_000
     budgets: tuple = BUDGETS
+    full: bool = True
     superpixel_counts: tuple = SUPERPIXEL_COUNTS
     train_sequences: int | None = None
     test_sequences: int | None = None
     sam_checkpoint: str | None = None
-    seed: int = 0
     parts: tuple = PARTS
     inits: tuple = INITS
-    full: bool = True
     train_overrides: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if set(self.parts) - set(PARTS):
+            raise ValueError(f"unknown part(s) {sorted(set(self.parts) - set(PARTS))}; expected some of {PARTS}")
+        if not self.seeds:
+            raise ValueError("seeds must name at least one seed")
+        if not self.lr_grid:
+            raise ValueError("lr_grid must hold at least one learning rate")
 
     @classmethod
     def quick(cls, **kw) -> "EfficientConfig":
-        base = dict(settings=("frame2voxel",), pretrain_steps=30, finetune_steps=30, probe_steps=150,
-                    probe_pixels=30_000, superpixel_counts=(25, 100), train_sequences=12, test_sequences=4)
+        base = dict(settings=("frame2voxel",), table3_settings=("frame2voxel",), seeds=(0, 1), pretrain_steps=30,
+                    epoch_scale=0.1, lr_grid=(1e-3,), eval_every=10, probe_steps=150, probe_pixels=30_000,
+                    superpixel_counts=(25, 100), train_sequences=12, test_sequences=4)
         base.update(kw)
         return cls(**base)
 
+    @property
+    def protocols(self) -> tuple:
+        """Table 3's columns: LP, the budgets, full."""
+        return ("LP",) + tuple(f"{f:g}" for f in self.budgets) + (("full",) if self.full else ())
 
-def _caches(train_path, params, teachers, indices, out, progress):
-    """The train split's teacher cache at ``params`` (the protocols never need the test split's).
 
-    Kept in ``out/caches/`` rather than beside the split, so a study never rewrites the cache
-    another job (``openess reproduce``) may be reading at the same time.
-    """
-    n = "all" if indices is None else len(indices)
-    path = Path(out) / f"{Path(train_path).stem}_M{params.n_superpixels}_n{n}.h5"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return C.build_cache(train_path, path, params=params, teachers=teachers, indices=indices, progress=progress)
+def cell_key(setting: str, init: str, protocol: str, seed: int) -> str:
+    return f"{setting}/{init}/{protocol}/s{seed}"
+
+
+def study_cells(cfg: EfficientConfig) -> list:
+    """Every cell ``(setting, init, protocol, seed)`` the parts of ``cfg`` need, each once, in run
+    order (setting by setting, so each setting's data is encoded once)."""
+    budgets = tuple(f"{f:g}" for f in cfg.budgets)
+    wanted = []
+    if "table3" in cfg.parts:
+        wanted += [(s, i, p) for s in cfg.table3_settings for i in cfg.inits for p in cfg.protocols]
+    if "table4" in cfg.parts:
+        wanted += [(s, i, p) for s in cfg.settings for i in ABLATION_INITS for p in ("LP",) + budgets]
+    if "superpixels" in cfg.parts:
+        rows = [superpixel_init(m) for m in cfg.superpixel_counts] + (["openess_SAM"] if cfg.sam_checkpoint else [])
+        wanted += [(cfg.settings[0], i, p) for i in rows for p in ("LP", "0.01")]
+    order = {s: k for k, s in enumerate(dict.fromkeys([cfg.settings[0], *cfg.table3_settings, *cfg.settings]))}
+    unique = sorted(dict.fromkeys(wanted), key=lambda c: order[c[0]])
+    return [(s, i, p, seed) for s, i, p in unique for seed in cfg.seeds]
+
+
+def superpixel_init(m: int) -> str:
+    """The initialisation name of OpenESS pre-trained with ``m`` SLIC superpixels."""
+    return "openess" if m == DEFAULT_M else f"openess_M{m}"
+
+
+def _pretraining_of(init: str) -> tuple:
+    """(method, SLIC count or 'SAM') of an initialisation's pre-training."""
+    if init.startswith("openess_M"):
+        return "openess", int(init[len("openess_M"):])
+    if init == "openess_SAM":
+        return "openess", "SAM"
+    return init, DEFAULT_M
+
+
+def _fraction(protocol: str) -> float:
+    return 1.0 if protocol == "full" else float(protocol)
 
 
 @dataclass
 class _Study:
-    """What the parts of one study share: its sizes, splits, teachers and folders."""
+    """What the cells of one study share: sizes, splits, teachers, folders."""
 
     cfg: EfficientConfig
     train_path: Path
@@ -125,131 +194,189 @@ class _Study:
     tag: str
     progress: bool
     log: object
-
-    @property
-    def probe_kw(self) -> dict:
-        return dict(n_pixels=self.cfg.probe_pixels, steps=self.cfg.probe_steps, seed=self.cfg.seed)
+    _splits: dict = field(default_factory=dict)
 
     @property
     def arch(self) -> dict:
         return {k: self.cfg.train_overrides[k] for k in ("feat_dim", "network_kwargs") if k in self.cfg.train_overrides}
 
-    def labelled(self, setting: str):
-        """(train, test, train-part ids of the train file's samples or None) for the supervised parts."""
+    @property
+    def batch_size(self) -> int:
+        return int(self.cfg.train_overrides.get("batch_size", 8))
+
+    def splits(self, setting: str) -> dict:
+        """``fit`` (labels for probes and budgets), ``holdout`` (selection, early stopping), ``test``,
+        and ``keep`` (the train file's samples pre-training sees, None = all). Encoded once per
+        setting (the previous setting's tensors are dropped: cells run setting by setting)."""
+        if setting not in self._splits:
+            self._splits.clear()
+            self._splits[setting] = self._make_splits(setting)
+        return self._splits[setting]
+
+    def _make_splits(self, setting: str) -> dict:
         tr = labelled_data(self.train_path, setting, indices=self.train_idx, progress=self.progress)
+        keep = None
         if self.test_path is not None:
             te = labelled_data(self.test_path, setting, progress=self.progress,
                                indices=sequence_indices(self.test_path, self.cfg.test_sequences))
-            return tr, te, None
-        is_test = holdout_by_sequence(tr.sequence)   # no test split: hold out the last sequences
-        keep = torch.nonzero(~is_test).squeeze(1)
-        return tr.subset(keep), tr.subset(torch.nonzero(is_test).squeeze(1)), keep
+        else:                                        # no test split: hold out the last sequences first
+            is_test = holdout_by_sequence(tr.sequence)
+            keep = torch.nonzero(~is_test).squeeze(1)
+            tr, te = tr.subset(keep), tr.subset(torch.nonzero(is_test).squeeze(1))
+        is_holdout = holdout_by_sequence(tr.sequence, self.cfg.holdout_fraction)
+        return {"fit": tr.subset(torch.nonzero(~is_holdout).squeeze(1)),
+                "holdout": tr.subset(torch.nonzero(is_holdout).squeeze(1)), "test": te, "all_train": tr,
+                "keep": keep}
 
-    def distill_data(self, setting: str, inputs, keep, n_superpixels: int = 100):
-        """The teacher cache of the train samples (pre-training never sees a held-out sample)."""
+    def distill_data(self, setting: str, n_superpixels: int):
+        """The teacher cache of every train sample (pre-training uses no label, so the hold-out's
+        events are fair game; the test split is never seen)."""
+        sp = self.splits(setting)
         p = replace(self.params, n_superpixels=n_superpixels)
-        cache = _caches(self.train_path, p, self.teachers, self.train_idx, self.cache_dir, self.progress)
+        n = "all" if self.train_idx is None else len(self.train_idx)
+        path = self.cache_dir / f"{self.train_path.stem}_M{n_superpixels}_n{n}.h5"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        cache = C.build_cache(self.train_path, path, params=p, teachers=self.teachers, indices=self.train_idx,
+                              progress=self.progress)
+        inputs = sp["all_train"].inputs if sp["keep"] is None else None
         dd = load_distill_data(self.train_path, cache, setting, inputs=inputs, progress=self.progress)
-        return dd if keep is None else dd.subset(keep)
+        return dd if sp["keep"] is None else dd.subset(sp["keep"])
 
-    def pretrain(self, method: str, setting: str, data, tag: str = "") -> Path:
-        """:func:`~openess_lite.experiments.finetune.pretrain` with the study's sizes (``data`` may be
-        a function that makes the data: it is called only if the run must train)."""
-        return pretrain(method, setting, data, steps=self.cfg.pretrain_steps, ckpt_dir=self.ckpt_dir,
-                        seed=self.cfg.seed, tag=self.tag + tag, progress=self.progress, log=self.log,
-                        **self.cfg.train_overrides)
-
-
-def _wanted_pretraining(cfg: EfficientConfig, parts: set, is_main: bool, default_m: int) -> set:
-    """The pre-training methods the requested parts need for one setting."""
-    wanted = set()
-    if "probe" in parts:
-        wanted |= set(ABLATION.values()) - {"random"} | ({"maskclip"} if is_main else set())
-    if is_main and "budgets" in parts:
-        wanted |= set(cfg.inits) - {"random"}
-    if is_main and "superpixels" in parts and default_m in cfg.superpixel_counts:
-        wanted |= {"openess"}
-    return wanted
-
-
-def _probe_part(study: _Study, setting: str, tr, te, ckpts: dict) -> dict:
-    """Linear probing of a random network and of every pre-training: ``{method: metrics}``."""
-    probes = {"random": linear_probe(random_model(setting, tr, study.cfg.seed, **study.arch), tr, te,
-                                     **study.probe_kw)}
-    for m, p in ckpts.items():
-        probes[m] = linear_probe(model_from_checkpoint(p), tr, te, **study.probe_kw)
-    study.log(f"[{setting}] linear probing mIoU: " + ", ".join(f"{k} {v['miou']:.1f}" for k, v in probes.items()))
-    return probes
-
-
-def _budget_part(study: _Study, setting: str, tr, te, ckpts: dict) -> tuple[dict, dict]:
-    """Fine-tuning of every initialisation under every budget (and with all labels):
-    ``(budgets: init -> {fraction -> metrics}, full: init -> metrics)``."""
-    cfg = study.cfg
-    ft_kw = {k: cfg.train_overrides[k] for k in ("batch_size", "lr") if k in cfg.train_overrides}
-    budgets, full = {}, {}
-    for init in cfg.inits:
-        init_path = None if init == "random" else ckpts[init]
-        budgets[init] = {}
-        for f in tuple(cfg.budgets) + ((1.0,) if cfg.full else ()):
-            r = finetune(init_path, tr, te, f, setting=setting, steps=cfg.finetune_steps, seed=cfg.seed,
-                         progress=study.progress, **ft_kw, **study.arch)
-            if f < 1.0:
-                budgets[init][f"{f:g}"] = r
-            else:
-                full[init] = r
-        rows = ", ".join(f"{k} {v['miou']:.1f}" for k, v in budgets[init].items())
-        study.log(f"[{setting}] fine-tuning {init}: {rows}" + (f", full {full[init]['miou']:.1f}" if init in full else ""))
-    return budgets, full
-
-
-def _superpixel_part(study: _Study, setting: str, tr, te, ckpts: dict, inputs, keep, dd_once) -> dict:
-    """OpenESS pre-trained with SLIC at every M (and SAM with a checkpoint), linear-probed:
-    ``{'SLIC M=..': metrics, ..., 'SAM': metrics}``."""
-    cfg, sp = study.cfg, {}
-    for M in cfg.superpixel_counts:
-        if M == study.params.n_superpixels:   # the cache's default M: the OpenESS run above
-            p = ckpts["openess"]
+    def checkpoint(self, setting: str, init: str, seed: int):
+        """The pre-training checkpoint of an initialisation (None for random), trained if missing."""
+        if init == "random":
+            return None
+        method, m = _pretraining_of(init)
+        if m == "SAM":
+            data = functools.partial(self._sam_data, setting)
         else:
-            p = study.pretrain("openess", setting, study.distill_data(setting, inputs, keep, M), tag=f"_M{M}")
-        sp[f"SLIC M={M}"] = linear_probe(model_from_checkpoint(p), tr, te, **study.probe_kw)
-        study.log(f"[{setting}] superpixels SLIC M={M}: LP mIoU {sp[f'SLIC M={M}']['miou']:.1f}")
-    if cfg.sam_checkpoint:
-        sp["SAM"] = _sam_row(cfg, setting, dd_once(), tr, te, study.train_path, study.train_idx, study.ckpt_dir,
-                             study.tag, study.probe_kw, study.progress, study.log)
-    return sp
+            data = functools.partial(self.distill_data, setting, m)
+        return pretrain(method, setting, data, steps=self.cfg.pretrain_steps, ckpt_dir=self.ckpt_dir, seed=seed,
+                        tag=f"{self.tag}{'' if m == DEFAULT_M else f'_M{m}'}_seed{seed}", progress=False,
+                        log=self.log, **self.cfg.train_overrides)
+
+    def _sam_data(self, setting: str):
+        dd = self.distill_data(setting, DEFAULT_M)
+        with SampleFile(self.train_path) as sf:
+            frames = sf.frames()
+        frames = frames if self.train_idx is None else frames[np.asarray(self.train_idx)]
+        if len(frames) != len(dd):
+            raise ValueError(f"SAM row: {len(frames)} frames for {len(dd)} pre-training samples "
+                             "(a held-out test part is not supported with SAM; pass --test)")
+        maps = [torch.from_numpy(sam_superpixels(f, self.cfg.sam_checkpoint).astype(np.int64))
+                for f in tqdm(frames, desc="SAM superpixels", disable=not self.progress)]
+        return replace(dd, superpixels=torch.stack(maps))
+
+    def max_steps(self, setting: str, protocol: str) -> int:
+        n = int(budget_mask(self.splits(setting)["fit"].sequence, _fraction(protocol)).sum())
+        return official_steps(_fraction(protocol), n, self.batch_size, self.cfg.epoch_scale)
+
+    def run_cell(self, setting: str, init: str, protocol: str, seed: int, lr: float | None = None) -> dict:
+        """Measure one cell (``lr``: fine-tuning learning rate, from the schedule)."""
+        sp, ckpt = self.splits(setting), self.checkpoint(setting, init, seed)
+        if protocol == "LP":
+            model = (random_model(setting, sp["fit"], seed, **self.arch) if ckpt is None
+                     else model_from_checkpoint(ckpt))
+            return linear_probe(model, sp["fit"], sp["test"], n_pixels=self.cfg.probe_pixels,
+                                steps=self.cfg.probe_steps, seed=seed)
+        ft_kw = {k: self.cfg.train_overrides[k] for k in ("batch_size",) if k in self.cfg.train_overrides}
+        return finetune(ckpt, sp["fit"], sp["test"], _fraction(protocol), setting=setting,
+                        steps=self.max_steps(setting, protocol), seed=seed, lr=lr, progress=False,
+                        holdout=sp["holdout"], eval_every=self.cfg.eval_every, patience=self.cfg.patience,
+                        **ft_kw, **({} if ckpt else self.arch))
+
+
+def _identity(cfg: EfficientConfig, teacher_ids: dict, data: str) -> str:
+    """A hash of what makes a cell's number (not which parts or settings a run asked for)."""
+    keep = {k: v for k, v in asdict(cfg).items() if k not in ("parts", "settings", "table3_settings", "seeds",
+                                                              "superpixel_counts", "inits", "budgets", "full")}
+    blob = json.dumps(json_safe({"cfg": keep, "teachers": teacher_ids, "data": data}), sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+class CellStore:
+    """One JSON file per measured cell under ``OUT/cells/`` (written atomically): what makes the
+    study resumable. A file whose ``identity`` differs (other sizes or teachers) is ignored."""
+
+    def __init__(self, folder, identity: str):
+        self.folder, self.identity = Path(folder), identity
+        self.folder.mkdir(parents=True, exist_ok=True)
+
+    def path(self, key: str) -> Path:
+        return self.folder / (key.replace("/", "__") + ".json")
+
+    def get(self, key: str):
+        p = self.path(key)
+        if not p.exists():
+            return None
+        rec = json.loads(p.read_text())
+        return rec if rec.get("identity") == self.identity else None
+
+    def put(self, key: str, record: dict) -> dict:
+        rec = json_safe({**record, "key": key, "identity": self.identity})
+        tmp = self.path(key).with_suffix(".partial")
+        tmp.write_text(json.dumps(rec, indent=1))
+        tmp.replace(self.path(key))
+        return rec
+
+
+def select_schedules(study: _Study, store: CellStore, fractions, progress_bar=None) -> dict:
+    """Per budget, the learning rate of ``lr_grid`` with the best mean hold-out mIoU over the
+    :data:`SELECTION_INITS` at the first seed, on the main setting (the hold-out is part of the
+    training split). Returns ``{protocol: {lr, max_steps, eval_every, patience, grid}}``."""
+    cfg, setting, seed = study.cfg, study.cfg.settings[0], study.cfg.seeds[0]
+    schedules = {}
+    for protocol in fractions:
+        grid = {}
+        for lr in cfg.lr_grid:
+            for init in SELECTION_INITS:
+                key = f"select/{setting}/{init}/{protocol}/lr{lr:g}/s{seed}"
+                rec = store.get(key)
+                if rec is None:
+                    t0 = time.time()
+                    r = study.run_cell(setting, init, protocol, seed, lr=lr)
+                    rec = store.put(key, {"holdout_miou": r["holdout_miou"], "best_step": r["best_step"],
+                                          "steps_run": r["steps_run"], "seconds": time.time() - t0})
+                grid.setdefault(f"{lr:g}", {})[init] = rec
+                if progress_bar is not None:
+                    progress_bar.update(1)
+        means = {lr: float(np.mean([r["holdout_miou"] for r in v.values()])) for lr, v in grid.items()}
+        best = max(means, key=means.get)
+        schedules[protocol] = {"lr": float(best), "max_steps": study.max_steps(setting, protocol),
+                               "eval_every": cfg.eval_every, "patience": cfg.patience,
+                               "holdout_mean_miou": means, "grid": grid, "chosen_on": f"{setting}, seed {seed}, "
+                               f"hold-out of {len(study.splits(setting)['holdout'])} training samples"}
+        study.log(f"schedule {protocol}: lr {best} (hold-out mIoU by lr: "
+                  + ", ".join(f"{k} {v:.1f}" for k, v in means.items()) + ")")
+    return schedules
 
 
 def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = False, *, test: str | None = None,
                   config: EfficientConfig | None = None, progress: bool = True, log=print,
-                  checkpoint_dir=None, cache_dir=None, **overrides) -> dict:
-    """Run the annotation-efficient study and write its tables and figures into ``out_dir``.
+                  checkpoint_dir=None, cache_dir=None, command: str | None = None, **overrides) -> dict:
+    """Run (or resume) the annotation-efficient study and write its tables and figures into ``out_dir``.
 
     Parameters
     ----------
     out_dir : path
-        Output folder (``results/``); pre-training checkpoints go to ``out_dir/checkpoints``
-        (shared with ``openess reproduce``, whose finished checkpoints are reused).
+        Output folder; ``OUT/cells/`` holds one file per measured cell (resume), pre-training
+        checkpoints go to ``OUT/checkpoints`` and teacher caches to ``OUT/caches`` unless
+        ``checkpoint_dir`` / ``cache_dir`` say otherwise.
     data : ``'synthetic'`` or a sample FILE (then ``test`` or a held-out part by sequence)
     quick : bool
-        Use :meth:`EfficientConfig.quick` (a few minutes).
+        :meth:`EfficientConfig.quick` (minutes).
     config : EfficientConfig, optional
-    checkpoint_dir, cache_dir : path, optional
-        Where pre-training checkpoints and teacher caches live (default ``out_dir/checkpoints``,
-        ``out_dir/caches``): point several runs of one study (e.g. parts run one after the other
-        into separate folders) at the same ones.
+    command : str, optional
+        The command line, recorded in the config.
     **overrides : fields of :class:`EfficientConfig`
 
     Returns
     -------
-    dict, also written to ``out_dir/efficient.json``: ``linear_probe`` (init -> metrics),
-    ``budgets`` (init -> {fraction -> metrics}), ``full`` (init -> metrics), ``ablation``
-    (setting -> row -> metrics), ``superpixels`` (M -> metrics), ``targets``, sizes and timings.
+    dict, also ``out_dir/efficient.json`` (:func:`~.report.summarise` of the cells): ``cells``
+    (per seed), ``summary`` (mean ± std), ``differences`` (paired, 95 % intervals), ``schedules``,
+    ``config`` (one entry per part), ``targets``, timings.
     """
     cfg = config or (EfficientConfig.quick(**overrides) if quick else EfficientConfig(**overrides))
-    parts = set(cfg.parts)
-    if parts - set(PARTS):
-        raise ValueError(f"unknown part(s) {sorted(parts - set(PARTS))}; expected some of {PARTS}")
     t_start = time.time()
     out = Path(out_dir)
     ckpt_dir = Path(checkpoint_dir) if checkpoint_dir else out / "checkpoints"
@@ -261,114 +388,72 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     if standin:
         log("WARNING: bundled teachers missing; pre-training uses random STAND-IN teachers (numbers meaningless)")
     teacher_ids = {role: t.weights_hash for role, t in sorted(teachers.items())}
-    # A training checkpoint's config does not record the teachers: name the checkpoints after
-    # them, so new teacher weights never resume (or reuse) a run distilled from the old ones.
+    # Checkpoints are named after the teachers: new teacher weights never reuse an old pre-training.
     tag = ("" if train_idx is None else f"_n{len(train_idx)}") + \
         "_t" + hashlib.sha256(json.dumps(teacher_ids, sort_keys=True).encode()).hexdigest()[:8]
     study = _Study(cfg, train_path, test_path, train_idx, C.CacheParams(dataset=class_set), teachers, ckpt_dir,
                    Path(cache_dir) if cache_dir else out / "caches", tag, progress, log)
-    main_setting = cfg.settings[0]
-    timings = {}
-    result = _previous(out, cfg, teacher_ids, log) or {}
-    result.update(config=asdict(cfg), standin_teachers=standin, teachers=teacher_ids, data=str(data),
-                  setting=main_setting)
-    for setting in cfg.settings:
-        is_main = setting == main_setting
-        wanted = _wanted_pretraining(cfg, parts, is_main, study.params.n_superpixels)
-        if not wanted and not (is_main and parts & {"superpixels", "budgets"}):
-            continue
-        t0 = time.time()
-        tr, te, keep = study.labelled(setting)
-        all_inputs = tr.inputs if keep is None else None   # re-encode when a part is held out
-        # the teacher cache is built only if some pre-training must run, and then once
-        dd_once = functools.cache(functools.partial(study.distill_data, setting, all_inputs, keep))
-        ckpts = {m: study.pretrain(m, setting, dd_once) for m in sorted(wanted)}
-        result.setdefault("checkpoints", {}).setdefault(setting, {}).update({m: str(p) for m, p in ckpts.items()})
-        timings[f"{setting}_pretrain_s"] = time.time() - t0
-        result.update(class_names=list(tr.class_names), num_train=len(tr), num_test=len(te))
-        if "probe" in parts:
+    store = CellStore(out / "cells", _identity(cfg, teacher_ids, str(data)))
+    cells = study_cells(cfg)
+    fractions = sorted({p for _, _, p, _ in cells if p != "LP"}, key=_fraction)
+    n_select = len(fractions) * len(cfg.lr_grid) * len(SELECTION_INITS)
+    bar = tqdm(total=n_select + len(cells), desc="efficient study (cells)", disable=not progress)
+    schedules = select_schedules(study, store, fractions, bar)
+    records = []
+    for setting, init, protocol, seed in cells:
+        key = cell_key(setting, init, protocol, seed)
+        bar.set_postfix_str(key)
+        rec = store.get(key)
+        if rec is None:
             t0 = time.time()
-            probes = _probe_part(study, setting, tr, te, ckpts)
-            result.setdefault("ablation", {})[setting] = {
-                "Random init.": probes["random"], "F2E only": probes["f2e_only"],
-                "T2E only": probes["dense_teacher"], "F2E + T2E": probes["openess"]}
-            if is_main:
-                result["linear_probe"] = {m: probes[m] for m in INITS}
-            timings[f"{setting}_probe_s"] = time.time() - t0
-        if is_main and "budgets" in parts:
-            t0 = time.time()
-            result["budgets"], result["full"] = _budget_part(study, setting, tr, te, ckpts)
-            timings["finetune_s"] = time.time() - t0
-        if is_main and "superpixels" in parts:
-            t0 = time.time()
-            result["superpixels"] = _superpixel_part(study, setting, tr, te, ckpts, all_inputs, keep, dd_once)
-            result["superpixel_note"] = ("SAM: see the SAM row" if cfg.sam_checkpoint else
-                                         "SAM: not run (no checkpoint given; pass --sam-checkpoint PATH "
-                                         "with segment_anything installed)")
-            timings["superpixels_s"] = time.time() - t0
-    result["targets"] = check_targets(result)
-    timings["total_s"] = time.time() - t_start
-    result.setdefault("timings_s", {}).update(timings)
+            lr = schedules[protocol]["lr"] if protocol != "LP" else None
+            r = study.run_cell(setting, init, protocol, seed, lr=lr)
+            rec = store.put(key, {**r, "setting": setting, "init": init, "protocol": protocol, "seed": seed,
+                                  "lr": lr, "seconds": time.time() - t0})
+        records.append(rec)
+        bar.update(1)
+    bar.close()
+    sp = study.splits(cfg.settings[0])
+    part_config = {**json_safe(asdict(cfg)), "identity": store.identity, "teachers": teacher_ids, "data": str(data),
+                   "command": command, "standin_teachers": standin, "num_fit": len(sp["fit"]),
+                   "num_holdout": len(sp["holdout"]), "num_test": len(sp["test"])}
+    result = summarise(records, {p: part_config for p in cfg.parts}, schedules,
+                       class_names=list(sp["fit"].class_names))
+    result["timings_s"] = {"total_s": time.time() - t_start,
+                           "cells_s": float(sum(r.get("seconds", 0.0) for r in records))}
     write_efficient(result, out)
-    log(f"wrote {out}/ (annotation-efficient study) in {timings['total_s']:.0f} s")
+    log(f"wrote {out}/ (annotation-efficient study, {len(records)} cells) in {time.time() - t_start:.0f} s")
     return result
-
-
-def _previous(out: Path, cfg: "EfficientConfig", teacher_ids: dict, log) -> dict | None:
-    """The ``efficient.json`` of an earlier run into ``out`` with the same sizes and teacher
-    weights (its parts are kept; the parts run now replace theirs), or None."""
-    path = Path(out) / "efficient.json"
-    if not path.exists():
-        return None
-    old = json.loads(path.read_text())
-    same = {k: v for k, v in asdict(cfg).items() if k not in ("settings", "parts", "superpixel_counts")}
-    prev = {k: old.get("config", {}).get(k) for k in same}
-    if json.loads(json.dumps(same)) != prev or old.get("teachers") != teacher_ids:
-        log(f"{path}: another configuration or other teacher weights; starting a fresh study")
-        return None
-    return old
-
-
-def _sam_row(cfg, setting, dd, tr, te, train_path, train_idx, ckpt_dir, tag, probe_kw, progress, log):
-    """Pre-train OpenESS on SAM superpixels instead of SLIC, then probe (needs a SAM checkpoint)."""
-    with SampleFile(train_path) as sf:
-        frames = sf.frames()
-    frames = frames if train_idx is None else frames[np.asarray(train_idx)]
-    if len(frames) != len(dd):
-        raise ValueError(f"SAM row: {len(frames)} frames for {len(dd)} pre-training samples "
-                         "(a held-out test part is not supported with SAM; pass --test)")
-    maps = [torch.from_numpy(sam_superpixels(f, cfg.sam_checkpoint).astype(np.int64))
-            for f in tqdm(frames, desc="SAM superpixels", disable=not progress)]
-    dd_sam = replace(dd, superpixels=torch.stack(maps))
-    p = pretrain("openess", setting, dd_sam, steps=cfg.pretrain_steps, ckpt_dir=ckpt_dir, seed=cfg.seed,
-                 tag=f"{tag}_SAM", progress=progress, log=log, **cfg.train_overrides)
-    return linear_probe(model_from_checkpoint(p), tr, te, **probe_kw)
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", default="synthetic", help="'synthetic' or a sample FILE")
     parser.add_argument("--test", default=None, help="test sample file for --data FILE")
-    parser.add_argument("--out", default="results", help="output folder (default results/)")
-    parser.add_argument("--quick", action="store_true", help="a few minutes: one setting, tiny runs")
+    parser.add_argument("--out", default="results", help="output folder (default results/); reruns resume")
+    parser.add_argument("--quick", action="store_true", help="minutes: one setting, two seeds, tiny runs")
     parser.add_argument("--settings", nargs="+", default=None, choices=SETTINGS,
-                        help="event representations of the ablation (the first one also gets the budget study)")
+                        help="Table 4's event representations (the first: schedules and superpixels)")
+    parser.add_argument("--table3-settings", nargs="+", default=None, choices=SETTINGS)
+    parser.add_argument("--seeds", type=int, nargs="+", default=None)
     parser.add_argument("--pretrain-steps", type=int, default=None)
-    parser.add_argument("--finetune-steps", type=int, default=None)
+    parser.add_argument("--epoch-scale", type=float, default=None,
+                        help="fine-tuning length as a fraction of the official epochs")
+    parser.add_argument("--lr-grid", type=float, nargs="+", default=None)
     parser.add_argument("--probe-steps", type=int, default=None)
     parser.add_argument("--superpixels", type=int, nargs="*", default=None, help="SLIC counts M of the study")
     parser.add_argument("--train-sequences", type=int, default=None, help="use only the first sequences")
     parser.add_argument("--test-sequences", type=int, default=None)
     parser.add_argument("--sam-checkpoint", default=None, help="local SAM weights: adds a SAM row")
     parser.add_argument("--budgets", type=float, nargs="+", default=None, help="label budgets (fractions)")
-    parser.add_argument("--inits", nargs="+", default=None, choices=INITS, help="initialisations to fine-tune")
+    parser.add_argument("--inits", nargs="+", default=None, choices=INITS, help="Table 3's initialisations")
     parser.add_argument("--no-full", action="store_true", help="skip full supervision")
+    parser.add_argument("--parts", nargs="+", default=None, choices=PARTS)
     parser.add_argument("--checkpoints", default=None, help="pre-training checkpoint folder (default OUT/checkpoints)")
     parser.add_argument("--caches", default=None, help="teacher cache folder (default OUT/caches)")
     parser.add_argument("--merge", nargs="+", default=None, metavar="EFFICIENT_JSON",
                         help="only merge these runs' efficient.json into --out (tables and figures)")
-    parser.add_argument("--parts", nargs="+", default=None, choices=PARTS,
-                        help="run only these parts (an earlier run of the same sizes in --out keeps the others)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--readme-sentence", default=None, metavar="EFFICIENT_JSON",
+                        help="only print the README's sentence for this results file")
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--no-progress", action="store_true")
 
@@ -376,22 +461,25 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 def main(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
-    over = {k: v for k, v in dict(settings=tuple(args.settings) if args.settings else None,
-                                  pretrain_steps=args.pretrain_steps, finetune_steps=args.finetune_steps,
-                                  probe_steps=args.probe_steps,
-                                  superpixel_counts=tuple(args.superpixels) if args.superpixels is not None else None,
-                                  train_sequences=args.train_sequences, test_sequences=args.test_sequences,
-                                  sam_checkpoint=args.sam_checkpoint, seed=args.seed,
-                                  parts=tuple(args.parts) if args.parts else None,
-                                  budgets=tuple(args.budgets) if args.budgets else None,
-                                  inits=tuple(args.inits) if args.inits else None,
+    tup = lambda v: tuple(v) if v is not None else None  # noqa: E731
+    over = {k: v for k, v in dict(settings=tup(args.settings), table3_settings=tup(args.table3_settings),
+                                  seeds=tup(args.seeds), pretrain_steps=args.pretrain_steps,
+                                  epoch_scale=args.epoch_scale, lr_grid=tup(args.lr_grid), probe_steps=args.probe_steps,
+                                  superpixel_counts=tup(args.superpixels), train_sequences=args.train_sequences,
+                                  test_sequences=args.test_sequences, sam_checkpoint=args.sam_checkpoint,
+                                  parts=tup(args.parts), budgets=tup(args.budgets), inits=tup(args.inits),
                                   full=False if args.no_full else None).items() if v is not None}
+    if args.readme_sentence:
+        print(efficient_sentence(load_efficient(args.readme_sentence)))
+        return 0
     if args.merge:
         merge_studies(args.merge, args.out)
         return 0
+    command = "python -m openess_lite.experiments " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     run_efficient(args.out, args.data, quick=args.quick, test=args.test, progress=not args.no_progress,
-                  checkpoint_dir=args.checkpoints, cache_dir=args.caches, **over)
+                  checkpoint_dir=args.checkpoints, cache_dir=args.caches, command=command, **over)
     return 0
 
 
-__all__ = ["ABLATION", "SUPERPIXEL_COUNTS", "PARTS", "EfficientConfig", "run_efficient", "configure_parser", "main"]
+__all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "cell_key", "study_cells",
+           "superpixel_init", "CellStore", "select_schedules", "run_efficient", "configure_parser", "main"]

@@ -1,0 +1,243 @@
+"""The annotation-efficient study (issue 17): official-shape schedules, early stopping on a training
+hold-out, cells with seeds, paired intervals, the paper's layouts, resuming, merging, the bundled
+file and the README sentence rendered from it."""
+import ast
+import json
+import math
+import re
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import openess_lite
+from openess_lite import evaluate as ev
+from openess_lite import experiments as P
+from openess_lite.experiments import report as R
+from openess_lite.experiments import study as S
+
+ARCH = dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2})
+ROOT = Path(__file__).resolve().parents[1]
+BUNDLED = openess_lite.DATA_DIR / "efficient_results.json"
+
+
+@pytest.fixture(scope="module")
+def toy(toy_splits):
+    return {"train": toy_splits["train"], "test": toy_splits["test"],
+            "tr": P.labelled_data(toy_splits["train"], "frame2voxel"),
+            "te": P.labelled_data(toy_splits["test"], "frame2voxel")}
+
+
+# --- the official schedule's shape and early stopping ------------------------------------------
+
+
+def test_official_steps_hand_worked_and_similar_for_every_budget():
+    # 1 % of 200 samples = 2 labelled, 1000 epochs, batch 8: 1000 * 2 / 8 = 250 steps;
+    # full supervision: 20 epochs of 200 samples = 500 steps (twice a budget's, as in the configs).
+    assert P.official_steps(0.01, 2, 8) == 250
+    assert P.official_steps(1.0, 200, 8) == 500
+    steps = [P.official_steps(f, round(f * 200), 8) for f in (0.01, 0.05, 0.10, 0.20)]
+    assert steps == [250] * 4
+    assert P.official_steps(0.01, 2, 8, scale=0.4) == 100
+    assert P.official_steps(0.5, 100, 8) == math.ceil(10 / 0.5 * 100 / 8)   # unlisted budget: 10 / fraction epochs
+    with pytest.raises(ValueError, match="n_labelled"):
+        P.official_steps(0.01, 0, 8)
+
+
+def test_early_stopping_keeps_the_best_holdout_weights(toy):
+    tr, te = toy["tr"], toy["te"]
+    holdout = te                                   # any labelled set serves the mechanism
+    r = P.finetune(None, tr, te, 1.0, steps=6, batch_size=2, eval_every=2, patience=5, progress=False,
+                   holdout=holdout, **ARCH)
+    steps, scores = zip(*r["holdout_curve"])
+    assert list(steps) == [2, 4, 6] and r["steps_run"] == 6
+    assert r["holdout_miou"] == max(scores) and r["best_step"] == steps[int(np.argmax(scores))]
+    # evaluated on the same data, the returned metrics are those of the best weights
+    assert r["miou"] == pytest.approx(r["holdout_miou"])
+
+
+def test_early_stopping_stops_after_patience_without_improvement(toy):
+    r = P.finetune(None, toy["tr"], toy["te"], 1.0, steps=40, batch_size=2, eval_every=1, patience=1, lr=0.0,
+                   progress=False, holdout=toy["te"], **ARCH)
+    # lr 0: nothing changes after the first evaluation, so the second one does not improve: stop
+    assert r["steps_run"] == 2 and r["best_step"] == 1 and len(r["holdout_curve"]) == 2
+
+
+def test_one_budget_mask_in_the_library():
+    """Only datasets.splits defines a label-budget mask; train.label_budget_mask is gone."""
+    defs = []
+    for path in (ROOT / "openess_lite").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef) and "budget" in node.name and "mask" in node.name:
+                defs.append(f"{path.relative_to(ROOT)}:{node.name}")
+    assert defs == ["openess_lite/datasets/splits.py:budget_mask"]
+
+
+# --- cells and summaries -------------------------------------------------------------------------
+
+
+def test_study_cells_share_cells_between_tables():
+    cfg = P.EfficientConfig(seeds=(0, 1), budgets=(0.01, 0.2), superpixel_counts=(25, 100))
+    cells = P.study_cells(cfg)
+    assert len(cells) == len(set(cells))
+    t3 = {(s, i, p) for s in ("frame2voxel", "frame2recon") for i in P.INITS for p in ("LP", "0.01", "0.2", "full")}
+    t4 = {(s, i, p) for s in ("frame2voxel", "frame2recon", "frame2spike") for i in P.ABLATION_INITS
+          for p in ("LP", "0.01", "0.2")}
+    sp = {("frame2voxel", i, p) for i in ("openess_M25", "openess") for p in ("LP", "0.01")}
+    assert {c[:3] for c in cells} == t3 | t4 | sp
+    assert [c[0] for c in cells] == sorted((c[0] for c in cells), key=["frame2voxel", "frame2recon",
+                                                                        "frame2spike"].index)
+    assert {c[3] for c in cells} == {0, 1}
+
+
+def _cell(s, i, p, seed, miou):
+    return {"setting": s, "init": i, "protocol": p, "seed": seed, "miou": miou, "acc": miou + 50,
+            "iou": [miou, miou + 2.0]}
+
+
+def test_summarise_means_std_and_paired_intervals_by_hand():
+    rnd, own, mc = [10.0, 12.0, 11.0], [30.0, 33.0, 31.0], [25.0, 27.0, 29.0]
+    cells = [_cell("frame2voxel", i, "LP", k, v[k]) for i, v in (("random", rnd), ("openess", own), ("maskclip", mc))
+             for k in range(3)]
+    r = P.summarise(cells, {"table3": {"settings": ["frame2voxel"], "seeds": [0, 1, 2]}}, {}, class_names=["a", "b"])
+    row = r["summary"]["frame2voxel"]["openess"]["LP"]
+    assert row["miou_mean"] == pytest.approx(np.mean(own)) and row["miou_std"] == pytest.approx(np.std(own, ddof=1))
+    assert row["iou_mean"] == pytest.approx([np.mean(own), np.mean(own) + 2])
+    d = r["differences"]["frame2voxel"]["LP"]["openess - random"]
+    diffs = np.subtract(own, rnd)
+    half = 4.302652729911275 * diffs.std(ddof=1) / math.sqrt(3)       # t(0.975, 2 dof)
+    assert (d["low"], d["high"]) == pytest.approx((diffs.mean() - half, diffs.mean() + half))
+    assert set(r["differences"]["frame2voxel"]["LP"]) == {"openess - random", "openess - maskclip"}
+    t = r["targets"]["frame2voxel_LP_openess_minus_random"]
+    assert t["met"] is True and t["low"] == pytest.approx(d["low"])   # +20.3 >= 15 and interval above 0
+
+
+def test_targets_follow_the_numbers():
+    cells = [_cell("frame2voxel", i, p, k, v + k) for k in range(2)
+             for i, p, v in (("random", "LP", 5.0), ("openess", "LP", 25.0), ("random", "full", 40.0),
+                             ("openess", "full", 30.0), ("f2e_only", "LP", 26.0), ("dense_teacher", "LP", 20.0))]
+    t = P.summarise(cells, {}, {}, class_names=["a", "b"])["targets"]
+    assert t["frame2voxel_random_full_ge_lp_plus_10"]["met"] is True
+    assert t["frame2voxel_openess_full_ge_lp_plus_10"]["met"] is False       # 30.5 < 25.5 + 10
+    assert t["frame2voxel_LP_f2e_t2e_ge_each_alone"]["met"] is False          # F2E only 26.5 > both 25.5
+
+
+# --- the whole study, tiny ----------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def study(toy, tmp_path_factory):
+    out = tmp_path_factory.mktemp("study") / "results"
+    cfg = P.EfficientConfig(settings=("frame2voxel",), table3_settings=("frame2voxel",), seeds=(0, 1),
+                            pretrain_steps=2, epoch_scale=0.01, lr_grid=(1e-5, 1e-3), eval_every=1, patience=1,
+                            holdout_fraction=0.2, probe_steps=10, probe_pixels=300, budgets=(0.25,),
+                            superpixel_counts=(8, 100), train_overrides=dict(batch_size=2, **ARCH))
+    logs = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = P.run_efficient(out, str(toy["train"]), test=str(toy["test"]), config=cfg, progress=False,
+                                 log=logs.append)
+    return {"out": out, "result": result, "cfg": cfg, "logs": logs}
+
+
+def test_study_writes_the_paper_layouts(study):
+    out, r = study["out"], study["result"]
+    for name in ("table3_annotation_efficient.md", "table3_annotation_efficient.json", "table4_ablation.md",
+                 "table4_ablation.json", "per_class.md", "superpixels.md", "superpixels.json", "efficient.json",
+                 "figures/miou_vs_budget_frame2voxel.png", "figures/superpixels.png"):
+        assert (out / name).stat().st_size > 0, name
+    t3 = (out / "table3_annotation_efficient.md").read_text()
+    assert "| LP | 25% | Full |" in t3 and " ± " in t3 and "OpenESS − Random init." in t3
+    assert "| Random init. | 6.70 | 26.62 | 31.22 | 33.67 | 41.31 | 54.96 |" in t3      # the paper's block
+    assert "not comparable in absolute terms" in t3 and "?" not in t3
+    t4 = (out / "table4_ablation.md").read_text()
+    assert "| ✓ | ✓ |" in t4 and "Kit 25%" in t4 and "55.61" in t4
+    assert "Paper DSEC OpenESS | 44.26" in (out / "per_class.md").read_text()
+    assert "| SLIC M=8 |" in (out / "superpixels.md").read_text()
+    assert P.load_efficient(out) == json.loads((out / "efficient.json").read_text())
+    assert len(r["cells"]) == len(P.study_cells(study["cfg"]))
+    assert r["summary"]["frame2voxel"]["openess"]["0.25"]["seeds"] == [0, 1]
+
+
+def test_schedules_chosen_on_the_training_holdout_and_recorded(study, toy):
+    r = study["result"]
+    assert set(r["schedules"]) == {"0.01", "0.25", "full"}          # 0.01: the superpixel study's budget
+    for p, s in r["schedules"].items():
+        assert s["lr"] in (1e-5, 1e-3) and set(s["holdout_mean_miou"]) == {"1e-05", "0.001"}
+        best = max(s["holdout_mean_miou"], key=s["holdout_mean_miou"].get)
+        assert s["lr"] == float(best)
+        ft = [c for c in r["cells"] if c["protocol"] == p]
+        assert ft and all(c["lr"] == s["lr"] and 1 <= c["best_step"] <= c["steps_run"] <= s["max_steps"] for c in ft)
+    cfg = r["config"]["table3"]
+    # hold-out and fit are the toy train file's two sequences; the test file is never used to choose
+    assert cfg["num_fit"] == 4 and cfg["num_holdout"] == 4 and cfg["num_test"] == len(toy["te"])
+
+
+def test_config_describes_every_part(study):
+    r = study["result"]
+    assert set(r["config"]) == set(P.PARTS)
+    for part, c in r["config"].items():
+        assert c["seeds"] == [0, 1] and c["teachers"] and c["identity"]
+
+
+def test_study_resumes_cell_by_cell(study, toy):
+    cells = sorted((study["out"] / "cells").glob("*.json"))
+    assert len(cells) == len(study["result"]["cells"]) + 3 * 2 * 2   # + selection: 3 budgets x 2 lr x 2 inits
+    victim = study["out"] / "cells" / "frame2voxel__random__LP__s1.json"
+    before = {p: p.stat().st_mtime_ns for p in cells if p != victim}
+    victim.unlink()                                                    # an interrupted study: one cell missing
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        again = P.run_efficient(study["out"], str(toy["train"]), test=str(toy["test"]), config=study["cfg"],
+                                progress=False, log=lambda *a: None)
+    assert victim.exists()
+    assert all(p.stat().st_mtime_ns == t for p, t in before.items())      # nothing else re-measured
+    assert again["summary"] == study["result"]["summary"]                  # the same numbers (seeded)
+
+
+def test_merge_keeps_each_parts_config(study, tmp_path):
+    r = study["result"]
+    a = {**r, "cells": [c for c in r["cells"] if c["seed"] == 0], "config": {"table3": r["config"]["table3"]}}
+    b = {**r, "cells": [c for c in r["cells"] if c["seed"] == 1],
+         "config": {"superpixels": {**r["config"]["superpixels"], "pretrain_steps": 99}}}
+    for name, s in (("a", a), ("b", b)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "efficient.json").write_text(json.dumps(s))
+    merged = P.merge_studies([tmp_path / "a", tmp_path / "b"], tmp_path / "out")
+    assert merged["config"]["table3"]["source"].endswith("a") and merged["config"]["superpixels"]["pretrain_steps"] == 99
+    assert merged["summary"] == r["summary"]                            # the union of the cells
+    bad = {**b, "config": {"table3": {**r["config"]["table3"], "identity": "other"}}}
+    (tmp_path / "b" / "efficient.json").write_text(json.dumps(bad))
+    with pytest.raises(ValueError, match="cannot merge"):
+        P.merge_studies([tmp_path / "a", tmp_path / "b"], tmp_path / "out2")
+
+
+# --- the bundled file and the README --------------------------------------------------------------
+
+
+def test_bundled_file_loads_with_a_config_for_every_part():
+    r = P.load_efficient(BUNDLED)
+    raw = json.loads(BUNDLED.read_text())
+    assert set(r["config"]) >= {"table3", "table4", "superpixels"}
+    if "cells" not in raw:       # the old one-seed format, converted on load: every number kept
+        n = (len(raw["linear_probe"]) + sum(map(len, raw["budgets"].values())) + len(raw["full"])
+             + sum(len(v) for s, v in raw["ablation"].items() if s != raw["setting"])
+             + sum(1 for k in raw["superpixels"] if k != "SLIC M=100")
+             + sum(1 for row in raw["ablation"][raw["setting"]] if row == "F2E only"))
+        assert len(r["cells"]) == n
+        assert r["summary"]["frame2voxel"]["openess"]["0.01"]["miou_mean"] == raw["budgets"]["openess"]["0.01"]["miou"]
+
+
+def test_readme_quotes_the_sentence_rendered_from_the_bundled_file():
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert P.efficient_sentence(P.load_efficient(BUNDLED)) in readme
+
+
+def test_sentence_numbers_come_from_the_file(study):
+    text = P.efficient_sentence(study["result"])
+    d = study["result"]["differences"]["frame2voxel"]["LP"]["openess - random"]
+    assert f"{d['mean']:+.1f} mIoU at LP (95 % interval {d['low']:+.1f} to {d['high']:+.1f})" in text
+    assert re.search(r"2 seeds, \d+ cells", text)
