@@ -13,6 +13,7 @@ from openess_lite import cli
 from openess_lite import events as E
 from openess_lite.datasets.samples import SampleFile, SampleWriter
 from openess_lite.datasets.splits import resolve_splits
+from openess_lite.models import EventSegModel, ModelConfig, load_model, save_model
 from openess_lite.safe_io import CorruptFileError
 from test_safe_io import damaged_copies
 from toy_data import make_toy_split, toy_teachers
@@ -238,3 +239,20 @@ def test_damaged_cache_chunk_fails_the_whole_load(toy_cache, tmp_path):
     path.write_bytes(bytes(data))
     with pytest.raises(CorruptFileError, match=rf"teacher cache .*cache\.h5 is damaged .*delete it: the next "):
         C.TeacherCache(path)
+
+
+# --- exported models and training checkpoints --------------------------------------------------
+
+
+def test_truncated_or_garbage_model_file_names_file_and_remedy(tmp_path):
+    model = EventSegModel(ModelConfig("frame2voxel", 5, frame_dim=8, text_dim=8, num_classes=3, feat_dim=8, f2e_dim=8))
+    good = save_model(tmp_path / "model.pt", model)
+    assert isinstance(load_model(good)[0], EventSegModel)
+    for kind, bad in damaged_copies(good, tmp_path).items():
+        with pytest.raises(CorruptFileError) as info:
+            load_model(bad)
+        msg = str(info.value)
+        assert f"model file {bad} is truncated or corrupt" in msg and f"openess reproduce --export {bad}" in msg, kind
+    with pytest.raises(ValueError, match="not an exported openess-lite model"):   # a torch file, not ours
+        torch.save([1, 2, 3], tmp_path / "list.pt")
+        load_model(tmp_path / "list.pt")

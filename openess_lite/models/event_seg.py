@@ -16,6 +16,7 @@ import torch.nn.functional as F
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from .. import DATA_DIR
+from ..safe_io import load_torch_file
 from .heads import ProjectionHead, f2e_heads, text_head
 from .networks import build_event_network
 
@@ -206,7 +207,10 @@ def load_model(path=None) -> tuple[EventSegModel, dict]:
     if not path.exists():
         raise FileNotFoundError(f"model file {path} not found; make it with "
                                 f"`openess reproduce --export {path}`")
-    record = torch.load(path, map_location="cpu", weights_only=False)
+    remedy = (f"restore the bundled file with `git checkout -- data/synthetic/{BUNDLED_MODEL.name}`"
+              if path.resolve() == BUNDLED_MODEL.resolve() else
+              f"make it again with `openess reproduce --export {path}` (or rerun the training that wrote it)")
+    record = load_torch_file(path, "model file", remedy)   # truncated / garbage: an error naming the file
     fmt = record.get("format") if isinstance(record, dict) else None
     if fmt not in (EXPORT_FORMAT, TRAIN_FORMAT):
         raise ValueError(f"{path} is not an exported openess-lite model or training checkpoint")
