@@ -10,8 +10,9 @@ course directory:
    release version, which must have no solution left and match the kit's own student version;
 3. two submissions, ``submitted/alice`` (the solution notebook as it is) and ``submitted/bob``
    (the released student version, unanswered); ``nbgrader autograde ps01`` executes and grades both;
-4. ``nbgrader export`` writes grades.csv: alice has full marks, bob zero. Full marks are the points
-   of the manifest `openess assignments` wrote (nbgrader's max_score must agree).
+4. ``nbgrader export`` writes grades.csv: alice has full marks on the autograded tests, bob zero.
+   nbgrader's max_score must agree with the manifest's points (tests plus the written "predict,
+   then check" answers, which nbgrader leaves to manual grading, as the manifest says).
 
 Notebook 01 is what the kit's instructors hand out first and runs in seconds; autograde executes
 it twice. Skipped only when nbgrader is not installed (``pip install openess-lite[instructor]``).
@@ -92,7 +93,9 @@ def test_generate_assignment_strips_the_solutions_like_openess_assignments(cours
     text = "\n".join(c.source for c in released.cells)
     assert "### BEGIN SOLUTION" not in text and "### BEGIN HIDDEN TESTS" not in text
     assert "### BEGIN SOLUTION" in "\n".join(c.source for c in source.cells)
-    assert text.count("raise NotImplementedError()") >= len(manifest["notebooks"][0]["exercises"])
+    exercises = manifest["notebooks"][0]["exercises"]
+    assert text.count("raise NotImplementedError()") >= sum(e.get("kind", "auto") == "auto" for e in exercises)
+    assert text.count("YOUR ANSWER HERE") >= sum(e.get("kind") == "manual" for e in exercises)
     # nbgrader's release and the kit's own student version have the same code, cell by cell
     kit_student = nbformat.read(kit_out / "student" / name, as_version=4)
     assert _code_sources(released) == _code_sources(kit_student)
@@ -107,12 +110,14 @@ def _grades(course_dir: Path) -> dict[str, dict]:
 
 def test_autograde_gives_the_solution_full_marks_and_the_blank_version_zero(course):
     course_dir, manifest, _ = course
-    full = float(manifest["notebooks"][0]["points"])
-    assert full > 0
+    entry = manifest["notebooks"][0]
+    full, auto = float(entry["points"]), float(entry.get("auto_points", entry["points"]))
+    assert auto > 0
     grades = _grades(course_dir)
     assert set(grades) == {"alice", "bob"}
     assert float(grades["alice"]["max_score"]) == pytest.approx(full)     # nbgrader agrees on the total
-    assert float(grades["alice"]["raw_score"]) == pytest.approx(full)     # the solution: full marks
+    # the solution: full marks on every test; written answers wait for a human
+    assert float(grades["alice"]["raw_score"]) == pytest.approx(auto)
     assert float(grades["bob"]["raw_score"]) == 0.0                       # unanswered: zero
 
 
@@ -120,11 +125,15 @@ def test_autograded_notebooks_record_a_score_per_test_cell(course):
     course_dir, manifest, _ = course
     name = f"{NOTEBOOK_STEM}.ipynb"
     exercises = manifest["notebooks"][0]["exercises"]
-    expected_points = {f"test_{e['grade_id']}": float(e["points"]) for e in exercises}
+    expected_points = {f"test_{e['grade_id']}": float(e["points"]) for e in exercises
+                       if e.get("kind", "auto") == "auto"}
+    manual = {e["grade_id"] for e in exercises if e.get("kind") == "manual"}
     for student, expect_full in (("alice", True), ("bob", False)):
         graded = nbformat.read(course_dir / "autograded" / student / ASSIGNMENT / name, as_version=4)
-        test_cells = {c.metadata["nbgrader"]["grade_id"]: c for c in graded.cells
-                      if c.metadata.get("nbgrader", {}).get("grade")}
+        graded_cells = {c.metadata["nbgrader"]["grade_id"]: c for c in graded.cells
+                        if c.metadata.get("nbgrader", {}).get("grade")}
+        assert {g for g, c in graded_cells.items() if c.cell_type == "markdown"} == manual
+        test_cells = {g: c for g, c in graded_cells.items() if c.cell_type == "code"}
         assert set(test_cells) == set(expected_points)
         for grade_id, cell in test_cells.items():
             errors = [o for o in cell.outputs if o.output_type == "error"]
