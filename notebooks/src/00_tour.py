@@ -37,33 +37,88 @@
 # %% [markdown]
 # ## 1 · The data flow, in one picture
 #
+# Three frozen models play three different **roles** on the frame side. Keep them apart; the rest
+# of the kit names them this way.
+#
 # ```
-# frames (RGB, aligned) ──┬─> CLIP image encoder, densified (MaskCLIP) ──> per-pixel CLIP features / pseudo-labels
-#                         ├─> superpixels (SLIC / SAM) ─────────────────> superpixel id map
-#                         └─> frozen frame teacher ─────────────────────> frame features
-# raw events (x,y,t,p) ──> encoding (voxel | recon | spike) ──> event network ──> event features (D x H x W)
-#                                                                         │
-#       F2E(event feats, frame feats, superpixels)  +  alpha * T2E(event feats, CLIP text embeddings, pseudo-labels)
-#                                                                         │
-# inference: event network only ──> features · text embeddings ──> open-vocabulary segmentation ──> mIoU / Acc
+#                        ┌─ (1) PSEUDO-LABEL TEACHER: a dense CLIP ──────────> per-pixel pseudo-labels ŷ
+#                        │      + the CLIP text encoder ─────────────────────> class text embeddings t_c
+# frames (RGB, aligned) ─┼─ (2) F2E FRAME NETWORK: frozen, self-supervised ──> frame features f
+#                        ├─ superpixels (SLIC / SAM) ────────────────────────> superpixel id map
+#                        └─ (3) MaskCLIP: a CLS-pooled CLIP, densified ──────> a BASELINE's pseudo-labels
+#                                                                               (not used by OpenESS)
+# raw events (x,y,t,p) ──> encoding (voxel | recon | spike) ──> event network ──> event features e (D x H x W)
+#                                                                        │
+#        F2E(e, f, superpixels)   +   alpha * T2E(e, t_c, ŷ)     (training only)
+#                                                                        │
+# inference: event network only ──> e · t_c ──> open-vocabulary segmentation ──> mIoU / Acc
 # ```
 #
-# Read it as two streams that meet in the losses.
+# | role | in the paper / official code | in this kit |
+# |---|---|---|
+# | (1) pseudo-label teacher (T2E's targets) | FC-CLIP's dense CLIP (ConvNeXt-L), its classes mapped to the 11 DSEC classes; text embeddings from CLIP ViT-B/16's text encoder | `openess-synthetic-dense`, a tiny average-pooled CLIP the kit trained on captions (`data/synthetic/teacher_dense.pt`) |
+# | (2) F2E frame network (F2E's targets) | a frozen self-supervised ResNet-50 (DINO, MoCo v2 or SwAV weights, per the paper's implementation details; DINO in the official configs) | the kit's own self-supervised MoCo v2 frame encoder, `openess_lite.models.frame_encoder`, bundled as `data/synthetic/frame_teacher_ssl.pt`: the default F2E teacher, `CacheParams(frame_teacher='ssl')`; `'dense'` and `'vit'` use a CLIP teacher's features instead |
+# | (3) MaskCLIP (a baseline) | MaskCLIP on CLIP ViT-B/16: Table 1's baseline row | `openess-synthetic-vit` (a tiny CLS-pooled CLIP) read out with MaskCLIP's value path: the `maskclip` baseline |
 #
-# * **The teacher side (frames, computed once).** CLIP sees the RGB frame. Real CLIP gives one
-#   vector per *image*; MaskCLIP's trick turns it into one vector per *patch* ("densified"), whose
-#   nearest class text embedding is a **pseudo-label** per pixel. SLIC cuts the frame into
-#   **superpixels**, regions that are probably one object. A frozen frame network gives
-#   **frame features**. All of this is cached on disk, so training pays for the teachers once.
+# Read the picture as two streams that meet in the losses.
+#
+# * **The teacher side (frames, computed once).** CLIP embeds a whole *image*; a **dense** CLIP
+#   gives one vector per pixel or patch instead, and each pixel's nearest class text embedding is
+#   its **pseudo-label** (role 1). MaskCLIP is one way to densify a CLIP that was not built for it
+#   (notebook 03); OpenESS only compares against it (role 3). SLIC cuts the frame into
+#   **superpixels**, regions that are probably one object. The frozen F2E frame network (role 2),
+#   which never saw a caption or a label, gives **frame features**. All of this is cached on disk,
+#   so training pays for the teachers once.
 # * **The student side (events, trained).** The events are turned into a tensor, an
 #   **encoding** (a voxel grid, a reconstructed intensity image, or spike trains), and an
 #   **event network** maps it to a feature vector per pixel.
 # * **The losses.** **F2E** (frame-to-event) is a contrastive loss over superpixels: the mean event
 #   feature inside a superpixel should match the mean frame feature inside the same superpixel,
-#   and not the others. **T2E** (text-to-event) asks each event feature to classify like the CLIP
+#   and not the others. **T2E** (text-to-event) asks each event feature to classify like the
 #   pseudo-label, against the CLIP *text* embeddings of the class names.
 # * **Inference.** Only the event network runs; each pixel takes the class whose text embedding
 #   is closest to its feature. New prompt, new class: no retraining.
+
+# %%
+from openess_lite import cache as C
+from openess_lite.cache import FRAME_TEACHERS, TEACHER_ROLES
+
+# the kit column of the table, read from the library
+print("CLIP teachers by cache role:", TEACHER_ROLES)
+print("F2E frame-teacher choices:", FRAME_TEACHERS, "| default:", C.CacheParams().frame_teacher)
+assert TEACHER_ROLES["dense_teacher"] == "openess-synthetic-dense"      # role 1
+assert C.CacheParams().frame_teacher == "ssl" and set(FRAME_TEACHERS) == {"ssl", "dense", "vit"}  # role 2
+assert TEACHER_ROLES["maskclip"] == "openess-synthetic-vit"             # role 3
+
+# %% [markdown]
+# ## Names you will meet: a glossary, and the work OpenESS builds on
+#
+# | name | what it is |
+# |---|---|
+# | **event camera**, DVS | a sensor whose pixels each report *changes* of log brightness as events $(x, y, t, p)$ (notebook 01) |
+# | **ESS** | *Event-based Semantic Segmentation* (Sun et al., ECCV 2022): segments events by transferring a frame segmenter's knowledge; its data pipeline (event windows, voxel grids, the DSEC labels) is the one OpenESS and this kit reuse. Also the task's name: event-based semantic scene understanding |
+# | **DSEC**, DSEC-Semantic | a driving dataset (Zurich) with a 640×480 event camera and RGB cameras; ESS added 11-class semantic labels for its event frames (notebook 06b) |
+# | **DDD17**, DDD17-Seg | a highway driving dataset from a 346×260 DAVIS (events + grey frames); Ev-SegNet labelled 6 classes (notebook 06b) |
+# | **CLIP** | an image encoder and a text encoder trained on 400 M (image, caption) pairs to agree: any text becomes a classifier (notebook 03) |
+# | **MaskCLIP** | Zhou et al., ECCV 2022: reads dense features out of a CLS-pooled CLIP through the last block's value path, without training (notebook 03) |
+# | **FC-CLIP** | Yu et al., NeurIPS 2023: an open-vocabulary *segmenter* built on a frozen convolutional CLIP, **trained on COCO's human-annotated panoptic masks**. OpenESS's pseudo-labels come from it, so "annotation-free" means *no labels on the events or on the driving frames*, not that no human label went into any teacher |
+# | **DINO**, MoCo v2, SwAV | self-supervised image representation learning (no labels, no captions): self-distillation, momentum contrast with a queue of negatives, online clustering. The paper's F2E frame network is a ResNet-50 trained this way; the kit's frame encoder uses MoCo v2 |
+# | **InfoNCE** | the contrastive cross-entropy that picks a positive among negatives, $-\log \frac{e^{s_+/\tau}}{\sum_j e^{s_j/\tau}}$ (F2E, notebook 05) |
+# | **SupCon** | *supervised contrastive* learning (Khosla et al., NeurIPS 2020): InfoNCE with several positives per anchor (those of the same class); its "outside" form is the per-positive T2E variant of notebook 05 |
+# | **SLidR** | Sautier et al., CVPR 2022: distils a 2D self-supervised network into a LiDAR network by superpixel-to-superpoint contrast; F2E is its image-to-events counterpart |
+# | **superpixel** (SLIC, SAM) | a small region of similar colour (SLIC) or a mask from the Segment Anything Model; F2E's unit of contrast (notebook 04) |
+# | **Dice** loss | 1 − the soft overlap $\frac{2\|P \cap Y\|}{\|P\| + \|Y\|}$ of predicted and target masks, per class, averaged: weighs small classes as much as large ones (T2E's official form, notebook 05) |
+# | **mIoU**, Acc | per class, intersection over union of "is class c" and "predicted c"; their mean over classes; and pixel accuracy (notebook 07) |
+# | **location prior** | a yardstick that never looks at the image: each pixel gets the class most frequent there in the training labels (notebook 03) |
+# | **temperature** $\tau$ | one convention throughout: logits are cosines **divided** by $\tau$ ($\tau = 0.07$ in F2E / T2E); CLIP's classifier scale 100 is written logit scale $1/\tau = 100$ ($\tau = 0.01$) |
+#
+# **Related work in one paragraph.** OpenESS (Kong et al., CVPR 2024) combines three lines. From
+# *event-based segmentation* (Ev-SegNet, ESS) it takes the task, the datasets and the event
+# encodings, but drops their labels. From *open-vocabulary segmentation* (MaskCLIP, FC-CLIP) it
+# takes the ability to segment any class named in text, through CLIP's text encoder. From
+# *cross-modal distillation* (SLidR for LiDAR) it takes superpixel-level contrast with a frozen
+# self-supervised image network. The event network is trained from the frames' teachers and then
+# used alone.
 
 # %% [markdown]
 # ## 2 · One sample of the bundled data
@@ -255,8 +310,13 @@ assert any(path.name.startswith("00_tour") for path in notebooks)
 # ```
 #
 # The grader runs a submission headless with the hidden tests put back and prints a score per
-# exercise; an exercise whose cell raises, hangs past the time limit or whose test cell was
-# deleted scores zero, with the reason. Here is what a student sees of one exercise:
+# exercise; an exercise whose cell raises, hangs past the time limit, whose test cell was
+# deleted, or whose answer just calls the library function it asks for (the hidden tests switch
+# that function off with `assignments.forbid`) scores zero, with the reason. "Predict, then check"
+# questions are markdown answer cells (`<!-- ANSWER: <name> -->`) that the grader lists as
+# "manual", for the instructor to grade by hand. `notebooks/README.md` is the instructor's page:
+# order, estimated times, objectives and points per exercise. Here is what a student sees of one
+# exercise:
 
 # %%
 from openess_lite.assignments import student_version
