@@ -26,8 +26,11 @@
 # The kit cannot download OpenAI's CLIP, so it ships two tiny CLIPs of its own, trained here on the
 # synthetic world from *captions only* (see the appendix and `data/synthetic/TEACHER_CARD.md`).
 # They mirror the paper's two routes: `openess-synthetic-vit` pools its class token like real CLIP
-# and needs MaskCLIP; `openess-synthetic-dense` averages its patch tokens, a dense-friendly tower
-# (the kit's stand-in for FC-CLIP's frozen convolutional CLIP).
+# and needs MaskCLIP (the kit's **MaskCLIP baseline**, role 3 of notebook 00);
+# `openess-synthetic-dense` averages its patch tokens, a dense-friendly tower (the kit's
+# **pseudo-label teacher**, role 1, standing in for the frozen convolutional CLIP inside FC-CLIP,
+# an open-vocabulary segmenter trained on COCO's human-labelled masks; see 00's glossary). Neither
+# is the F2E frame network (role 2): that one never sees text (notebooks 05, 06).
 #
 # **What you will learn**
 #
@@ -35,9 +38,11 @@
 # 2. class embeddings from prompt *vocabularies* and *templates* (the paper's appendix tables);
 # 3. why the raw patch tokens of a CLS-pooled CLIP are poor dense features, and why an
 #    average-pooled tower's are not;
-# 4. the MaskCLIP trick, next to its code, and then you write it (exercise);
+# 4. the MaskCLIP trick, next to a diagram of the last transformer block, and then you write it
+#    (exercise);
 # 5. similarity maps for coarse, fine-grained and adjective prompts (the paper's teaser);
-# 6. frame pseudo-labels beside the ground truth, with their mIoU against a location prior.
+# 6. frame pseudo-labels beside the ground truth, with their mIoU (mean intersection over union
+#    per class, notebook 07) against a location prior (each pixel's most frequent training class).
 
 # %%
 # %matplotlib inline
@@ -77,7 +82,12 @@ print(f"{N} test frames {tuple(images.shape[-2:])}, {len(train_labels)} training
 # image must be closer to its own caption than to everyone else's. Afterwards any text is a
 # classifier: for an image $x$ and candidate texts $t_1..t_C$,
 #
-# $$ p(c \mid x) = \mathrm{softmax}_c\big(\tau \cdot \cos(E_I(x), E_T(t_c))\big), \qquad \tau = 100 .$$
+# $$ p(c \mid x) = \mathrm{softmax}_c\big(\cos(E_I(x), E_T(t_c)) / \tau\big), \qquad
+#    \text{logit scale } 1/\tau = 100 \;(\tau = 0.01). $$
+#
+# (The kit writes every temperature as a divisor $\tau$, as the F2E and T2E losses do with
+# $\tau = 0.07$; CLIP's learnt "logit scale" of 100 is $1/\tau$. The argument `temperature=100`
+# of `dense.dense_logits`, used below, is that logit scale.)
 #
 # `clip.load` returns the model, its image preprocessing and its tokenizer, through open_clip, for a
 # real CLIP (`clip.load("ViT-B-16", pretrained="openai")` on a machine that has the weights) or for
@@ -133,25 +143,73 @@ print("open-world prompt embeddings:", tuple(open_world.shape))
 # %% [markdown]
 # ## 3 · Why raw patch tokens fail, and the MaskCLIP trick
 #
-# A ViT turns the image into patch tokens plus one class token. In a **CLS-pooled** CLIP (OpenAI's),
-# only the class token at the output is projected into the joint space and trained against text;
-# the output patch tokens are free to carry whatever helps the class token's *attention* in the
-# last block. Reading them out ($\mathrm{proj}(\mathrm{ln_{post}}(z_i))$, "tokens" below) gives
-# poor dense features.
+# A ViT cuts the image into patches, embeds each as a **patch token** $x_1 \dots x_N$, adds one
+# learnt **class token** $x_0$, and runs $L$ transformer blocks over all $N + 1$ tokens. In a
+# **CLS-pooled** CLIP (OpenAI's ViT-B/16, and `openess-synthetic-vit`), the image embedding is the
+# *class token's* output of the last block, $\mathrm{proj}(\mathrm{ln_{post}}(z_0))$; it alone is
+# trained against the text. The diagram shows the last block, for every token $i$:
 #
-# **MaskCLIP** (Zhou et al., 2022) looks inside that last block. Its attention writes the class
-# token as a weighted sum of *value* vectors, $\sum_j a_j\, W_o W_v \mathrm{ln}_1(x_j)$, and the
-# output projection then takes it to the joint space. So the value vector of *each* patch, sent
-# through the same $W_o$, $\mathrm{ln_{post}}$ and $\mathrm{proj}$, is a per-patch embedding in the
-# joint space: skip query-key attention, keep the value path. The official code also keeps the
-# residual and the MLP:
+# ```
+#  last transformer block (token i; j runs over all N+1 tokens)
 #
-# $$ v_i = x_i + W_o(W_v\,\mathrm{ln}_1(x_i) + b_v), \qquad v_i \leftarrow v_i + \mathrm{MLP}(\mathrm{ln}_2(v_i)),
-#    \qquad f_i = \mathrm{ln_{post}}(v_i)\,\mathrm{proj}. $$
+#  x_j ─ ln_1 ─┬─ W_q, W_k ──> a_ij = softmax_j(q_i·k_j / √d) ──────────┐   query-key attention:
+#              │                                                         │   who listens to whom
+#              └─ W_v ──────> v_j ─────────────> Σ_j a_ij v_j ◄──────────┘
+#                                                     │
+#                                                    W_o ──(+ x_i)──> u_i ──(+ MLP(ln_2(u_i)))──> z_i
+#
+#  CLIP's image embedding    proj(ln_post(z_0))        class token only: the one output the loss sees
+#  naive dense readout       proj(ln_post(z_i)), i≥1   "tokens": outputs no loss ever looked at
+#  MaskCLIP (value path)     a_ij := [i = j]           skip q·k: each patch keeps its own value,
+#                            v_i ─ W_o ─(+ x_i)─ (+ MLP) ─ ln_post ─ proj      then the class token's path
+# ```
+#
+# **Why the naive readout is poor.** The contrastive loss only reads $z_0$. The last block's
+# outputs for the *patch* tokens, $z_1 \dots z_N$, feed nothing: no gradient ever reached them, so
+# $\mathrm{proj}(\mathrm{ln_{post}}(z_i))$ was never trained to lie near the text embedding of
+# what patch $i$ shows. What training did shape are the last block's *inputs* $x_j$, through the
+# two ways the class token reads them: its keys (where to attend) and its values (what to take).
+# Worse, in the last block each patch token's own query attends over the whole image, so $z_i$
+# mixes global context into every patch.
+#
+# **What MaskCLIP changes** (Zhou et al., 2022), in the **last block only**, for the **patch
+# tokens**: the class token's output is $z_0 = x_0 + W_o \sum_j a_{0j}\, v_j + \dots$, a weighted sum
+# of the patches' value vectors $v_j = W_v\,\mathrm{ln}_1(x_j) + b_v$ sent through $W_o$, then
+# $\mathrm{ln_{post}}$ and $\mathrm{proj}$. Each $W_o v_j$ is therefore patch $j$'s contribution to
+# the one embedding that *was* trained in the joint space. MaskCLIP sends every patch's own value
+# down that same path and skips the query-key attention ($a_{ij}$ replaced by "attend to
+# yourself"): no mixing across the image, and each output is in the space the text lives in. The
+# blocks before the last run unchanged. The official code also keeps the last block's residual and
+# MLP:
+#
+# $$ u_i = x_i + W_o(W_v\,\mathrm{ln}_1(x_i) + b_v) + b_o, \qquad v'_i = u_i + \mathrm{MLP}(\mathrm{ln}_2(u_i)),
+#    \qquad f_i = \mathrm{ln_{post}}(v'_i)\,\mathrm{proj} ; $$
+#
+# the *pure value path* (`maskclip-value` below) drops that residual and MLP: the value alone,
+# $f_i = \mathrm{ln_{post}}(W_o v_i + b_o)\,\mathrm{proj}$.
 #
 # An **average-pooled** tower has no such problem: its image embedding *is* the mean of its
-# projected patch tokens, so each token is trained in the joint space and can be read out directly
-# (FC-CLIP's convolutional CLIP is dense-friendly for the same reason).
+# projected patch tokens, so each output token is trained in the joint space and can be read out
+# directly (FC-CLIP's convolutional CLIP is dense-friendly for the same reason).
+#
+# The cell below scores five readouts of each tower by **mIoU** against the ground truth (mean over
+# the classes of intersection over union; notebook 07 computes it from a confusion matrix), beside
+# the **location prior** (each pixel gets the class most frequent there in the training labels:
+# it knows where road and sky usually are but never looks at the image; section 5).
+#
+# **Predict, then check.** Before running it, write down: for the CLS-pooled ViT on the whole
+# frame, will the naive tokens or MaskCLIP give the higher mIoU? And will the average-pooled tower's
+# naive tokens do better or worse than the CLS-pooled ViT's?
+
+# %% [markdown]
+# <!-- ANSWER: predict the readouts -->
+# <!-- POINTS: 1 -->
+# ### BEGIN SOLUTION
+# MaskCLIP beats the naive tokens on the CLS-pooled ViT: the naive readout reads outputs no loss
+# was ever applied to, while the value path sends each patch down the trained class-token path.
+# The average-pooled tower's naive tokens do better than both: its loss is on the mean of its
+# projected patch tokens, so every token was trained in the joint space.
+# ### END SOLUTION
 
 # %%
 readouts = ("tokens-whole", "maskclip-whole", "maskclip-value-whole", "tokens-win48", "maskclip-win48")
@@ -177,6 +235,24 @@ assert cls["maskclip-value-whole"] > 1.5 * cls["tokens-whole"], "the pure value 
 assert miou["avg-pooled ViT", "tokens-win48"] > 1.5 * miou["CLS-pooled ViT", "tokens-win48"], "avg-pooled tokens are dense"
 assert miou["avg-pooled ViT", "tokens-win48"] > prior_miou
 
+# %% [markdown]
+# The same comparison as pictures: the CLS-pooled ViT's label maps on the whole frame, naive
+# tokens beside MaskCLIP's value path (official form), with the ground truth.
+
+# %%
+side = list(range(min(N, 2)))
+fig, ax = plt.subplots(len(side), 4, figsize=(13, 2.2 * len(side)), squeeze=False)
+for r, i in enumerate(side):
+    panels = [(test.rgb[i], "frame"), (colorize(test.labels[i]), "ground truth"),
+              (colorize(labs["CLS-pooled ViT", "tokens-whole"][i]),
+               f"naive tokens ({miou['CLS-pooled ViT', 'tokens-whole']:.1f} mIoU, {N} frames)"),
+              (colorize(labs["CLS-pooled ViT", "maskclip-whole"][i]),
+               f"MaskCLIP value path ({miou['CLS-pooled ViT', 'maskclip-whole']:.1f})")]
+    for c, (img, title) in enumerate(panels):
+        ax[r, c].imshow(img); ax[r, c].axis("off")
+        if r == 0: ax[r, c].set_title(title, fontsize=9)
+plt.tight_layout(); plt.show()
+
 
 # %% [markdown]
 # *whole*: the 112 × 160 frame in one pass (a 14 × 20 patch grid, positional embeddings resized
@@ -194,6 +270,9 @@ assert miou["avg-pooled ViT", "tokens-win48"] > prior_miou
 # (FC-CLIP) rather than from MaskCLIP.
 #
 # ### Exercise: write the MaskCLIP value path
+#
+# The graded tests switch the library's own readout (`clip.dense_features`, `dense.value_path`) off
+# while they run your function; `D.vit_embed` stays available.
 #
 # Complete `maskclip_features(visual, x)` for an open_clip `VisionTransformer`. `x` is already
 # normalised. Use `D.vit_embed(visual, x)` (patchify + class token + resized positions + `ln_pre`;
@@ -222,17 +301,24 @@ def maskclip_features(visual, x):
 
 # %%
 # TEST: maskclip value path
+# POINTS: 3
+from openess_lite.assignments import assert_close
 with torch.no_grad():
     x = D.normalize_images(vit, images[:2])
     mine = maskclip_features(vit.visual, x)
 ref = clip.dense_features(vit, images[:2], mode="maskclip")
 assert mine.shape == ref.shape == (2, 128, 14, 20), mine.shape
-assert torch.allclose(mine, ref, atol=1e-4)
+assert_close(mine, ref, atol=1e-4, what="your MaskCLIP features")
 ### BEGIN HIDDEN TESTS
+from openess_lite.assignments import forbid
 with torch.no_grad():
     x2 = D.normalize_images(dense_tower, images[2:3, :, :48, :96])
-    assert torch.allclose(maskclip_features(dense_tower.visual, x2),
-                          clip.dense_features(dense_tower, images[2:3, :, :48, :96], mode="maskclip"), atol=1e-4)
+    with forbid("openess_lite.clip.dense.dense_features", "openess_lite.clip.dense.value_path"):
+        mine = maskclip_features(vit.visual, x)
+        mine2 = maskclip_features(dense_tower.visual, x2)
+    assert_close(mine, ref, atol=1e-4, what="your MaskCLIP features")
+    assert_close(mine2, clip.dense_features(dense_tower, images[2:3, :, :48, :96], mode="maskclip"), atol=1e-4,
+                 what="on the other tower, a 48 x 96 crop")
 ### END HIDDEN TESTS
 
 # %% [markdown]
