@@ -26,7 +26,8 @@
 # **What you will learn**
 #
 # 1. the paper's voxel-grid equation, line by line next to the code that implements it, and how
-#    the bins look; then you write it yourself (exercise);
+#    the bins look; then you write it yourself (exercise); and the other convention (tonic's and
+#    evlib's), which loses part of the newest events;
 # 2. the ESS layout (K chunks of N events, each its own voxel grid) and normalisation;
 # 3. two reconstructions: a leaky integrator in log intensity (no learning) and the kit's small
 #    recurrent network, scored against the true intensity (MSE, SSIM); E2VID's architecture;
@@ -171,6 +172,80 @@ for bins in (1, 2, 9):
 ### END HIDDEN TESTS
 
 # %% [markdown]
+# ### Two conventions for $t^*$: the paper's, and tonic's and evlib's
+#
+# The equation maps the window onto $[0, B-1]$: the first event sits on the centre of bin 0, the
+# last on the centre of bin $B-1$, and both weights of every event land inside the grid, so the
+# grid sums to the sum of the polarities (the "mass" is conserved). That is the paper's and ESS's
+# convention, and the kit's.
+#
+# Two common libraries stretch the window onto $[0, B]$ instead: tonic's `to_voxel_grid_numpy` and
+# evlib's `create_voxel_grid` compute $t^* = B\,(t_i - t_0)/\Delta T$ with the same triangle
+# weights, and *drop* every share that falls past bin $B-1$. An event with $t^* \in [B-1, B]$
+# loses its upper share $t^* - (B-1)$; the last event ($t^* = B$) loses all of itself. For evenly
+# spread timestamps that is about $1/(2B)$ of the mass, 10 % at $B = 5$: the newest events, the
+# ones nearest the label, count least. Below, 5,000 positive events, both conventions, the second
+# computed by hand in numpy (and by tonic itself when it is installed).
+
+# %%
+def voxel_grid_b_convention(ev, num_bins, height, width):
+    """tonic's / evlib's grid: t* = B (t - t0) / dT, shares past the last bin dropped. (B, H, W) float64."""
+    t = ev["t"].astype(np.float64)
+    tstar = num_bins * (t - t[0]) / (t[-1] - t[0])
+    low = np.floor(tstar).astype(np.int64)
+    frac = tstar - low
+    grid = np.zeros((num_bins, height, width))
+    p = ev["p"].astype(np.float64)
+    for b, weight in ((low, 1 - frac), (low + 1, frac)):
+        inside = b < num_bins                        # what falls past bin B-1 is dropped
+        np.add.at(grid, (b[inside], ev["y"][inside], ev["x"][inside]), (p * weight)[inside])
+    return grid
+
+
+rng = np.random.default_rng(0)
+n_pos = 5000
+positive = E.make_events(rng.integers(0, W, n_pos), rng.integers(0, H, n_pos),
+                         np.sort(rng.integers(0, 50_000, n_pos)), np.ones(n_pos), height=H, width=W)
+paper_grid = V.voxel_grid(positive, B, H, W).numpy()
+b_grid = voxel_grid_b_convention(positive, B, H, W)
+t_b = B * (positive["t"] - positive["t"][0]) / (positive["t"][-1] - positive["t"][0])
+dropped = np.clip(t_b - (B - 1), 0, None).sum()      # each event's share past bin B-1, summed
+
+fig, ax = plt.subplots(figsize=(7, 2.6))
+ax.bar(np.arange(B) - 0.2, paper_grid.sum((1, 2)), 0.4, label=f"(B-1)(t-t0)/dT (paper, ESS, kit): {paper_grid.sum():,.0f}")
+ax.bar(np.arange(B) + 0.2, b_grid.sum((1, 2)), 0.4, label=f"B(t-t0)/dT (tonic, evlib): {b_grid.sum():,.0f}")
+ax.set_xlabel("bin"); ax.set_ylabel("mass in the bin"); ax.legend(fontsize=8)
+ax.set_title(f"{n_pos:,} positive events, {B} bins")
+plt.show()
+print(f"paper's convention: {paper_grid.sum():,.1f} of {n_pos:,}; B(t-t0)/dT: {b_grid.sum():,.1f} "
+      f"({100 * dropped / n_pos:.1f} % dropped past the last bin; 1/(2B) = {100 / (2 * B):.0f} %)")
+
+assert abs(paper_grid.sum() - n_pos) < 0.5                # conserved (float32 sums)
+assert abs(b_grid.sum() - (n_pos - dropped)) < 1e-6       # exactly the shares past bin B-1 are missing
+assert 0.07 < dropped / n_pos < 0.13                      # about 1/(2B) for evenly spread timestamps
+
+# %% [markdown]
+# The same comparison with tonic itself, if it is installed (`pip install tonic`; the kit does not
+# need it). Mind one more difference: tonic's function writes $-1$ over the zero polarities *of the
+# array you pass*, so it gets a copy here.
+
+# %%
+try:
+    import tonic.functional as tonic_functional  # optional: only this comparison uses it
+except ImportError:
+    tonic_functional = None
+
+if tonic_functional is None:
+    print("tonic is not installed: skipped (the hand-computed grid above is its convention)")
+else:
+    as_tonic = np.zeros(n_pos, dtype=[("x", np.int64), ("y", np.int64), ("t", np.int64), ("p", np.int64)])
+    for field in "xytp":
+        as_tonic[field] = positive[field]
+    tonic_grid = tonic_functional.to_voxel_grid_numpy(as_tonic, (W, H, 2), n_time_bins=B)[:, 0]
+    print(f"tonic's to_voxel_grid_numpy: {tonic_grid.sum():,.1f} of {n_pos:,}")
+    assert np.allclose(tonic_grid, b_grid)                 # tonic is the B(t-t0)/dT grid, drops included
+
+# %% [markdown]
 # ## 2 · The ESS layout and normalisation
 #
 # ESS does not build one grid from a fixed *duration*: it takes the last $K \times N$ events
@@ -216,7 +291,7 @@ assert (norm[~nz] == 0).all()
 # whatever its brightness. To score it fairly we fit the best gain and offset per frame
 # (`recon.fit_gain_offset`) before computing MSE and SSIM against the true intensity.
 #
-# **(c) The kit's ReconNet**, a ~77k-parameter recurrent UNet trained by `openess train-recon` on
+# **(b) The kit's ReconNet**, a ~77k-parameter recurrent UNet trained by `openess train-recon` on
 # the synthetic train split, where the truth is known (see `data/synthetic/recon_net.md`). It reads
 # the window as 3 chunks, each a 5-bin voxel grid, carries a ConvGRU memory across them, and
 # predicts absolute intensity: it has learned what driving scenes look like, so it can guess
@@ -236,7 +311,7 @@ scores = {"mean frame": R.reconstruction_metrics(np.full_like(truth, truth.mean(
           "leaky integration": R.reconstruction_metrics(leaky_img, truth),
           "ReconNet": R.reconstruction_metrics(net_img, truth)}
 fig, axes = plt.subplots(1, 4, figsize=(15, 2.9))
-panels = [("true intensity", truth), ("leaky integration (a), fitted", leaky_img), ("ReconNet (c)", net_img)]
+panels = [("true intensity", truth), ("leaky integration (a), fitted", leaky_img), ("ReconNet (b)", net_img)]
 for a, (title, img) in zip(axes, panels):
     a.imshow(img, cmap="gray", vmin=0, vmax=1); a.set_title(title)
 axes[3].imshow(R.log_to_display(leaky), cmap="gray"); axes[3].set_title("leaky, raw log change")
@@ -262,7 +337,7 @@ assert table["reconnet"]["ssim"] > table["leaky"]["ssim"]
 assert table["reconnet"]["mse"] < table["mean_frame"]["mse"]
 
 # %% [markdown]
-# **(b) E2VID.** The reconstruction the paper's frame2recon setting uses is E2VID (Rebecq et al.):
+# **(c) E2VID.** The reconstruction the paper's frame2recon setting uses is E2VID (Rebecq et al.):
 # a UNet whose three encoders (32 → 64 → 128 → 256 channels, 5x5 strided convs) are each followed
 # by a ConvLSTM, two residual blocks, decoders with summed skips, and a sigmoid. `recon.load_e2vid`
 # reads the official checkpoint (a dict with `'arch'`, `'model'` (the config), `'state_dict'`)
