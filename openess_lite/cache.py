@@ -1,5 +1,9 @@
 """The teacher cache: everything the frozen teachers say about a split, computed once, on disk.
 
+Why one file of ~630 lines: it is one job read top to bottom (the teachers as the cache sees them,
+which readout and which frame teacher, the provenance that keys the file, writing and reading);
+the teacher adapters exist only for the cache, and splitting them off would scatter the key.
+
 Distillation runs the student (the event network) many times over the same samples, but the
 teachers are frozen, so their outputs never change. We compute them once per split and store
 them in one HDF5 file next to the split::
@@ -124,6 +128,10 @@ def state_dict_hash(module: torch.nn.Module) -> str:
     return h.hexdigest()[:16]
 
 
+_TEXT_EMBEDDINGS: dict = {}
+"""(teacher name, weights hash, dataset) -> (C, D) class embeddings, computed once per process."""
+
+
 class FrozenTeacher:
     """A frozen CLIP teacher seen through three calls: dense features, text embeddings, pseudo-labels.
 
@@ -159,7 +167,13 @@ class FrozenTeacher:
 
     @torch.no_grad()
     def text_embeddings(self, dataset: str = "synthetic") -> torch.Tensor:
-        return F.normalize(self._text(self.model, dataset).float(), dim=-1)
+        """``(C, D)`` unit class embeddings, computed once per dataset (the prompt ensemble runs every
+        template of every class through the text tower, seconds per teacher: the train and test caches,
+        and every run in one process, share it; the weights hash in the key keeps teachers apart)."""
+        key = (self.name, self.weights_hash, dataset)
+        if key not in _TEXT_EMBEDDINGS:
+            _TEXT_EMBEDDINGS[key] = F.normalize(self._text(self.model, dataset).float(), dim=-1)
+        return _TEXT_EMBEDDINGS[key].clone()
 
     @torch.no_grad()
     def pseudo_labels(self, features: torch.Tensor, text: torch.Tensor, size) -> torch.Tensor:

@@ -17,7 +17,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from .experiments.annotation_free import DEFAULT_STEPS, QUICK_STEPS, run_annotation_free
+from .cache import FRAME_TEACHERS
+from .experiments.annotation_free import (BUNDLE_DIR, DEFAULT_STEPS, QUICK_STEPS, bundle_run, run_annotation_free,
+                                          run_frame_teacher_study)
 from .experiments.study import run_efficient
 from .models import SETTINGS
 from .train import predict
@@ -28,6 +30,13 @@ def run(data: str = "synthetic", setting: str = "frame2voxel", **kw) -> dict:
     """The main job with its figures (what ``openess reproduce`` runs). Returns the summary dict;
     keywords as :func:`~openess_lite.experiments.annotation_free.run_annotation_free`."""
     return run_annotation_free(data, setting, figures=write_figures, **kw)
+
+
+def run_frame_teachers(frame_teachers, data: str = "synthetic", setting: str = "frame2voxel", out="results", **kw) -> dict:
+    """The job once per F2E frame teacher, in ``<out>/frame_teachers/<name>/``, and their comparison
+    (:func:`~openess_lite.experiments.annotation_free.run_frame_teacher_study`)."""
+    return run_frame_teacher_study(frame_teachers, Path(out) / "frame_teachers", data=data, setting=setting,
+                                   figures=write_figures, **kw)
 
 
 def write_figures(fig_dir, histories, results, teacher_rows, names, models, test_data, configs,
@@ -97,7 +106,19 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=None,
                         help=f"training steps per method (default {DEFAULT_STEPS}, --quick {QUICK_STEPS})")
     parser.add_argument("--superpixels", type=int, default=100, help="SLIC superpixels per frame (M)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="one seed (see --seeds)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="train every method once per seed and report mean ± std and OpenESS minus each "
+                             "baseline with a 95%% paired Student-t interval (e.g. --seeds 0 1 2)")
+    parser.add_argument("--frame-teacher", default="ssl", choices=sorted(FRAME_TEACHERS),
+                        help="F2E frame teacher: 'ssl' (default, the self-supervised frame encoder, as in the "
+                             "paper's experiments), 'dense' or 'vit' (a CLIP teacher's features)")
+    parser.add_argument("--frame-teachers", nargs="+", default=None, choices=sorted(FRAME_TEACHERS),
+                        help="the frame-teacher study: run once per frame teacher (baselines once) into "
+                             "OUT/frame_teachers/ and compare OpenESS across them (e.g. --frame-teachers ssl dense vit)")
+    parser.add_argument("--bundle", nargs="?", const=str(BUNDLE_DIR), default=None, metavar="DIR",
+                        help="after the run, copy summary.json, run.json and the tables into DIR "
+                             "(default data/annotation_free/) for the README and notebook quotes")
     parser.add_argument("--out", default="results", help="output folder (default results/)")
     parser.add_argument("--export", default=None, help="also write the OpenESS model to this .pt file")
     parser.add_argument("--teacher-dir", default=None,
@@ -114,10 +135,19 @@ def main(args) -> int:
                                 progress=not args.no_progress)
         return 0
     command = "openess reproduce " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 1 else None
-    run(args.data, args.setting, quick=args.quick, out=args.out, test=args.test, steps=args.steps,
-        seed=args.seed, n_superpixels=args.superpixels, export=args.export, progress=not args.no_progress,
-        command=command, teacher_dir=args.teacher_dir)
+    common = dict(quick=args.quick, test=args.test, steps=args.steps, seed=args.seed, seeds=args.seeds,
+                  n_superpixels=args.superpixels, progress=not args.no_progress, command=command,
+                  teacher_dir=args.teacher_dir)
+    if args.frame_teachers:
+        if args.bundle or args.export:
+            raise SystemExit("--bundle and --export take one run; drop them with --frame-teachers")
+        run_frame_teachers(args.frame_teachers, args.data, args.setting, out=args.out, **common)
+        return 0
+    run(args.data, args.setting, out=args.out, export=args.export, frame_teacher=args.frame_teacher, **common)
+    if args.bundle:
+        for path in bundle_run(args.out, args.bundle):
+            print(f"bundled {path}")
     return 0
 
 
-__all__ = ["run", "write_figures", "configure_parser", "main"]
+__all__ = ["run", "run_frame_teachers", "write_figures", "configure_parser", "main"]

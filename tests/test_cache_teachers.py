@@ -102,13 +102,13 @@ def test_load_teacher_by_readout_name_matches_the_card_evaluation():
     g = torch.Generator().manual_seed(0)
     images = torch.rand(1, 3, 40, 56, generator=g)
     t = C.load_teacher("dense_teacher", image_size=(40, 56), readout="tokens-win32")
-    model, _, tokenizer = clip.load("openess-synthetic-dense")
+    model, _, _ = clip.load("openess-synthetic-dense")
     fkw, lkw = READOUTS["tokens-win32"]
     feats = clip.dense_features(model, images, **fkw)
     assert feats.shape[-2:] == (40, 56)                         # sliding windows: full resolution
-    text = clip.text_embeddings(model, tokenizer, "synthetic")
+    text = t.text_embeddings("synthetic")               # the readout is under test, not the prompts
     want = clip.pseudo_labels(clip.dense_logits(feats, text, **lkw), (40, 56))
-    got = t.pseudo_labels(t.dense_features(images), t.text_embeddings("synthetic"), (40, 56))
+    got = t.pseudo_labels(t.dense_features(images), text, (40, 56))
     assert torch.equal(got, want.long())
 
 

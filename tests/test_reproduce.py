@@ -28,10 +28,14 @@ def job(tmp_path_factory, toy_splits):
 def test_summary_has_every_method(job):
     assert job["code"] == 0
     summary = json.loads((job["out"] / "summary.json").read_text())
-    assert set(summary) == {"random", "maskclip", "dense_teacher", "openess"}
-    for m in summary.values():
-        assert set(m) == {"miou", "acc", "iou"} and len(m["iou"]) == 11
+    assert set(summary) == {"random", "maskclip", "dense_teacher", "openess", "seeds", "paired_differences",
+                            "interval_method"}
+    assert summary["seeds"] == [0] and summary["paired_differences"] == {}   # one seed: no interval
+    for name in ("random", "maskclip", "dense_teacher", "openess"):
+        m = summary[name]
+        assert set(m) == {"miou", "acc", "iou", "miou_std", "acc_std", "per_seed"} and len(m["iou"]) == 11
         assert m["acc"] is None or 0 <= m["acc"] <= 100
+        assert m["miou_std"] is None and m["per_seed"]["0"]["miou"] == m["miou"]
 
 
 def test_tables_figures_and_run_record(job):
@@ -44,6 +48,9 @@ def test_tables_figures_and_run_record(job):
     run = json.loads((out / "run.json").read_text())
     assert run["steps"] == 2 and set(run["configs"]) == {"random", "maskclip", "dense_teacher", "openess"}
     assert run["configs"]["openess"]["method"] == "openess"
+    assert run["frame_teacher"] == "ssl" and run["seeds"] == [0]
+    assert run["readouts"] == {"maskclip": run["cache_params"]["maskclip_readout"],
+                               "dense_teacher": run["cache_params"]["dense_readout"]}
 
 
 def test_exported_model_reloads_and_predicts_the_same(job):
@@ -52,7 +59,7 @@ def test_exported_model_reloads_and_predicts_the_same(job):
     model, info = load_model(job["dir"] / "model.pt")
     assert info["model_config"].setting == "frame2voxel"
     assert (job["dir"] / "model.md").read_text().startswith("# model.pt")
-    ckpt = T.load_checkpoint(job["out"] / "checkpoints" / "frame2voxel_openess.pt")
+    ckpt = T.load_checkpoint(job["out"] / "checkpoints" / "frame2voxel_openess_seed0.pt")
     full = EventSegModel(info["model_config"])
     full.load_state_dict(ckpt["model"])
     full.eval()

@@ -1,15 +1,26 @@
 """The annotation-free experiment (the paper's Table 1), end to end; ``openess reproduce`` drives it.
 
-1. build (or reuse) the teacher caches of the train and test splits (:mod:`openess_lite.cache`);
-2. train the annotation-free baselines and OpenESS on the train split (:mod:`openess_lite.train`):
-   ``random`` (no training), ``maskclip`` (distil the MaskCLIP pseudo-labels), ``dense_teacher``
-   (distil the dense teacher's pseudo-labels: the kit's stand-in for FC-CLIP) and ``openess``
-   (F2E + alpha T2E); every run checkpoints, so an interrupted job resumes where it stopped;
+1. build (or reuse) the teacher caches of the train and test splits (:mod:`openess_lite.cache`),
+   with the F2E frame teacher of ``frame_teacher`` (``'ssl'``, the default as in the paper's
+   experiments, ``'dense'`` or ``'vit'``) and each CLIP teacher's chosen readout;
+2. for every seed, train the annotation-free baselines and OpenESS on the train split
+   (:mod:`openess_lite.train`): ``random`` (no training), ``maskclip`` (distil the MaskCLIP
+   pseudo-labels), ``dense_teacher`` (distil the dense teacher's pseudo-labels: the kit's stand-in
+   for FC-CLIP) and ``openess`` (F2E + alpha T2E); every run checkpoints per seed
+   (``checkpoints/<setting>_<method>_seed<s>.pt``), so an interrupted job resumes where it stopped;
 3. evaluate each zero-shot on the test split, and the teachers' own *frame* pseudo-labels too;
-4. write ``results/``: ``summary.json`` (method -> miou, acc, iou), the paper-layout tables
-   (markdown + JSON, the paper's real-data numbers beside), figures (losses, per-class IoU,
-   predictions, drawn by the driver :mod:`openess_lite.reproduce`) and ``run.json`` (configs, timings,
-   teacher provenance).
+4. write ``results/``: ``summary.json`` (per method: mean and std over seeds of mIoU and
+   accuracy, mean per-class IoU, every seed's values under ``per_seed``; top-level ``seeds`` and
+   ``paired_differences``: OpenESS minus each baseline, mean over seeds with its 95 % Student-t
+   interval, :func:`openess_lite.evaluate.paired_difference_interval`), the paper-layout tables of
+   the means (markdown + JSON, the paper's real-data numbers beside), ``table1_seeds.{md,json}``
+   (every seed, mean ± std, the paired differences), figures (drawn by the driver
+   :mod:`openess_lite.reproduce`, from the first seed) and ``run.json`` (configs, timings, teacher
+   provenance, frame teacher, readouts).
+
+:func:`run_frame_teacher_study` runs the job once per frame teacher (the baselines, which never
+read frame features, once) and compares OpenESS across them; :func:`bundle_run` copies a finished
+run's small files into ``data/`` so README and notebooks can quote them under test.
 
 Hyper-parameters are fixed in :func:`method_configs` (chosen on a held-out part of the *train*
 split, never on the test split).
@@ -18,12 +29,15 @@ split, never on the test split).
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
+import numpy as np
 import torch
 
+from .. import DATA_DIR
 from .. import cache as C
 from .. import evaluate as ev
 from .. import train as T
@@ -32,50 +46,68 @@ from ..datasets.splits import holdout_by_sequence, resolve_splits, split_size
 from ..models import save_model
 
 RESULT_METHODS = ("random", "maskclip", "dense_teacher", "openess")
-
+BASELINES = ("dense_teacher", "maskclip", "random")
+"""What OpenESS is compared with in ``paired_differences`` (in this order)."""
 
 TEACHER_ROWS = {"maskclip": "MaskCLIP pseudo-labels on frames (teacher)",
                 "dense_teacher": "Dense-teacher pseudo-labels on frames (teacher)"}
 DEFAULT_STEPS, QUICK_STEPS = 500, 100
+CONFIDENCE = 0.95
+INTERVAL_METHOD = ("paired by seed: mean of the per-seed differences d_s = OpenESS_s - baseline_s, "
+                   "95 % Student-t interval mean +- t(0.975, n-1) * std(d, ddof=1) / sqrt(n)")
+BUNDLE_DIR = DATA_DIR.parent / "annotation_free"
+"""Where ``openess reproduce --bundle`` puts the default 3-seed run (``data/annotation_free/``)."""
+BUNDLE_FILES = ("summary.json", "run.json", "table1_annotation_free.md", "table1_annotation_free.json",
+                "per_class_iou.md", "per_class_iou.json", "table1_seeds.md", "table1_seeds.json")
 
 
-def method_configs(setting: str, steps: int, seed: int = 0, **overrides) -> dict:
-    """The four runs of the annotation-free table, sharing everything but the objective."""
+def method_configs(setting: str, steps: int, seed: int = 0, methods=RESULT_METHODS, **overrides) -> dict:
+    """The runs of the annotation-free table, sharing everything but the objective."""
     base = T.TrainConfig(setting=setting, steps=steps, seed=seed, **overrides)
-    return {m: replace(base, method=m) for m in RESULT_METHODS}
+    return {m: replace(base, method=m) for m in methods}
 
 
 def teacher_set(image_size, params, teacher_dir=None) -> dict:
-    """The frozen teachers of both cache roles (bundled, or ``<teacher_dir>/<name>.pt``)."""
-    readouts = {"maskclip": params.maskclip_readout, "dense_teacher": params.dense_readout}
+    """The frozen teachers of both CLIP cache roles (bundled, or ``<teacher_dir>/<name>.pt``) at their
+    ``params`` readouts, plus the self-supervised frame teacher when ``params.frame_teacher='ssl'``."""
     weights = {role: (Path(teacher_dir) / f"{name}.pt" if teacher_dir else None)
                for role, name in C.TEACHER_ROLES.items()}
-    return {role: C.load_teacher(role, image_size=image_size, readout=readouts[role], weights=weights[role])
-            for role in C.TEACHER_ROLES}
+    teachers = {role: C.load_teacher(role, image_size=image_size, readout=params.readout(role), weights=weights[role])
+                for role in C.TEACHER_ROLES}
+    return C.with_frame_teacher(teachers, params)
 
 
 def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *, quick: bool = False,
                         out="results", test: str | None = None, steps: int | None = None, seed: int = 0,
+                        seeds=None, frame_teacher: str = "ssl", methods=RESULT_METHODS,
                         n_superpixels: int = 100, export: str | None = None, progress: bool = True,
                         command: str | None = None, teacher_dir: str | None = None, figures=None,
                         log=print) -> dict:
     """The main job as a function (``openess reproduce`` calls it). Returns the summary dict.
 
-    ``figures``: optional ``figures(fig_dir, histories, results, teacher_rows, names, models, test_data,
-    configs, class_set) -> list of paths`` that draws the run (the driver passes its plots); the
+    ``seeds``: train every method once per seed (default ``[seed]``); ``frame_teacher``: the F2E
+    frame teacher (``'ssl'``, ``'dense'``, ``'vit'``); ``methods``: a subset of
+    :data:`RESULT_METHODS` (the frame-teacher study trains only OpenESS again). ``figures``:
+    optional ``figures(fig_dir, histories, results, teacher_rows, names, models, test_data, configs,
+    class_set) -> list of paths`` that draws the first seed's run (the driver passes its plots); the
     paths are recorded in ``run.json``.
     """
     t_start = time.time()
     out = Path(out)
+    seeds = _check_seeds([seed] if seeds is None else seeds)
+    methods = tuple(methods)
+    if not methods or set(methods) - set(RESULT_METHODS):
+        raise ValueError(f"methods must be a non-empty subset of {RESULT_METHODS}, got {methods}")
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     train_path, test_path, class_set = resolve_splits(data, test)
     steps = steps if steps is not None else (QUICK_STEPS if quick else DEFAULT_STEPS)
-    params = C.CacheParams(n_superpixels=n_superpixels, dataset=class_set)
+    params = C.CacheParams(n_superpixels=n_superpixels, dataset=class_set, frame_teacher=frame_teacher)
     size = split_size(train_path)
     teachers = teacher_set(size, params, teacher_dir)
     standin = any(t.standin for t in teachers.values())
     if standin:
-        log("WARNING: bundled teachers missing; running with random STAND-IN teachers (numbers meaningless)")
+        log("WARNING: bundled teachers missing; running with random STAND-IN teachers (numbers meaningless): "
+            + ", ".join(r for r, t in sorted(teachers.items()) if t.standin))
 
     timings = {}
     t0 = time.time()
@@ -92,43 +124,278 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
         train_data, test_data = (train_data.subset(torch.nonzero(~is_test).squeeze(1)),
                                  train_data.subset(torch.nonzero(is_test).squeeze(1)))
     timings["encode_s"] = time.time() - t0
-    log(f"train {len(train_data)} samples, test {len(test_data)} samples, {size[0]}x{size[1]}, setting {setting}")
+    log(f"train {len(train_data)} samples, test {len(test_data)} samples, {size[0]}x{size[1]}, setting {setting}, "
+        f"frame teacher {params.frame_teacher}, readouts {params.maskclip_readout} / {params.dense_readout}, "
+        f"seeds {seeds}")
 
-    configs = method_configs(setting, steps, seed)
-    results, histories, models = {}, {}, {}
-    for method, cfg in configs.items():
-        t0 = time.time()
-        cfg = replace(cfg, checkpoint=str(out / "checkpoints" / f"{setting}_{method}.pt"))
-        configs[method] = cfg
-        r = T.train(cfg, train_data, progress=progress)
-        results[method] = T.evaluate_model(r.model, test_data, cfg)
-        histories[method], models[method] = r.history, r.model
-        timings[f"{method}_s"] = time.time() - t0
-        log(f"{method:>14}: test mIoU {results[method]['miou']:.2f}  acc {results[method]['acc']:.2f}"
-            f"  ({timings[f'{method}_s']:.0f} s)")
+    per_seed, configs, first = {}, {}, {}
+    for s in seeds:
+        per_seed[s], configs[s] = {}, method_configs(setting, steps, s, methods)
+        for method, cfg in configs[s].items():
+            t0 = time.time()
+            cfg = replace(cfg, checkpoint=str(out / "checkpoints" / f"{setting}_{method}_seed{s}.pt"))
+            configs[s][method] = cfg
+            r = T.train(cfg, train_data, progress=progress)
+            per_seed[s][method] = T.evaluate_model(r.model, test_data, cfg)
+            if s == seeds[0]:
+                first[method] = r
+            timings[f"{method}_seed{s}_s"] = time.time() - t0
+            log(f"seed {s} {method:>14}: test mIoU {per_seed[s][method]['miou']:.2f}  "
+                f"acc {per_seed[s][method]['acc']:.2f}  ({timings[f'{method}_seed{s}_s']:.0f} s)")
     teacher_rows = {TEACHER_ROWS[r]: m for r, m in T.evaluate_pseudo_labels(test_data).items()}
 
+    summary = summarize_seeds(per_seed)
+    means = {m: summary[m] for m in methods}
     names = dataset_class_names(class_set)
     dataset_name = "synthetic" if data == "synthetic" else Path(data).stem
-    ev.write_tables(results, out, names, setting=setting, dataset=dataset_name, extra_rows=teacher_rows)
-    summary = {m: {"miou": results[m]["miou"], "acc": results[m]["acc"], "iou": results[m]["iou"]}
-               for m in RESULT_METHODS}
+    ev.write_tables(means, out, names, setting=setting, dataset=dataset_name, extra_rows=teacher_rows)
+    write_seed_tables(summary, out)
     (out / "summary.json").write_text(json.dumps(ev.json_safe(summary), indent=2))
-    figure_paths = [] if figures is None else figures(out / "figures", histories, results, teacher_rows, names,
-                                                      models, test_data, configs, class_set)
+    models = {m: r.model for m, r in first.items()}
+    histories = {m: r.history for m, r in first.items()}
+    figure_paths = [] if figures is None or set(methods) != set(RESULT_METHODS) else figures(
+        out / "figures", histories, per_seed[seeds[0]], teacher_rows, names, models, test_data,
+        configs[seeds[0]], class_set)
     timings["total_s"] = time.time() - t_start
     run_info = {"command": command, "data": str(data), "train_file": str(train_path),
                 "test_file": str(test_path) if test_path else "held out by sequence from the train file",
-                "setting": setting, "quick": quick, "steps": steps, "seed": seed, "standin_teachers": standin,
-                "cache_params": asdict(params), "teachers": C.read_provenance(caches["train"])["teachers"],
-                "configs": {m: asdict(c) for m, c in configs.items()}, "timings_s": timings,
+                "setting": setting, "quick": quick, "steps": steps, "seed": seeds[0], "seeds": seeds,
+                "methods": list(methods), "frame_teacher": params.frame_teacher,
+                "frame_feature_dim": int(train_data.frame_features.shape[1]),
+                "readouts": {"maskclip": params.maskclip_readout, "dense_teacher": params.dense_readout},
+                "standin_teachers": standin, "cache_params": asdict(params),
+                "teachers": C.read_provenance(caches["train"])["teachers"],
+                "configs": {m: asdict(c) for m, c in configs[seeds[0]].items()}, "timings_s": timings,
                 "teacher_frame_pseudo_labels": teacher_rows, "figures": [str(f) for f in figure_paths],
                 "num_train": len(train_data), "num_test": len(test_data)}
     (out / "run.json").write_text(json.dumps(ev.json_safe(run_info), indent=2))
-    if export:
-        export_model(export, models["openess"], configs["openess"], train_data, results["openess"], run_info)
+    if export and "openess" in first:
+        export_model(export, first["openess"].model, configs[seeds[0]]["openess"], train_data,
+                     per_seed[seeds[0]]["openess"], run_info)
     log(f"wrote {out}/ in {timings['total_s']:.0f} s")
     return summary
+
+
+def _check_seeds(seeds) -> list:
+    seeds = [int(s) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be a non-empty list of distinct integers, got {seeds}")
+    return seeds
+
+
+# ---------------------------------------------------------------------------------------------
+# Seeds: means, spreads and paired differences
+# ---------------------------------------------------------------------------------------------
+
+
+def _std(values) -> float | None:
+    """Sample standard deviation (ddof=1); None for a single value (no spread to estimate)."""
+    values = np.asarray(values, float)
+    return float(values.std(ddof=1)) if len(values) > 1 else None
+
+
+def summarize_seeds(per_seed: dict, confidence: float = CONFIDENCE) -> dict:
+    """Per method: mean and std over seeds, every seed's values; OpenESS minus each baseline.
+
+    Parameters
+    ----------
+    per_seed : dict
+        ``{seed: {method: {'miou', 'acc', 'iou'}}}`` (percent; every seed has the same methods).
+
+    Returns
+    -------
+    dict: ``{method: {'miou', 'acc', 'iou', 'miou_std', 'acc_std', 'per_seed': {str(seed): metrics}}}``
+    (``iou``: per-class mean over seeds, NaN where a class is absent in every seed), plus
+    ``'seeds'`` and ``'paired_differences'``: ``{'openess-<baseline>': interval}`` (mIoU, see
+    :func:`openess_lite.evaluate.paired_difference_interval`; empty with one seed) and
+    ``'interval_method'``.
+    """
+    seeds = list(per_seed)
+    methods = list(per_seed[seeds[0]])
+    if any(list(per_seed[s]) != methods for s in seeds):
+        raise ValueError("every seed must hold the same methods")
+    summary = {}
+    for m in methods:
+        rows = [per_seed[s][m] for s in seeds]
+        iou = np.asarray([r["iou"] for r in rows], float)
+        present = ~np.isnan(iou).all(axis=0)
+        mean_iou = np.full(iou.shape[1], np.nan)
+        mean_iou[present] = np.nanmean(iou[:, present], axis=0)
+        summary[m] = {"miou": float(np.mean([r["miou"] for r in rows])), "acc": float(np.mean([r["acc"] for r in rows])),
+                      "iou": mean_iou.tolist(), "miou_std": _std([r["miou"] for r in rows]),
+                      "acc_std": _std([r["acc"] for r in rows]),
+                      "per_seed": {str(s): {k: per_seed[s][m][k] for k in ("miou", "acc", "iou")} for s in seeds}}
+    summary["seeds"] = seeds
+    summary["paired_differences"] = {}
+    if "openess" in methods and len(seeds) >= 2:
+        ours = [per_seed[s]["openess"]["miou"] for s in seeds]
+        for b in (b for b in BASELINES if b in methods):
+            summary["paired_differences"][f"openess-{b}"] = ev.paired_difference_interval(
+                ours, [per_seed[s][b]["miou"] for s in seeds], confidence)
+    summary["interval_method"] = INTERVAL_METHOD
+    return summary
+
+
+def result_methods(summary: dict) -> list:
+    """The method entries of a summary (its other keys are ``seeds``, ``paired_differences``, ...)."""
+    return [k for k, v in summary.items() if isinstance(v, dict) and "per_seed" in v]
+
+
+def _pm(mean, std) -> str:
+    return ev.fmt_cell(mean) + ("" if std is None else f" ± {ev.fmt_cell(std)}")
+
+
+def seed_table(summary: dict) -> str:
+    """Markdown: mIoU of every seed, mean ± std per method; then the paired differences."""
+    seeds = summary["seeds"]
+    lines = ["| Method | " + " | ".join(f"seed {s}" for s in seeds) + " | mean ± std mIoU | mean ± std Acc |",
+             "|" + "---|" * (len(seeds) + 3)]
+    for m in result_methods(summary):
+        r = summary[m]
+        lines.append(f"| {m} | " + " | ".join(ev.fmt_cell(r["per_seed"][str(s)]["miou"]) for s in seeds)
+                     + f" | {_pm(r['miou'], r['miou_std'])} | {_pm(r['acc'], r['acc_std'])} |")
+    if summary["paired_differences"]:
+        lines += ["", "| Paired difference (mIoU) | " + " | ".join(f"seed {s}" for s in seeds)
+                  + " | mean | 95 % interval |", "|" + "---|" * (len(seeds) + 3)]
+        for name, d in summary["paired_differences"].items():
+            lines.append(f"| {name.replace('-', ' − ', 1)} | " + " | ".join(f"{v:+.2f}" for v in d["diffs"])
+                         + f" | {d['mean']:+.2f} | [{d['low']:+.2f}, {d['high']:+.2f}] |")
+        lines += ["", f"Interval: {summary['interval_method']}."]
+    return "\n".join(lines)
+
+
+def write_seed_tables(summary: dict, out) -> dict:
+    """``table1_seeds.md`` (:func:`seed_table`) and ``table1_seeds.json`` (the same numbers) in ``out``."""
+    out = Path(out)
+    paths = {"md": out / "table1_seeds.md", "json": out / "table1_seeds.json"}
+    paths["md"].write_text("# Annotation-free results per seed (zero-shot on the test split, percent)\n\n"
+                           + seed_table(summary) + "\n")
+    keep = {m: {k: summary[m][k] for k in ("miou", "miou_std", "acc", "acc_std")}
+            | {"per_seed_miou": {s: v["miou"] for s, v in summary[m]["per_seed"].items()}}
+            for m in result_methods(summary)}
+    paths["json"].write_text(json.dumps(ev.json_safe({"seeds": summary["seeds"], "methods": keep,
+                                                      "paired_differences": summary["paired_differences"],
+                                                      "interval_method": summary["interval_method"]}), indent=2))
+    return paths
+
+
+# ---------------------------------------------------------------------------------------------
+# The frame-teacher study and the bundled run
+# ---------------------------------------------------------------------------------------------
+
+
+def run_frame_teacher_study(frame_teachers=("ssl", "dense", "vit"), out="results/frame_teachers", *,
+                            log=print, **kw) -> dict:
+    """:func:`run_annotation_free` once per F2E frame teacher, in ``out/<frame teacher>/``.
+
+    The first frame teacher's run trains every method; the others retrain only OpenESS, since the
+    baselines (T2E alone, or nothing) never read frame features and are the same runs (same seeds,
+    data, pseudo-labels), unless the frame features' width differs, which changes the shape of
+    the model's frame head and so its initialisation: then every method is trained again. Writes
+    ``out/frame_teachers.{md,json}``: OpenESS per frame teacher (mean ± std, every seed), its
+    paired difference to each baseline, and to OpenESS with the first frame teacher. Returns that dict.
+    """
+    frame_teachers = list(frame_teachers)
+    if not frame_teachers or len(set(frame_teachers)) != len(frame_teachers):
+        raise ValueError(f"frame_teachers must be distinct, got {frame_teachers}")
+    out = Path(out)
+    runs, dims = {}, {}
+    for i, ft in enumerate(frame_teachers):
+        methods = RESULT_METHODS if i == 0 else ("openess",)
+        runs[ft] = run_annotation_free(out=out / ft, frame_teacher=ft, methods=methods, log=log, **kw)
+        dims[ft] = json.loads((out / ft / "run.json").read_text())["frame_feature_dim"]
+        if i > 0 and dims[ft] != dims[frame_teachers[0]]:
+            log(f"frame teacher {ft}: {dims[ft]}-d features, not {dims[frame_teachers[0]]}: training the baselines too")
+            runs[ft] = run_annotation_free(out=out / ft, frame_teacher=ft, methods=RESULT_METHODS, log=log, **kw)
+    study = compare_frame_teachers(runs, frame_teachers)
+    (out / "frame_teachers.json").write_text(json.dumps(ev.json_safe(study), indent=2))
+    (out / "frame_teachers.md").write_text(frame_teacher_table(study) + "\n")
+    log(f"wrote {out}/frame_teachers.md")
+    return study
+
+
+def compare_frame_teachers(runs: dict, order) -> dict:
+    """OpenESS of each frame teacher's run against the baselines (from the first run when a run has
+    none of its own) and against OpenESS with ``order[0]``; all paired by seed."""
+    base_run = runs[order[0]]
+    seeds = [str(s) for s in base_run["seeds"]]
+
+    def per_seed(run, m):
+        return [run[m]["per_seed"][s]["miou"] for s in seeds]
+
+    study = {"seeds": base_run["seeds"], "reference": order[0], "frame_teachers": {},
+             "interval_method": INTERVAL_METHOD}
+    for ft in order:
+        run = runs[ft]
+        if [str(s) for s in run["seeds"]] != seeds:
+            raise ValueError(f"frame teacher {ft} ran seeds {run['seeds']}, not {base_run['seeds']}")
+        entry = {"openess": {k: run["openess"][k] for k in ("miou", "miou_std", "acc", "acc_std")}
+                 | {"per_seed_miou": per_seed(run, "openess")}, "differences": {}}
+        if len(seeds) >= 2:
+            for b in BASELINES:
+                source = run if b in run else base_run
+                entry["differences"][f"openess-{b}"] = ev.paired_difference_interval(
+                    per_seed(run, "openess"), per_seed(source, b))
+            if ft != order[0]:
+                entry["differences"][f"openess({order[0]})-openess({ft})"] = ev.paired_difference_interval(
+                    per_seed(base_run, "openess"), per_seed(run, "openess"))
+        study["frame_teachers"][ft] = entry
+    return study
+
+
+def frame_teacher_table(study: dict) -> str:
+    """Markdown of :func:`compare_frame_teachers`: OpenESS per frame teacher and its paired differences."""
+    lines = ["# OpenESS with each F2E frame teacher (zero-shot mIoU on the test split, percent)", "",
+             f"Seeds {study['seeds']}; every difference is paired by seed ({study['interval_method']}).", "",
+             "| Frame teacher | OpenESS mean ± std | difference | mean | 95 % interval |", "|---|---|---|---|---|"]
+    for ft, e in study["frame_teachers"].items():
+        o = e["openess"]
+        first = True
+        for name, d in (e["differences"].items() or [("-", None)]):
+            cell = _pm(o["miou"], o["miou_std"]) if first else ""
+            if d is None:
+                lines.append(f"| {ft} | {cell} | - | - | - |")
+            else:
+                lines.append(f"| {ft if first else ''} | {cell} | {name} | {d['mean']:+.2f} | "
+                             f"[{d['low']:+.2f}, {d['high']:+.2f}] |")
+            first = False
+    return "\n".join(lines)
+
+
+def bundle_run(out="results", dest=BUNDLE_DIR) -> list:
+    """Copy a finished run's small result files (:data:`BUNDLE_FILES`) into ``dest`` (default
+    ``data/annotation_free/``), for README and notebook quotes tested against them.
+
+    Refuses a run made with stand-in teachers (its numbers mean nothing) or with files missing.
+    Returns the paths written.
+    """
+    out, dest = Path(out), Path(dest)
+    missing = [f for f in BUNDLE_FILES if not (out / f).exists()]
+    if missing:
+        raise FileNotFoundError(f"{out} lacks {missing}: run `openess reproduce --seeds 0 1 2 --out {out}` first")
+    run = json.loads((out / "run.json").read_text())
+    if run.get("standin_teachers"):
+        raise ValueError(f"{out} was made with STAND-IN teachers ({run['teachers']}); bundle a run with the real ones")
+    dest.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name in BUNDLE_FILES:
+        shutil.copyfile(out / name, dest / name)
+        written.append(dest / name)
+    return written
+
+
+def readme_block(summary: dict) -> str:
+    """The markdown the README quotes for a bundled run (a test checks the README holds it verbatim):
+    mean ± std per method over the seeds, then OpenESS minus each baseline with its interval."""
+    n = len(summary["seeds"])
+    lines = [f"| Method (zero-shot, test split, {n} seeds) | mIoU mean ± std | Acc mean ± std |", "|---|---|---|"]
+    for m in result_methods(summary):
+        r = summary[m]
+        lines.append(f"| {m} | {_pm(r['miou'], r['miou_std'])} | {_pm(r['acc'], r['acc_std'])} |")
+    for name, d in summary["paired_differences"].items():
+        lines.append(f"| {name.replace('-', ' − ', 1)} (paired, 95 % interval) | {d['mean']:+.2f} "
+                     f"[{d['low']:+.2f}, {d['high']:+.2f}] | |")
+    return "\n".join(lines)
 
 
 def export_model(path, model, cfg, data, metrics: dict, run_info: dict) -> Path:
@@ -149,5 +416,7 @@ def export_model(path, model, cfg, data, metrics: dict, run_info: dict) -> Path:
     return path
 
 
-__all__ = ["RESULT_METHODS", "TEACHER_ROWS", "DEFAULT_STEPS", "QUICK_STEPS", "method_configs", "teacher_set",
-           "run_annotation_free", "export_model"]
+__all__ = ["RESULT_METHODS", "BASELINES", "TEACHER_ROWS", "DEFAULT_STEPS", "QUICK_STEPS", "CONFIDENCE",
+           "INTERVAL_METHOD", "BUNDLE_DIR", "BUNDLE_FILES", "method_configs", "teacher_set", "run_annotation_free",
+           "summarize_seeds", "result_methods", "seed_table", "write_seed_tables", "run_frame_teacher_study",
+           "compare_frame_teachers", "frame_teacher_table", "bundle_run", "readme_block", "export_model"]
