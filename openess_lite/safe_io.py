@@ -17,6 +17,7 @@ import hashlib
 import os
 import pickle
 import shlex
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -100,6 +101,25 @@ def set_aside(path) -> Path:
     return aside
 
 
+def load_or_set_aside(path, load, what: str):
+    """``load(path)`` for a file a run may resume from; ``None`` when there is nothing usable.
+
+    Missing: ``None``. Unreadable (``load`` raises :class:`CorruptFileError`): the file is set aside
+    as ``<name>.corrupt`` (:func:`set_aside`), a warning names both, and ``None`` is returned, so the
+    caller starts afresh instead of half-using it. Any other error (e.g. a readable file of another
+    kind) propagates: that file is not ours to move.
+    """
+    path = Path(path)
+    if not path.exists():
+        return None
+    try:
+        return load(path)
+    except CorruptFileError as err:
+        aside = set_aside(path)
+        warnings.warn(f"{err}. Set aside as {aside} (nothing deleted); the {what} starts afresh", stacklevel=2)
+        return None
+
+
 def file_sha256(path, chunk_bytes: int = 1 << 20) -> str:
     """Hex sha256 of a file's bytes, read in 1 MiB chunks (a large sample file never sits in memory)."""
     h = hashlib.sha256()
@@ -162,5 +182,5 @@ def portable_command(command: str | None, base=None) -> str | None:
     return shlex.join(words)
 
 
-__all__ = ["CorruptFileError", "load_torch_file", "open_h5", "set_aside", "file_sha256", "portable_path",
+__all__ = ["CorruptFileError", "load_torch_file", "open_h5", "set_aside", "load_or_set_aside", "file_sha256", "portable_path",
            "portable_record", "portable_command"]

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from openess_lite.safe_io import (CorruptFileError, load_torch_file, open_h5, portable_command, portable_path,
-                                  portable_record, set_aside)
+from openess_lite.safe_io import (CorruptFileError, load_or_set_aside, load_torch_file, open_h5, portable_command,
+                                  portable_path, portable_record, set_aside)
 
 
 def damaged_copies(path, tmp_path):
@@ -88,3 +88,22 @@ def test_portable_record_and_command_leave_no_absolute_path(tmp_path, monkeypatc
         ["openess", "reproduce", "--data", "my data.h5"])
     assert str(tmp_path) not in json.dumps(clean) and not any(os.path.isabs(w) for w in
                                                              shlex.split(portable_command(command)))
+
+
+def test_load_or_set_aside(tmp_path):
+    def load(p):
+        return load_torch_file(p, "checkpoint", "rerun")
+
+    good = tmp_path / "good.pt"
+    torch.save({"step": 3}, good)
+    assert load_or_set_aside(good, load, "run") == {"step": 3}
+    assert load_or_set_aside(tmp_path / "none.pt", load, "run") is None
+    bad = damaged_copies(good, tmp_path)["truncated"]
+    data = bad.read_bytes()
+    with pytest.warns(UserWarning, match=r"truncated\.pt is truncated or corrupt.*Set aside as .*truncated\.pt\.corrupt"):
+        assert load_or_set_aside(bad, load, "run") is None
+    assert not bad.exists() and bad.with_name("truncated.pt.corrupt").read_bytes() == data   # nothing lost
+    torch.save([1, 2], tmp_path / "other.pt")                 # readable but refused by load: left in place
+    with pytest.raises(TypeError):
+        load_or_set_aside(tmp_path / "other.pt", lambda p: load(p)["step"], "run")
+    assert (tmp_path / "other.pt").exists()
