@@ -17,6 +17,11 @@
 # %% [markdown]
 # # 06b · Real data: DSEC-Semantic and DDD17-Seg, frame alignment, a CPU-sized subsample
 #
+# > **Optional.** The main path of a course (00-07, then 08-09) runs entirely on the kit's
+# > synthetic world and does not need this notebook. Take it when you want to work with the real
+# > datasets the paper reports (a course with DSEC access), or to see how frame-to-event alignment
+# > is done; it runs without any download, on files the kit writes in the official formats.
+#
 # Everything so far ran on the kit's synthetic world. The paper's numbers come from two real
 # datasets: **DSEC-Semantic** (640x480 event camera + RGB frames, Zurich streets, 11 classes) and
 # **DDD17-Seg** (a 346x260 DAVIS on a highway, 6 classes). This notebook shows how they are stored,
@@ -159,7 +164,8 @@ if not REAL:
 # `events[i0:i1]` are exactly the events with `t0_us <= t + t_offset < t1_us`. `t` is the h5py
 # dataset `events/t` (relative µs: slice it, `t[lo:hi]`, never load it all), `ms_to_idx` a numpy
 # array. Careful at the edges: a time before the recording (index 0) and a millisecond past the end
-# of `ms_to_idx` (then the bound is the number of events).
+# of `ms_to_idx` (then the bound is the number of events). The graded tests switch the kit's own
+# look-up (`EventsH5.index_at`, `window`, `last_events`) off while they run your function.
 
 # %%
 # EXERCISE: look up a time window through ms_to_idx
@@ -179,6 +185,7 @@ def my_window_indices(t, ms_to_idx, t_offset, t0_us, t1_us):
 
 # %%
 # TEST: look up a time window through ms_to_idx
+# POINTS: 2
 ev5 = seq.events
 for a, b in [(t0, t1), (t_label - 3000, t_label), (ev5.t_offset + 12_000, ev5.t_offset + 13_000)]:
     i0, i1 = my_window_indices(ev5.t, ev5.ms_to_idx, ev5.t_offset, a, b)
@@ -186,10 +193,15 @@ for a, b in [(t0, t1), (t_label - 3000, t_label), (ev5.t_offset + 12_000, ev5.t_
     assert np.array_equal(ev5.read(i0, i1), ev5.window(a, b))
 print("window look-up: visible tests pass")
 ### BEGIN HIDDEN TESTS
+from openess_lite.assignments import forbid
 first, last = ev5.time_range_us
-for a, b in [(ev5.t_offset - 10**6, ev5.t_offset + 5000), (last - 1500, last + 10**7), (first, first),
-             (last + 1, last + 2), (int(ev5.read(700, 701)["t"][0]), int(ev5.read(900, 901)["t"][0]))]:
-    assert my_window_indices(ev5.t, ev5.ms_to_idx, ev5.t_offset, a, b) == (ev5.index_at(a), ev5.index_at(b)), (a, b)
+cases = [(t0, t1), (ev5.t_offset - 10**6, ev5.t_offset + 5000), (last - 1500, last + 10**7), (first, first),
+         (last + 1, last + 2), (int(ev5.read(700, 701)["t"][0]), int(ev5.read(900, 901)["t"][0]))]
+with forbid("openess_lite.datasets.dsec.EventsH5.index_at", "openess_lite.datasets.dsec.EventsH5.window",
+            "openess_lite.datasets.dsec.EventsH5.last_events"):
+    answers = [my_window_indices(ev5.t, ev5.ms_to_idx, ev5.t_offset, a, b) for a, b in cases]
+for (a, b), answer in zip(cases, answers):
+    assert answer == (ev5.index_at(a), ev5.index_at(b)), (a, b, answer)
 ### END HIDDEN TESTS
 
 # %% [markdown]
@@ -233,6 +245,23 @@ frame = seq.frame(j)
 print(f"label 1 at {t_label} µs, nearest frame {j} at {seq.images[1][j]} µs; frame {frame.shape[1]}x{frame.shape[0]}")
 assert lab.shape == (440, 640) and lab.dtype == np.uint8
 assert abs(int(seq.images[1][j]) - t_label) <= np.diff(seq.images[1]).max()
+
+# %% [markdown]
+# **Predict, then check.** The RGB camera sits a few centimetres beside the event camera. Section 5
+# warps the frame into the event camera by a homography that assumes every point is infinitely far
+# away. Before reading on, write down which parts of a street scene you expect to end up
+# misaligned (near or far objects; the sky, the road ahead, a parked car beside you), and how the
+# error grows with distance.
+
+# %% [markdown]
+# <!-- ANSWER: predict the alignment error -->
+# <!-- POINTS: 1 -->
+# ### BEGIN SOLUTION
+# Near objects. Dropping the translation between the cameras is exact only at infinite depth;
+# a point at depth $Z$ is displaced by the parallax $f\,b/Z$ pixels ($b$ the baseline), so the
+# error falls as one over the distance: the sky and the road far ahead line up, a parked car a
+# few metres away is shifted by several pixels (and the nearest rows, the bonnet, worst of all).
+# ### END SOLUTION
 
 # %% [markdown]
 # ## 5 · Warping the frame into the event camera: the infinite-depth homography
