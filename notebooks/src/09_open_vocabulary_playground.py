@@ -106,7 +106,9 @@ print("samples:", [s["index"] for s in samples], "| car pixels:", [int((s["label
 # ## 2 · Exercise: a similarity map
 #
 # Write the equation above: normalise the feature of every pixel and the text embedding, and take
-# their dot product. Features come as `(D, H, W)`, the embedding as `(D,)`; return `(H, W)`.
+# their dot product. Features come as `(D, H, W)`, the embedding as `(D,)`; return `(H, W)`. The
+# graded tests switch `widgets.similarity_map` and `evaluate.zero_shot_logits` off while they run
+# your function.
 
 # %%
 # EXERCISE: similarity map
@@ -122,16 +124,25 @@ def my_similarity_map(features, text_embedding):
 
 # %%
 # TEST: similarity map
+# POINTS: 2
+from openess_lite.assignments import assert_close
 feats = WG.event_text_features(model, samples[0])                 # (D, H, W), from the event network
 mine = my_similarity_map(feats, t_car)
 assert mine.shape == feats.shape[1:], "return one value per pixel"
-assert np.allclose(np.asarray(mine), WG.similarity_map(model, samples[0], "car", encoder=encoder), atol=1e-5)
+reference = WG.similarity_map(model, samples[0], "car", encoder=encoder)
+assert_close(mine, reference, atol=1e-5, what="your similarity map")
 assert float(np.abs(np.asarray(mine)).max()) <= 1 + 1e-5           # cosines
 ### BEGIN HIDDEN TESTS
-scaled = my_similarity_map(3.0 * feats, 0.1 * t_car)               # lengths must not matter
-assert np.allclose(np.asarray(scaled), np.asarray(mine), atol=1e-5)
+from openess_lite.assignments import forbid
 y, x = 5, 9
-assert np.isclose(float(my_similarity_map(feats, feats[:, y, x])[y, x]), 1.0, atol=1e-5)
+with forbid("openess_lite.widgets.similarity_map", "openess_lite.evaluate.zero_shot_logits",
+            "openess_lite.clip.dense.pixel_text_cosine"):
+    mine = my_similarity_map(feats, t_car)
+    scaled = my_similarity_map(3.0 * feats, 0.1 * t_car)           # lengths must not matter
+    self_match = my_similarity_map(feats, feats[:, y, x])
+assert_close(mine, reference, atol=1e-5, what="your similarity map")
+assert_close(scaled, reference, atol=1e-5, what="with rescaled features and embedding")
+assert abs(float(self_match[y, x]) - 1.0) < 1e-5, "a pixel's feature is most similar to itself (cosine 1)"
 ### END HIDDEN TESTS
 print("your similarity map matches widgets.similarity_map")
 
@@ -193,8 +204,12 @@ for p, v in contrast.items():
 # * The car-like prompts are weak: "vehicle" is slightly higher on cars (about +0.08), "car" and
 #   "truck" hardly at all. Cars are small in these scenes, and this model never learned them
 #   zero-shot; a longer distillation is the thing to try.
-# * **Adjectives are the hard case** for any event network: events carry brightness *changes*, not
-#   colour, so a red and a blue car of the same brightness give the same events.
+# * **Adjectives are the hard case** for this event network: a monochrome event camera (the DAVIS
+#   and Prophesee sensors of DSEC and DDD17, and the kit's simulator) reports brightness
+#   *changes*, not colour, so a red and a blue car of the same brightness give the same events.
+#   Colour event cameras exist (a colour filter array over the pixels, e.g. the Color-DAVIS346),
+#   but they are rare and none of the paper's datasets uses one; from such a sensor a network
+#   *could* learn colour words.
 #
 # The cell below checks the first point (the others are printed above, not claimed).
 
@@ -207,9 +222,24 @@ else:
 # %% [markdown]
 # ## 5 · The playground
 #
+# **Predict, then check.** Before you type them into the playground below, write down which of
+# "sky", "tree" and "blue car" you expect the event network to locate well on these samples, and
+# why (think of which classes the short distillation learnt, and what events can carry).
+#
 # Pick a sample, pick a preset or type any prompt (press Enter). The callback is the library
 # function `WG.playground_view`, the same one the cells above use (and that the tests cover); in a
 # headless run (CI) the widget is built and drawn once with its default values.
+
+# %% [markdown]
+# <!-- ANSWER: predict the free prompts -->
+# <!-- POINTS: 1 -->
+# ### BEGIN SOLUTION
+# "sky" should work well: it falls into the background class, a large region the network learnt
+# first (like "road"). "tree" is in between: vegetation is a sizeable, textured class, so it
+# is found roughly. "blue car" should fail in two ways: cars were never learnt zero-shot by this
+# short run, and the monochrome events carry no colour, so "blue" cannot separate one car from
+# another.
+# ### END SOLUTION
 
 # %%
 # NBVAL_IGNORE_OUTPUT
@@ -233,4 +263,7 @@ assert out["similarity"].shape == samples[1 % len(samples)]["labels"].shape
 #   red cars? (It should not be by much: the events carry no colour.)
 # * Swap the text space: `WG.PromptEncoder("openess-synthetic-vit")` with a model distilled into the
 #   ViT teacher's space (`openess reproduce` trains one: the `maskclip` baseline).
-# * Notebook 08: how much these features are worth once a few labels are available.
+# * This is the last notebook of the course. If you have not done it yet, notebook 08 measures
+#   how much these features are worth once a few labels are available (linear probing and label
+#   budgets); notebook 06b shows the real DSEC and DDD17 data the paper trains on. The instructor
+#   page `notebooks/README.md` lists the whole path.
