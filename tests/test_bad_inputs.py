@@ -1,7 +1,11 @@
 """Bad inputs give one clear error (or a warning and a rebuild), and nothing is lost (issue 16, item 5)."""
+import hashlib
+import json
 import os
 import subprocess
 import sys
+import warnings
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -13,6 +17,7 @@ from openess_lite import cli
 from openess_lite import events as E
 from openess_lite.datasets.samples import SampleFile, SampleWriter
 from openess_lite.datasets.splits import resolve_splits
+from openess_lite.experiments.annotation_free import run_annotation_free
 from openess_lite.models import EventSegModel, ModelConfig, load_model, save_model
 from openess_lite.safe_io import CorruptFileError
 from test_safe_io import damaged_copies
@@ -256,3 +261,26 @@ def test_truncated_or_garbage_model_file_names_file_and_remedy(tmp_path):
     with pytest.raises(ValueError, match="not an exported openess-lite model"):   # a torch file, not ours
         torch.save([1, 2, 3], tmp_path / "list.pt")
         load_model(tmp_path / "list.pt")
+
+
+# --- results/run.json --------------------------------------------------------------------------
+
+
+def test_run_record_holds_no_absolute_path(toy_splits, tmp_path, monkeypatch):
+    work = tmp_path / "work"                                  # the user's working directory
+    work.mkdir()
+    monkeypatch.chdir(work)
+    train, test = toy_splits["train"], toy_splits["test"]     # data elsewhere on this machine
+    command = f"openess reproduce --data {train} --test {test} --steps 1 --out {work / 'results'}"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")                       # stand-in teacher warnings
+        run_annotation_free(str(train), test=str(test), steps=1, n_superpixels=8, out=work / "results",
+                            methods=("openess",), progress=False, command=command, log=lambda *a: None)
+    text = (work / "results" / "run.json").read_text()
+    run = json.loads(text)
+    assert str(tmp_path) not in text and str(Path.home()) + "/" not in text
+    digest = hashlib.sha256(train.read_bytes()).hexdigest()[:16]         # by hand, not by the library
+    assert run["train_file"] == f"train.h5 (sha256:{digest})"
+    assert run["configs"]["openess"]["checkpoint"].startswith("results/checkpoints/frame2voxel_openess")
+    assert (work / run["configs"]["openess"]["checkpoint"]).exists()     # relative to the working directory
+    assert run["command"].startswith("openess reproduce --data 'train.h5 (sha256:") and "--out results" in run["command"]

@@ -44,6 +44,7 @@ from .. import train as T
 from ..datasets.labels import class_names as dataset_class_names
 from ..datasets.splits import holdout_by_sequence, resolve_splits, split_size
 from ..models import save_model
+from ..safe_io import portable_command, portable_record
 
 RESULT_METHODS = ("random", "maskclip", "dense_teacher", "openess")
 BASELINES = ("dense_teacher", "maskclip", "random")
@@ -168,6 +169,8 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
                 "configs": {m: asdict(c) for m, c in configs[seeds[0]].items()}, "timings_s": timings,
                 "teacher_frame_pseudo_labels": teacher_rows, "figures": [str(f) for f in figure_paths],
                 "num_train": len(train_data), "num_test": len(test_data)}
+    # paths relative to the working directory, or name + hash: no absolute path of this machine
+    run_info = portable_record({**run_info, "command": portable_command(command)})
     (out / "run.json").write_text(json.dumps(ev.json_safe(run_info), indent=2))
     if export and "openess" in first:
         export_model(export, first["openess"].model, configs[seeds[0]]["openess"], train_data,
