@@ -241,3 +241,13 @@ def test_sentence_numbers_come_from_the_file(study):
     d = study["result"]["differences"]["frame2voxel"]["LP"]["openess - random"]
     assert f"{d['mean']:+.1f} mIoU at LP (95 % interval {d['low']:+.1f} to {d['high']:+.1f})" in text
     assert re.search(r"2 seeds, \d+ cells", text)
+
+
+def test_notebook_08_quotes_no_number_of_its_own():
+    """Notebook 08's text words its results from the bundled file at run time: no result figure
+    (a decimal number) is typed into its markdown cells."""
+    src = (ROOT / "notebooks" / "src" / "08_annotation_efficient.py").read_text()
+    markdown = "\n".join(block for block in src.split("# %%") if block.startswith(" [markdown]"))
+    assert not re.findall(r"\d+\.\d+", markdown.replace("1e-5", ""))
+    assert "NOT met" not in src and "targets met" not in src
+    assert "notebook 09" in markdown.lower()

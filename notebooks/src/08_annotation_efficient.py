@@ -34,17 +34,16 @@
 #
 # 1. the paper's label-budget protocol, and a pitfall when sequences are short (exercise: write the mask);
 # 2. linear probing, run live: a random network against OpenESS pre-training;
-# 3. one fine-tuning run under a budget, live;
-# 4. the whole study in the paper's layouts (its Table 3: LP and budgets; its Table 4: F2E only /
-#    T2E only / both, for the three event representations; and the superpixel-count figure),
-#    loaded from `results/` of a previous `python -m openess_lite.experiments` run, or recomputed
-#    here at a tiny size.
+# 3. one fine-tuning run under a budget, live, with the schedule's length from the official configs
+#    and early stopping on a hold-out taken from the *training* split;
+# 4. the bundled study (`data/synthetic/efficient_results.json`, seeds and paired intervals) in the
+#    paper's layouts, its Tables 3 and 4, the per-class tables and the superpixel study, with the
+#    paper's numbers beside; every claim in the text is worded from that file and asserted by the
+#    lower bound of its interval.
 
 # %%
 # %matplotlib inline
-import json
 import os
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -53,9 +52,8 @@ from IPython.display import Markdown, display
 
 import openess_lite
 from openess_lite import experiments as P
-from openess_lite import train as T
 from openess_lite import viz
-from openess_lite.datasets.splits import sequence_indices
+from openess_lite.datasets.splits import holdout_by_sequence, sequence_indices
 from openess_lite.datasets.synthetic import split_path
 
 torch.set_num_threads(2)
@@ -165,83 +163,123 @@ for m in lp.values():
 
 # %% [markdown]
 # The probe of the frozen random network is the floor: whatever its random convolutions happen to
-# make linearly separable. The question is how far above it the distilled features are.
+# make linearly separable. How far above it the distilled features are is a measurement with a
+# spread: this live run is one seed on a few sequences, so it makes no claim; the bundled study
+# (section 4) does, with three seeds and an interval.
 
 # %%
 gap = lp["OpenESS"]["miou"] - lp["Random init."]["miou"]
-print(f"OpenESS pre-training - random init. under linear probing: {gap:+.1f} mIoU points")
-if BUNDLED:
-    assert gap > 0, "measured with the bundled model: pre-training must help the probe"
+print(f"live, one seed: OpenESS pre-training - random init. under linear probing = {gap:+.1f} mIoU points")
 
 # %% [markdown]
 # ## 3 · One fine-tuning run under a budget, live
 #
 # Now the whole network trains (`train.train` with `method="supervised"` and `init_from` the
 # pre-training checkpoint), on the budget's labelled samples only, with cross-entropy through the
-# same linear head. A few steps only here; `python -m openess_lite.experiments` runs the full grid.
+# same linear head. How long? The official configs fine-tune at lr 1e-5 for a number of epochs
+# that grows as the budget shrinks (1 %: 1,000 epochs, 20 %: 50, full: 20), so that every budget
+# sees a similar number of optimiser steps: `P.official_steps` is that rule, and the kit runs a
+# fraction of it (`epoch_scale`). When to stop is chosen on a **hold-out taken from the training
+# split** (its last sequences), never on the test split: `P.finetune(..., holdout=...)` evaluates
+# it every few steps, stops when it no longer improves, and keeps the best weights.
 
 # %%
-BUDGET, STEPS = 0.05, (6 if SMALL else 8)
-ft = {"Random init.": P.finetune(None, tr, te, BUDGET, steps=STEPS, batch_size=4, progress=False, **ARCH),
-      "OpenESS": P.finetune(pre["checkpoint"], tr, te, BUDGET, steps=STEPS, batch_size=4, progress=False)}
+is_holdout = holdout_by_sequence(tr.sequence, 0.2)             # the training split's last sequences
+fit, holdout = tr.subset(torch.nonzero(~is_holdout).squeeze(1)), tr.subset(torch.nonzero(is_holdout).squeeze(1))
+assert not set(fit.sequence.tolist()) & set(holdout.sequence.tolist())   # no sequence on both sides
+BUDGET = 0.05
+n_labelled = int(P.budget_mask(fit.sequence, BUDGET).sum())
+for f in (0.01, 0.05, 0.10, 0.20, 1.0):
+    n = int(P.budget_mask(fit.sequence, f).sum())
+    print(f"{f:>5.0%}: {n:3d} labelled samples -> official schedule {P.official_steps(f, n, 8):5d} steps")
+STEPS = 8 if SMALL else 12
+ft = {"Random init.": P.finetune(None, fit, te, BUDGET, steps=STEPS, batch_size=4, lr=1e-3, holdout=holdout,
+                                 eval_every=4, patience=2, progress=False, **ARCH),
+      "OpenESS": P.finetune(pre["checkpoint"], fit, te, BUDGET, steps=STEPS, batch_size=4, lr=1e-3,
+                            holdout=holdout, eval_every=4, patience=2, progress=False)}
 for name, m in ft.items():
-    print(f"fine-tuned on {m['labelled']} labelled samples ({BUDGET:.0%}), {name:>12}: mIoU {m['miou']:5.1f}")
-assert ft["OpenESS"]["labelled"] == int(P.budget_mask(tr.sequence, BUDGET).sum())
+    print(f"{name:>12}: {m['labelled']} labelled samples ({BUDGET:.0%}), hold-out mIoU by step "
+          f"{[(s, round(v, 1)) for s, v in m['holdout_curve']]}, kept step {m['best_step']}, test mIoU {m['miou']:5.1f}")
+for m in ft.values():
+    assert m["labelled"] == n_labelled and m["holdout_miou"] == max(v for _, v in m["holdout_curve"])
 
 # %% [markdown]
-# ## 4 · The whole study, in the paper's layouts
+# ## 4 · The bundled study, in the paper's layouts
 #
-# `python -m openess_lite.experiments` (the lead's `openess reproduce --protocol efficient`) runs every
-# initialisation under LP, every budget and full supervision, the ablation for the three event
-# representations, and the superpixel study; it writes `results/efficient.json` and the tables.
-# Here we load that file when a previous run left it; otherwise a tiny version runs now (one
-# fine-tuning run from random weights, no pre-training: the layout is right, the numbers mean nothing).
+# `python -m openess_lite.experiments` runs every cell of the study: each initialisation under LP,
+# every budget and full supervision (Table 3, voxel and reconstruction inputs), the F2E / T2E
+# ablation for the three event representations (Table 4), and the superpixel study, each for
+# several seeds. The kit bundles its measured run; the tables below are drawn from that file
+# (`P.load_efficient`), the paper's numbers beside the kit's.
 
 # %%
-root = Path(openess_lite.__file__).resolve().parents[1]
-candidates = [root / "results" / "efficient.json", openess_lite.DATA_DIR / "efficient_results.json"]
-found = [p for p in candidates if p.exists()]
-if found:
-    study = P.load_efficient(found[0])
-    print("loaded", found[0], "| pre-training steps:", study["config"]["pretrain_steps"],
-          "| train / test samples:", study["num_train"], "/", study["num_test"])
-else:
-    import tempfile
-    # no previous run: the smallest study that still fills the layout (no pre-training: the random
-    # initialisation at one budget); the full grid takes `python -m openess_lite.experiments`
-    tiny = P.EfficientConfig(settings=("frame2voxel",), finetune_steps=3, budgets=(0.05,), full=False,
-                             inits=("random",), parts=("budgets",), train_sequences=4, test_sequences=2,
-                             train_overrides=dict(batch_size=4))
-    study = P.run_efficient(Path(tempfile.mkdtemp()) / "results", config=tiny, progress=False)
-    print("no previous run found: recomputed at a tiny size")
-assert P.check_targets(study) == study["targets"]          # the stored verdicts follow from the numbers
+study = P.load_efficient(openess_lite.DATA_DIR / "efficient_results.json")
+SETTING = study["config"]["table3"]["settings"][0]
+seeds = study["config"]["table3"]["seeds"]
+print(f"bundled study: {len(study['cells'])} cells, seeds {seeds}, main setting {SETTING}")
+if study.get("legacy"):
+    print("format:", study["config"]["table3"]["legacy"])
+assert P.check_targets(study) == study["targets"]          # the stored summary follows from the cells
 
 # %%
-display(Markdown(P.table3_markdown(study)))
+for setting in study["summary"]:
+    if "maskclip" in study["summary"][setting]:
+        display(Markdown(P.table3_markdown(study, setting)))
 fig, ax = plt.subplots(figsize=(5.5, 3.6))
-P.plot_budgets(study, ax)
+P.plot_budgets(study, SETTING, ax)
 plt.show()
 
 # %%
-if study.get("ablation"):
-    display(Markdown(P.table4_markdown(study)))
-if study.get("superpixels"):
-    display(Markdown(P.superpixel_markdown(study)))
-for name, t in study["targets"].items():
-    print(f"{name:>34}: {'met' if t['met'] else 'NOT met'}  "
-          + ", ".join(f"{k} {v:.1f}" for k, v in t.items() if isinstance(v, float)))
+display(Markdown(P.table4_markdown(study)))
+display(Markdown(P.superpixel_markdown(study)))
+display(Markdown("**Fine-tuning schedules** (chosen on the training split's hold-out)\n\n" +
+                 P.schedules_markdown(study)))
 
 # %% [markdown]
-# Reading the tables: compare *orderings*, not absolute values, with the paper (real DSEC with
-# full-size CLIP models against a synthetic world with tiny teachers and CPU-sized runs). The
-# README reports the kit's measured run, per class too, and which targets it met.
+# ### What the file supports
+#
+# The paper's claim is that OpenESS pre-training beats random initialisation and the pseudo-label
+# baselines under linear probing and with 1 % labels. The sentences below are worded from the
+# bundled file's paired differences (OpenESS minus each initialisation, seed by seed, with a 95 %
+# Student-t interval): a *gain* is claimed only where the whole interval lies above zero, and each
+# claimed gain is asserted by its lower bound.
+
+# %%
+claims = P.gain_claims(study, SETTING)
+for c in claims:
+    print(P.claim_sentence(c))
+    if c["verdict"] == "gain":
+        assert c["low"] > 0, c                   # the claim holds by the interval's lower bound
+    if c["verdict"] == "loss":
+        assert c["high"] < 0, c
+print()
+print(P.efficient_sentence(study))
+
+# %% [markdown]
+# ### Why the kit's numbers differ from the paper's
+#
+# The side tables are not comparable in absolute terms, and the gaps need not match either:
+#
+# * **data**: the paper fine-tunes on real DSEC-Semantic / DDD17-Seg (thousands of frames per
+#   sequence); the kit's synthetic split has a few hundred samples, 4 per sequence, so 1 % labels
+#   are 2 samples and every budget is a handful of them;
+# * **teachers**: the paper distils full-size CLIP models (MaskCLIP's ViT-B/16, FC-CLIP's ConvNeXt)
+#   and a DINO-trained ResNet for F2E; the kit's teachers are tiny networks trained on the synthetic
+#   world, so the pseudo-labels (and the features) that pre-training passes on are weaker;
+# * **lengths**: the paper pre-trains 30 epochs and fine-tunes 1,000 epochs at 1 %; the kit's runs
+#   are sized for a 2-core CPU (`pretrain_steps`, `epoch_scale` in the file's `config`), with the
+#   learning rate of each budget chosen on the training hold-out instead of the official 1e-5,
+#   which is too small for runs this short (the schedules table shows its hold-out score);
+# * **old format**: a file marked `legacy` above predates the seeded study: its fine-tuning ran a
+#   fixed 40 steps with no hold-out, too short for full supervision to pass linear probing, and with
+#   one seed no difference can be called a gain. `python -m openess_lite.experiments --out results`
+#   regenerates it (see the README).
 #
 # ## What to try next
 #
-# * Run the grid yourself: `python -m openess_lite.experiments --quick` (minutes), then without
-#   `--quick`; `--parts budgets` reruns only the fine-tuning and keeps the rest.
+# * Run a small study yourself: `python -m openess_lite.experiments --quick --out results/quick`
+#   (minutes); an interrupted run resumes at the next cell.
 # * Probe a network distilled with F2E only (`method="f2e_only"` in `train.TrainConfig`): which
 #   classes does the text-free objective separate, and which need T2E?
-# * Fine-tune with more steps at 1 %: does the pre-training advantage shrink as the budget grows,
-#   as in the paper's curves?
-# * Notebook 09: the same features, queried with free text prompts.
+# * Next, notebook 09: the same distilled features, queried with free text prompts in the
+#   open-vocabulary playground.

@@ -489,6 +489,42 @@ def from_legacy(old: dict) -> dict:
     return result
 
 
+def gain_claims(result: dict, setting: str, protocols=("LP", "0.01")) -> list:
+    """What the file supports about OpenESS against each other initialisation, per protocol.
+
+    Each claim is a dict ``comparison`` (``'openess - X'``), ``protocol``, ``mean``, ``low``,
+    ``high`` (None with one seed) and ``verdict``: ``'gain'`` (the interval lies above 0),
+    ``'loss'`` (below 0), ``'not resolved'`` (it straddles 0) or ``'one seed'`` (no interval;
+    ``mean`` is then the plain difference). Notebook 08 words its text from these and asserts
+    each ``'gain'`` by its lower bound.
+    """
+    claims = []
+    for p in protocols:
+        own = cell_mean(result, setting, "openess", p)
+        for other in ("random", "maskclip", "dense_teacher"):
+            d = ((result.get("differences") or {}).get(setting, {}).get(p) or {}).get(f"openess - {other}")
+            ref = cell_mean(result, setting, other, p)
+            if d:
+                verdict = "gain" if d["low"] > 0 else "loss" if d["high"] < 0 else "not resolved"
+                claims.append({"comparison": f"openess - {other}", "protocol": p, "mean": d["mean"], "low": d["low"],
+                               "high": d["high"], "verdict": verdict})
+            elif own is not None and ref is not None:
+                claims.append({"comparison": f"openess - {other}", "protocol": p, "mean": own - ref, "low": None,
+                               "high": None, "verdict": "one seed"})
+    return claims
+
+
+def claim_sentence(claim: dict) -> str:
+    """One claim of :func:`gain_claims` in words, with its numbers."""
+    other = INIT_LABELS[claim["comparison"].split(" - ")[1]].split(" (")[0]
+    head = f"{column_label(claim['protocol'])}: OpenESS − {other} = {claim['mean']:+.1f} mIoU"
+    if claim["verdict"] == "one seed":
+        return head + " (one seed: no interval, so no claim either way)"
+    words = {"gain": "a gain: the whole interval is above 0", "loss": "a loss: the whole interval is below 0",
+             "not resolved": "not resolved: the interval includes 0"}[claim["verdict"]]
+    return head + f", 95 % interval [{claim['low']:+.1f}, {claim['high']:+.1f}]: {words}"
+
+
 def efficient_sentence(result: dict) -> str:
     """The README's sentence about a study file, rendered from its numbers (a test checks the README
     holds exactly this sentence for the bundled file)."""
@@ -507,13 +543,38 @@ def efficient_sentence(result: dict) -> str:
     full = {i: cell_mean(result, setting, i, "full") for i in INITS}
     lp = {i: cell_mean(result, setting, i, "LP") for i in INITS}
     above = [i for i in INITS if full[i] is not None and lp[i] is not None and full[i] > lp[i]]
-    text = (f"In the bundled study ({setting}, {n} seed{'s' if n != 1 else ''}, {len(result['cells'])} cells), OpenESS pre-training "
-            f"minus random initialisation is " + " and ".join(parts) + "; full supervision scores above linear "
-            f"probing for {len(above)} of {sum(v is not None for v in full.values())} initialisations.")
+    text = (f"In the bundled study ({setting}, {n} seed{'s' if n != 1 else ''}, {len(result['cells'])} cells), "
+            "OpenESS pre-training minus random initialisation is " + " and ".join(parts) + "; full supervision "
+            f"scores above linear probing for {len(above)} of {sum(v is not None for v in full.values())} "
+            "initialisations.")
+    short = [k for k, t in (result.get("targets") or {}).items() if not t["met"]]
+    if short:
+        text += f" Short of the issue's targets: {len(short)} of {len(result['targets'])} checks (" + \
+            "; ".join(_target_words(k, result["targets"][k]) for k in short) + ")."
+    wall = sum(v for k, v in _flat_timings(result.get("timings_s")).items() if k.startswith("total_s"))
+    if wall:
+        text += f" It took {wall / 60:.0f} min of wall time in all (`timings_s`)."
     return text
+
+
+def _flat_timings(t) -> dict:
+    """``timings_s`` of one run, or of merged runs (one dict per run), flattened."""
+    out = {}
+    for k, v in (t or {}).items():
+        if isinstance(v, dict):
+            out.update({f"{kk} ({k})": vv for kk, vv in v.items()})
+        elif isinstance(v, (int, float)):
+            out[k] = v
+    return out
+
+
+def _target_words(key: str, t: dict) -> str:
+    """A target check in a few words with its measured numbers."""
+    nums = ", ".join(f"{k} {v:.1f}" for k, v in t.items() if isinstance(v, float))
+    return f"{key.replace('_', ' ')}: {nums}"
 
 
 __all__ = ["INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
            "summarise", "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
            "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets", "write_efficient",
-           "merge_studies", "load_efficient", "from_legacy", "efficient_sentence"]
+           "merge_studies", "load_efficient", "from_legacy", "gain_claims", "claim_sentence", "efficient_sentence"]
