@@ -58,12 +58,13 @@ import h5py
 import numpy as np
 import torch
 import torch.distributed as dist
+import torch.distributed.nn.functional as dist_nn
 import torch.nn.functional as F
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
 
-from .cache import TeacherCache, read_provenance
+from .cache import CacheParams, TeacherCache, build_cache, default_cache_path, read_provenance
 from .datasets.labels import IGNORE_INDEX
 from .datasets.samples import SampleFile
 from .datasets.splits import budget_mask
@@ -73,6 +74,7 @@ from .evaluate import ConfusionMatrix
 from .losses import DENOMINATORS, f2e_loss, t2e_loss, total_loss
 from .models import EventSegModel, ModelConfig
 from .models.recon_net import load_recon_net, reconstruct
+from .superpixels import PRESETS as SUPERPIXEL_PRESETS
 
 METHODS = ("openess", "maskclip", "dense_teacher", "f2e_only", "random", "supervised")
 PSEUDO_LABEL_SOURCE = {"maskclip": "maskclip", "dense_teacher": "dense_teacher"}
@@ -201,6 +203,66 @@ class TrainConfig:
         for k in ("checkpoint", "checkpoint_every"):
             d.pop(k)
         return d
+
+
+# ---------------------------------------------------------------------------------------------
+# The paper's preset (``--preset paper``)
+# ---------------------------------------------------------------------------------------------
+
+PAPER_PRESETS = {
+    # dataset -> what the paper / official code use (../shared/REFERENCE.md: "Official OpenESS
+    # training configs", ESS's event windows, E2VID's widths)
+    "dsec": {"height": 440, "width": 640, "events_per_window": 100_000},
+    "ddd17": {"height": 200, "width": 352, "events_per_window": 32_000},
+}
+PAPER_TRAINING = {"batch_size": 8, "epochs": 30, "lr": 5e-4}
+"""Official pre-training: AdamW lr 5e-4, batch 8, 30 epochs (the kit decays it with its cosine schedule)."""
+E2VID_WIDTHS = {"base": 32, "levels": 3, "num_residual": 2}
+"""E2VID's encoder widths 32 -> 64 -> 128 -> 256 and its two residual blocks (:class:`VoxelUNet` kwargs)."""
+
+
+def paper_dataset(class_set: str) -> str:
+    """``'dsec'`` or ``'ddd17'`` from a sample file's class set (``dsec11``, ``dsec19``, ``ddd17``)."""
+    for name in PAPER_PRESETS:
+        if str(class_set).startswith(name):
+            return name
+    raise ValueError(f"the paper preset covers DSEC-Semantic and DDD17-Seg; class set {class_set!r} is neither")
+
+
+def paper_config(split_path, **overrides) -> TrainConfig:
+    """The paper's OpenESS pre-training for a split: a :class:`TrainConfig` (keywords override).
+
+    From the split's class set it picks the dataset (:func:`paper_dataset`), and so the preset's
+    resolution and event window (checked against the file, with a warning when they differ: the
+    window is set when the sample file is made, e.g. ``openess dsec-subsample --events 100000``).
+    Sets the E2VID-width frame2voxel network (:data:`E2VID_WIDTHS`), AdamW at lr 5e-4 with a cosine
+    decay to 0 and no warm-up, batch 8, 30 epochs of the split (``steps``), F2E space 256-d, the
+    losses on the full-resolution grid (``loss_stride=1``, as the official code). The superpixel
+    count M (100 DSEC, 25 DDD17) belongs to the teacher cache: :func:`paper_superpixels`.
+    """
+    with SampleFile(split_path) as sf:
+        dataset = paper_dataset(sf.attrs.get("class_set", ""))
+        n, size = len(sf), (sf.height, sf.width)
+        recorded = json.loads(sf.attrs["settings"]).get("events") if "settings" in sf.attrs else None
+    ref = PAPER_PRESETS[dataset]
+    if size != (ref["height"], ref["width"]):
+        warnings.warn(f"{split_path} is {size[1]}x{size[0]}; the paper trains {dataset} at "
+                      f"{ref['width']}x{ref['height']}", stacklevel=2)
+    if recorded is not None and recorded != ref["events_per_window"]:
+        warnings.warn(f"{split_path} was made with {recorded} events per window; ESS / OpenESS use "
+                      f"{ref['events_per_window']} for {dataset}", stacklevel=2)
+    batch = overrides.get("batch_size", PAPER_TRAINING["batch_size"])
+    base = dict(method="openess", setting="frame2voxel", batch_size=batch, lr=PAPER_TRAINING["lr"],
+                steps=math.ceil(PAPER_TRAINING["epochs"] * n / batch), warmup_steps=0, min_lr_ratio=0.0,
+                f2e_dim=256, loss_stride=1, network_kwargs=dict(E2VID_WIDTHS))
+    base.update(overrides)
+    return TrainConfig(**base)
+
+
+def paper_superpixels(split_path) -> int:
+    """The superpixel count M of the paper for a split's dataset (``superpixels.PRESETS``: 100 / 25)."""
+    with SampleFile(split_path) as sf:
+        return SUPERPIXEL_PRESETS[paper_dataset(sf.attrs.get("class_set", ""))]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -484,21 +546,22 @@ def make_batch(data: DistillData, cfg: TrainConfig, step: int, supervised_mask: 
     """The tensors of one step (flipped left-right per sample with probability 1/2 if ``cfg.flip``).
 
     ``data``: a :class:`DistillData` or a :class:`StreamingDistillData` (same batches, same values).
-    ``shard=(rank, world)``: only samples ``rank::world`` of the step's global batch (and their
-    flips), so ``world`` processes together see exactly the one-process batch.
+    ``shard=(rank, world)``: only the ``rank``-th of ``world`` contiguous blocks of the step's global
+    batch (and their flips), so ``world`` processes together see exactly the one-process batch.
     """
     pool = torch.nonzero(supervised_mask).squeeze(1).numpy() if supervised_mask is not None else None
     n = len(pool) if pool is not None else len(data)
     idx = batch_indices(step, n, cfg.batch_size, cfg.seed)
     idx = torch.as_tensor(pool[idx] if pool is not None else idx)
-    if shard is not None:  # this process's part of the global batch (multi-process training)
+    part = slice(None)
+    if shard is not None:  # this process's block of the global batch (multi-process training)
         rank, world = shard
-        idx = idx[rank::world]
+        local = len(idx) // world
+        part = slice(rank * local, (rank + 1) * local)
+    idx = idx[part]
     batch = data.batch(idx, cfg.label_source)
     if cfg.flip:
-        flips = torch.from_numpy(np.random.default_rng([cfg.seed, step, 7]).random(cfg.batch_size) < 0.5)
-        if shard is not None:
-            flips = flips[shard[0]::shard[1]]
+        flips = torch.from_numpy(np.random.default_rng([cfg.seed, step, 7]).random(cfg.batch_size) < 0.5)[part]
         for k, v in batch.items():
             v = v.clone()
             v[flips] = v[flips].flip(-1)
@@ -522,8 +585,11 @@ def compute_losses(model: EventSegModel, batch: dict, data: DistillData, cfg: Tr
     zero = feats.sum() * 0.0
     out = {"f2e": zero, "t2e": zero, "ce": zero}
     if cfg.method in ("openess", "f2e_only"):
-        out["f2e"] = f2e_loss(model.f2e_head(feats), model.frame_head(batch["frame_features"]),
-                              batch["superpixels"], tau=cfg.tau_f2e, event_mask=mask,
+        event, frame, superpixels = model.f2e_head(feats), model.frame_head(batch["frame_features"]), batch["superpixels"]
+        if torch.is_grad_enabled() and process_group()[1] > 1:
+            # every superpixel of the global batch is a negative, as in one process
+            event, frame, superpixels, mask = gather_global_batch(event, frame, superpixels, mask)
+        out["f2e"] = f2e_loss(event, frame, superpixels, tau=cfg.tau_f2e, event_mask=mask,
                               denominator=cfg.f2e_denominator)
     if cfg.method in ("openess", "maskclip", "dense_teacher"):
         out["t2e"] = t2e_loss(model.text_head(feats), data.text_embeddings[cfg.text_role].to(feats.device),
@@ -681,6 +747,27 @@ class _Objective(torch.nn.Module):
         return compute_losses(self.model, batch, self.data, self.cfg)
 
 
+def gather_global_batch(*tensors):
+    """Each tensor (or None) concatenated over the processes along the batch axis, rank order (the
+    global batch, as :func:`make_batch`'s contiguous shards split it). Float tensors are gathered
+    with :func:`torch.distributed.nn.functional.all_gather`, whose backward returns each process the
+    gradient of its own part: every process computes the same global F2E loss, and DDP's averaging
+    of the parameter gradients then gives exactly the one-process gradient of that term."""
+    out = []
+    for t in tensors:
+        if t is None:
+            out.append(None)
+        elif t.is_floating_point():
+            with warnings.catch_warnings():  # deprecated for a private successor; still the public autograd gather
+                warnings.simplefilter("ignore", FutureWarning)
+                out.append(torch.cat(dist_nn.all_gather(t)))
+        else:
+            parts = [torch.empty_like(t) for _ in range(dist.get_world_size())]
+            dist.all_gather(parts, t.contiguous())
+            out.append(torch.cat(parts))
+    return out
+
+
 def process_group() -> tuple[int, int]:
     """``(rank, world_size)`` of the running torch.distributed job, ``(0, 1)`` without one."""
     if dist.is_available() and dist.is_initialized():
@@ -713,9 +800,11 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
         DataLoader worker processes reading and encoding batches ahead (0: in this process).
 
     Inside a torch.distributed job (``torchrun``, see :func:`main`) the model is wrapped in
-    DistributedDataParallel, each process trains on its shard ``rank::world`` of every global batch
-    of ``cfg.batch_size`` samples (which must divide by the world size), the logged losses are the
-    mean over processes, and only rank 0 writes checkpoints (every rank resumes from them).
+    DistributedDataParallel, each process trains on its block of every global batch of
+    ``cfg.batch_size`` samples (which must divide by the world size), F2E contrasts the superpixels
+    of the whole global batch (:func:`gather_global_batch`), the logged losses are the mean over
+    processes, and only rank 0 writes checkpoints (every rank resumes from them). BatchNorm
+    statistics stay per process (SyncBatchNorm needs a GPU; on GPUs it could be switched on).
 
     Returns
     -------
@@ -891,4 +980,106 @@ def config_from_dict(d: dict) -> TrainConfig:
 __all__ = ["METHODS", "TrainConfig", "DistillData", "encode_split", "load_distill_data", "model_config",
            "build_model", "batch_indices", "make_batch", "compute_losses", "lr_factor",
            "train", "TrainResult", "predict", "evaluate_model", "evaluate_pseudo_labels", "save_checkpoint",
-           "load_checkpoint", "config_from_dict"]
+           "load_checkpoint", "config_from_dict", "StreamingDistillData", "SampleEncoder", "StepBatches",
+           "batch_loader", "iter_predictions", "official_miou", "resolve_device", "add_device_args", "device_kwargs",
+           "process_group", "PAPER_PRESETS", "PAPER_TRAINING", "E2VID_WIDTHS", "paper_config", "paper_superpixels",
+           "configure_parser", "main"]
+
+
+# ---------------------------------------------------------------------------------------------
+# The command: python -m openess_lite.train (one process, or torchrun --nproc-per-node N)
+# ---------------------------------------------------------------------------------------------
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    """Options of ``python -m openess_lite.train`` (and of ``torchrun ... -m openess_lite.train``)."""
+    parser.add_argument("--data", required=True, help="train sample file")
+    parser.add_argument("--cache", default=None, help="its teacher cache (default: openess_lite.cache's default "
+                        "path, built there by rank 0 if missing)")
+    parser.add_argument("--test", default=None, help="test sample file, evaluated once at the end (rank 0)")
+    parser.add_argument("--test-cache", default=None, help="the test file's teacher cache (default path)")
+    parser.add_argument("--preset", default=None, choices=("paper",),
+                        help="'paper': the paper's DSEC / DDD17 pre-training (paper_config); options below override it")
+    parser.add_argument("--method", default=None, choices=METHODS)
+    parser.add_argument("--setting", default=None, choices=("frame2voxel", "frame2recon", "frame2spike"))
+    for name, kind in (("steps", int), ("batch-size", int), ("lr", float), ("seed", int)):
+        parser.add_argument(f"--{name}", type=kind, default=None)
+    parser.add_argument("--checkpoint", default=None, help="checkpoint to write every --checkpoint-every steps "
+                        "and to resume from")
+    parser.add_argument("--checkpoint-every", type=int, default=50)
+    parser.add_argument("--stop-after", type=int, default=None, help="stop after this many steps of this call "
+                        "(checkpoint written; rerun the command to resume)")
+    parser.add_argument("--out", default=None, help="write config, loss history and metrics here (JSON, rank 0)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads per process")
+    parser.add_argument("--no-progress", action="store_true")
+    add_device_args(parser)
+
+
+def config_from_args(args) -> TrainConfig:
+    """The run's :class:`TrainConfig`: the preset (if any), then every option given."""
+    given = {k: v for k, v in (("method", args.method), ("setting", args.setting), ("steps", args.steps),
+                               ("batch_size", args.batch_size), ("lr", args.lr), ("seed", args.seed),
+                               ("checkpoint", args.checkpoint)) if v is not None}
+    given["checkpoint_every"] = args.checkpoint_every
+    if args.preset == "paper":
+        return paper_config(args.data, **given)
+    return TrainConfig(**given)
+
+
+def _cache_for(split, cache, n_superpixels: int, rank: int, world: int) -> Path:
+    """The split's teacher cache: the given file, or the default one, built by rank 0 if missing."""
+    if cache is not None:
+        return Path(cache)
+    path = default_cache_path(split)
+    if rank == 0:
+        build_cache(split, path, CacheParams(n_superpixels=n_superpixels))
+    if world > 1:
+        dist.barrier()
+    return path
+
+
+def main(args) -> int:
+    """Train (and evaluate once) from the command line; under ``torchrun`` one process per GPU / CPU
+    worker, joined in a process group (NCCL on CUDA, gloo on the CPU)."""
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    world_env = int(os.environ.get("WORLD_SIZE", 1))
+    device = resolve_device(args.device)
+    if world_env > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        if device.type == "cuda":
+            torch.cuda.set_device(device)
+    rank, world = process_group()
+    try:
+        cfg = config_from_args(args)
+        m = paper_superpixels(args.data) if args.preset == "paper" else 100
+        data = StreamingDistillData(args.data, _cache_for(args.data, args.cache, m, rank, world), cfg.setting,
+                                    seed=cfg.seed)
+        result = train(cfg, data, progress=not args.no_progress, amp=args.amp, workers=args.workers, device=device,
+                       stop_after=args.stop_after)
+        if rank == 0:
+            record = {"config": asdict(cfg), "world_size": world, "device": str(device), "amp": bool(args.amp),
+                      "resumed_from": result.resumed_from, "history": result.history}
+            if args.test:
+                test = StreamingDistillData(args.test, _cache_for(args.test, args.test_cache, m, 0, 1), cfg.setting,
+                                            seed=cfg.seed)
+                record["metrics"] = evaluate_model(result.model, test, cfg, workers=args.workers)
+                print(f"test mIoU {record['metrics']['miou']:.2f} (official: all classes, absent = 0: "
+                      f"{record['metrics']['miou_official']:.2f}), acc {record['metrics']['acc']:.2f}")
+            if args.out:
+                Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+                tmp = Path(str(args.out) + ".partial")
+                tmp.write_text(json.dumps(record, indent=1))
+                os.replace(tmp, args.out)
+        if world > 1:
+            dist.barrier()
+    finally:
+        if dist.is_initialized():
+            dist.destroy_process_group()
+    return 0
+
+
+if __name__ == "__main__":
+    _parser = argparse.ArgumentParser(prog="python -m openess_lite.train", description=__doc__.splitlines()[0])
+    configure_parser(_parser)
+    raise SystemExit(main(_parser.parse_args()))
