@@ -115,7 +115,10 @@ def load_or_set_aside(path, load, what: str):
     try:
         return load(path)
     except CorruptFileError as err:
-        aside = set_aside(path)
+        try:
+            aside = set_aside(path)
+        except FileNotFoundError:   # another process of the same run (distributed) moved it first
+            aside = path.with_name(path.name + ".corrupt")
         warnings.warn(f"{err}. Set aside as {aside} (nothing deleted); the {what} starts afresh", stacklevel=2)
         return None
 

@@ -74,6 +74,7 @@ from .evaluate import ConfusionMatrix
 from .losses import DENOMINATORS, f2e_loss, t2e_loss, total_loss
 from .models import EventSegModel, ModelConfig
 from .models.recon_net import load_recon_net, reconstruct
+from .safe_io import load_or_set_aside, load_torch_file
 from .superpixels import PRESETS as SUPERPIXEL_PRESETS
 
 METHODS = ("openess", "maskclip", "dense_teacher", "f2e_only", "random", "supervised")
@@ -640,7 +641,8 @@ def load_checkpoint(path) -> dict:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    ckpt = load_torch_file(path, "training checkpoint", "delete it (or move it away) and rerun: the run starts "
+                           "again from step 0")   # truncated / garbage: CorruptFileError naming the file
     if not isinstance(ckpt, dict) or ckpt.get("format") != "openess-lite-train/1":
         raise ValueError(f"{path} is not an openess-lite training checkpoint")
     return ckpt
@@ -826,8 +828,9 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
     opt, sched = make_optimizer(model, cfg)
     start, history = 0, []
     ckpt_path = Path(cfg.checkpoint) if cfg.checkpoint else None
-    if ckpt_path is not None and ckpt_path.exists():
-        ckpt = load_checkpoint(ckpt_path)
+    # an unreadable checkpoint is set aside as .corrupt with a warning and the run starts afresh
+    ckpt = load_or_set_aside(ckpt_path, load_checkpoint, "training run") if ckpt_path is not None else None
+    if ckpt is not None:
         if ckpt["config"] != cfg.identity():
             diff = {k: (ckpt["config"].get(k), v) for k, v in cfg.identity().items() if ckpt["config"].get(k) != v}
             raise ValueError(f"checkpoint {ckpt_path} belongs to another run (differs in {diff}); "

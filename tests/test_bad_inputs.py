@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import h5py
@@ -15,6 +16,7 @@ import torch
 from openess_lite import cache as C
 from openess_lite import cli
 from openess_lite import events as E
+from openess_lite import train as T
 from openess_lite.datasets.samples import SampleFile, SampleWriter
 from openess_lite.datasets.splits import resolve_splits
 from openess_lite.experiments.annotation_free import run_annotation_free
@@ -284,3 +286,22 @@ def test_run_record_holds_no_absolute_path(toy_splits, tmp_path, monkeypatch):
     assert run["configs"]["openess"]["checkpoint"].startswith("results/checkpoints/frame2voxel_openess")
     assert (work / run["configs"]["openess"]["checkpoint"]).exists()     # relative to the working directory
     assert run["command"].startswith("openess reproduce --data 'train.h5 (sha256:") and "--out results" in run["command"]
+
+
+def test_truncated_checkpoint_is_set_aside_and_the_run_starts_afresh(toy_cache, tmp_path):
+    data = T.load_distill_data(toy_cache["split"], toy_cache["path"], "frame2voxel", progress=False)
+    cfg = T.TrainConfig(steps=3, batch_size=2, warmup_steps=1, feat_dim=8, f2e_dim=8,
+                        network_kwargs={"base": 4, "levels": 2}, checkpoint=str(tmp_path / "run.pt"))
+    fresh = T.train(replace(cfg, checkpoint=str(tmp_path / "fresh.pt")), data, progress=False)
+    T.train(cfg, data, progress=False)
+    ckpt = tmp_path / "run.pt"
+    cut = ckpt.read_bytes()[: ckpt.stat().st_size // 2]
+    ckpt.write_bytes(cut)                                     # a checkpoint cut short (disk full, killed copy)
+    with pytest.raises(CorruptFileError, match=r"training checkpoint .*run\.pt is truncated.*from step 0"):
+        T.load_checkpoint(ckpt)
+    with pytest.warns(UserWarning, match=r"run\.pt is truncated or corrupt.*Set aside as .*run\.pt\.corrupt"):
+        again = T.train(cfg, data, progress=False)
+    assert again.resumed_from == 0                            # not half-used: started from step 0
+    assert [r["loss"] for r in again.history] == [r["loss"] for r in fresh.history]
+    assert (tmp_path / "run.pt.corrupt").read_bytes() == cut  # nothing deleted
+    assert T.load_checkpoint(ckpt)["step"] == 3               # and a good checkpoint in its place
