@@ -163,7 +163,7 @@ def test_study_writes_the_paper_layouts(study):
 
 
 def test_schedules_chosen_on_the_training_holdout_and_recorded(study, toy):
-    r = study["result"]
+    r, reused = study["result"], 0
     assert set(r["schedules"]) == {"0.01", "0.25", "full"}          # 0.01: the superpixel study's budget
     for p, s in r["schedules"].items():
         assert s["lr"] in (1e-5, 1e-3) and set(s["holdout_mean_miou"]) == {"1e-05", "0.001"}
@@ -171,6 +171,11 @@ def test_schedules_chosen_on_the_training_holdout_and_recorded(study, toy):
         assert s["lr"] == float(best)
         ft = [c for c in r["cells"] if c["protocol"] == p]
         assert ft and all(c["lr"] == s["lr"] and 1 <= c["best_step"] <= c["steps_run"] <= s["max_steps"] for c in ft)
+        for cell in (c for c in ft if c["init"] in S.SELECTION_INITS and c["seed"] == 0):
+            chosen = s["grid"][f"{s['lr']:g}"][cell["init"]]      # the selection run at the chosen lr is the cell
+            assert cell["miou"] == chosen["miou"] and cell["holdout_curve"] == chosen["holdout_curve"]
+            reused += 1
+    assert reused == 5          # random and OpenESS at 25 % and full, OpenESS at 1 % (superpixel study)
     cfg = r["config"]["table3"]
     # hold-out and fit are the toy train file's two sequences; the test file is never used to choose
     assert cfg["num_fit"] == 4 and cfg["num_holdout"] == 4 and cfg["num_test"] == len(toy["te"])

@@ -286,12 +286,16 @@ def superpixel_markdown(result: dict) -> str:
 
 def schedules_markdown(result: dict) -> str:
     """The fine-tuning schedule chosen per budget on the training split's hold-out."""
-    lines = ["| Budget | lr chosen | max steps | hold-out mIoU by lr | stopped at (mean step) |", "|---|---|---|---|---|"]
+    lines = ["| Budget | lr chosen | max steps | hold-out mIoU by lr | best step (mean) | runs still improving at "
+             "max steps |", "|---|---|---|---|---|---|"]
     for p, s in sorted((result.get("schedules") or {}).items(), key=lambda kv: _protocol_order(kv[0])):
         steps = [c.get("best_step") for c in result.get("cells", []) if c["protocol"] == p and c.get("best_step")]
         grid = ", ".join(f"{k}: {v:.1f}" for k, v in s["holdout_mean_miou"].items()) or s.get("legacy", "-")
         stopped = f"{np.mean(steps):.0f}" if steps else "-"
-        lines.append(f"| {column_label(p)} | {s['lr']:g} | {s['max_steps']} | {grid} | {stopped} |")
+        runs = [c for c in result.get("cells", []) if c["protocol"] == p and c.get("steps_run")]
+        capped = sum(c["best_step"] == c["steps_run"] == s["max_steps"] for c in runs)
+        lines.append(f"| {column_label(p)} | {s['lr']:g} | {s['max_steps']} | {grid} | {stopped} | "
+                     + (f"{capped} of {len(runs)}" if runs else "-") + " |")
     return "\n".join(lines)
 
 

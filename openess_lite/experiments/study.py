@@ -335,8 +335,9 @@ def select_schedules(study: _Study, store: CellStore, fractions, progress_bar=No
                 if rec is None:
                     t0 = time.time()
                     r = study.run_cell(setting, init, protocol, seed, lr=lr)
-                    rec = store.put(key, {"holdout_miou": r["holdout_miou"], "best_step": r["best_step"],
-                                          "steps_run": r["steps_run"], "seconds": time.time() - t0})
+                    # the whole record: the run at the chosen lr *is* this cell's seed-0 measurement
+                    rec = store.put(key, {**r, "setting": setting, "init": init, "protocol": protocol, "seed": seed,
+                                          "lr": lr, "seconds": time.time() - t0})
                 grid.setdefault(f"{lr:g}", {})[init] = rec
                 if progress_bar is not None:
                     progress_bar.update(1)
@@ -349,6 +350,11 @@ def select_schedules(study: _Study, store: CellStore, fractions, progress_bar=No
         study.log(f"schedule {protocol}: lr {best} (hold-out mIoU by lr: "
                   + ", ".join(f"{k} {v:.1f}" for k, v in means.items()) + ")")
     return schedules
+
+
+def _is_selection_run(cfg: EfficientConfig, setting: str, init: str, seed: int) -> bool:
+    """Whether the schedule selection already fine-tuned this cell (at every lr of the grid)."""
+    return setting == cfg.settings[0] and init in SELECTION_INITS and seed == cfg.seeds[0]
 
 
 def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = False, *, test: str | None = None,
@@ -404,6 +410,9 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
         key = cell_key(setting, init, protocol, seed)
         bar.set_postfix_str(key)
         rec = store.get(key)
+        if rec is None and protocol != "LP" and _is_selection_run(cfg, setting, init, seed):
+            chosen = schedules[protocol]["grid"][f"{schedules[protocol]['lr']:g}"][init]
+            rec = store.put(key, {k: v for k, v in chosen.items() if k not in ("key", "identity")})
         if rec is None:
             t0 = time.time()
             lr = schedules[protocol]["lr"] if protocol != "LP" else None
