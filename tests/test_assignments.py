@@ -385,7 +385,8 @@ def test_real_notebook_with_one_exercise_answered_gets_partial_marks(tmp_path):
     first = exercises[0]
     student.cells[first.exercise_cell].source = original.cells[first.exercise_cell].source
     report = _grade_against(_write(student, tmp_path / "answered_one.ipynb"), FIRST_LESSON)
-    expected = {e.name: (e.points if e is first else 0) for e in exercises}
+    # written answers are left to the instructor (score None); of the tests, only the answered one passes
+    expected = {e.name: None if e.kind == "manual" else (e.points if e is first else 0) for e in exercises}
     assert _scores(report) == expected, report.table()
 
 
@@ -576,3 +577,23 @@ def test_instructor_page_lists_every_exercise_with_its_manifest_points(tmp_path)
     listed = {(number, name, kind, float(points)) for number, name, kind, points in rows}
     assert listed == expected
     assert "contain the solutions" in page and "openess assignments" in page
+
+
+@pytest.mark.skipif(not FIRST_LESSON.exists(), reason="notebook 01 is not there")
+def test_real_notebook_answer_that_calls_the_library_scores_zero(tmp_path):
+    """Notebook 01 end to end: its count-slice exercise answered with ``E.slice_count`` itself."""
+    original = nbformat.read(FIRST_LESSON, as_version=4)
+    exercises = {e.name: e for e in A.find_exercises(original, FIRST_LESSON.name)}
+    cheat = exercises["slice events by count"]
+    submission = copy_cells(original.cells)
+    submission[cheat.exercise_cell].source = ("# EXERCISE: slice events by count\n"
+                                              "def my_slice_count(ev, n, t_end_us):\n"
+                                              "    return E.slice_count(ev, n, t_end_us)")
+    nb = nbformat.v4.new_notebook(cells=submission, metadata=original.metadata)
+    report = _grade_against(_write(nb, tmp_path / "calls_the_library.ipynb"), FIRST_LESSON)
+    results = {r.name: r for r in report.results}
+    assert results["slice events by count"].score == 0, report.table()
+    assert "calls the library" in results["slice events by count"].reason
+    assert "openess_lite.events.slice_count" in results["slice events by count"].reason
+    assert results["event frame by hand"].score == exercises["event frame by hand"].points, report.table()
+    assert results["predict the event rate"].kind == "manual"
