@@ -46,6 +46,7 @@
 
 # %%
 # %matplotlib inline
+import json
 import os
 import time
 
@@ -54,7 +55,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from openess_lite import clip
+from openess_lite import DATA_DIR, clip
 from openess_lite.clip import dense as D
 from openess_lite.clip import teacher as CT
 from openess_lite.datasets.labels import DSEC11_NAMES, colorize
@@ -259,15 +260,36 @@ plt.tight_layout(); plt.show()
 # bicubically from the 6 × 6 grid the towers were trained on); *win48*: 48-pixel sliding windows every
 # 12 pixels, each at the towers' training size, averaged where they overlap.
 #
-# What the numbers say (the model card has them on all 80 test frames): on the full frame the naive
-# readout of the CLS-pooled ViT collapses (4.1% mIoU on the whole test split) and MaskCLIP's value
-# path more than doubles it (10.3% official form, 10.5% pure value path), the effect the paper
-# relies on; on the few frames here the gap is smaller but the order is the same. This tiny 4-layer tower is
-# kinder to the naive readout than a real CLIP when it is read at its own training scale (48-pixel
-# windows: about 10% naive against 13% MaskCLIP), and neither beats the location prior. The
-# average-pooled tower, read directly, is far better than both (about 31% with 48-pixel windows,
-# 34% with 32-pixel windows): this is why OpenESS takes its pseudo-labels from a dense-friendly CLIP
-# (FC-CLIP) rather than from MaskCLIP.
+# What the numbers say. The few frames above are a sample; the model card
+# (`data/synthetic/TEACHER_CARD.md`, every figure in `teacher_card.json`) has them on all 80 test
+# frames, with each teacher's readout chosen on teacher frames held out from its training. The next
+# cell reads the card and checks the three statements this notebook makes about it.
+
+# %%
+card = json.loads((DATA_DIR / "teacher_card.json").read_text())
+vit_card, dense_card = card["openess-synthetic-vit"], card["openess-synthetic-dense"]
+card_prior = dense_card["location_prior"]["miou"]
+naive_whole = vit_card["readouts"]["tokens-whole"]["miou"]
+maskclip_whole = vit_card["readouts"]["maskclip-whole"]["miou"]
+maskclip_best = vit_card["readouts"][vit_card["chosen_readout"]]["miou"]
+dense_best = dense_card["readouts"][dense_card["chosen_readout"]]["miou"]
+print(f"CLS-pooled ViT, whole frame: naive tokens {naive_whole:.1f}, MaskCLIP {maskclip_whole:.1f} "
+      f"({maskclip_whole / naive_whole:.1f}x); chosen readout {vit_card['chosen_readout']}: {maskclip_best:.1f}")
+print(f"dense tower, chosen readout {dense_card['chosen_readout']}: {dense_best:.1f} "
+      f"= {dense_best / card_prior:.1f}x the location prior ({card_prior:.1f})")
+# 1. On the full frame MaskCLIP's value path more than doubles the naive readout: the effect the paper relies on.
+assert maskclip_whole >= 2 * naive_whole
+# 2. The dense-friendly tower, read directly, is more than twice the location prior and far above
+#    MaskCLIP: why OpenESS takes its pseudo-labels from a dense-friendly CLIP (FC-CLIP), not MaskCLIP.
+assert dense_best > 2 * card_prior and dense_best > 2 * maskclip_best
+# 3. On this tiny 4-layer tower even MaskCLIP's best readout stays below the location prior (the
+#    kit's target, prior + 5, is not met yet; the card says what was tried).
+assert maskclip_best < card_prior
+
+# %% [markdown]
+# This tiny 4-layer tower is kinder to the naive readout than a real CLIP when it is read at its own
+# training scale (48-pixel windows: compare the card's `tokens-win48` and `maskclip-win48` rows); on
+# the whole frame, a grid it never saw, the naive readout collapses.
 #
 # ### Exercise: write the MaskCLIP value path
 #

@@ -339,6 +339,7 @@ def evaluate_teacher(name: str, test: FrameBank, train_labels: np.ndarray, model
 
 
 CARD_FILE, CARD_RESULTS_FILE = "TEACHER_CARD.md", "teacher_card.json"
+CANDIDATES_FILE = "teacher_candidates.json"  # other recipes tried, scored on the held-out frames
 THIN = ("person", "pole", "traffic-sign")  # the classes the targets single out
 
 
@@ -449,7 +450,20 @@ def readme_summary(results: dict) -> str:
             f"its naive patch tokens on the whole frame.")
 
 
-def write_card(results: dict, path=None, notes: str = "") -> Path:
+def candidates_section(candidates: dict) -> list[str]:
+    """Markdown lines: every candidate weight tried for each teacher, its recipe and its best held-out
+    readout, from ``teacher_candidates.json`` (which candidate is bundled is the held-out arg-max)."""
+    lines = ["## Recipes tried (held-out teacher frames, mIoU %, best readout of each)", "",
+             candidates["about"], "", "| candidate | teacher | bundled | best held-out readout | mIoU | recipe | training |",
+             "|---|---|---|---|---|---|---|"]
+    for c in candidates["candidates"]:
+        best = max(c["heldout_miou"], key=c["heldout_miou"].get)
+        lines.append(f"| {c['label']} | {c['teacher']} | {'yes' if c['bundled'] else 'no'} | {best} | "
+                     f"{c['heldout_miou'][best]:.1f} | {c['recipe']} | {c['training']} |")
+    return lines + [""]
+
+
+def write_card(results: dict, path=None, notes: str = "", candidates: dict | None = None) -> Path:
     """Write ``teacher_card.json`` (the measurements) and ``TEACHER_CARD.md`` rendered from it."""
     path = Path(path) if path else DATA_DIR / CARD_FILE
     path.with_name(CARD_RESULTS_FILE).write_text(json.dumps(json_safe(results), indent=1) + "\n")
@@ -487,6 +501,10 @@ def write_card(results: dict, path=None, notes: str = "") -> Path:
               "the best mIoU on the held-out teacher frames (column 2); the kit's pseudo-labels use it.", "",
               card_tables(results), "", "## Targets (issue 12), measured on test with the chosen readouts", ""]
     lines += [f"* {'met' if ok else 'NOT met'}: {t} (measured {m})" for t, ok, m in target_checks(results)]
+    if candidates is None and (DATA_DIR / CANDIDATES_FILE).exists():
+        candidates = json.loads((DATA_DIR / CANDIDATES_FILE).read_text())
+    if candidates:
+        lines += [""] + candidates_section(candidates)
     lines += ["", f"README quotes: {readme_summary(results)}", "",
               "Reproduce: `openess train-teacher --teacher NAME --minutes M --export`, then",
               "`openess train-teacher --card` (re-measures everything above and rewrites both files).", ""]
@@ -536,5 +554,5 @@ def main(args) -> int:
 
 __all__ = ["positives", "multi_positive_clip_loss", "class_text_embeddings", "evaluate_readouts", "image_level_auc",
            "TeacherTrainConfig", "train_teacher", "export_teacher", "evaluate_teacher", "card_tables",
-           "CARD_READOUTS", "CARD_FILE", "CARD_RESULTS_FILE", "teacher_meta", "heldout_frames", "split_heldout",
+           "CARD_READOUTS", "CARD_FILE", "CARD_RESULTS_FILE", "CANDIDATES_FILE", "candidates_section", "teacher_meta", "heldout_frames", "split_heldout",
            "teacher_bank", "card_results", "target_checks", "readme_summary", "write_card", "configure_parser", "main"]

@@ -1,0 +1,99 @@
+"""The bundled CLIP teachers' card: every figure the card and README quote comes from teacher_card.json.
+
+`openess train-teacher --card` measures the teachers and writes `data/synthetic/teacher_card.json`
+and `TEACHER_CARD.md` rendered from it; README.md quotes one sentence of it. These tests re-render
+the card from the JSON and check the README's sentence, so a re-measured card that is not copied
+into the README (or a hand-edited number) fails here.
+"""
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+
+from openess_lite import DATA_DIR, PACKAGE_DIR
+from openess_lite import cache as C
+from openess_lite.clip.teacher import BUNDLED_TEACHERS
+from openess_lite.recipes import teacher as T
+
+RESULTS = DATA_DIR / T.CARD_RESULTS_FILE
+README = PACKAGE_DIR.parent / "README.md"
+
+
+@pytest.fixture(scope="module")
+def card():
+    assert RESULTS.exists(), f"{RESULTS} is missing: run `openess train-teacher --card`"
+    return json.loads(RESULTS.read_text())
+
+
+def _squash(text: str) -> str:
+    return re.sub(r"\s+", " ", text)
+
+
+def test_card_covers_both_bundled_teachers(card):
+    assert set(card) == set(BUNDLED_TEACHERS)
+    for name, r in card.items():
+        assert set(r["readouts"]) == set(T.CARD_READOUTS[name]) == set(r["heldout_miou"])
+
+
+def test_chosen_readout_is_the_best_on_held_out_teacher_frames(card):
+    """Nothing is chosen on test: the readout is the arg-max of the held-out column."""
+    for r in card.values():
+        held = r["heldout_miou"]
+        assert r["chosen_readout"] == max(held, key=held.get)
+        assert r["training"]["heldout_frames"] >= 10
+
+
+def test_each_miou_is_the_mean_of_its_per_class_iou(card):
+    """mIoU = mean over the classes present (None = absent from target and prediction)."""
+    for r in card.values():
+        for m in [*r["readouts"].values(), r["location_prior"]]:
+            present = [v for v in m["iou"] if v is not None and not math.isnan(v)]
+            assert m["miou"] == pytest.approx(float(np.mean(present)), abs=1e-6)
+            assert all(0 <= v <= 100 for v in present) and 0 <= m["acc"] <= 100
+
+
+def test_card_markdown_is_rendered_from_the_results(card, tmp_path):
+    bundled = (DATA_DIR / T.CARD_FILE).read_text()
+    notes = bundled.split("## Notes\n", 1)[1] if "## Notes\n" in bundled else ""
+    again = T.write_card(card, tmp_path / T.CARD_FILE, notes=notes).read_text()
+    assert again == bundled, "TEACHER_CARD.md differs from what teacher_card.json renders: rerun --card"
+
+
+def test_readme_quotes_the_card(card):
+    sentence = T.readme_summary(card)
+    assert _squash(sentence) in _squash(README.read_text()), f"README.md should quote: {sentence}"
+
+
+def test_target_checks_follow_the_numbers(card):
+    """The card's met / NOT met lines are computed, not written: recompute two by hand."""
+    dense = card["openess-synthetic-dense"]
+    d = dense["readouts"][dense["chosen_readout"]]["miou"]
+    checks = {t: ok for t, ok, _ in T.target_checks(card)}
+    assert checks["dense teacher >= 45 % mIoU"] == (d >= 45)
+    assert checks["dense teacher >= 2.5x the location prior"] == (d >= 2.5 * dense["location_prior"]["miou"])
+
+
+def test_bundled_teachers_are_the_held_out_best_candidates():
+    """Of the recipes tried, the bundled weights are the ones with the best held-out mIoU."""
+    cands = json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]
+    for name in BUNDLED_TEACHERS:
+        mine = [c for c in cands if c["teacher"] == name]
+        best = max(mine, key=lambda c: max(c["heldout_miou"].values()))
+        assert best["bundled"] and sum(c["bundled"] for c in mine) == 1
+
+
+def test_bundled_candidate_scores_match_the_card(card):
+    """The candidates file and the card measure the bundled weights on the same held-out frames."""
+    cands = json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]
+    for c in cands:
+        if c["bundled"]:
+            for ro, v in card[c["teacher"]]["heldout_miou"].items():
+                assert c["heldout_miou"][ro] == pytest.approx(v, abs=0.01)
+
+
+def test_pseudo_labels_use_the_chosen_readout(card):
+    """The teacher cache (what distillation's pseudo-labels come from) reads the card's choice."""
+    for name, r in card.items():
+        assert C.chosen_readout(name) == r["chosen_readout"]
