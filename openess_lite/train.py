@@ -1,8 +1,10 @@
 r"""Training: OpenESS distillation, its annotation-free baselines, and the hooks for label-budget runs.
 
-Why one file of ~560 lines: it is the kit's nanoGPT-style ``train.py``, read top to bottom
-(config, data, model, batches and losses, schedule and checkpoints, the loop, evaluation); every
-part is short, and splitting them would scatter the one loop a reader follows.
+Why one file of ~1,100 lines: it is the kit's nanoGPT-style ``train.py``, read top to bottom
+(config, data, model, batches and losses, schedule and checkpoints, the loop, evaluation, then
+the streaming data, devices and the ``torchrun`` / DDP entry point); every part is short, and
+splitting them would scatter the one loop a reader follows. The streaming and distributed parts
+(issue 15) are the next candidates to move out, into ``datasets/`` and a ``distributed`` module.
 
 The model (:class:`openess_lite.models.EventSegModel`) is an event network
 (:func:`openess_lite.models.build_event_network`) with three small heads

@@ -1,5 +1,8 @@
 """Training the self-supervised frame teacher (``openess train-frame-teacher``): MoCo v2 on frames.
 
+Why one file of ~790 lines: one recipe read top to bottom (frame bank, augmentations, the MoCo v2
+objective, the loop with checkpoints, export, the linear probe and the card, the command line).
+
 The paper's F2E distils a frozen frame network pre-trained by a self-supervised pretext task
 (DINO, MoCo v2 or SwAV). This recipe trains the kit's small stand-in,
 :class:`~openess_lite.models.frame_encoder.FrameEncoder`, on synthetic frames only: **RGB, no

@@ -1,5 +1,9 @@
 """Training the kit's own CLIP teachers: two tiny open_clip models trained here, on the synthetic world.
 
+Why one file of ~560 lines: one recipe read top to bottom (loss, evaluation, the training loop,
+export, the model card and its targets, the command line); the crops and captions are in
+:mod:`openess_lite.recipes.teacher_data`.
+
 No pretrained CLIP can be downloaded offline, so the kit trains its own. Both teachers are plain
 open_clip ``CLIP`` models (configs in ``configs/``), trained *contrastively from scratch on image
 crops paired with captions only*: a caption names what the crop shows ("a photo of a red van next
