@@ -157,19 +157,37 @@ def my_voxel_grid(ev, num_bins, height, width):
 
 # %%
 # TEST: implement the voxel equation
+# POINTS: 2
 mine = my_voxel_grid(ev, B, H, W)
 assert mine.shape == (B, H, W), mine.shape
 assert np.allclose(mine, V.voxel_grid(ev, B, H, W).numpy(), atol=1e-4)
 assert np.allclose(my_voxel_grid(tiny, B, 1, 3), V.voxel_grid(tiny, B, 1, 3).numpy())
 print("voxel equation: visible tests pass")
 ### BEGIN HIDDEN TESTS
+from openess_lite.assignments import assert_close, forbid
 same_time = E.make_events([0, 1, 1], [0, 0, 1], [7, 7, 7], [1, -1, 1])
-assert np.allclose(my_voxel_grid(same_time, B, 2, 2), V.voxel_grid(same_time, B, 2, 2).numpy())
 one = E.make_events([1], [1], [5], [-1])
-assert np.allclose(my_voxel_grid(one, 3, 2, 2), V.voxel_grid(one, 3, 2, 2).numpy())
-for bins in (1, 2, 9):
-    assert np.allclose(my_voxel_grid(ev, bins, H, W), V.voxel_grid(ev, bins, H, W).numpy(), atol=1e-4), bins
+cases = [(same_time, B, 2, 2), (one, 3, 2, 2)] + [(ev, bins, H, W) for bins in (1, 2, 9)]
+expected = [V.voxel_grid(*case).numpy() for case in cases]          # the library's answers, computed first
+with forbid("openess_lite.encodings.voxel_grid"):                   # then the answer runs without it
+    for case, ref in zip(cases, expected):
+        assert_close(my_voxel_grid(*case), ref, atol=1e-4, what=f"your voxel grid with {case[1]} bins")
 ### END HIDDEN TESTS
+
+# %% [markdown]
+# **Predict, then check.** The next section compares the paper's $t^* = (B-1)(t-t_0)/\Delta T$
+# with a convention that uses $B\,(t-t_0)/\Delta T$ and drops whatever lands past the last bin.
+# For events spread evenly in time, about what fraction of the total polarity would that second
+# convention lose with $B = 5$ bins, and why?
+
+# %% [markdown]
+# <!-- ANSWER: predict the dropped mass -->
+# <!-- POINTS: 1 -->
+# ### BEGIN SOLUTION
+# About a tenth, 1/(2B): with B (t - t0)/dT the last bin's upper neighbour lies past the grid, so
+# an event in the last bin-width of time (a fraction 1/B of the events) keeps only its lower
+# share, on average half of its polarity; 1/B x 1/2 = 1/(2B) = 10 % for B = 5.
+# ### END SOLUTION
 
 # %% [markdown]
 # ### Two conventions for $t^*$: the paper's, and tonic's and evlib's

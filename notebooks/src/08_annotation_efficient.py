@@ -78,7 +78,20 @@ ARCH = {"feat_dim": pre["config"].feat_dim, "network_kwargs": pre["config"].netw
 # sequences (DSEC's run to hundreds of frames) "the first 1 % of each sequence" is a clear rule.
 # The kit's synthetic sequences have only **4 samples each**, and rounding up per sequence
 # (at least one sample each) would turn every budget up to 25 % into 25 %; the kit's mask
-# (`datasets.splits.budget_mask`, also `experiments.budget_mask`) counts the budget exactly:
+# (`datasets.splits.budget_mask`, also `experiments.budget_mask`) counts the budget exactly.
+#
+# **Predict, then check.** Before running the next cell: with 4 samples per sequence, how many
+# samples would "at least one per sequence, rounded up" label at 1 % and at 20 %, as a share of the
+# split? What does that do to a table whose columns are 1, 5, 10 and 20 %?
+
+# %% [markdown]
+# <!-- ANSWER: predict the rounding pitfall -->
+# <!-- POINTS: 1 -->
+# ### BEGIN SOLUTION
+# One sample per sequence in both cases: ceil(0.01 x 4) = ceil(0.2 x 4) = 1, so a quarter of the
+# split at every budget up to 25 %. The 1-20 % columns would all train on the same labels and
+# differ only by noise; the budget must be counted over the whole split instead.
+# ### END SOLUTION
 
 # %%
 seq = tr.sequence
@@ -128,14 +141,19 @@ def my_budget_mask(sequence, fraction):
 
 # %%
 # TEST: label-budget mask
+# POINTS: 2
 for f in (0.01, 0.05, 0.10, 0.20, 1.0):
     mine = my_budget_mask(tr.sequence, f)
     assert mine.dtype == torch.bool and mine.shape == tr.sequence.shape
     assert torch.equal(mine, P.budget_mask(tr.sequence, f)), f
 ### BEGIN HIDDEN TESTS
+from openess_lite.assignments import forbid
 uneven = torch.tensor([0, 0, 0, 1, 2, 2, 2, 2, 2, 3])
-for f in (0.1, 0.3, 0.45, 0.7, 0.95):
-    assert torch.equal(my_budget_mask(uneven, f), P.budget_mask(uneven, f)), f
+fractions = (0.1, 0.3, 0.45, 0.7, 0.95)
+expected = [P.budget_mask(uneven, f) for f in fractions]   # the library's answers, computed first
+with forbid("openess_lite.datasets.splits.budget_mask"):   # then the answer runs without it
+    for f, ref in zip(fractions, expected):
+        assert torch.equal(my_budget_mask(uneven, f), ref), f"fraction {f}: {my_budget_mask(uneven, f).tolist()} vs {ref.tolist()}"
 ### END HIDDEN TESTS
 print("your mask matches datasets.splits.budget_mask")
 
