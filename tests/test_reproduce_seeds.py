@@ -91,16 +91,18 @@ def test_seeds_run_every_method_per_seed_and_resume(seeds_job):
 def test_bundle_refuses_standin_runs_and_copies_real_ones(seeds_job, tmp_path):
     out = seeds_job["out"]
     run = json.loads((out / "run.json").read_text())
-    assert run["standin_teachers"] is True                       # toy run: no bundled frame teacher here
+    copies = {}
+    for flag in (True, False):  # the same run, recorded once with a stand-in teacher and once without
+        copies[flag] = tmp_path / f"standin_{flag}"
+        copies[flag].mkdir()
+        for name in AF.BUNDLE_FILES:
+            (copies[flag] / name).write_bytes((out / name).read_bytes())
+        (copies[flag] / "run.json").write_text(json.dumps({**run, "standin_teachers": flag}))
     with pytest.raises(ValueError, match="STAND-IN"):
-        AF.bundle_run(out, tmp_path / "bundle")
+        AF.bundle_run(copies[True], tmp_path / "bundle")
     with pytest.raises(FileNotFoundError, match="openess reproduce --seeds"):
         AF.bundle_run(tmp_path / "empty", tmp_path / "bundle")
-    real = tmp_path / "real"
-    real.mkdir()
-    for name in AF.BUNDLE_FILES:
-        (real / name).write_bytes((out / name).read_bytes())
-    (real / "run.json").write_text(json.dumps({**run, "standin_teachers": False}))
+    real = copies[False]
     written = AF.bundle_run(real, tmp_path / "bundle")
     assert sorted(p.name for p in written) == sorted(AF.BUNDLE_FILES)
     assert (tmp_path / "bundle" / "summary.json").read_text() == (out / "summary.json").read_text()
