@@ -88,7 +88,7 @@ ARCH = {"feat_dim": pre["config"].feat_dim, "network_kwargs": pre["config"].netw
 # <!-- ANSWER: predict the rounding pitfall -->
 # <!-- POINTS: 1 -->
 # ### BEGIN SOLUTION
-# One sample per sequence in both cases: ceil(0.01 x 4) = ceil(0.2 x 4) = 1, so a quarter of the
+# One sample per sequence in both cases: 1 % or 20 % of 4 samples, rounded up, is 1; so a quarter of the
 # split at every budget up to 25 %. The 1-20 % columns would all train on the same labels and
 # differ only by noise; the budget must be counted over the whole split instead.
 # ### END SOLUTION
