@@ -57,6 +57,7 @@ from ..datasets.samples import SampleFile
 from ..datasets.synthetic import split_path
 from ..evaluate import confusion_matrix, json_safe, metrics_from_confusion
 from ..synthetic import world as synthetic_world
+from .frame_teacher import lr_factor
 from .teacher_data import (NUM_CLASSES, CaptionWriter, FrameBank, bank_from_sample_file, load_or_render_bank,
                            location_prior, make_caption_batch, rare_pixel_index, sample_boxes,
                            THIN_CLASSES)
@@ -179,11 +180,6 @@ class TeacherTrainConfig:
     val_frames: int = 48
 
 
-def _lr_factor(cfg: TeacherTrainConfig, step: int, progress: float) -> float:
-    warm = min(1.0, (step + 1) / cfg.warmup_steps)
-    return warm * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
-
-
 def _param_groups(model, wd):
     decay, no_decay = [], []
     for n, p in model.named_parameters():
@@ -266,7 +262,7 @@ def train_teacher(cfg: TeacherTrainConfig, bank: FrameBank | None = None, log=pr
         pos = positives(cap_f, crop_f)
         pos |= torch.eye(len(pos), dtype=torch.bool)
         for g in opt.param_groups:
-            g["lr"] = cfg.lr * _lr_factor(cfg, step, progress())
+            g["lr"] = cfg.lr * lr_factor(cfg, step, progress())  # warm-up, then cosine
         img = model.encode_image(D.normalize_images(model, crops), normalize=True)
         txt = model.encode_text(tokenizer(captions), normalize=True)
         loss = multi_positive_clip_loss(img, txt, pos, model.logit_scale.exp().clamp(max=100))
