@@ -23,7 +23,7 @@ convolutional CLIP; it is *not* FC-CLIP).
 **Which readout.** Each CLIP teacher is read out densely the way that won on its *held-out teacher
 frames* (the model card's selection, never the test split): :func:`chosen_readout` reads it from
 ``data/synthetic/teacher_card.json`` (``{teacher name: {"chosen_readout": ...}}``, written with the
-card), falling back to the choice the card's notes record (:data:`FALLBACK_READOUTS`). Pseudo-labels
+card), falling back to the choice the bundled card records (:data:`FALLBACK_READOUTS`). Pseudo-labels
 and stored features both come from that readout, computed once; its name is part of the key.
 
 **Which frame teacher** (F2E's frame features, :data:`FRAME_TEACHERS`): ``'ssl'`` (default, as in
@@ -77,7 +77,7 @@ features (``'dense'``, ``'vit'``)."""
 _LEGACY_FRAME_TEACHERS = {"dense_teacher": "dense", "maskclip": "vit"}  # names runs recorded before
 
 TEACHER_CARD_JSON = "teacher_card.json"
-FALLBACK_READOUTS = {"openess-synthetic-vit": "maskclip-win32", "openess-synthetic-dense": "tokens-win32"}
+FALLBACK_READOUTS = {"openess-synthetic-vit": "maskclip-win32", "openess-synthetic-dense": "maskclip-win32"}
 """The readouts that won on the 48 held-out teacher frames, as ``TEACHER_CARD.md``'s notes record
 them; used until ``data/synthetic/teacher_card.json`` records the choice itself."""
 

@@ -1,7 +1,6 @@
 """The cache's teacher choices (issue 14): F2E frame teacher ssl | dense | vit, and each CLIP
 teacher's pseudo-labels from the readout chosen on its held-out teacher frames."""
 import json
-import re
 import warnings
 from dataclasses import asdict
 
@@ -27,18 +26,10 @@ def teachers():
     return toy_teachers(H, W)
 
 
-def card_notes_choice(teacher_name):
-    """The readout TEACHER_CARD.md's notes say won on the held-out teacher frames (None if not stated)."""
-    card = (DATA_DIR / "TEACHER_CARD.md").read_text()
-    m = re.search(rf"`{re.escape(teacher_name)}`: on the \d+ held-out teacher frames the best readout was `([^`]+)`", card)
-    return m.group(1) if m else None
-
-
 @pytest.mark.parametrize("name", ["openess-synthetic-vit", "openess-synthetic-dense"])
-def test_fallback_readout_is_the_cards_held_out_choice(name, tmp_path):
-    expected = card_notes_choice(name)
-    if expected is None:
-        pytest.skip("TEACHER_CARD.md no longer states the held-out choice in its notes (teacher_card.json does)")
+def test_fallback_readout_is_the_bundled_cards_held_out_choice(name, tmp_path):
+    """Without teacher_card.json the cache falls back to the readout the bundled card chose."""
+    expected = json.loads((DATA_DIR / "teacher_card.json").read_text())[name]["chosen_readout"]
     assert C.chosen_readout(name, card_json=tmp_path / "absent.json") == expected
     assert expected in READOUTS
 
