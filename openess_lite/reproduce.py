@@ -4,7 +4,8 @@
 :func:`~openess_lite.experiments.annotation_free.run_annotation_free` (the paper's Table 1: teacher
 caches, the four methods, zero-shot evaluation, ``results/summary.json``, tables, ``run.json``) and
 draws its figures here (loss curves, per-class IoU, a prediction gallery); ``--protocol efficient``
-runs :func:`~openess_lite.experiments.study.run_efficient` (Tables 3 and 4).
+runs :func:`~openess_lite.experiments.study.run_efficient` (Tables 3 and 4). ``--device``, ``--amp``,
+``--workers`` (:func:`openess_lite.train.add_device_args`) go to every training run and evaluation of either.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ from .experiments.annotation_free import (BUNDLE_DIR, DEFAULT_STEPS, QUICK_STEPS
                                           run_frame_teacher_study)
 from .experiments.study import run_efficient
 from .models import SETTINGS
-from .train import predict
+from .train import add_device_args, device_kwargs, predict
 from .viz import prediction_gallery
 
 
@@ -125,19 +126,21 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="folder with <teacher-name>.pt weights to use instead of the bundled teachers")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--no-progress", action="store_true")
+    add_device_args(parser)   # --device, --amp, --workers: every training run and evaluation of the job
 
 
 def main(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
+    devices = device_kwargs(args)   # an unavailable --device (or --amp off CUDA) fails here, before any work
     if args.protocol == "efficient":
         run_efficient(args.out, args.data, quick=args.quick, test=args.test,
-                                progress=not args.no_progress)
+                      progress=not args.no_progress, **devices)
         return 0
     command = "openess reproduce " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 1 else None
     common = dict(quick=args.quick, test=args.test, steps=args.steps, seed=args.seed, seeds=args.seeds,
                   n_superpixels=args.superpixels, progress=not args.no_progress, command=command,
-                  teacher_dir=args.teacher_dir)
+                  teacher_dir=args.teacher_dir, **devices)
     if args.frame_teachers:
         if args.bundle or args.export:
             raise SystemExit("--bundle and --export take one run; drop them with --frame-teachers")

@@ -695,9 +695,20 @@ def add_device_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=0, help="DataLoader worker processes (default 0)")
 
 
+def check_amp(device: torch.device, amp: bool) -> None:
+    """ValueError unless mixed precision is off or the device is a CUDA GPU (the only one ``amp`` supports)."""
+    if amp and device.type != "cuda":
+        raise ValueError(f"amp (mixed precision) needs a CUDA device, got {device.type!r}")
+
+
 def device_kwargs(args) -> dict:
-    """``{'device', 'amp', 'workers'}`` from parsed :func:`add_device_args` options (for :func:`train`)."""
-    return {"device": resolve_device(args.device), "amp": bool(args.amp), "workers": int(args.workers)}
+    """``{'device', 'amp', 'workers'}`` from parsed :func:`add_device_args` options (for :func:`train`),
+    checked now (ValueError for a device torch cannot see, or ``--amp`` off CUDA), before any work starts."""
+    device = resolve_device(args.device)
+    check_amp(device, bool(args.amp))
+    if int(args.workers) < 0:
+        raise ValueError(f"--workers must be >= 0, got {args.workers}")
+    return {"device": device, "amp": bool(args.amp), "workers": int(args.workers)}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -815,8 +826,7 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
     TrainResult with the model (eval mode, on ``device``) and the loss history.
     """
     device = resolve_device(device)
-    if amp and device.type != "cuda":
-        raise ValueError(f"amp (mixed precision) needs a CUDA device, got {device.type!r}")
+    check_amp(device, amp)
     rank, world = process_group()
     if cfg.batch_size % world:
         raise ValueError(f"batch_size {cfg.batch_size} must be a multiple of the {world} processes")
@@ -986,9 +996,9 @@ __all__ = ["METHODS", "TrainConfig", "DistillData", "encode_split", "load_distil
            "build_model", "batch_indices", "make_batch", "compute_losses", "lr_factor",
            "train", "TrainResult", "predict", "evaluate_model", "evaluate_pseudo_labels", "save_checkpoint",
            "load_checkpoint", "config_from_dict", "StreamingDistillData", "SampleEncoder", "StepBatches",
-           "batch_loader", "iter_predictions", "official_miou", "resolve_device", "add_device_args", "device_kwargs",
-           "process_group", "PAPER_PRESETS", "PAPER_TRAINING", "E2VID_WIDTHS", "paper_config", "paper_superpixels",
-           "configure_parser", "main"]
+           "batch_loader", "iter_predictions", "official_miou", "resolve_device", "check_amp", "add_device_args",
+           "device_kwargs", "process_group", "PAPER_PRESETS", "PAPER_TRAINING", "E2VID_WIDTHS", "paper_config",
+           "paper_superpixels", "configure_parser", "main"]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -2,6 +2,7 @@
 import importlib
 
 import pytest
+import torch
 
 from openess_lite import cli
 
@@ -35,4 +36,5 @@ def test_reproduce_protocol_efficient_runs_the_annotation_efficient_study(monkey
     monkeypatch.setattr(reproduce, "run_efficient", lambda out, data, **kw: calls.append((out, data, kw)))
     monkeypatch.setattr(reproduce, "run", lambda *a, **kw: pytest.fail("the zero-shot job must not run"))
     assert cli.main(["reproduce", "--protocol", "efficient", "--quick", "--out", str(tmp_path)]) == 0
-    assert calls == [(str(tmp_path), "synthetic", {"quick": True, "test": None, "progress": True})]
+    assert calls == [(str(tmp_path), "synthetic", {"quick": True, "test": None, "progress": True,
+                                                   "device": torch.device("cpu"), "amp": False, "workers": 0})]

@@ -16,7 +16,7 @@
    the means (markdown + JSON, the paper's real-data numbers beside), ``table1_seeds.{md,json}``
    (every seed, mean ± std, the paired differences), figures (drawn by the driver
    :mod:`openess_lite.reproduce`, from the first seed) and ``run.json`` (configs, timings, teacher
-   provenance, frame teacher, readouts).
+   provenance, frame teacher, readouts, the device and whether mixed precision ran).
 
 :func:`run_frame_teacher_study` runs the job once per frame teacher (the baselines, which never
 read frame features, once) and compares OpenESS across them; :func:`bundle_run` copies a finished
@@ -83,7 +83,7 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
                         seeds=None, frame_teacher: str = "ssl", methods=RESULT_METHODS,
                         n_superpixels: int = 100, export: str | None = None, progress: bool = True,
                         command: str | None = None, teacher_dir: str | None = None, figures=None,
-                        log=print) -> dict:
+                        log=print, device="cpu", amp: bool = False, workers: int = 0) -> dict:
     """The main job as a function (``openess reproduce`` calls it). Returns the summary dict.
 
     ``seeds``: train every method once per seed (default ``[seed]``); ``frame_teacher``: the F2E
@@ -91,10 +91,16 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
     :data:`RESULT_METHODS` (the frame-teacher study trains only OpenESS again). ``figures``:
     optional ``figures(fig_dir, histories, results, teacher_rows, names, models, test_data, configs,
     class_set) -> list of paths`` that draws the first seed's run (the driver passes its plots); the
-    paths are recorded in ``run.json``.
+    paths are recorded in ``run.json``. ``device``, ``amp``, ``workers``: where every training run
+    and evaluation runs (:func:`openess_lite.train.train`; the default, the CPU without mixed
+    precision, gives the same numbers as always), recorded in ``run.json``; they are not part of a
+    run's identity, so a checkpoint resumes on another device.
     """
     t_start = time.time()
     out = Path(out)
+    device = T.resolve_device(device)           # an unavailable device or amp off CUDA fails before any work
+    T.check_amp(device, amp)
+    train_kw = {"device": device, "amp": bool(amp), "workers": int(workers)}
     seeds = _check_seeds([seed] if seeds is None else seeds)
     methods = tuple(methods)
     if not methods or set(methods) - set(RESULT_METHODS):
@@ -136,8 +142,8 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
             t0 = time.time()
             cfg = replace(cfg, checkpoint=str(out / "checkpoints" / f"{setting}_{method}_seed{s}.pt"))
             configs[s][method] = cfg
-            r = T.train(cfg, train_data, progress=progress)
-            per_seed[s][method] = T.evaluate_model(r.model, test_data, cfg)
+            r = T.train(cfg, train_data, progress=progress, **train_kw)
+            per_seed[s][method] = T.evaluate_model(r.model, test_data, cfg, workers=train_kw["workers"])
             if s == seeds[0]:
                 first[method] = r
             timings[f"{method}_seed{s}_s"] = time.time() - t0
@@ -161,6 +167,7 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
     run_info = {"command": command, "data": str(data), "train_file": str(train_path),
                 "test_file": str(test_path) if test_path else "held out by sequence from the train file",
                 "setting": setting, "quick": quick, "steps": steps, "seed": seeds[0], "seeds": seeds,
+                "device": str(device), "amp": train_kw["amp"],
                 "methods": list(methods), "frame_teacher": params.frame_teacher,
                 "frame_feature_dim": int(train_data.frame_features.shape[1]),
                 "readouts": {"maskclip": params.maskclip_readout, "dense_teacher": params.dense_readout},

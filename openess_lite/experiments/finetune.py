@@ -33,7 +33,8 @@ def finished_checkpoint(path, cfg: TrainConfig) -> bool:
 
 
 def pretrain(method: str, setting: str, distill_data, *, steps: int, ckpt_dir, seed: int = 0,
-             tag: str = "", progress: bool = True, log=print, **overrides) -> Path:
+             tag: str = "", progress: bool = True, log=print, device="cpu", amp: bool = False, workers: int = 0,
+             **overrides) -> Path:
     """Pre-train (or reuse, or resume) one run; returns the path of its training checkpoint.
 
     The config is :func:`~openess_lite.experiments.annotation_free.method_configs`' base with ``method`` swapped in.
@@ -42,7 +43,8 @@ def pretrain(method: str, setting: str, distill_data, *, steps: int, ckpt_dir, s
     checkpoint of this config is returned without touching the data (so ``distill_data`` may be
     None, or a function that makes the data, called only when training must run); an unfinished
     one resumes. Every method of a study gets the same steps, so
-    comparisons between them are fair.
+    comparisons between them are fair. ``device``, ``amp``, ``workers``: as :func:`openess_lite.train.train`
+    (not part of the config: a checkpoint made on one device is reused on another).
     """
     base = method_configs(setting, steps, seed, **overrides)["openess"]
     cfg = replace(base, method=method)
@@ -55,7 +57,7 @@ def pretrain(method: str, setting: str, distill_data, *, steps: int, ckpt_dir, s
     if distill_data is None:
         raise ValueError(f"no finished checkpoint {path} and no data to pre-train on")
     data = distill_data() if callable(distill_data) else distill_data
-    train(replace(cfg, checkpoint=str(path)), data, progress=progress)
+    train(replace(cfg, checkpoint=str(path)), data, progress=progress, device=device, amp=amp, workers=workers)
     return path
 
 
@@ -132,7 +134,8 @@ def official_steps(fraction: float, n_labelled: int, batch_size: int = 8, scale:
 
 def finetune(init: str | None, train_data, test_data, fraction: float = 1.0, *, setting: str = "frame2voxel",
              steps: int = 150, seed: int = 0, batch_size: int = 8, lr: float = 2e-3, progress: bool = True,
-             holdout=None, eval_every: int = 25, patience: int = 3, **arch) -> dict:
+             holdout=None, eval_every: int = 25, patience: int = 3, device="cpu", amp: bool = False,
+             workers: int = 0, **arch) -> dict:
     """Fine-tune the whole network + a linear head with cross-entropy on a label budget.
 
     Parameters
@@ -148,6 +151,8 @@ def finetune(init: str | None, train_data, test_data, fraction: float = 1.0, *, 
         is evaluated on it every ``eval_every`` steps, stops after ``patience`` evaluations without
         a better hold-out mIoU (early stopping), and the test metrics are those of the weights with
         the best hold-out mIoU. Without it, the run trains ``steps`` steps.
+    device, amp, workers
+        Where the fine-tuning and its evaluations run (:func:`openess_lite.train.train`; default the CPU).
     **arch : ``feat_dim``, ``network_kwargs`` (taken from ``init``'s config when given)
 
     Returns
@@ -166,17 +171,21 @@ def finetune(init: str | None, train_data, test_data, fraction: float = 1.0, *, 
                       warmup_steps=min(10, max(1, steps // 10)), init_from=str(init) if init else None, **arch)
     if init is not None:
         _check_backbone_loads(init, cfg, subset)
+    train_kw = {"device": device, "amp": amp, "workers": workers}
     if holdout is None:
-        r = train(cfg, subset, progress=progress)
-        return {**evaluate_model(r.model, test_data, cfg), "labelled": int(len(keep))}
-    model, info = _train_early_stopped(cfg, subset, holdout, eval_every, patience, progress)
-    return {**evaluate_model(model, test_data, cfg), "labelled": int(len(keep)), **info}
+        r = train(cfg, subset, progress=progress, **train_kw)
+        return {**evaluate_model(r.model, test_data, cfg, workers=workers), "labelled": int(len(keep))}
+    model, info = _train_early_stopped(cfg, subset, holdout, eval_every, patience, progress, train_kw)
+    return {**evaluate_model(model, test_data, cfg, workers=workers), "labelled": int(len(keep)), **info}
 
 
-def _train_early_stopped(cfg: TrainConfig, data, holdout, eval_every: int, patience: int, progress: bool):
+def _train_early_stopped(cfg: TrainConfig, data, holdout, eval_every: int, patience: int, progress: bool,
+                         train_kw: dict | None = None):
     """Train in chunks of ``eval_every`` steps (resuming a temporary checkpoint: the same run as an
     uninterrupted one), keep the weights of the best hold-out mIoU, stop after ``patience``
-    evaluations without improvement. Returns (best model, record)."""
+    evaluations without improvement. ``train_kw``: ``device``, ``amp``, ``workers`` of
+    :func:`~openess_lite.train.train`. Returns (best model, record)."""
+    train_kw = train_kw or {}
     if eval_every < 1 or patience < 1:
         raise ValueError(f"eval_every and patience must be >= 1, got {eval_every}, {patience}")
     curve, best, best_state, best_step, since = [], -1.0, None, 0, 0
@@ -184,9 +193,9 @@ def _train_early_stopped(cfg: TrainConfig, data, holdout, eval_every: int, patie
         run = replace(cfg, checkpoint=str(Path(tmp) / "finetune.pt"), checkpoint_every=eval_every)
         done = 0
         while done < cfg.steps and since < patience:
-            r = train(run, data, stop_after=eval_every, progress=progress)
+            r = train(run, data, stop_after=eval_every, progress=progress, **train_kw)
             done = min(cfg.steps, done + eval_every)
-            score = evaluate_model(r.model, holdout, cfg)["miou"]
+            score = evaluate_model(r.model, holdout, cfg, workers=train_kw.get("workers", 0))["miou"]
             curve.append([done, score])
             if score > best:
                 best, best_step, since = score, done, 0

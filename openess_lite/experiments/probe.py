@@ -12,15 +12,16 @@ import torch.nn.functional as F
 
 from ..datasets.labels import IGNORE_INDEX
 from ..evaluate import ConfusionMatrix
-from ..train import TrainConfig, build_model, predict
+from ..train import TrainConfig, build_model, predict, resolve_device
 
 
 @torch.no_grad()
 def sample_pixel_features(model, data, n_pixels: int = 100_000, *, seed: int = 0, batch_size: int = 8):
     """Frozen per-pixel features and labels of labelled pixels, for fitting a linear probe.
 
-    Runs ``model.features`` (eval mode) over every sample once and keeps up to
-    ``n_pixels / N`` random labelled pixels per sample.
+    Runs ``model.features`` (eval mode, on the model's device) over every sample once and keeps up
+    to ``n_pixels / N`` random labelled pixels per sample (chosen on the CPU, so the same pixels
+    on any device).
 
     Returns
     -------
@@ -30,18 +31,19 @@ def sample_pixel_features(model, data, n_pixels: int = 100_000, *, seed: int = 0
     if n_pixels < 1:
         raise ValueError(f"n_pixels must be >= 1, got {n_pixels}")
     model.eval()
+    device = next(model.parameters()).device
     per_sample = max(1, int(math.ceil(n_pixels / len(data))))
     gen = torch.Generator().manual_seed(seed)
     xs, ys = [], []
     for i0 in range(0, len(data), batch_size):
-        feats = model.features(data.inputs[i0:i0 + batch_size].float())
+        feats = model.features(data.inputs[i0:i0 + batch_size].float().to(device))
         for j in range(len(feats)):
             lab = data.labels[i0 + j].reshape(-1)
             valid = torch.nonzero(lab != IGNORE_INDEX).squeeze(1)
             if len(valid) == 0:
                 continue
             pick = valid[torch.randperm(len(valid), generator=gen)[:per_sample]]
-            xs.append(feats[j].reshape(feats.shape[1], -1)[:, pick].t())
+            xs.append(feats[j].reshape(feats.shape[1], -1)[:, pick.to(device)].t().cpu())
             ys.append(lab[pick])
     if not xs:
         raise ValueError("no labelled pixel in the data: nothing to probe")
@@ -97,10 +99,15 @@ def set_classifier(model, weight: torch.Tensor, bias: torch.Tensor) -> None:
 
 
 def linear_probe(model, train_data, test_data, *, n_pixels: int = 100_000, steps: int = 300,
-                 lr: float = 0.05, seed: int = 0) -> dict:
+                 lr: float = 0.05, seed: int = 0, device=None) -> dict:
     """Linear probing: fit the model's classifier on frozen features of ``train_data`` (all labels),
     evaluate it on ``test_data``. Returns the test metrics ``{miou, acc, iou}`` (percent); the
-    model's ``classifier`` holds the fitted head afterwards."""
+    model's ``classifier`` holds the fitted head afterwards. ``device`` (``'cpu'``, ``'cuda'``,
+    ``'auto'``, see :func:`~openess_lite.train.resolve_device`; None: where the model is): the model
+    is moved there to compute the features and the test predictions; the small head is fitted on
+    the CPU."""
+    if device is not None:
+        model.to(resolve_device(device))
     X, y = sample_pixel_features(model, train_data, n_pixels, seed=seed)
     weight, bias = fit_linear_head(X, y, train_data.num_classes, steps=steps, lr=lr, seed=seed)
     set_classifier(model, weight, bias)

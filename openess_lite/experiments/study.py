@@ -20,6 +20,10 @@ OpenESS initialisations at the first seed; every run then stops early on the sam
 scored on test with its best hold-out weights. The chosen schedules are recorded
 (``schedules`` in ``efficient.json``). Every cell's result is written to ``OUT/cells/`` as soon as it
 is measured, so an interrupted study resumes at the next cell.
+
+Why one file of ~510 lines: the cells, the schedule selection and the driver share one
+:class:`_Study` (splits, teachers, folders, devices) and are read in the order a study runs them;
+the pieces that stand alone already live beside it (``finetune``, ``probe``, ``report``).
 """
 from __future__ import annotations
 
@@ -43,7 +47,7 @@ from ..datasets.splits import budget_mask, holdout_by_sequence, resolve_splits, 
 from ..evaluate import json_safe
 from ..models import SETTINGS
 from ..superpixels import sam_superpixels
-from ..train import load_distill_data
+from ..train import add_device_args, check_amp, device_kwargs, load_distill_data, resolve_device
 from .budgets import BUDGETS, labelled_data
 from .finetune import OFFICIAL_LR, finetune, model_from_checkpoint, official_steps, pretrain
 from .probe import linear_probe, random_model
@@ -194,6 +198,7 @@ class _Study:
     tag: str
     progress: bool
     log: object
+    train_kw: dict = field(default_factory=dict)    # device, amp, workers of every training / evaluation
     _splits: dict = field(default_factory=dict)
 
     @property
@@ -253,7 +258,7 @@ class _Study:
             data = functools.partial(self.distill_data, setting, m)
         return pretrain(method, setting, data, steps=self.cfg.pretrain_steps, ckpt_dir=self.ckpt_dir, seed=seed,
                         tag=f"{self.tag}{'' if m == DEFAULT_M else f'_M{m}'}_seed{seed}", progress=False,
-                        log=self.log, **self.cfg.train_overrides)
+                        log=self.log, **self.train_kw, **self.cfg.train_overrides)
 
     def _sam_data(self, setting: str):
         dd = self.distill_data(setting, DEFAULT_M)
@@ -278,12 +283,12 @@ class _Study:
             model = (random_model(setting, sp["fit"], seed, **self.arch) if ckpt is None
                      else model_from_checkpoint(ckpt))
             return linear_probe(model, sp["fit"], sp["test"], n_pixels=self.cfg.probe_pixels,
-                                steps=self.cfg.probe_steps, seed=seed)
+                                steps=self.cfg.probe_steps, seed=seed, device=self.train_kw.get("device"))
         ft_kw = {k: self.cfg.train_overrides[k] for k in ("batch_size",) if k in self.cfg.train_overrides}
         return finetune(ckpt, sp["fit"], sp["test"], _fraction(protocol), setting=setting,
                         steps=self.max_steps(setting, protocol), seed=seed, lr=lr, progress=False,
                         holdout=sp["holdout"], eval_every=self.cfg.eval_every, patience=self.cfg.patience,
-                        **ft_kw, **({} if ckpt else self.arch))
+                        **self.train_kw, **ft_kw, **({} if ckpt else self.arch))
 
 
 def _identity(cfg: EfficientConfig, teacher_ids: dict, data: str) -> str:
@@ -337,7 +342,8 @@ def select_schedules(study: _Study, store: CellStore, fractions, progress_bar=No
                     r = study.run_cell(setting, init, protocol, seed, lr=lr)
                     # the whole record: the run at the chosen lr *is* this cell's seed-0 measurement
                     rec = store.put(key, {**r, "setting": setting, "init": init, "protocol": protocol, "seed": seed,
-                                          "lr": lr, "seconds": time.time() - t0})
+                                          "lr": lr, "seconds": time.time() - t0,
+                                          "device": str(study.train_kw.get("device", "cpu"))})
                 grid.setdefault(f"{lr:g}", {})[init] = rec
                 if progress_bar is not None:
                     progress_bar.update(1)
@@ -359,7 +365,8 @@ def _is_selection_run(cfg: EfficientConfig, setting: str, init: str, seed: int) 
 
 def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = False, *, test: str | None = None,
                   config: EfficientConfig | None = None, progress: bool = True, log=print,
-                  checkpoint_dir=None, cache_dir=None, command: str | None = None, **overrides) -> dict:
+                  checkpoint_dir=None, cache_dir=None, command: str | None = None, device="cpu", amp: bool = False,
+                  workers: int = 0, **overrides) -> dict:
     """Run (or resume) the annotation-efficient study and write its tables and figures into ``out_dir``.
 
     Parameters
@@ -374,6 +381,10 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     config : EfficientConfig, optional
     command : str, optional
         The command line, recorded in the config.
+    device, amp, workers
+        Where every pre-training, probe and fine-tuning runs (:func:`openess_lite.train.train`;
+        default the CPU, deterministic), recorded in the config and in every cell measured. Not
+        part of a cell's identity: a study resumed on another device keeps the cells it has.
     **overrides : fields of :class:`EfficientConfig`
 
     Returns
@@ -383,6 +394,9 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     ``config`` (one entry per part), ``targets``, timings.
     """
     cfg = config or (EfficientConfig.quick(**overrides) if quick else EfficientConfig(**overrides))
+    device = resolve_device(device)             # an unavailable device or amp off CUDA fails before any work
+    check_amp(device, amp)
+    train_kw = {"device": device, "amp": bool(amp), "workers": int(workers)}
     t_start = time.time()
     out = Path(out_dir)
     ckpt_dir = Path(checkpoint_dir) if checkpoint_dir else out / "checkpoints"
@@ -398,7 +412,7 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     tag = ("" if train_idx is None else f"_n{len(train_idx)}") + \
         "_t" + hashlib.sha256(json.dumps(teacher_ids, sort_keys=True).encode()).hexdigest()[:8]
     study = _Study(cfg, train_path, test_path, train_idx, C.CacheParams(dataset=class_set), teachers, ckpt_dir,
-                   Path(cache_dir) if cache_dir else out / "caches", tag, progress, log)
+                   Path(cache_dir) if cache_dir else out / "caches", tag, progress, log, train_kw)
     store = CellStore(out / "cells", _identity(cfg, teacher_ids, str(data)))
     cells = study_cells(cfg)
     fractions = sorted({p for _, _, p, _ in cells if p != "LP"}, key=_fraction)
@@ -418,13 +432,14 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
             lr = schedules[protocol]["lr"] if protocol != "LP" else None
             r = study.run_cell(setting, init, protocol, seed, lr=lr)
             rec = store.put(key, {**r, "setting": setting, "init": init, "protocol": protocol, "seed": seed,
-                                  "lr": lr, "seconds": time.time() - t0})
+                                  "lr": lr, "seconds": time.time() - t0, "device": str(device)})
         records.append(rec)
         bar.update(1)
     bar.close()
     sp = study.splits(cfg.settings[0])
     part_config = {**json_safe(asdict(cfg)), "identity": store.identity, "teachers": teacher_ids, "data": str(data),
-                   "command": command, "standin_teachers": standin, "num_fit": len(sp["fit"]),
+                   "command": command, "standin_teachers": standin, "device": str(device), "amp": bool(amp),
+                   "num_fit": len(sp["fit"]),
                    "num_holdout": len(sp["holdout"]), "num_test": len(sp["test"])}
     result = summarise(records, {p: part_config for p in cfg.parts}, schedules,
                        class_names=list(sp["fit"].class_names))
@@ -465,6 +480,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="only print the README's sentence for this results file")
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--no-progress", action="store_true")
+    add_device_args(parser)   # --device, --amp, --workers: every pre-training, probe and fine-tuning
 
 
 def main(args) -> int:
@@ -486,7 +502,8 @@ def main(args) -> int:
         return 0
     command = "python -m openess_lite.experiments " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     run_efficient(args.out, args.data, quick=args.quick, test=args.test, progress=not args.no_progress,
-                  checkpoint_dir=args.checkpoints, cache_dir=args.caches, command=command, **over)
+                  checkpoint_dir=args.checkpoints, cache_dir=args.caches, command=command, **device_kwargs(args),
+                  **over)
     return 0
 
 
