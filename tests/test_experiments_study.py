@@ -14,10 +14,13 @@ import pytest
 import torch
 
 import openess_lite
+from openess_lite import cache as C
 from openess_lite import evaluate as ev
 from openess_lite import experiments as P
 from openess_lite.experiments import report as R
 from openess_lite.experiments import study as S
+from openess_lite.datasets.samples import SampleFile
+from openess_lite.superpixels import slic
 
 ARCH = dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2})
 ROOT = Path(__file__).resolve().parents[1]
@@ -139,8 +142,21 @@ def study(toy, tmp_path_factory):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = P.run_efficient(out, str(toy["train"]), test=str(toy["test"]), config=cfg, progress=False,
-                                 log=logs.append)
-    return {"out": out, "result": result, "cfg": cfg, "logs": logs}
+                                 log=logs.append, cache_dir=out.parent / "caches")
+    return {"out": out, "result": result, "cfg": cfg, "logs": logs, "caches": out.parent / "caches"}
+
+
+def test_superpixel_study_shares_one_teacher_cache(study, toy):
+    """Only the superpixels depend on M: one teacher cache (the main job's M = 100) serves every M,
+    and the M = 8 row's maps are SLIC at M = 8 with the cache's compactness (computed directly here)."""
+    assert len(list(study["caches"].glob("*.h5"))) == 1
+    with SampleFile(toy["train"]) as sf:
+        frames = sf.frames()[:2]
+    params = C.CacheParams()
+    maps = S.superpixel_maps(frames, 8, compactness=params.slic_compactness)
+    for frame, got in zip(frames, maps):
+        assert torch.equal(got, torch.from_numpy(slic(frame, 8, compactness=params.slic_compactness).astype(np.int64)))
+    assert int(maps[0].max()) + 1 < 40        # far fewer segments than the cache's M = 100
 
 
 def test_study_writes_the_paper_layouts(study):
@@ -197,7 +213,7 @@ def test_study_resumes_cell_by_cell(study, toy):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         again = P.run_efficient(study["out"], str(toy["train"]), test=str(toy["test"]), config=study["cfg"],
-                                progress=False, log=lambda *a: None)
+                                progress=False, log=lambda *a: None, cache_dir=study["caches"])
     assert victim.exists()
     assert all(p.stat().st_mtime_ns == t for p, t in before.items())      # nothing else re-measured
     assert again["summary"] == study["result"]["summary"]                  # the same numbers (seeded)

@@ -46,8 +46,9 @@ from ..datasets.samples import SampleFile
 from ..datasets.splits import budget_mask, holdout_by_sequence, resolve_splits, sequence_indices, split_size
 from ..evaluate import json_safe
 from ..models import SETTINGS
-from ..superpixels import sam_superpixels
+from ..superpixels import sam_superpixels, slic
 from ..train import add_device_args, check_amp, device_kwargs, load_distill_data, resolve_device
+from .annotation_free import teacher_set
 from .budgets import BUDGETS, labelled_data
 from .finetune import OFFICIAL_LR, finetune, model_from_checkpoint, official_steps, pretrain
 from .probe import linear_probe, random_model
@@ -179,6 +180,19 @@ def _pretraining_of(init: str) -> tuple:
     return init, DEFAULT_M
 
 
+def superpixel_maps(frames, superpixels, *, compactness: float, sam_checkpoint=None,
+                    progress: bool = False) -> torch.Tensor:
+    """``(N, H, W)`` int64 superpixel ids of ``frames`` (``(N, H, W, 3)`` uint8): SLIC with M =
+    ``superpixels`` at ``compactness`` (the teacher cache's), or SAM masks for ``'SAM'``."""
+    if superpixels == "SAM":
+        make = functools.partial(sam_superpixels, checkpoint=sam_checkpoint)
+    else:
+        make = functools.partial(slic, n_segments=int(superpixels), compactness=compactness)
+    maps = [torch.from_numpy(make(f).astype(np.int64))
+            for f in tqdm(frames, desc=f"superpixels ({superpixels})", disable=not progress)]
+    return torch.stack(maps)
+
+
 def _fraction(protocol: str) -> float:
     return 1.0 if protocol == "full" else float(protocol)
 
@@ -194,7 +208,7 @@ class _Study:
     params: C.CacheParams
     teachers: dict
     ckpt_dir: Path
-    cache_dir: Path
+    cache_dir: Path | None                          # None: the kit's teacher cache (shared with the main job)
     tag: str
     progress: bool
     log: object
@@ -233,44 +247,47 @@ class _Study:
                 "holdout": tr.subset(torch.nonzero(is_holdout).squeeze(1)), "test": te, "all_train": tr,
                 "keep": keep}
 
-    def distill_data(self, setting: str, n_superpixels: int):
+    def distill_data(self, setting: str, superpixels=DEFAULT_M):
         """The teacher cache of every train sample (pre-training uses no label, so the hold-out's
-        events are fair game; the test split is never seen)."""
+        events are fair game; the test split is never seen), with the superpixels of ``superpixels``
+        (a SLIC count M, or ``'SAM'``).
+
+        Only the superpixels depend on M, so there is one teacher cache, at the main job's
+        :data:`DEFAULT_M` and in its place (``cache_dir`` None: the kit's cache, shared with
+        ``openess reproduce``), and the maps of any other M are computed here (SLIC takes seconds;
+        the teachers' readouts take minutes).
+        """
         sp = self.splits(setting)
-        p = replace(self.params, n_superpixels=n_superpixels)
-        n = "all" if self.train_idx is None else len(self.train_idx)
-        path = self.cache_dir / f"{self.train_path.stem}_M{n_superpixels}_n{n}.h5"
-        path.parent.mkdir(parents=True, exist_ok=True)
+        p = replace(self.params, n_superpixels=DEFAULT_M)
+        path = None
+        if self.cache_dir is not None:
+            n = "all" if self.train_idx is None else len(self.train_idx)
+            path = self.cache_dir / f"{self.train_path.stem}_M{DEFAULT_M}_n{n}.h5"
+            path.parent.mkdir(parents=True, exist_ok=True)
         cache = C.build_cache(self.train_path, path, params=p, teachers=self.teachers, indices=self.train_idx,
                               progress=self.progress)
         inputs = sp["all_train"].inputs if sp["keep"] is None else None
         dd = load_distill_data(self.train_path, cache, setting, inputs=inputs, progress=self.progress)
+        if superpixels != DEFAULT_M:
+            dd = replace(dd, superpixels=self._superpixel_maps(superpixels))
         return dd if sp["keep"] is None else dd.subset(sp["keep"])
+
+    def _superpixel_maps(self, superpixels) -> torch.Tensor:
+        with SampleFile(self.train_path) as sf:
+            frames = sf.frames()
+        frames = frames if self.train_idx is None else frames[np.asarray(self.train_idx)]
+        return superpixel_maps(frames, superpixels, compactness=self.params.slic_compactness,
+                               sam_checkpoint=self.cfg.sam_checkpoint, progress=self.progress)
 
     def checkpoint(self, setting: str, init: str, seed: int):
         """The pre-training checkpoint of an initialisation (None for random), trained if missing."""
         if init == "random":
             return None
         method, m = _pretraining_of(init)
-        if m == "SAM":
-            data = functools.partial(self._sam_data, setting)
-        else:
-            data = functools.partial(self.distill_data, setting, m)
-        return pretrain(method, setting, data, steps=self.cfg.pretrain_steps, ckpt_dir=self.ckpt_dir, seed=seed,
+        return pretrain(method, setting, functools.partial(self.distill_data, setting, m),
+                        steps=self.cfg.pretrain_steps, ckpt_dir=self.ckpt_dir, seed=seed,
                         tag=f"{self.tag}{'' if m == DEFAULT_M else f'_M{m}'}_seed{seed}", progress=False,
                         log=self.log, **self.train_kw, **self.cfg.train_overrides)
-
-    def _sam_data(self, setting: str):
-        dd = self.distill_data(setting, DEFAULT_M)
-        with SampleFile(self.train_path) as sf:
-            frames = sf.frames()
-        frames = frames if self.train_idx is None else frames[np.asarray(self.train_idx)]
-        if len(frames) != len(dd):
-            raise ValueError(f"SAM row: {len(frames)} frames for {len(dd)} pre-training samples "
-                             "(a held-out test part is not supported with SAM; pass --test)")
-        maps = [torch.from_numpy(sam_superpixels(f, self.cfg.sam_checkpoint).astype(np.int64))
-                for f in tqdm(frames, desc="SAM superpixels", disable=not self.progress)]
-        return replace(dd, superpixels=torch.stack(maps))
 
     def max_steps(self, setting: str, protocol: str) -> int:
         n = int(budget_mask(self.splits(setting)["fit"].sequence, _fraction(protocol)).sum())
@@ -373,8 +390,8 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     ----------
     out_dir : path
         Output folder; ``OUT/cells/`` holds one file per measured cell (resume), pre-training
-        checkpoints go to ``OUT/checkpoints`` and teacher caches to ``OUT/caches`` unless
-        ``checkpoint_dir`` / ``cache_dir`` say otherwise.
+        checkpoints go to ``OUT/checkpoints`` unless ``checkpoint_dir`` says otherwise; the teacher
+        cache is the kit's (``cache/``, the one ``openess reproduce`` builds) unless ``cache_dir`` names a folder.
     data : ``'synthetic'`` or a sample FILE (then ``test`` or a held-out part by sequence)
     quick : bool
         :meth:`EfficientConfig.quick` (minutes).
@@ -403,16 +420,20 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     train_path, test_path, class_set = resolve_splits(data, test)
     train_idx = sequence_indices(train_path, cfg.train_sequences)
-    teachers = {role: C.load_teacher(role, image_size=split_size(train_path)) for role in C.TEACHER_ROLES}
+    params = C.CacheParams(dataset=class_set)
+    # the main job's teachers at its readouts (each CLIP teacher's held-out choice) and frame teacher
+    teachers = teacher_set(split_size(train_path), params)
     standin = any(t.standin for t in teachers.values())
     if standin:
         log("WARNING: bundled teachers missing; pre-training uses random STAND-IN teachers (numbers meaningless)")
-    teacher_ids = {role: t.weights_hash for role, t in sorted(teachers.items())}
+    # what the pre-training distils: every teacher's weights (the frame teacher's too) and the readouts
+    teacher_ids = {**{role: t.weights_hash for role, t in sorted(teachers.items())},
+                   "cache_params": json_safe(asdict(params))}
     # Checkpoints are named after the teachers: new teacher weights never reuse an old pre-training.
     tag = ("" if train_idx is None else f"_n{len(train_idx)}") + \
         "_t" + hashlib.sha256(json.dumps(teacher_ids, sort_keys=True).encode()).hexdigest()[:8]
-    study = _Study(cfg, train_path, test_path, train_idx, C.CacheParams(dataset=class_set), teachers, ckpt_dir,
-                   Path(cache_dir) if cache_dir else out / "caches", tag, progress, log, train_kw)
+    study = _Study(cfg, train_path, test_path, train_idx, params, teachers, ckpt_dir,
+                   Path(cache_dir) if cache_dir else None, tag, progress, log, train_kw)
     store = CellStore(out / "cells", _identity(cfg, teacher_ids, str(data)))
     cells = study_cells(cfg)
     fractions = sorted({p for _, _, p, _ in cells if p != "LP"}, key=_fraction)
@@ -473,7 +494,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-full", action="store_true", help="skip full supervision")
     parser.add_argument("--parts", nargs="+", default=None, choices=PARTS)
     parser.add_argument("--checkpoints", default=None, help="pre-training checkpoint folder (default OUT/checkpoints)")
-    parser.add_argument("--caches", default=None, help="teacher cache folder (default OUT/caches)")
+    parser.add_argument("--caches", default=None, help="teacher cache folder (default: the kit's cache/, shared with openess reproduce)")
     parser.add_argument("--merge", nargs="+", default=None, metavar="EFFICIENT_JSON",
                         help="only merge these runs' efficient.json into --out (tables and figures)")
     parser.add_argument("--readme-sentence", default=None, metavar="EFFICIENT_JSON",
@@ -508,4 +529,4 @@ def main(args) -> int:
 
 
 __all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "cell_key", "study_cells",
-           "superpixel_init", "CellStore", "select_schedules", "run_efficient", "configure_parser", "main"]
+           "superpixel_init", "superpixel_maps", "CellStore", "select_schedules", "run_efficient", "configure_parser", "main"]
