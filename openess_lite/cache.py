@@ -1,7 +1,8 @@
 """The teacher cache: everything the frozen teachers say about a split, computed once, on disk.
 
-Why one file of ~630 lines: it is one job read top to bottom (the teachers as the cache sees them,
-which readout and which frame teacher, the provenance that keys the file, writing and reading);
+Why one file of ~850 lines: it is one job read top to bottom (the teachers as the cache sees them,
+bundled or the paper's real backbones, which readout and which frame teacher, the provenance that keys
+the file, writing and reading);
 the teacher adapters exist only for the cache, and splitting them off would scatter the key.
 
 Distillation runs the student (the event network) many times over the same samples, but the
@@ -26,6 +27,14 @@ frames* (the model card's selection, never the test split): :func:`chosen_readou
 card), falling back to the choice the bundled card records (:data:`FALLBACK_READOUTS`). Pseudo-labels
 and stored features both come from that readout, computed once; its name is part of the key.
 
+**The paper's real backbones** (:data:`REAL_TEACHERS`, ``openess reproduce --teacher-dir DIR``):
+MaskCLIP on OpenAI's ViT-B/16 for the ``maskclip`` role and FC-CLIP's frozen ConvNeXt-L CLIP
+(``convnext_large_d_320``) for ``dense_teacher``, each from a weights file named
+``<model>.<tag>.<suffix>`` in DIR (:func:`teacher_dir_files`) and read out its own way (MaskCLIP, or the
+head at every location) on the frame resized to the tower's training size (:func:`load_real_teacher`);
+the bundled card's choice does not apply to them. Their provenance holds model, tag and the file's
+sha256, and their caches get their own file name (:func:`real_teacher_tag`).
+
 **Which frame teacher** (F2E's frame features, :data:`FRAME_TEACHERS`): ``'ssl'`` (default, as in
 the paper's experiments: a frozen ResNet trained self-supervised, here the kit's own
 :mod:`openess_lite.models.frame_encoder`, ``data/synthetic/frame_teacher_ssl.pt``), or the stored
@@ -47,7 +56,8 @@ import hashlib
 import json
 import os
 import warnings
-from dataclasses import asdict, dataclass
+import shutil
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import h5py
@@ -59,11 +69,12 @@ from tqdm.auto import tqdm
 
 from . import CACHE_DIR, DATA_DIR
 from . import clip
-from .clip.teacher import BUNDLED_TEACHERS, READOUTS
+from .clip.dense import is_timm_convnet, is_vit, short_side_size, tower_input_multiple
+from .clip.teacher import BUNDLED_TEACHERS, READOUTS, REAL_READOUTS
 from .datasets.labels import class_names as dataset_class_names
 from .datasets.samples import SampleFile
 from .models.frame_encoder import FRAME_TEACHER_FILE, build_frame_encoder, load_frame_teacher
-from .safe_io import CorruptFileError
+from .safe_io import CorruptFileError, file_sha256
 from .superpixels import slic
 
 CACHE_FORMAT = "openess-lite-teacher-cache/1"
@@ -151,10 +162,18 @@ class FrozenTeacher:
         "+" refinements).
     standin : bool
         True for the randomly initialised development stand-in (recorded in the provenance).
+    readout : str, optional
+        The readout the teacher brings itself (a real backbone's, :data:`REAL_TEACHERS`); None: the
+        cache params' choice (:class:`CacheParams`) applies.
+    source : dict, optional
+        Where the weights came from (a real backbone: model, tag, file, sha256, ...): recorded in the
+        provenance, so in the key; None for the bundled teachers (their provenance stays as it was).
     """
 
-    def __init__(self, name, model, dense_fn, text_fn, pseudo_fn=None, standin: bool = False):
+    def __init__(self, name, model, dense_fn, text_fn, pseudo_fn=None, standin: bool = False,
+                 readout: str | None = None, source: dict | None = None):
         self.name, self.model, self.standin = name, model.eval(), standin
+        self.readout, self.source = readout, source
         for p in self.model.parameters():
             p.requires_grad_(False)
         self._dense, self._text = dense_fn, text_fn
@@ -257,13 +276,21 @@ def load_teacher(role_or_name: str, *, image_size=(112, 160), readout: str = "de
     def dense_fn(m, images):
         return clip.dense_features(m, images, **dense_kw)
 
+    return FrozenTeacher(name, model, dense_fn, _prompt_text_fn(tokenizer), pseudo_fn=_scores_pseudo_fn(logits_kw))
+
+
+def _prompt_text_fn(tokenizer):
+    """``text_fn(model, dataset)``: the class embeddings of the dataset's prompt ensemble."""
     def text_fn(m, dataset):
         return clip.text_embeddings(m, tokenizer, dataset)
+    return text_fn
 
+
+def _scores_pseudo_fn(logits_kw: dict):
+    """``pseudo_fn(features, text, size)``: class scores (``dense_logits``), upsampled to ``size``, argmax."""
     def pseudo_fn(feats, text, size):  # the same two calls as the teacher card's evaluation
         return clip.pseudo_labels(clip.dense_logits(feats, text, **logits_kw), size).long()
-
-    return FrozenTeacher(name, model, dense_fn, text_fn, pseudo_fn=pseudo_fn)
+    return pseudo_fn
 
 
 def standin_teacher(name: str, image_size=(112, 160), seed: int | None = None) -> FrozenTeacher:
@@ -279,6 +306,174 @@ def standin_teacher(name: str, image_size=(112, 160), seed: int | None = None) -
 def teachers_available() -> bool:
     """True when both bundled teacher weight files exist in ``data/synthetic/``."""
     return all((DATA_DIR / f"teacher_{k}.pt").exists() for k in ("vit", "dense"))
+
+
+# ---------------------------------------------------------------------------------------------
+# The paper's real CLIP backbones (``openess reproduce --teacher-dir DIR``)
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RealTeacher:
+    """A real CLIP backbone for a cache role.
+
+    Attributes
+    ----------
+    model : str
+        open_clip architecture (``open_clip.list_models()``).
+    tag : str
+        The open_clip pretrained tag its weights were downloaded as (its settings, such as QuickGELU
+        for OpenAI's weights, apply to the local file).
+    readout : str
+        Key of :data:`openess_lite.clip.teacher.REAL_READOUTS`: the backbone's own readout.
+    """
+
+    model: str
+    tag: str
+    readout: str
+
+    def filename(self, suffix: str = ".safetensors") -> str:
+        """The weights file's name in a teacher dir: ``<model>.<tag><suffix>``."""
+        return f"{self.model}.{self.tag}{suffix}"
+
+
+REAL_TEACHERS = {
+    "maskclip": RealTeacher("ViT-B-16", "openai", "maskclip-resized"),
+    "dense_teacher": RealTeacher("convnext_large_d_320", "laion2b_s29b_b131k_ft_soup", "convnext-head-resized"),
+}
+"""Cache role -> the paper's backbone: MaskCLIP on OpenAI's ViT-B/16 (the paper's CLIP, 512-d) and
+FC-CLIP's frozen ConvNeXt-L CLIP (its pseudo-labels are the official T2E targets, 768-d); the tags are the
+README's (FC-CLIP's ``CLIP_PRETRAINED_WEIGHTS``)."""
+
+WEIGHT_SUFFIXES = (".safetensors", ".bin", ".pt", ".pth")
+"""File endings of the state-dict files open_clip loads (``create_model(name, pretrained=FILE)``)."""
+
+
+def teacher_dir_files(teacher_dir) -> dict:
+    """The weights file of ``teacher_dir`` that each CLIP cache role takes: ``{role: (kind, path)}``.
+
+    A role takes either its real backbone, ``<model>.<tag><suffix>`` (:data:`REAL_TEACHERS`,
+    e.g. ``ViT-B-16.openai.safetensors``; ``kind='real'``, suffix one of :data:`WEIGHT_SUFFIXES`), or a
+    checkpoint of its bundled teacher's architecture, ``<bundled name>.pt`` (e.g. a retrained
+    ``openess-synthetic-vit.pt``; ``kind='bundled'``). The two roles choose independently.
+
+    Raises
+    ------
+    FileNotFoundError
+        ``teacher_dir`` is not a folder, or a role has none of its files (the message lists the names).
+    ValueError
+        A role has more than one of them (which one to take would be a guess).
+    """
+    folder = Path(teacher_dir)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"teacher dir {folder} is not a folder")
+    out = {}
+    for role, bundled in TEACHER_ROLES.items():
+        spec = REAL_TEACHERS[role]
+        candidates = [("real", folder / spec.filename(sfx)) for sfx in WEIGHT_SUFFIXES]
+        candidates.append(("bundled", folder / f"{bundled}.pt"))
+        found = [(kind, path) for kind, path in candidates if path.is_file()]
+        if not found:
+            raise FileNotFoundError(f"teacher dir {folder} has no weights for the {role!r} role: looked for "
+                                    f"{', '.join(p.name for _, p in candidates)}")
+        if len(found) > 1:
+            raise ValueError(f"teacher dir {folder} has {len(found)} weights files for the {role!r} role "
+                             f"({', '.join(p.name for _, p in found)}); keep one")
+        out[role] = found[0]
+    return out
+
+
+def load_real_teacher(role: str, weights_file) -> FrozenTeacher:
+    """A cache role's real backbone (:data:`REAL_TEACHERS`) from a local weights file, read out its own way.
+
+    open_clip builds the model with the file as its ``pretrained`` weights and the tag's settings
+    (:func:`openess_lite.clip.load` with ``tag``). Dense features: the backbone's readout
+    (:data:`~openess_lite.clip.teacher.REAL_READOUTS`) on each frame resized so that its short side is
+    the tower's training size (``visual.image_size``: 224 px for ViT-B/16, 320 px for
+    ``convnext_large_d_320``; :func:`~openess_lite.clip.dense.short_side_size`), giving the patch grid;
+    pseudo-labels: the class scores upsampled bilinearly to the label size, then argmax. The teacher's
+    ``source`` (in the provenance, so in the key) records model, tag, file name, the file's sha256,
+    readout and input short side.
+
+    Raises
+    ------
+    ValueError
+        Unknown role, or the architecture is not the tower the readout needs (a wiring error).
+    FileNotFoundError
+        ``weights_file`` does not exist.
+    """
+    if role not in REAL_TEACHERS:
+        raise ValueError(f"unknown teacher role {role!r}; expected one of {sorted(REAL_TEACHERS)}")
+    spec, path = REAL_TEACHERS[role], Path(weights_file)
+    if not path.is_file():
+        raise FileNotFoundError(f"weights file {path} for {spec.model} ({spec.tag}) does not exist")
+    model, _, tokenizer = clip.load(spec.model, pretrained=path, tag=spec.tag)
+    dense_kw, tower = REAL_READOUTS[spec.readout]
+    if not (is_vit(model) if tower == "vit" else is_timm_convnet(model)):
+        raise ValueError(f"{spec.model} is not a {tower} tower, so readout {spec.readout!r} does not apply to it")
+    size = model.visual.image_size
+    short_side = int(min(size) if isinstance(size, (tuple, list)) else size)
+    multiple = tower_input_multiple(model)
+
+    def dense_fn(m, images):
+        input_size = short_side_size(images.shape[-2], images.shape[-1], short_side, multiple)
+        return clip.dense_features(m, images, input_size=input_size, **dense_kw)
+
+    source = {"model": spec.model, "tag": spec.tag, "file": path.name, "sha256": file_sha256(path),
+              "readout": spec.readout, "input_short_side": short_side}
+    return FrozenTeacher(spec.model, model, dense_fn, _prompt_text_fn(tokenizer), pseudo_fn=_scores_pseudo_fn({}),
+                         readout=spec.readout, source=source)
+
+
+def load_teacher_dir(teacher_dir, params: "CacheParams", *, image_size=(112, 160)) -> dict:
+    """Both CLIP cache roles' teachers from a teacher dir (:func:`teacher_dir_files`): a real backbone
+    (:func:`load_real_teacher`), or a bundled architecture's checkpoint at its ``params`` readout."""
+    return {role: load_real_teacher(role, path) if kind == "real" else
+            load_teacher(role, image_size=image_size, readout=params.readout(role), weights=path)
+            for role, (kind, path) in teacher_dir_files(teacher_dir).items()}
+
+
+def fetch_real_teacher(role: str, teacher_dir) -> Path:
+    """On a machine with internet access: download a role's real backbone with open_clip and copy it into
+    ``teacher_dir`` under the name :func:`teacher_dir_files` looks for. Returns the path written."""
+    spec = REAL_TEACHERS[role]
+    src = Path(open_clip.pretrained.download_pretrained(open_clip.get_pretrained_cfg(spec.model, spec.tag)))
+    if src.suffix not in WEIGHT_SUFFIXES:
+        raise ValueError(f"open_clip downloaded {src.name} for {spec.model} ({spec.tag}); expected a file ending in "
+                         f"one of {WEIGHT_SUFFIXES}")
+    dest = Path(teacher_dir) / spec.filename(src.suffix)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(dest.name + ".partial")
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, dest)          # never a half-copied file under the real name
+    return dest
+
+
+def real_teacher_tag(teachers: dict) -> str | None:
+    """A short name for the real backbones among ``teachers``, None when there are none: ``real-`` and 8
+    hex digits of their files' sha256. Part of their caches' default file name, so a real-teacher cache
+    never replaces a bundled-teacher one (their keys differ anyway)."""
+    sources = sorted((role, t.source["sha256"]) for role, t in teachers.items() if getattr(t, "source", None))
+    if not sources:
+        return None
+    return "real-" + hashlib.sha256(json.dumps(sources).encode()).hexdigest()[:8]
+
+
+def with_teacher_readouts(params: "CacheParams", teachers: dict) -> "CacheParams":
+    """``params`` with the readout of every teacher that brings its own (a real backbone's
+    :data:`REAL_TEACHERS` readout replaces the bundled card's choice, which does not apply to it).
+
+    Raises ValueError when ``params`` names a real backbone's readout for a teacher that is not one."""
+    own = {}
+    for role, field_name in READOUT_FIELDS.items():
+        teacher = teachers.get(role)
+        readout = getattr(teacher, "readout", None)
+        if readout is not None:
+            own[field_name] = readout
+        elif getattr(params, field_name) in REAL_READOUTS:
+            raise ValueError(f"{field_name} {getattr(params, field_name)!r} is a real backbone's readout, but the "
+                             f"{role!r} teacher is {getattr(teacher, 'name', teacher)!r}")
+    return replace(params, **own) if own else params
 
 
 class FrozenFrameTeacher:
@@ -349,7 +544,9 @@ class CacheParams:
         How each CLIP teacher is densified for its pseudo-labels and stored features (see
         :func:`load_teacher`): ``'chosen'`` (default) = the readout that won on its held-out
         teacher frames (:func:`chosen_readout`), replaced by that readout's name when the params
-        are made, so the key and ``run.json`` record the readout itself.
+        are made, so the key and ``run.json`` record the readout itself. A real backbone's teacher
+        brings its own (a key of ``REAL_READOUTS``; :func:`with_teacher_readouts`, which
+        :func:`build_cache` applies).
     feature_stride : int
         Stored features are average-pooled to at most ``(H / stride, W / stride)`` (a sliding-window
         readout gives full-resolution features, too big to keep for every sample); pseudo-labels
@@ -369,13 +566,13 @@ class CacheParams:
         if frame not in FRAME_TEACHERS:
             raise ValueError(f"unknown frame teacher {self.frame_teacher!r}; expected one of {sorted(FRAME_TEACHERS)}")
         object.__setattr__(self, "frame_teacher", frame)
-        for field_name, role in (("maskclip_readout", "maskclip"), ("dense_readout", "dense_teacher")):
+        for role, field_name in READOUT_FIELDS.items():
             readout = getattr(self, field_name)
             if readout == "chosen":
                 object.__setattr__(self, field_name, chosen_readout(role))
-            elif readout != "default" and readout not in READOUTS:
+            elif readout != "default" and readout not in READOUTS and readout not in REAL_READOUTS:
                 raise ValueError(f"unknown {field_name} {readout!r}; expected 'chosen', 'default' or one of "
-                                 f"{sorted(READOUTS)}")
+                                 f"{sorted(READOUTS) + sorted(REAL_READOUTS)}")
 
     @property
     def frame_role(self) -> str:
@@ -384,7 +581,11 @@ class CacheParams:
 
     def readout(self, role: str) -> str:
         """The readout of a CLIP cache role (``'maskclip'`` or ``'dense_teacher'``)."""
-        return {"maskclip": self.maskclip_readout, "dense_teacher": self.dense_readout}[role]
+        return getattr(self, READOUT_FIELDS[role])
+
+
+READOUT_FIELDS = {"maskclip": "maskclip_readout", "dense_teacher": "dense_readout"}
+"""CLIP cache role -> the :class:`CacheParams` field holding its readout."""
 
 
 def with_frame_teacher(teachers: dict, params: CacheParams) -> dict:
@@ -412,7 +613,8 @@ def provenance(split_path, params: CacheParams, teachers: dict, indices=None) ->
     """The dictionary whose hash is the cache key (``indices``: the cached subset, None = all)."""
     return {"format": CACHE_FORMAT, "split": split_fingerprint(split_path), "params": asdict(params),
             "indices": None if indices is None else [int(i) for i in indices],
-            "teachers": {role: {"name": t.name, "weights": t.weights_hash, "standin": t.standin}
+            "teachers": {role: {"name": t.name, "weights": t.weights_hash, "standin": t.standin,
+                                **(getattr(t, "source", None) or {})}   # a real backbone's file, tag, sha256
                          for role, t in sorted(teachers.items())}}
 
 
@@ -445,17 +647,18 @@ def cache_is_valid(cache_path, prov: dict) -> bool:
 # ---------------------------------------------------------------------------------------------
 
 
-def default_cache_path(split_path) -> Path:
-    """``<cache dir>/<split>-<hash of its folder>.teacher_cache.h5``.
+def default_cache_path(split_path, variant: str | None = None) -> Path:
+    """``<cache dir>/<split>-<hash of its folder>[-<variant>].teacher_cache.h5``.
 
     The cache dir is ``$OPENESS_CACHE_DIR`` or ``cache/`` at the repository root (git-ignored), not
     the split's own folder: a cache is rebuilt on demand and must not grow the bundled data. The
-    folder hash keeps two splits of the same name (``train.h5`` here and there) apart.
+    folder hash keeps two splits of the same name (``train.h5`` here and there) apart; ``variant``
+    (:func:`real_teacher_tag` for real backbones) keeps their caches beside the bundled teachers' one.
     """
     split_path = Path(split_path).resolve()
     root = Path(os.environ.get("OPENESS_CACHE_DIR", CACHE_DIR))
     folder = hashlib.sha1(str(split_path.parent).encode()).hexdigest()[:8]
-    return root / f"{split_path.stem}-{folder}.teacher_cache.h5"
+    return root / f"{split_path.stem}-{folder}{'-' + variant if variant else ''}.teacher_cache.h5"
 
 
 def build_cache(split_path, cache_path=None, params: CacheParams | None = None, *,
@@ -467,14 +670,15 @@ def build_cache(split_path, cache_path=None, params: CacheParams | None = None, 
     split_path : path
         A sample file (:mod:`openess_lite.datasets.samples`).
     cache_path : path, optional
-        Where to write; default :func:`default_cache_path`.
+        Where to write; default :func:`default_cache_path` (with :func:`real_teacher_tag` as the variant).
     params : CacheParams, optional
         Default ``CacheParams()`` (made at call time: the chosen readouts are read then).
     teachers : dict, optional
         ``{'maskclip': FrozenTeacher, 'dense_teacher': FrozenTeacher}`` and, for
         ``params.frame_teacher='ssl'``, ``'frame_ssl': FrozenFrameTeacher``; default
         :func:`load_teacher` for both CLIP roles at their ``params`` readouts. A missing
-        ``'frame_ssl'`` is loaded (:func:`load_frame_teacher_role`).
+        ``'frame_ssl'`` is loaded (:func:`load_frame_teacher_role`). A teacher that brings its own
+        readout (a real backbone) has it recorded in the params (:func:`with_teacher_readouts`).
     indices : sequence of int, optional
         Cache only these samples (in this order), e.g. a notebook-sized subset; part of the key.
     batch_size : int
@@ -486,7 +690,6 @@ def build_cache(split_path, cache_path=None, params: CacheParams | None = None, 
     """
     split_path = Path(split_path)
     params = CacheParams() if params is None else params
-    cache_path = Path(cache_path) if cache_path is not None else default_cache_path(split_path)
     with SampleFile(split_path) as samples:
         if teachers is None:
             size = (samples.height, samples.width)
@@ -495,6 +698,9 @@ def build_cache(split_path, cache_path=None, params: CacheParams | None = None, 
         missing = [r for r in ("maskclip", "dense_teacher") if r not in teachers]
         if missing:
             raise ValueError(f"teachers dict lacks role(s) {missing}; got {sorted(teachers)}")
+        params = with_teacher_readouts(params, teachers)
+        cache_path = (Path(cache_path) if cache_path is not None else
+                      default_cache_path(split_path, real_teacher_tag(teachers)))
         if indices is not None:
             indices = [int(i) for i in indices]
             if not indices or min(indices) < 0 or max(indices) >= len(samples):
@@ -628,7 +834,9 @@ class TeacherCache:
 
 
 __all__ = ["CACHE_FORMAT", "TEACHER_ROLES", "FRAME_TEACHERS", "TEACHER_CARD_JSON", "FALLBACK_READOUTS",
-           "chosen_readout", "FrozenFrameTeacher", "load_frame_teacher_role", "frame_teacher_available",
+           "chosen_readout", "REAL_TEACHERS", "RealTeacher", "WEIGHT_SUFFIXES", "teacher_dir_files",
+           "load_real_teacher", "load_teacher_dir", "fetch_real_teacher", "real_teacher_tag", "with_teacher_readouts",
+           "READOUT_FIELDS", "FrozenFrameTeacher", "load_frame_teacher_role", "frame_teacher_available",
            "with_frame_teacher", "FrozenTeacher", "load_teacher", "standin_teacher", "teachers_available", "CacheParams",
            "provenance", "provenance_key", "read_provenance", "cache_is_valid", "build_cache",
            "default_cache_path", "TeacherCache", "state_dict_hash", "split_fingerprint", "default_pseudo_labels"]

@@ -122,8 +122,12 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                              "(default data/annotation_free/) for the README and notebook quotes")
     parser.add_argument("--out", default="results", help="output folder (default results/)")
     parser.add_argument("--export", default=None, help="also write the OpenESS model to this .pt file")
-    parser.add_argument("--teacher-dir", default=None,
-                        help="folder with <teacher-name>.pt weights to use instead of the bundled teachers")
+    parser.add_argument("--teacher-dir", default=None, metavar="DIR",
+                        help="teachers from DIR instead of the bundled ones, one weights file per role: the paper's "
+                             "real backbones ViT-B-16.openai.<suffix> (MaskCLIP) and "
+                             "convnext_large_d_320.laion2b_s29b_b131k_ft_soup.<suffix> (FC-CLIP's CLIP), suffix "
+                             ".safetensors/.bin/.pt/.pth (openess_lite.cache.fetch_real_teacher writes them), or "
+                             "<bundled-name>.pt checkpoints (openess-synthetic-vit.pt, openess-synthetic-dense.pt)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)   # --device, --amp, --workers: every training run and evaluation of the job

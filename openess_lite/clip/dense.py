@@ -293,6 +293,34 @@ def dense_features(model, images: torch.Tensor, *, mode: str | None = None, norm
                     _pair(window_input_size or vis.image_size), return_keys, batch_size)
 
 
+def tower_input_multiple(model) -> int:
+    """Pixels the tower's input size must be a multiple of: the patch size of a ViT, the trunk's
+    stride of a ConvNeXt (32)."""
+    vis = _visual(model)
+    if is_vit(model):
+        return int(vis.conv1.kernel_size[0])
+    if is_timm_convnet(model):
+        return convnext_stride(vis)
+    raise ValueError(f"tower_input_multiple supports ViT and ConvNeXt towers, got {type(vis).__name__}")
+
+
+def short_side_size(height: int, width: int, short_side: int, multiple: int) -> tuple[int, int]:
+    """The input size of a frame for a tower trained at ``short_side`` pixels.
+
+    The short side becomes ``short_side``, the long side keeps the aspect ratio; both are rounded to
+    the nearest multiple of ``multiple`` (the patch size or the trunk's stride), at least one multiple.
+    E.g. 440 x 640 at 224 px, patch 16: (224, 320); at 320 px, stride 32: (320, 480).
+
+    Returns
+    -------
+    (int, int): ``(h, w)`` in pixels.
+    """
+    if min(height, width, short_side, multiple) < 1:
+        raise ValueError(f"sizes must be positive, got {height}x{width}, short side {short_side}, multiple {multiple}")
+    scale = short_side / min(height, width)
+    return tuple(max(multiple, int(round(side * scale / multiple)) * multiple) for side in (height, width))
+
+
 def _pair(v):
     if isinstance(v, int):
         return (v, v)

@@ -45,7 +45,7 @@ def _offline_hint(name: str, tag: str, err: Exception) -> str:
             f"Offline, the bundled teachers {BUNDLED_TEACHER_NAMES} always load.")
 
 
-def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "cpu"):
+def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "cpu", *, tag: str | None = None):
     """Load a CLIP model: ``(model, preprocess, tokenizer)``.
 
     Parameters
@@ -58,6 +58,10 @@ def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "
         file; ``None`` gives random weights. For a bundled teacher: ``None`` (the bundled file in
         ``data/synthetic/``) or a local checkpoint of the same architecture.
     device : str
+    tag : str, optional
+        With ``pretrained`` a local file: the open_clip tag that file was downloaded as (e.g.
+        ``'openai'``), so that the tag's settings apply to it as they would to the download (OpenAI's
+        weights need QuickGELU). Default: none for a file, ``pretrained`` itself for a tag.
 
     Returns
     -------
@@ -95,7 +99,9 @@ def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "
             raise FileNotFoundError(f"checkpoint file {str(p)!r} for model {name!r} does not exist")
         pretrained = str(p) if p.is_file() else str(pretrained)
     # OpenAI's weights were trained with QuickGELU; open_clip's tag table says so, its plain configs do not.
-    tag_cfg = open_clip.get_pretrained_cfg(name, pretrained) if pretrained and not Path(pretrained).is_file() else {}
+    if tag is None and pretrained and not Path(pretrained).is_file():
+        tag = pretrained
+    tag_cfg = open_clip.get_pretrained_cfg(name, tag) if tag else {}
     quick_gelu = bool(tag_cfg and tag_cfg.get("quick_gelu", False))
     try:
         model, _, preprocess = open_clip.create_model_and_transforms(

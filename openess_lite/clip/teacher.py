@@ -75,6 +75,19 @@ READOUTS = {
 """The densification variants compared in the model card. ``whole``: the frame in one pass at its
 own size (a 14 x 20 patch grid); ``winN``: N-pixel sliding windows, each resized to the tower's input size."""
 
+REAL_READOUTS = {
+    # name: (dense_features keyword arguments, the tower it needs)
+    "maskclip-resized": (dict(mode="maskclip"), "vit"),
+    "convnext-head-resized": (dict(mode="tokens"), "convnext"),
+}
+"""The readouts of the real backbones (``openess reproduce --teacher-dir``, :data:`openess_lite.cache.REAL_TEACHERS`),
+each that backbone's own: MaskCLIP (official form) for the ViT, every location through the head for the
+ConvNeXt (:func:`~openess_lite.clip.dense.convnext_head_per_location`, FC-CLIP's). ``resized``: the whole
+frame resized so that its short side is the tower's training size (224 px for ViT-B/16, 320 px for
+``convnext_large_d_320``), the long side by the aspect ratio, both rounded to the patch size (16) or the
+trunk's stride (32) (:func:`~openess_lite.clip.dense.short_side_size`); the class scores are upsampled
+to the label size. The bundled card's held-out choice (:data:`READOUTS`) is for the bundled teachers only."""
+
 
 __all__ = ["CONFIG_DIR", "BUNDLED_TEACHERS", "teacher_config", "crop_size", "register_configs", "build_teacher",
-           "READOUTS"]
+           "READOUTS", "REAL_READOUTS"]

@@ -69,13 +69,23 @@ def method_configs(setting: str, steps: int, seed: int = 0, methods=RESULT_METHO
 
 
 def teacher_set(image_size, params, teacher_dir=None) -> dict:
-    """The frozen teachers of both CLIP cache roles (bundled, or ``<teacher_dir>/<name>.pt``) at their
-    ``params`` readouts, plus the self-supervised frame teacher when ``params.frame_teacher='ssl'``."""
-    weights = {role: (Path(teacher_dir) / f"{name}.pt" if teacher_dir else None)
-               for role, name in C.TEACHER_ROLES.items()}
-    teachers = {role: C.load_teacher(role, image_size=image_size, readout=params.readout(role), weights=weights[role])
-                for role in C.TEACHER_ROLES}
+    """The frozen teachers of both CLIP cache roles, plus the self-supervised frame teacher when
+    ``params.frame_teacher='ssl'``: the bundled teachers at their ``params`` readouts, or those of
+    ``teacher_dir`` (:func:`openess_lite.cache.load_teacher_dir`): per role, the paper's real backbone
+    (``ViT-B-16.openai.<suffix>``, ``convnext_large_d_320.laion2b_s29b_b131k_ft_soup.<suffix>``, read out
+    its own way) or a ``<bundled name>.pt`` checkpoint."""
+    if teacher_dir:
+        teachers = C.load_teacher_dir(teacher_dir, params, image_size=image_size)
+    else:
+        teachers = {role: C.load_teacher(role, image_size=image_size, readout=params.readout(role))
+                    for role in C.TEACHER_ROLES}
     return C.with_frame_teacher(teachers, params)
+
+
+def checkpoint_name(setting: str, method: str, seed: int, variants=()) -> str:
+    """``<setting>[-<variant>...]_<method>_seed<s>.pt``: the variants (real teachers' tag) keep the
+    checkpoints of runs on other inputs apart, so a run never resumes one trained on different targets."""
+    return "-".join([setting, *(v for v in variants if v)]) + f"_{method}_seed{seed}.pt"
 
 
 def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *, quick: bool = False,
@@ -111,6 +121,8 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
     params = C.CacheParams(n_superpixels=n_superpixels, dataset=class_set, frame_teacher=frame_teacher)
     size = split_size(train_path)
     teachers = teacher_set(size, params, teacher_dir)
+    params = C.with_teacher_readouts(params, teachers)   # a real backbone brings its own readout
+    variants = (C.real_teacher_tag(teachers),)
     standin = any(t.standin for t in teachers.values())
     if standin:
         log("WARNING: bundled teachers missing; running with random STAND-IN teachers (numbers meaningless): "
@@ -140,7 +152,7 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
         per_seed[s], configs[s] = {}, method_configs(setting, steps, s, methods)
         for method, cfg in configs[s].items():
             t0 = time.time()
-            cfg = replace(cfg, checkpoint=str(out / "checkpoints" / f"{setting}_{method}_seed{s}.pt"))
+            cfg = replace(cfg, checkpoint=str(out / "checkpoints" / checkpoint_name(setting, method, s, variants)))
             configs[s][method] = cfg
             r = T.train(cfg, train_data, progress=progress, **train_kw)
             per_seed[s][method] = T.evaluate_model(r.model, test_data, cfg, workers=train_kw["workers"])
