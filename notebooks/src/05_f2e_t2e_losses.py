@@ -37,7 +37,9 @@
 # 3. why superpixels without events can be masked, and where our losses differ from the official code;
 # 4. to turn CLIP text embeddings into per-pixel logits and write the official T2E, cross-entropy
 #    plus Dice, yourself (exercise 2);
-# 5. the paper's T2E against the official code's T2E, and what the difference does in a toy
+# 5. the paper's Eq. 4 and Eq. 6 as printed, with the positives left out of the denominator,
+#    against the forms the kit trains with, worked by hand;
+# 6. the paper's T2E against the official code's T2E, and what the difference does in a toy
 #    optimisation where the losses pull features into alignment.
 #
 # One notation for temperature throughout the kit: $\tau$ **divides** a cosine, $s = \cos/\tau$
@@ -63,11 +65,12 @@ from openess_lite.datasets.labels import DSEC11_NAMES
 from openess_lite.encodings import voxel_grid
 from openess_lite.simulate import frames_to_events
 from openess_lite.synthetic.world import TEST_SEEDS, make_scene
+from openess_lite.train import TrainConfig
 
 torch.set_num_threads(1)
 torch.manual_seed(0)
 SMALL = os.environ.get("OPENESS_CI_SMALL") == "1"
-STEPS = 20 if SMALL else 30          # toy optimisation length (section 5)
+STEPS = 20 if SMALL else 30          # toy optimisation length (section 6)
 B, T_LABEL = 2, 1.0
 
 scenes = [make_scene(TEST_SEEDS[i]) for i in range(B)]
@@ -106,10 +109,15 @@ print(f"batch: images {tuple(images.shape)}, superpixels {tuple(superpixels.shap
 #   {\sum_{j=1}^{M}\exp(\langle\bar e_k,\bar f_j\rangle/\tau)}, \qquad \tau = 0.07.$$
 #
 # That is a cross-entropy over the rows of the $M\times M$ logit matrix $\bar e\bar f^\top/\tau$,
-# with the diagonal as the target. Unrelated features do no better than guessing, $\log M$ (with
-# a small $\tau$ random cosines spread the logits, which makes it worse still). The frame side
-# here is a frozen random convolution at a quarter of the resolution (a stand-in for the F2E frame
-# network); `f2e_loss` resizes it bilinearly.
+# with the diagonal as the target: **standard InfoNCE**, the positive inside its own denominator,
+# as SLidR and the official OpenESS code compute it, and what the kit trains with
+# (`f2e_loss(..., denominator='all')`, the default). The paper's **Eq. 4 prints the denominator
+# over $j \ne k$**, the positive left out; section 5 works that form out by hand.
+#
+# Unrelated features do no better than guessing, $\log M$ (with a small $\tau$ random cosines
+# spread the logits, which makes it worse still). The frame side here is a frozen random
+# convolution at a quarter of the resolution (a stand-in for the F2E frame network); `f2e_loss`
+# resizes it bilinearly.
 
 # %%
 frame_teacher = torch.nn.Conv2d(3, D, kernel_size=8, stride=4, padding=2).requires_grad_(False)
@@ -206,12 +214,17 @@ assert torch.allclose(losses.f2e_loss(event_feats, frame_feats, cut), masked, at
 # Let $e_i$ be pixel $i$'s event feature after the text head, $h_q$ CLIP's text embedding of class
 # $q$, $\hat y_i$ the pseudo-label, and $s_{iq} = \langle\hat e_i, \hat h_q\rangle/\tau$ (hats:
 # unit length). **The paper** writes a class-grouped contrastive loss: for every class $q$ in the
-# pseudo-labels, its pixels are the positives of $h_q$, all other pixels the negatives,
+# pseudo-labels, its pixels are the positives of $h_q$, all other pixels the negatives, and its
+# **Eq. 6 sums the denominator over the negatives only**,
 #
-# $$L_{T2E}^{paper} = -\frac{1}{|Q|}\sum_{q\in Q}\log
-#   \frac{\sum_{i:\hat y_i=q} \exp(s_{iq})}{\sum_{i}\exp(s_{iq})}.$$
+# $$L_{T2E}^{Eq.6} = -\frac{1}{|Q|}\sum_{q\in Q}\log
+#   \frac{\sum_{i:\hat y_i=q} \exp(s_{iq})}{\sum_{i:\hat y_i\ne q}\exp(s_{iq})}
+#   \qquad (\texttt{variant='paper', denominator='negatives'}).$$
 #
-# Each *text embedding* picks its pixels (a softmax over pixels, per class). **The official
+# Put the positives back into the denominator, $\sum_i \exp(s_{iq})$ over every valid pixel, and
+# it becomes a softmax over pixels, the InfoNCE-style reading (`variant='paper',
+# denominator='all'`, the function's default; in this notebook "softmax" names it). Either way
+# each *text embedding* picks its pixels. **The official
 # code** instead trains a per-pixel classifier whose weights are the frozen text embeddings:
 # each *pixel* picks its class (a softmax over classes), cross-entropy plus Dice,
 #
@@ -282,20 +295,23 @@ print("your T2E matches losses.t2e_loss(variant='official')")
 
 # %% [markdown]
 # The paper's form, written out the same way: for each present class, log-sum-exp of its pixels'
-# logits minus log-sum-exp over all pixels (a softmax over *pixels*, per class), checked against
-# `losses.t2e_loss`.
+# logits minus log-sum-exp over the negatives (Eq. 6) or over all pixels (the softmax reading),
+# checked against `losses.t2e_loss`.
 
 # %%
 s = torch.einsum("bdhw,qd->bqhw", F.normalize(text_feats, dim=1), F.normalize(text, dim=1)) / 0.07
 valid = labels != 255
 s_valid, y_valid = s.permute(0, 2, 3, 1)[valid], labels[valid]        # (N, C), (N,)
-terms = [torch.logsumexp(s_valid[y_valid == q, q], 0) - torch.logsumexp(s_valid[:, q], 0)
-         for q in y_valid.unique()]
-paper_by_hand = -torch.stack(terms).mean()
-paper = losses.t2e_loss(text_feats, text, labels, tau=0.07)
-print(f"T2E paper {paper.item():.3f}, official {official.item():.3f} on random features; "
-      f"{len(terms)} classes present")
-assert_close(paper, paper_by_hand, atol=1e-4, what="the paper's T2E by hand")
+classes = y_valid.unique()                                            # Q, the classes present
+log_pos = torch.stack([torch.logsumexp(s_valid[y_valid == q, q], 0) for q in classes])  # over P_q
+log_neg = torch.stack([torch.logsumexp(s_valid[y_valid != q, q], 0) for q in classes])  # over the negatives
+log_all = torch.logsumexp(s_valid[:, classes], 0)                                       # over every pixel
+paper_eq6 = losses.t2e_loss(text_feats, text, labels, tau=0.07, variant="paper", denominator="negatives")
+paper = losses.t2e_loss(text_feats, text, labels, tau=0.07, variant="paper", denominator="all")
+print(f"T2E on random features: Eq. 6 {paper_eq6.item():.3f}, softmax {paper.item():.3f}, "
+      f"official {official.item():.3f}; {len(log_pos)} classes present")
+assert_close(paper_eq6, -(log_pos - log_neg).mean(), atol=1e-4, what="Eq. 6 by hand")
+assert_close(paper, -(log_pos - log_all).mean(), atol=1e-4, what="the softmax reading by hand")
 
 # %% [markdown]
 # Read literally, the paper's numerator is a **sum** over the class's pixels inside the log. One
@@ -304,8 +320,9 @@ assert_close(paper, paper_by_hand, atol=1e-4, what="the paper's T2E by hand")
 # positives*, get almost no gradient. A variant gives every positive its own log term,
 # $-\frac{1}{|P_q|}\sum_{i\in P_q}\log\frac{e^{s_{iq}}}{\sum_j e^{s_{jq}}}$
 # (`positives="each"`, the "outside" form of SupCon, Khosla et al. 2020's supervised contrastive
-# loss with several positives per anchor). A two-class example with one good and two bad
-# class-0 pixels:
+# loss with several positives per anchor). Eq. 6 has the same numerator, so its positives share
+# the pull the same way; its denominator differs (section 5). A two-class example with one good
+# and two bad class-0 pixels, with the softmax denominator:
 
 # %%
 feats = torch.zeros(1, 4, 1, 6)
@@ -320,7 +337,131 @@ print({k: round(v, 4) for k, v in tiny.items()})
 assert tiny["sum"] < 0.01 < 1 < tiny["each"]     # the literal form does not see the two bad pixels
 
 # %% [markdown]
-# ## 5 · A toy optimisation
+# ## 5 · Eq. 4 and Eq. 6 as printed: the positive out of the denominator
+#
+# The paper prints both contrastive losses with the positives left out of the denominator,
+#
+# $$L_{F2E}^{Eq.4} = -\frac{1}{M}\sum_{k}\log\frac{e^{s_{kk}}}{\sum_{j\ne k} e^{s_{kj}}}, \qquad
+#   L_{T2E}^{Eq.6} = -\frac{1}{|Q|}\sum_{q}\log\frac{\sum_{i\in P_q} e^{s_{iq}}}{\sum_{i\notin P_q} e^{s_{iq}}},$$
+#
+# with $s_{kj} = \langle\bar e_k,\bar f_j\rangle/\tau$ and $P_q$ the pixels labelled $q$. The kit
+# **trains with the official code's forms**, InfoNCE over all $j$ for F2E (as SLidR) and
+# cross-entropy + Dice for T2E: the `TrainConfig` defaults, checked below. The literal forms are
+# options: `f2e_loss(..., denominator='negatives')`, `t2e_loss(..., variant='paper',
+# denominator='negatives')`, and in training `TrainConfig(f2e_denominator='negatives',
+# t2e_variant='paper', t2e_denominator='negatives')`.
+#
+# **What the missing positive changes.** Write $N_k = \sum_{j\ne k} e^{s_{kj}}$ for anchor $k$'s
+# negatives. Its InfoNCE term is $\ell^{all}_k = \log(e^{s_{kk}} + N_k) - s_{kk}$ and its Eq. 4 term
+# $\ell^{neg}_k = \log N_k - s_{kk}$, so
+#
+# $$\ell^{all}_k - \ell^{neg}_k = \log\Big(1 + \frac{e^{s_{kk}}}{N_k}\Big), \qquad
+#   \ell^{all}_k = \log\big(1 + e^{\ell^{neg}_k}\big).$$
+#
+# * InfoNCE is always above 0 and above Eq. 4. Eq. 4 goes **below 0** as soon as the positive
+#   outweighs all negatives together, $e^{s_{kk}} > N_k$. It is bounded below only because
+#   cosines are, by $\log(M-1) - 2/\tau$; $M = 2$ reaches it ($\bar e_1 = \bar f_1 = -\bar e_2 = -\bar f_2$):
+#   $-2/\tau \approx -28.6$.
+# * By the chain rule, InfoNCE's gradient of anchor $k$'s term is Eq. 4's times
+#   $\sigma(\ell^{neg}_k) = N_k/(e^{s_{kk}} + N_k) = 1 - p_{kk}$, one minus the softmax probability
+#   of the positive: InfoNCE stops pulling an anchor once it is won, Eq. 4 does not. (An event
+#   feature enters only its own anchor's term, so its gradient shows this.)
+# * T2E, per class: the same with $e^{s_{kk}} \to \sum_{i\in P_q} e^{s_{iq}}$ and
+#   $N_k \to \sum_{i\notin P_q} e^{s_{iq}}$. A class that covers every valid pixel has no
+#   negatives; Eq. 6 has no value for it and `t2e_loss` leaves it out.
+#
+# **F2E by hand.** Three superpixels of one pixel each and $\tau = 1$, so every logit is a
+# cosine: frame features $\bar f = (1,0), (0,1), (-1,0)$, event features $\bar e = (1,0), (0,1),
+# (0,1)$ (the third is wrong: it looks like the second frame feature). Anchor 1 has $s_{11} = 1$
+# and negatives $s_{12} = 0$, $s_{13} = -1$: $\ell^{all}_1 = \log(e + 1 + e^{-1}) - 1 \approx 0.408$,
+# $\ell^{neg}_1 = \log(1 + e^{-1}) - 1 \approx -0.687$. Check the other two rows yourself.
+
+# %%
+cfg = TrainConfig()                                  # what `openess reproduce` trains with
+print("training defaults:", {k: getattr(cfg, k) for k in ("f2e_denominator", "t2e_variant", "t2e_denominator")})
+assert (cfg.f2e_denominator, cfg.t2e_variant) == ("all", "official")
+
+
+def as_map(vectors):
+    '''(K, D) vectors -> a (1, D, 1, K) feature map and (1, 1, K) superpixel ids: pixel k is superpixel k.'''
+    v = torch.as_tensor(np.asarray(vectors), dtype=torch.float32)
+    return v.T.reshape(1, v.shape[1], 1, len(v)), torch.arange(len(v)).reshape(1, 1, -1)
+
+
+f_hand = np.array([[1., 0.], [0., 1.], [-1., 0.]])
+e_hand = np.array([[1., 0.], [0., 1.], [0., 1.]])
+S_hand = np.array([[1., 0., -1.],                    # S[k, j] = <e_k, f_j>, read off by hand
+                   [0., 1., 0.],
+                   [0., 1., 0.]])
+assert np.array_equal(e_hand @ f_hand.T, S_hand)
+pos = np.exp(np.diag(S_hand))                        # e^{s_kk}
+neg = np.exp(S_hand).sum(axis=1) - pos               # N_k
+l_all, l_neg = np.log(pos + neg) - np.log(pos), np.log(neg) - np.log(pos)
+print("per anchor: InfoNCE", l_all.round(3), "  Eq. 4", l_neg.round(3))
+
+e_map, sp_hand = as_map(e_hand)
+f_map, _ = as_map(f_hand)
+lib, grad = {}, {}
+for den in losses.DENOMINATORS:                      # 'all' = InfoNCE, 'negatives' = Eq. 4
+    x = e_map.clone().requires_grad_(True)
+    lib[den] = losses.f2e_loss(x, f_map, sp_hand, tau=1.0, denominator=den)
+    lib[den].backward()
+    grad[den] = x.grad
+assert_close(lib["all"], l_all.mean(), atol=1e-6, what="InfoNCE by hand")
+assert_close(lib["negatives"], l_neg.mean(), atol=1e-6, what="Eq. 4 by hand")
+assert_close(lib["all"] - lib["negatives"], np.log1p(pos / neg).mean(), atol=1e-6, what="the gap log(1 + e^s_kk / N_k)")
+assert np.allclose(l_all, np.log1p(np.exp(l_neg)))                 # l_all = log(1 + e^l_neg), per anchor
+assert (l_all > 0).all() and np.array_equal(l_neg < 0, pos > neg) and (l_neg < 0).any()
+sigma = torch.tensor(1 / (1 + np.exp(-l_neg)), dtype=torch.float32)  # 1 - p_kk, one per anchor (last axis)
+assert grad["negatives"].abs().sum() > 0
+assert torch.allclose(grad["all"], sigma * grad["negatives"], atol=1e-6)
+
+u_map, sp_two = as_map([[1., 0.], [-1., 0.]])        # M = 2: e_1 = f_1 = u, e_2 = f_2 = -u
+assert_close(losses.f2e_loss(u_map, u_map, sp_two, tau=0.07, denominator="negatives"), -2 / 0.07,
+             atol=1e-4, what="Eq. 4's floor for M = 2")
+# the gap on section 1's batch, M superpixels at tau = 0.07
+loss_eq4 = losses.f2e_loss(event_feats, frame_feats, superpixels, denominator="negatives")
+log_n = torch.logsumexp(logits.masked_fill(torch.eye(M, dtype=torch.bool), float("-inf")), dim=1)  # log N_k
+assert_close(loss - loss_eq4, F.softplus(logits.diagonal() - log_n).mean(), atol=1e-5, what="the gap at M")
+print(f"section 1's batch: InfoNCE {loss.item():.3f}, Eq. 4 {loss_eq4.item():.3f}")
+
+# %% [markdown]
+# **T2E by hand.** Three pixels, two classes, $\tau = 1$, text embeddings $h_0 = (1,0)$,
+# $h_1 = (0,1)$; pixels $e = (1,0), (0,1), (0,1)$ with labels $0, 0, 1$ (the second is a bad
+# class-0 pixel). Class 0: positives $s = 1, 0$, negative $s = 0$, so
+# $\ell^{neg}_0 = \log 1 - \log(e + 1)$. Class 1: positive $s = 1$, negatives $s = 0, 1$, so
+# $\ell^{neg}_1 = \log(1 + e) - 1$. Eq. 6 is their mean, exactly $-\tfrac12$; the softmax reading
+# adds $\log(1 + \sum_{P_q}/\sum_{\notin P_q})$ per class. On section 4's random features the
+# same gap holds over 11 classes.
+
+# %%
+e_t = np.array([[1., 0.], [0., 1.], [0., 1.]])
+y_t = np.array([0, 0, 1])
+S_t = np.array([[1., 0.],                            # S[i, q] = <e_i, h_q>, read off by hand
+                [0., 1.],
+                [0., 1.]])
+assert np.array_equal(e_t @ np.eye(2).T, S_t)
+positive = y_t[:, None] == np.arange(2)              # (pixels, classes): pixel i is in P_q
+pos_t = (np.exp(S_t) * positive).sum(axis=0)         # sum over P_q
+neg_t = (np.exp(S_t) * ~positive).sum(axis=0)        # sum over the negatives
+t_all, t_neg = np.log(pos_t + neg_t) - np.log(pos_t), np.log(neg_t) - np.log(pos_t)
+print("per class: softmax", t_all.round(3), "  Eq. 6", t_neg.round(3))
+
+e_t_map, _ = as_map(e_t)
+lib_t = {den: losses.t2e_loss(e_t_map, torch.eye(2), torch.as_tensor(y_t).reshape(1, 1, 3), tau=1.0,
+                              variant="paper", denominator=den) for den in losses.DENOMINATORS}
+assert_close(lib_t["negatives"], -0.5, atol=1e-6, what="Eq. 6 = -1/2")
+assert_close(lib_t["negatives"], t_neg.mean(), atol=1e-6, what="Eq. 6 by hand")
+assert_close(lib_t["all"], t_all.mean(), atol=1e-6, what="the softmax reading by hand")
+assert_close(lib_t["all"] - lib_t["negatives"], np.log1p(pos_t / neg_t).mean(), atol=1e-6, what="the gap")
+assert np.allclose(t_all, np.log1p(np.exp(t_neg)))                 # per class, as for F2E
+assert_close(paper - paper_eq6, F.softplus(log_pos - log_neg).mean(), atol=1e-4, what="the gap, 11 classes")
+assert len(log_pos) == C
+one_class = torch.zeros(1, 1, 3, dtype=torch.long)   # class 0 covers every pixel: no negatives anywhere
+assert losses.t2e_loss(e_t_map, torch.eye(2), one_class, tau=1.0, variant="paper", denominator="negatives") == 0
+
+# %% [markdown]
+# ## 6 · A toy optimisation
 #
 # Now let the losses move features. To see the losses alone, without a network in the way, the
 # event features themselves are the parameters, $e \in \mathbb{R}^{B\times D\times H\times W}$,
@@ -333,12 +474,13 @@ assert tiny["sum"] < 0.01 < 1 < tiny["each"]     # the literal form does not see
 # * **same-class cohesion**: the mean cosine between pooled event features of *different*
 #   superpixels of the *same* class (notebook 04's self-conflict: F2E alone has no reason to keep it high).
 #
-# Runs: F2E alone, then F2E + T2E in the paper's literal form, with `positives="each"`, and the
-# official form. (The optimisation loop is the lesson here, so it is written out.)
+# Runs: F2E alone (InfoNCE, as in training), then F2E + T2E with Eq. 6 as printed, with the
+# softmax reading ("sum" as printed, and `positives="each"`), and with the official form. (The
+# optimisation loop is the lesson here, so it is written out.)
 #
-# **Predict, then check.** Before you run the next cells, write down which of the four runs you
+# **Predict, then check.** Before you run the next cells, write down which of the five runs you
 # expect to reach the highest zero-shot accuracy, whether "F2E only" will beat chance ($1/11$),
-# and whether the literal paper form ("sum") will do better or worse than "each". One sentence
+# and whether the summed numerator ("sum") will do better or worse than "each". One sentence
 # of reasoning each.
 
 # %% [markdown]
@@ -349,7 +491,9 @@ assert tiny["sum"] < 0.01 < 1 < tiny["each"]     # the literal form does not see
 # embeddings, which is exactly the zero-shot argmax. F2E alone stays near chance: it only matches
 # event and frame features per superpixel and never sees a text embedding. The literal "sum" form
 # is worse than "each": its summed numerator is satisfied by a few well-placed pixels per class,
-# so most pixels get almost no gradient, while "each" gives every positive its own term.
+# so most pixels get almost no gradient, while "each" gives every positive its own term. (With
+# Eq. 6's negatives-only denominator the "sum" form keeps pushing the negatives away, because its
+# pull never fades, so it does better than the softmax "sum", but still worse than "each".)
 # ### END SOLUTION
 
 # %%
@@ -370,15 +514,15 @@ def measure(e):
             "cohesion": (pooled @ pooled.T)[same_class].mean().item()}
 
 
-def optimise(t2e=None, positives="sum", steps=STEPS, alpha=1.0, lr=0.1):
+def optimise(t2e=None, positives="sum", denominator="all", steps=STEPS, alpha=1.0, lr=0.1):
     torch.manual_seed(1)
     e = (0.1 * torch.randn(B, D, H, W)).requires_grad_(True)
     opt = torch.optim.Adam([e], lr=lr)
     history = []
     for step in range(steps + 1):
         l_f2e = losses.f2e_loss(e, frame_feats, superpixels)
-        l_t2e = (losses.t2e_loss(e, text, labels, variant=t2e, positives=positives) if t2e
-                 else torch.zeros(()))
+        l_t2e = (losses.t2e_loss(e, text, labels, variant=t2e, positives=positives, denominator=denominator)
+                 if t2e else torch.zeros(()))
         if step % 5 == 0:
             history.append({"step": step, "f2e": l_f2e.item(), "t2e": l_t2e.item(), **measure(e)})
         if step < steps:
@@ -389,8 +533,9 @@ def optimise(t2e=None, positives="sum", steps=STEPS, alpha=1.0, lr=0.1):
 
 
 runs = {"F2E only": optimise(),
-        "F2E + T2E (paper, sum)": optimise("paper"),
-        "F2E + T2E (paper, each)": optimise("paper", positives="each"),
+        "F2E + T2E (Eq. 6)": optimise("paper", denominator="negatives"),
+        "F2E + T2E (softmax, sum)": optimise("paper"),
+        "F2E + T2E (softmax, each)": optimise("paper", positives="each"),
         "F2E + T2E (official)": optimise("official")}
 for name, h in runs.items():
     print(f"{name:26s} F2E {h[0]['f2e']:.2f} -> {h[-1]['f2e']:.2f}   alignment {h[-1]['alignment']:.2f}   "
@@ -415,8 +560,11 @@ for name in runs:                                   # F2E pulls matching superpi
     assert last[name]["alignment"] > first[name]["alignment"] + 0.2
 assert last["F2E only"]["accuracy"] < 0.2           # F2E alone knows nothing about text
 assert last["F2E + T2E (official)"]["accuracy"] > 0.9
-assert last["F2E + T2E (paper, each)"]["accuracy"] > last["F2E + T2E (paper, sum)"]["accuracy"] + 0.2
-assert last["F2E + T2E (paper, sum)"]["t2e"] < 0.1 and last["F2E + T2E (paper, sum)"]["accuracy"] < 0.3
+assert last["F2E + T2E (softmax, each)"]["accuracy"] > last["F2E + T2E (softmax, sum)"]["accuracy"] + 0.2
+assert last["F2E + T2E (softmax, sum)"]["t2e"] < 0.1 and last["F2E + T2E (softmax, sum)"]["accuracy"] < 0.3
+assert last["F2E + T2E (Eq. 6)"]["t2e"] < 0                       # the literal form goes below 0
+assert (last["F2E + T2E (softmax, sum)"]["accuracy"] + 0.15 < last["F2E + T2E (Eq. 6)"]["accuracy"]
+        < last["F2E + T2E (softmax, each)"]["accuracy"] - 0.1)
 assert last["F2E + T2E (official)"]["cohesion"] > last["F2E only"]["cohesion"]   # T2E counters self-conflict
 
 # %% [markdown]
@@ -428,9 +576,11 @@ assert last["F2E + T2E (official)"]["cohesion"] > last["F2E only"]["cohesion"]  
 # * **T2E** is what makes the features *readable by text*. The official per-pixel form drives almost
 #   every pixel to its class embedding, and it keeps superpixels of one class together (higher
 #   cohesion), the answer to the self-conflict of F2E.
-# * The paper's equation **read literally** reaches a near-zero T2E loss while the accuracy stays
-#   low, far below the other two T2E runs: a few pixels per class satisfy the summed numerator. Giving each positive its own
-#   term fixes that. (The official code does not use the contrastive form at all.) Whether a real
+# * With the softmax denominator the paper's **summed numerator** reaches a near-zero T2E loss
+#   while the accuracy stays low, far below the other T2E runs: a few pixels per class satisfy
+#   it. **Eq. 6 as printed** does better: its loss goes below 0 and its pull never fades, so the
+#   negatives keep being pushed away; but it stays below "each", which gives each positive its own
+#   term. (The official code does not use the contrastive form at all.) Whether a real
 #   event network, whose weights are shared across pixels, narrows the gap is the first thing to
 #   try below.
 #
@@ -449,6 +599,8 @@ assert torch.allclose(out["loss"], out["f2e"] + 0.5 * out["t2e"])
 #   `openess_lite.models.heads.f2e_heads` and `text_head`, and optimise the same objective. Does the
 #   literal paper T2E still lag behind the official one when weights are shared?
 # * Vary $\alpha$ (0.1, 1, 10) and $\tau$ (0.07, 0.2) in the toy: which curve moves?
+# * Run the toy with Eq. 4 for F2E (`f2e_loss(..., denominator='negatives')`) and with
+#   `positives="each"` plus Eq. 6's denominator: what does a pull that never fades do?
 # * Run F2E with and without `event_mask` on the toy, and watch what the event-less superpixels'
 #   features do.
 # * Replace the stand-in text embeddings and labels with the CLIP teacher's (notebook 03) and the
