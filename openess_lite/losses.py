@@ -24,9 +24,13 @@ two forms (:func:`f2e_loss`, argument ``denominator``):
 
   .. math::  L^{Eq.4}_{F2E} = -\frac{1}{M}\sum_{k} \log \frac{e^{s_{kk}}}{\sum_{j \ne k} e^{s_{kj}}}
 
-  (the "decoupled" contrastive loss of Yeh et al., 2022). It is not bounded below by 0: once the
-  positive wins, it keeps pulling with the same force (gradient :math:`-1/\tau` on
-  :math:`s_{kk}`), where InfoNCE's pull fades as the softmax saturates.
+  (the "decoupled" contrastive loss of Yeh et al., 2022). Per anchor the InfoNCE term is
+  :math:`\log(1 + e^{\ell^{Eq.4}_k})`, so the two differ by :math:`\log(1 + e^{s_{kk}}/\sum_{j\ne k}
+  e^{s_{kj}})`. Eq. 4 goes below 0 once the positive outweighs all negatives together (it is
+  bounded below only because cosines are, by :math:`\log(M-1) - 2/\tau`), and it keeps pulling:
+  InfoNCE's gradient of an anchor's term is Eq. 4's times :math:`1 - p_{kk}` (the softmax
+  probability of the positive), which fades as the softmax saturates. Notebook 05 works both out.
+  The same relation holds per class between the two denominators of the paper's T2E below.
 
 **T2E** (text-to-event consistency). For every class :math:`q` present in the pseudo-labels, the
 event pixels labelled :math:`q` (:math:`P_q`) are the positives of its text embedding and the other
