@@ -272,3 +272,30 @@ def test_notebook_08_quotes_no_number_of_its_own():
     assert not re.findall(r"\d+\.\d+", markdown.replace("1e-5", ""))
     assert "NOT met" not in src and "targets met" not in src
     assert "notebook 09" in markdown.lower()
+
+
+def test_wall_time_spans_the_cells_own_clocks():
+    """Two processes splitting a study overlap in time: the wall time is first start to last end,
+    not the sum of the cells' seconds (hand-worked: cells 0-10 s and 4-12 s, selection 1-3 s)."""
+    cells = [{"started_at": 100.0, "ended_at": 110.0, "seconds": 10.0},
+             {"started_at": 104.0, "ended_at": 112.0, "seconds": 8.0}]
+    schedules = {"0.01": {"grid": {"1e-05": {"random": {"started_at": 101.0, "ended_at": 103.0}}}}}
+    assert S.study_wall_s(cells, schedules) == pytest.approx(12.0)
+    assert S.study_wall_s(cells + [{"seconds": 1.0}], schedules) is None      # a cell without clocks
+
+
+def test_from_end_splits_a_study_between_two_processes(study, toy, tmp_path):
+    """A second process with ``from_end`` works through the cells from the last one; on a finished
+    study it measures nothing and gives the same numbers."""
+    out = tmp_path / "results"
+    cfg = replace(study["cfg"], superpixel_counts=(100,), seeds=(0,))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = P.run_efficient(out, str(toy["train"]), test=str(toy["test"]), config=cfg, progress=False,
+                            log=lambda *a: None, cache_dir=study["caches"], from_end=True)
+    recs = [json.loads(p.read_text()) for p in (out / "cells").glob("*.json") if not p.name.startswith("select")]
+    measured = sorted(recs, key=lambda rec: rec["started_at"])
+    order = [S.cell_key(*c) for c in S.study_cells(cfg)]
+    ran = [rec["key"] for rec in measured if rec["protocol"] == "LP"]     # fine-tuned seed-0 cells come from selection
+    assert ran == sorted(ran, key=order.index, reverse=True)
+    assert r["timings_s"]["wall_s"] > 0

@@ -558,7 +558,11 @@ def efficient_sentence(result: dict) -> str:
     if short:
         text += f" Short of the issue's targets: {len(short)} of {len(result['targets'])} checks (" + \
             "; ".join(_target_words(k, result["targets"][k]) for k in short) + ")."
-    wall = sum(v for k, v in _flat_timings(result.get("timings_s")).items() if k.startswith("total_s"))
+    timings = _flat_timings(result.get("timings_s"))
+    # the cells' own clocks (wall_s) where the file has them: a study split between two processes or
+    # resumed is then timed right; older files have only each run's total_s
+    key = "wall_s" if any(k.startswith("wall_s") and v for k, v in timings.items()) else "total_s"
+    wall = sum(v for k, v in timings.items() if k.startswith(key) and v)
     if wall:
         text += f" It took {wall / 60:.0f} min of wall time in all (`timings_s`)."
     return text

@@ -145,6 +145,17 @@ class EfficientConfig:
         return ("LP",) + tuple(f"{f:g}" for f in self.budgets) + (("full",) if self.full else ())
 
 
+def study_wall_s(records, schedules) -> float | None:
+    """Wall time of the study by its cells' own clocks: the first cell's start to the last one's end,
+    the schedule selection's runs included. Right however the cells were run (one process, or two on
+    the same OUT with ``from_end``, or resumed: then the break counts too). None for cells recorded
+    before the clocks were stored."""
+    runs = list(records) + [r for s in schedules.values() for by_init in s["grid"].values() for r in by_init.values()]
+    if not runs or any("started_at" not in r or "ended_at" not in r for r in runs):
+        return None
+    return float(max(r["ended_at"] for r in runs) - min(r["started_at"] for r in runs))
+
+
 def cell_key(setting: str, init: str, protocol: str, seed: int) -> str:
     return f"{setting}/{init}/{protocol}/s{seed}"
 
@@ -359,7 +370,8 @@ def select_schedules(study: _Study, store: CellStore, fractions, progress_bar=No
                     r = study.run_cell(setting, init, protocol, seed, lr=lr)
                     # the whole record: the run at the chosen lr *is* this cell's seed-0 measurement
                     rec = store.put(key, {**r, "setting": setting, "init": init, "protocol": protocol, "seed": seed,
-                                          "lr": lr, "seconds": time.time() - t0,
+                                          "lr": lr, "seconds": time.time() - t0, "started_at": t0,
+                                          "ended_at": time.time(),
                                           "device": str(study.train_kw.get("device", "cpu"))})
                 grid.setdefault(f"{lr:g}", {})[init] = rec
                 if progress_bar is not None:
@@ -383,7 +395,7 @@ def _is_selection_run(cfg: EfficientConfig, setting: str, init: str, seed: int) 
 def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = False, *, test: str | None = None,
                   config: EfficientConfig | None = None, progress: bool = True, log=print,
                   checkpoint_dir=None, cache_dir=None, command: str | None = None, device="cpu", amp: bool = False,
-                  workers: int = 0, **overrides) -> dict:
+                  workers: int = 0, from_end: bool = False, **overrides) -> dict:
     """Run (or resume) the annotation-efficient study and write its tables and figures into ``out_dir``.
 
     Parameters
@@ -436,6 +448,8 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
                    Path(cache_dir) if cache_dir else None, tag, progress, log, train_kw)
     store = CellStore(out / "cells", _identity(cfg, teacher_ids, str(data)))
     cells = study_cells(cfg)
+    if from_end:        # a second process on the same OUT: each skips the cells the other has stored
+        cells = cells[::-1]
     fractions = sorted({p for _, _, p, _ in cells if p != "LP"}, key=_fraction)
     n_select = len(fractions) * len(cfg.lr_grid) * len(SELECTION_INITS)
     bar = tqdm(total=n_select + len(cells), desc="efficient study (cells)", disable=not progress)
@@ -453,7 +467,8 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
             lr = schedules[protocol]["lr"] if protocol != "LP" else None
             r = study.run_cell(setting, init, protocol, seed, lr=lr)
             rec = store.put(key, {**r, "setting": setting, "init": init, "protocol": protocol, "seed": seed,
-                                  "lr": lr, "seconds": time.time() - t0, "device": str(device)})
+                                  "lr": lr, "seconds": time.time() - t0, "started_at": t0, "ended_at": time.time(),
+                                  "device": str(device)})
         records.append(rec)
         bar.update(1)
     bar.close()
@@ -465,7 +480,8 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     result = summarise(records, {p: part_config for p in cfg.parts}, schedules,
                        class_names=list(sp["fit"].class_names))
     result["timings_s"] = {"total_s": time.time() - t_start,
-                           "cells_s": float(sum(r.get("seconds", 0.0) for r in records))}
+                           "cells_s": float(sum(r.get("seconds", 0.0) for r in records)),
+                           "wall_s": study_wall_s(records, schedules)}
     write_efficient(result, out)
     log(f"wrote {out}/ (annotation-efficient study, {len(records)} cells) in {time.time() - t_start:.0f} s")
     return result
@@ -499,6 +515,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="only merge these runs' efficient.json into --out (tables and figures)")
     parser.add_argument("--readme-sentence", default=None, metavar="EFFICIENT_JSON",
                         help="only print the README's sentence for this results file")
+    parser.add_argument("--from-end", action="store_true",
+                        help="work through the cells from the last one: start a second process with the same options "
+                             "and --out once the first has chosen the schedules, and the two split the study (each "
+                             "skips what the other has stored); a last plain run writes the tables")
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)   # --device, --amp, --workers: every pre-training, probe and fine-tuning
@@ -523,10 +543,10 @@ def main(args) -> int:
         return 0
     command = "python -m openess_lite.experiments " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     run_efficient(args.out, args.data, quick=args.quick, test=args.test, progress=not args.no_progress,
-                  checkpoint_dir=args.checkpoints, cache_dir=args.caches, command=command, **device_kwargs(args),
+                  checkpoint_dir=args.checkpoints, cache_dir=args.caches, command=command, from_end=args.from_end, **device_kwargs(args),
                   **over)
     return 0
 
 
 __all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "cell_key", "study_cells",
-           "superpixel_init", "superpixel_maps", "CellStore", "select_schedules", "run_efficient", "configure_parser", "main"]
+           "superpixel_init", "superpixel_maps", "CellStore", "select_schedules", "study_wall_s", "run_efficient", "configure_parser", "main"]
