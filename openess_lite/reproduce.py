@@ -128,6 +128,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                              "convnext_large_d_320.laion2b_s29b_b131k_ft_soup.<suffix> (FC-CLIP's CLIP), suffix "
                              ".safetensors/.bin/.pt/.pth (openess_lite.cache.fetch_real_teacher writes them), or "
                              "<bundled-name>.pt checkpoints (openess-synthetic-vit.pt, openess-synthetic-dense.pt)")
+    parser.add_argument("--e2vid-checkpoint", default=None, metavar="PATH",
+                        help="with --setting frame2recon: the reconstructions come from this E2VID checkpoint "
+                             "(rpg_e2vid's format, e.g. E2VID_lightweight.pth.tar) instead of the kit's ReconNet")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)   # --device, --amp, --workers: every training run and evaluation of the job
@@ -144,7 +147,7 @@ def main(args) -> int:
     command = "openess reproduce " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 1 else None
     common = dict(quick=args.quick, test=args.test, steps=args.steps, seed=args.seed, seeds=args.seeds,
                   n_superpixels=args.superpixels, progress=not args.no_progress, command=command,
-                  teacher_dir=args.teacher_dir, **devices)
+                  teacher_dir=args.teacher_dir, e2vid_checkpoint=args.e2vid_checkpoint, **devices)
     if args.frame_teachers:
         if args.bundle or args.export:
             raise SystemExit("--bundle and --export take one run; drop them with --frame-teachers")

@@ -75,8 +75,9 @@ from .encodings.recon import log_to_display
 from .evaluate import ConfusionMatrix
 from .losses import DENOMINATORS, f2e_loss, t2e_loss, total_loss
 from .models import EventSegModel, ModelConfig
-from .models.recon_net import load_recon_net, reconstruct
-from .safe_io import load_or_set_aside, load_torch_file
+from .models.e2vid import E2VIDReconstructor, load_e2vid
+from .models.recon_net import RECON_NET_PATH, load_recon_net, reconstruct
+from .safe_io import file_sha256, load_or_set_aside, load_torch_file
 from .superpixels import PRESETS as SUPERPIXEL_PRESETS
 
 METHODS = ("openess", "maskclip", "dense_teacher", "f2e_only", "random", "supervised")
@@ -241,7 +242,10 @@ def paper_config(split_path, **overrides) -> TrainConfig:
     Sets the E2VID-width frame2voxel network (:data:`E2VID_WIDTHS`), AdamW at lr 5e-4 with a cosine
     decay to 0 and no warm-up, batch 8, 30 epochs of the split (``steps``), F2E space 256-d, the
     losses on the full-resolution grid (``loss_stride=1``, as the official code). The superpixel
-    count M (100 DSEC, 25 DDD17) belongs to the teacher cache: :func:`paper_superpixels`.
+    count M (100 DSEC, 25 DDD17) belongs to the teacher cache: :func:`paper_superpixels`. With
+    ``setting='frame2recon'`` or ``'frame2spike'`` the kit's own network of that setting keeps its
+    widths (the E2VID widths are frame2voxel's); frame2recon's input comes from E2VID when the data
+    is given an E2VID checkpoint (:class:`SampleEncoder`, ``--e2vid-checkpoint``), else from ReconNet.
     """
     with SampleFile(split_path) as sf:
         dataset = paper_dataset(sf.attrs.get("class_set", ""))
@@ -255,9 +259,10 @@ def paper_config(split_path, **overrides) -> TrainConfig:
         warnings.warn(f"{split_path} was made with {recorded} events per window; ESS / OpenESS use "
                       f"{ref['events_per_window']} for {dataset}", stacklevel=2)
     batch = overrides.get("batch_size", PAPER_TRAINING["batch_size"])
-    base = dict(method="openess", setting="frame2voxel", batch_size=batch, lr=PAPER_TRAINING["lr"],
+    setting = overrides.get("setting", "frame2voxel")
+    base = dict(method="openess", setting=setting, batch_size=batch, lr=PAPER_TRAINING["lr"],
                 steps=math.ceil(PAPER_TRAINING["epochs"] * n / batch), warmup_steps=0, min_lr_ratio=0.0,
-                f2e_dim=256, loss_stride=1, network_kwargs=dict(E2VID_WIDTHS))
+                f2e_dim=256, loss_stride=1, network_kwargs=dict(E2VID_WIDTHS) if setting == "frame2voxel" else {})
     base.update(overrides)
     return TrainConfig(**base)
 
@@ -345,27 +350,53 @@ class SampleEncoder:
     """The encoding of one event window for a setting: ``encoder(events, i) -> Tensor``.
 
     ``frame2voxel``: 5-bin voxel grid normalised by the mean/std of its non-zero cells (5, H, W);
-    ``frame2recon``: the bundled ReconNet's reconstruction (1, H, W) (leaky integration if the
-    network is missing); ``frame2spike``: Poisson spikes of the voxel grid scaled to [-1, 1],
+    ``frame2recon``: a reconstruction (1, H, W) in [0, 1]: E2VID's when ``e2vid_checkpoint`` is given
+    (an official-format checkpoint, :func:`~openess_lite.models.e2vid.load_e2vid`; the window's voxel
+    grids fed from a fresh state, :meth:`~openess_lite.models.e2vid.E2VIDReconstructor.reconstruct_window`,
+    as the paper's frame2recon), else the bundled ReconNet's (leaky integration if the network is
+    missing); ``frame2spike``: Poisson spikes of the voxel grid scaled to [-1, 1],
     (T, 5, H, W) int8, seeded by ``(seed, i)`` with ``i`` the sample's id in its split (so an
     encoding is the same whether a whole split is encoded up front or one sample at a time).
+    :attr:`reconstruction` says which reconstruction it is (for the run records).
     """
 
     def __init__(self, setting: str, height: int, width: int, *, num_bins: int = 5, spike_steps: int = 4,
-                 seed: int = 0):
+                 seed: int = 0, e2vid_checkpoint=None):
         if setting not in ("frame2voxel", "frame2recon", "frame2spike"):
             raise ValueError(f"unknown setting {setting!r}")
+        if e2vid_checkpoint is not None and setting != "frame2recon":
+            raise ValueError(f"an E2VID checkpoint makes frame2recon's reconstructions; setting {setting!r} "
+                             "reads no reconstruction (use setting 'frame2recon')")
         self.setting, self.height, self.width = setting, height, width
         self.spike_steps, self.seed = spike_steps, seed
         self.voxel = VoxelEncoder(num_bins, normalize=setting == "frame2voxel", empty_ok=True)
         self.channels = 1 if setting == "frame2recon" else num_bins
         self._reconstruct = None  # ReconNet, loaded on first use (in the process that encodes)
+        self.e2vid = None
+        if e2vid_checkpoint is not None:  # loaded now, so a wrong file fails before any work
+            self.e2vid = E2VIDReconstructor(load_e2vid(e2vid_checkpoint))
+            self._e2vid_record = {"network": "E2VID", "file": Path(e2vid_checkpoint).name,
+                                  "sha256": file_sha256(e2vid_checkpoint), "config": dict(self.e2vid.model.config)}
+
+    @property
+    def reconstruction(self) -> dict | None:
+        """Which network makes the frame2recon input (None for the other settings): ``{'network':
+        'E2VID', 'file', 'sha256', 'config'}``, or ReconNet (bundled file) / leaky integration."""
+        if self.setting != "frame2recon":
+            return None
+        if self.e2vid is not None:
+            return dict(self._e2vid_record)
+        if RECON_NET_PATH.exists():
+            return {"network": "ReconNet", "file": RECON_NET_PATH.name, "sha256": file_sha256(RECON_NET_PATH)}
+        return {"network": "leaky integration (ReconNet weights missing)"}
 
     def __call__(self, ev: np.ndarray, i: int) -> torch.Tensor:
         H, W = self.height, self.width
         if self.setting == "frame2voxel":
             return self.voxel(ev, H, W)
         if self.setting == "frame2recon":
+            if self.e2vid is not None:
+                return self.e2vid.reconstruct_window(ev, H, W)[None]
             if self._reconstruct is None:
                 self._reconstruct = _reconstructor(H, W)
             return self._reconstruct(ev)
@@ -376,13 +407,14 @@ class SampleEncoder:
 
 
 def encode_split(split_path, setting: str, *, indices=None, num_bins: int = 5, spike_steps: int = 4,
-                 seed: int = 0, progress: bool = True) -> torch.Tensor:
+                 seed: int = 0, progress: bool = True, e2vid_checkpoint=None) -> torch.Tensor:
     """Encode every event window of a split for a setting (see :class:`SampleEncoder`), stacked:
-    ``(N, 5, H, W)``, ``(N, 1, H, W)`` or ``(N, T, 5, H, W)`` int8. ``indices``: only these samples (in order)."""
+    ``(N, 5, H, W)``, ``(N, 1, H, W)`` or ``(N, T, 5, H, W)`` int8. ``indices``: only these samples (in order);
+    ``e2vid_checkpoint``: frame2recon's reconstructions from E2VID."""
     out = []
     with SampleFile(split_path) as samples:
         encode = SampleEncoder(setting, samples.height, samples.width, num_bins=num_bins,
-                               spike_steps=spike_steps, seed=seed)
+                               spike_steps=spike_steps, seed=seed, e2vid_checkpoint=e2vid_checkpoint)
         ids = range(len(samples)) if indices is None else [int(i) for i in indices]
         for i in tqdm(ids, desc=f"encode ({setting})", disable=not progress):
             out.append(encode(samples.events(i), i))
@@ -437,11 +469,12 @@ class StreamingDistillData(Dataset):
 
     HDF5 files are opened lazily in the process that reads them, so the object can be handed to
     :class:`torch.utils.data.DataLoader` workers. ``dataset[i]`` is one sample's dict (all pseudo-label
-    roles, under ``'pseudo_labels/<role>'``).
+    roles, under ``'pseudo_labels/<role>'``). ``e2vid_checkpoint``: frame2recon's inputs from E2VID
+    (:class:`SampleEncoder`).
     """
 
     def __init__(self, split_path, cache_path, setting: str = "frame2voxel", *, num_bins: int = 5,
-                 spike_steps: int = 4, seed: int = 0):
+                 spike_steps: int = 4, seed: int = 0, e2vid_checkpoint=None):
         self.split_path, self.cache_path = Path(split_path), Path(cache_path)
         self.samples = SampleFile(split_path)
         n_split = len(self.samples)
@@ -455,7 +488,7 @@ class StreamingDistillData(Dataset):
         self.indices = np.asarray(prov.get("indices") or range(n), np.int64)
         self.sequence = torch.from_numpy(self.samples.sequences()[self.indices])
         self.encoder = SampleEncoder(setting, self.samples.height, self.samples.width, num_bins=num_bins,
-                                     spike_steps=spike_steps, seed=seed)
+                                     spike_steps=spike_steps, seed=seed, e2vid_checkpoint=e2vid_checkpoint)
         self.in_channels = self.encoder.channels
         self._cache = None
 
@@ -1017,6 +1050,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="'paper': the paper's DSEC / DDD17 pre-training (paper_config); options below override it")
     parser.add_argument("--method", default=None, choices=METHODS)
     parser.add_argument("--setting", default=None, choices=("frame2voxel", "frame2recon", "frame2spike"))
+    parser.add_argument("--e2vid-checkpoint", default=None, metavar="PATH",
+                        help="frame2recon only: reconstructions from this E2VID checkpoint (rpg_e2vid's format, e.g. "
+                             "E2VID_lightweight.pth.tar) instead of the kit's ReconNet")
     for name, kind in (("steps", int), ("batch-size", int), ("lr", float), ("seed", int)):
         parser.add_argument(f"--{name}", type=kind, default=None)
     parser.add_argument("--checkpoint", default=None, help="checkpoint to write every --checkpoint-every steps "
@@ -1069,15 +1105,16 @@ def main(args) -> int:
         cfg = config_from_args(args)
         m = paper_superpixels(args.data) if args.preset == "paper" else 100
         data = StreamingDistillData(args.data, _cache_for(args.data, args.cache, m, rank, world), cfg.setting,
-                                    seed=cfg.seed)
+                                    seed=cfg.seed, e2vid_checkpoint=args.e2vid_checkpoint)
         result = train(cfg, data, progress=not args.no_progress, amp=args.amp, workers=args.workers, device=device,
                        stop_after=args.stop_after)
         if rank == 0:
             record = {"config": asdict(cfg), "world_size": world, "device": str(device), "amp": bool(args.amp),
+                      "reconstruction": data.encoder.reconstruction,
                       "resumed_from": result.resumed_from, "history": result.history}
             if args.test:
                 test = StreamingDistillData(args.test, _cache_for(args.test, args.test_cache, m, 0, 1), cfg.setting,
-                                            seed=cfg.seed)
+                                            seed=cfg.seed, e2vid_checkpoint=args.e2vid_checkpoint)
                 record["metrics"] = evaluate_model(result.model, test, cfg, workers=args.workers)
                 print(f"test mIoU {record['metrics']['miou']:.2f} (official: all classes, absent = 0: "
                       f"{record['metrics']['miou_official']:.2f}), acc {record['metrics']['acc']:.2f}")

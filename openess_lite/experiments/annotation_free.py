@@ -83,8 +83,8 @@ def teacher_set(image_size, params, teacher_dir=None) -> dict:
 
 
 def checkpoint_name(setting: str, method: str, seed: int, variants=()) -> str:
-    """``<setting>[-<variant>...]_<method>_seed<s>.pt``: the variants (real teachers' tag) keep the
-    checkpoints of runs on other inputs apart, so a run never resumes one trained on different targets."""
+    """``<setting>[-<variant>...]_<method>_seed<s>.pt``: the variants (real teachers' tag, E2VID's) keep the
+    checkpoints of runs on other inputs apart, so a run never resumes one trained on different data."""
     return "-".join([setting, *(v for v in variants if v)]) + f"_{method}_seed{seed}.pt"
 
 
@@ -93,7 +93,8 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
                         seeds=None, frame_teacher: str = "ssl", methods=RESULT_METHODS,
                         n_superpixels: int = 100, export: str | None = None, progress: bool = True,
                         command: str | None = None, teacher_dir: str | None = None, figures=None,
-                        log=print, device="cpu", amp: bool = False, workers: int = 0) -> dict:
+                        log=print, device="cpu", amp: bool = False, workers: int = 0,
+                        e2vid_checkpoint: str | None = None) -> dict:
     """The main job as a function (``openess reproduce`` calls it). Returns the summary dict.
 
     ``seeds``: train every method once per seed (default ``[seed]``); ``frame_teacher``: the F2E
@@ -104,7 +105,9 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
     paths are recorded in ``run.json``. ``device``, ``amp``, ``workers``: where every training run
     and evaluation runs (:func:`openess_lite.train.train`; the default, the CPU without mixed
     precision, gives the same numbers as always), recorded in ``run.json``; they are not part of a
-    run's identity, so a checkpoint resumes on another device.
+    run's identity, so a checkpoint resumes on another device. ``e2vid_checkpoint``: frame2recon's
+    inputs are E2VID's reconstructions (:class:`openess_lite.train.SampleEncoder`) instead of ReconNet's;
+    recorded in ``run.json`` (``reconstruction``) and in the checkpoints' names.
     """
     t_start = time.time()
     out = Path(out)
@@ -120,9 +123,12 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
     steps = steps if steps is not None else (QUICK_STEPS if quick else DEFAULT_STEPS)
     params = C.CacheParams(n_superpixels=n_superpixels, dataset=class_set, frame_teacher=frame_teacher)
     size = split_size(train_path)
+    # which reconstruction frame2recon reads; a checkpoint for another setting, or a bad one, fails here
+    reconstruction = T.SampleEncoder(setting, *size, e2vid_checkpoint=e2vid_checkpoint).reconstruction
     teachers = teacher_set(size, params, teacher_dir)
     params = C.with_teacher_readouts(params, teachers)   # a real backbone brings its own readout
-    variants = (C.real_teacher_tag(teachers),)
+    variants = (C.real_teacher_tag(teachers),
+                f"e2vid-{reconstruction['sha256'][:8]}" if e2vid_checkpoint is not None else None)
     standin = any(t.standin for t in teachers.values())
     if standin:
         log("WARNING: bundled teachers missing; running with random STAND-IN teachers (numbers meaningless): "
@@ -135,9 +141,10 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
         caches["test"] = C.build_cache(test_path, params=params, teachers=teachers, progress=progress)
     timings["cache_s"] = time.time() - t0
     t0 = time.time()
-    train_data = T.load_distill_data(train_path, caches["train"], setting, progress=progress)
+    encode_kw = {"e2vid_checkpoint": e2vid_checkpoint} if e2vid_checkpoint is not None else {}
+    train_data = T.load_distill_data(train_path, caches["train"], setting, progress=progress, **encode_kw)
     if test_path is not None:
-        test_data = T.load_distill_data(test_path, caches["test"], setting, progress=progress)
+        test_data = T.load_distill_data(test_path, caches["test"], setting, progress=progress, **encode_kw)
     else:
         is_test = holdout_by_sequence(train_data.sequence)
         train_data, test_data = (train_data.subset(torch.nonzero(~is_test).squeeze(1)),
@@ -183,6 +190,7 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
                 "methods": list(methods), "frame_teacher": params.frame_teacher,
                 "frame_feature_dim": int(train_data.frame_features.shape[1]),
                 "readouts": {"maskclip": params.maskclip_readout, "dense_teacher": params.dense_readout},
+                "reconstruction": reconstruction,
                 "standin_teachers": standin, "cache_params": asdict(params),
                 "teachers": C.read_provenance(caches["train"])["teachers"],
                 "configs": {m: asdict(c) for m, c in configs[seeds[0]].items()}, "timings_s": timings,

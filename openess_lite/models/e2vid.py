@@ -4,6 +4,8 @@ frame2recon setting, with its layers and the official checkpoint format.
 A UNet whose encoders are followed by ConvLSTMs, fed 5-bin voxel grids one after the other.
 :func:`load_e2vid` reads the official checkpoint format (a dict with ``'arch'``, ``'model'``
 (its config) and ``'state_dict'``) when you have the file; the kit ships no E2VID weights.
+:class:`E2VIDReconstructor` feeds voxel grids as rpg_e2vid does; its ``reconstruct_window`` is the
+frame2recon input when training is given a checkpoint (``--e2vid-checkpoint``).
 The layers (ConvLayer, ConvGRU, ...) are also the parts of the kit's own
 :class:`~openess_lite.models.recon_net.ReconNet`.
 """
@@ -15,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..encodings.voxel import normalize_nonzero
+from ..encodings.voxel import ess_voxel_chunks, normalize_nonzero
 
 
 class _NormActivation(nn.Module):
@@ -204,6 +206,10 @@ E2VID_DEFAULTS = {"num_bins": 5, "skip_type": "sum", "recurrent_block_type": "co
 """E2VID config keys and the values used when a checkpoint's ``'model'`` dict leaves them out.
 (rpg_e2vid's own code defaults to 4 encoders; its released checkpoint states its own values.)"""
 
+EVENTS_PER_PIXEL = 0.35
+"""rpg_e2vid's default ``num_events_per_pixel``: one voxel grid holds ``0.35 * width * height`` events
+(~15,000 on a 240x180 DAVIS240C; 98,560 at DSEC's 640x440, 24,640 at DDD17's 352x200)."""
+
 E2VID_HOWTO = ("E2VID weights are not bundled. Download E2VID_lightweight.pth.tar as described in "
                "https://github.com/uzh-rpg/rpg_e2vid (README, 'Pretrained model') and pass its local path.")
 
@@ -311,7 +317,34 @@ class E2VIDReconstructor:
         img, self.states = self.model(x, self.states)
         return img[0, 0, :h, :w]
 
+    def events_per_grid(self, height: int, width: int) -> int:
+        """Events per voxel grid, rpg_e2vid's rule: ``N = width * height * 0.35`` (:data:`EVENTS_PER_PIXEL`)."""
+        return max(1, round(EVENTS_PER_PIXEL * height * width))
+
+    @torch.no_grad()
+    def reconstruct_window(self, ev, height: int, width: int) -> torch.Tensor:
+        """The intensity image at the end of one event window: ``(H, W)`` float32 in [0, 1].
+
+        The window is cut into grids of :meth:`events_per_grid` events, counted back from its last
+        event (the oldest grid takes the remainder; :func:`~openess_lite.encodings.voxel.ess_voxel_chunks`),
+        each a ``num_bins`` voxel grid, fed oldest first from a fresh state; the image after the last
+        one is returned. rpg_e2vid runs over a whole recording, so its state carries the history
+        before the window; a sample here is one window, so the state starts at zero for each (an
+        empty window gives the network's output for an all-zero grid).
+        """
+        self.reset()
+        n = self.events_per_grid(height, width)
+        if len(ev) == 0:
+            grids = torch.zeros(1, self.model.num_bins, height, width)
+        else:
+            grids = ess_voxel_chunks(ev, -(-len(ev) // n), n, self.model.num_bins, height, width, stack="chunks")
+        for grid in grids:
+            img = self(grid)
+        self.reset()
+        return img
+
 
 __all__ = ["E2VIDRecurrent", "E2VIDReconstructor", "load_e2vid", "save_e2vid_checkpoint", "E2VID_DEFAULTS",
+           "EVENTS_PER_PIXEL",
            "ConvLayer", "UpsampleConvLayer", "TransposedConvLayer", "ResidualBlock", "ConvLSTM", "ConvGRU",
            "RecurrentConvLayer", "UNetRecurrent"]
