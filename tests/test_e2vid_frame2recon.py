@@ -141,3 +141,11 @@ def test_reproduce_frame2recon_with_e2vid(e2vid, toy_splits, tmp_path, monkeypat
     with pytest.raises(ValueError, match="frame2recon"):
         cli.main(["reproduce", "--data", str(toy_splits["train"]), "--e2vid-checkpoint", str(e2vid["path"]),
                   "--steps", "1", "--out", str(tmp_path / "voxel"), "--no-progress"])
+
+
+def test_readme_quotes_the_grid_size():
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    rec = E2V.E2VIDReconstructor(E2V.E2VIDRecurrent({"num_bins": 5, "num_encoders": 1, "base_num_channels": 2}))
+    assert E2V.EVENTS_PER_PIXEL == 0.35
+    assert (f"{E2V.EVENTS_PER_PIXEL} events per pixel (rpg_e2vid's default: "
+            f"{rec.events_per_grid(440, 640):,} events at 640×440)") in readme

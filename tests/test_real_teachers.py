@@ -266,3 +266,11 @@ def test_reproduce_with_a_teacher_dir_of_real_backbones(tiny_registry, toy_split
     assert cache.text_embeddings["maskclip"].shape[1] == 48 and cache.text_embeddings["dense_teacher"].shape[1] == 32
     # its checkpoints are its own too: a bundled-teacher run in the same --out never resumes them
     assert all("real-" in p.name for p in (out / "checkpoints").glob("*.pt"))
+
+
+def test_readme_quotes_the_input_sizes():
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    vit, cnx = D.short_side_size(440, 640, 224, 16), D.short_side_size(440, 640, 320, 32)
+    assert (f"640×440 becomes {vit[1]}×{vit[0]} and {cnx[1]}×{cnx[0]}. The features are on that grid "
+            f"({vit[1] // 16}×{vit[0] // 16} and {cnx[1] // 32}×{cnx[0] // 32})") in readme
+    assert "short side is the tower's training size (224 px for ViT-B/16, 320 px for `convnext_large_d_320`)" in readme
