@@ -141,6 +141,11 @@ def main(args) -> int:
         torch.set_num_threads(args.threads)
     devices = device_kwargs(args)   # an unavailable --device (or --amp off CUDA) fails here, before any work
     if args.protocol == "efficient":
+        ignored = [opt for opt, value in (("--teacher-dir", args.teacher_dir), ("--e2vid-checkpoint", args.e2vid_checkpoint))
+                   if value is not None]
+        if ignored:   # the study reads the bundled teachers and ReconNet; never drop an option silently
+            raise SystemExit(f"{' and '.join(ignored)} take the annotation-free protocol only; drop them with "
+                             "--protocol efficient")
         run_efficient(args.out, args.data, quick=args.quick, test=args.test,
                       progress=not args.no_progress, **devices)
         return 0
