@@ -121,3 +121,25 @@ def test_frame_teacher_study_trains_baselines_once(seeds_job):
     assert got["diffs"] == pytest.approx([a - b for a, b in zip(ours, base)])
     assert "openess(ssl)-openess(dense)" in study["frame_teachers"]["dense"]["differences"]
     assert "| dense |" in (root / "frame_teachers.md").read_text()
+
+
+def test_bundle_of_a_frame_teacher_study_takes_its_comparison(seeds_job, tmp_path):
+    """The study's reference run (its first frame teacher) is bundled with frame_teachers.{md,json};
+    any other run of the study, or a lone run, is bundled without them."""
+    root = seeds_job["root"]
+    study = tmp_path / "frame_teachers"
+    for ft in ("ssl", "dense"):
+        (study / ft).mkdir(parents=True)
+        for name in AF.BUNDLE_FILES:
+            src = root / ft / name
+            if src.exists():
+                (study / ft / name).write_bytes(src.read_bytes())
+        run = json.loads((root / ft / "run.json").read_text())
+        (study / ft / "run.json").write_text(json.dumps({**run, "standin_teachers": False}))
+    for name in AF.STUDY_FILES:
+        (study / name).write_bytes((root / name).read_bytes())
+    written = AF.bundle_run(study / "ssl", tmp_path / "bundle")
+    assert sorted(p.name for p in written) == sorted(AF.BUNDLE_FILES + AF.STUDY_FILES)
+    assert (tmp_path / "bundle" / "frame_teachers.json").read_text() == (root / "frame_teachers.json").read_text()
+    (study / "frame_teachers.json").unlink()                       # a lone run: no comparison to take
+    assert sorted(p.name for p in AF.bundle_run(study / "ssl", tmp_path / "lone")) == sorted(AF.BUNDLE_FILES)

@@ -60,6 +60,8 @@ BUNDLE_DIR = DATA_DIR.parent / "annotation_free"
 """Where ``openess reproduce --bundle`` puts the default 3-seed run (``data/annotation_free/``)."""
 BUNDLE_FILES = ("summary.json", "run.json", "table1_annotation_free.md", "table1_annotation_free.json",
                 "per_class_iou.md", "per_class_iou.json", "table1_seeds.md", "table1_seeds.json")
+STUDY_FILES = ("frame_teachers.md", "frame_teachers.json")
+"""The frame-teacher study's comparison, bundled beside its first run when that run is part of one."""
 
 
 def method_configs(setting: str, steps: int, seed: int = 0, methods=RESULT_METHODS, **overrides) -> dict:
@@ -315,7 +317,7 @@ def write_seed_tables(summary: dict, out) -> dict:
 
 
 def run_frame_teacher_study(frame_teachers=("ssl", "dense", "vit"), out="results/frame_teachers", *,
-                            log=print, **kw) -> dict:
+                            log=print, export=None, **kw) -> dict:
     """:func:`run_annotation_free` once per F2E frame teacher, in ``out/<frame teacher>/``.
 
     The first frame teacher's run trains every method; the others retrain only OpenESS, since the
@@ -324,6 +326,7 @@ def run_frame_teacher_study(frame_teachers=("ssl", "dense", "vit"), out="results
     the model's frame head and so its initialisation: then every method is trained again. Writes
     ``out/frame_teachers.{md,json}``: OpenESS per frame teacher (mean ± std, every seed), its
     paired difference to each baseline, and to OpenESS with the first frame teacher. Returns that dict.
+    ``export``: write the first frame teacher's OpenESS model there (the default frame teacher's).
     """
     frame_teachers = list(frame_teachers)
     if not frame_teachers or len(set(frame_teachers)) != len(frame_teachers):
@@ -332,11 +335,13 @@ def run_frame_teacher_study(frame_teachers=("ssl", "dense", "vit"), out="results
     runs, dims = {}, {}
     for i, ft in enumerate(frame_teachers):
         methods = RESULT_METHODS if i == 0 else ("openess",)
-        runs[ft] = run_annotation_free(out=out / ft, frame_teacher=ft, methods=methods, log=log, **kw)
+        runs[ft] = run_annotation_free(out=out / ft, frame_teacher=ft, methods=methods, log=log,
+                                       export=export if i == 0 else None, **kw)
         dims[ft] = json.loads((out / ft / "run.json").read_text())["frame_feature_dim"]
         if i > 0 and dims[ft] != dims[frame_teachers[0]]:
             log(f"frame teacher {ft}: {dims[ft]}-d features, not {dims[frame_teachers[0]]}: training the baselines too")
-            runs[ft] = run_annotation_free(out=out / ft, frame_teacher=ft, methods=RESULT_METHODS, log=log, **kw)
+            runs[ft] = run_annotation_free(out=out / ft, frame_teacher=ft, methods=RESULT_METHODS, log=log,
+                                           export=None, **kw)
     study = compare_frame_teachers(runs, frame_teachers)
     (out / "frame_teachers.json").write_text(json.dumps(ev.json_safe(study), indent=2))
     (out / "frame_teachers.md").write_text(frame_teacher_table(study) + "\n")
@@ -394,7 +399,9 @@ def frame_teacher_table(study: dict) -> str:
 
 def bundle_run(out="results", dest=BUNDLE_DIR) -> list:
     """Copy a finished run's small result files (:data:`BUNDLE_FILES`) into ``dest`` (default
-    ``data/annotation_free/``), for README and notebook quotes tested against them.
+    ``data/annotation_free/``), for README and notebook quotes tested against them; when ``out`` is the
+    reference run of a frame-teacher study (``<study>/<frame teacher>/``), the study's comparison
+    (:data:`STUDY_FILES`) too.
 
     Refuses a run made with stand-in teachers (its numbers mean nothing) or with files missing.
     Returns the paths written.
@@ -406,11 +413,14 @@ def bundle_run(out="results", dest=BUNDLE_DIR) -> list:
     run = json.loads((out / "run.json").read_text())
     if run.get("standin_teachers"):
         raise ValueError(f"{out} was made with STAND-IN teachers ({run['teachers']}); bundle a run with the real ones")
+    # a run inside a frame-teacher study (OUT/frame_teachers/<name>/): its comparison goes with it
+    study = out.parent / STUDY_FILES[1]
+    in_study = study.exists() and json.loads(study.read_text()).get("reference") == out.name
     dest.mkdir(parents=True, exist_ok=True)
     written = []
-    for name in BUNDLE_FILES:
-        shutil.copyfile(out / name, dest / name)
-        written.append(dest / name)
+    for src in [out / n for n in BUNDLE_FILES] + ([out.parent / n for n in STUDY_FILES] if in_study else []):
+        shutil.copyfile(src, dest / src.name)
+        written.append(dest / src.name)
     return written
 
 
@@ -447,6 +457,6 @@ def export_model(path, model, cfg, data, metrics: dict, run_info: dict) -> Path:
 
 
 __all__ = ["RESULT_METHODS", "BASELINES", "TEACHER_ROWS", "DEFAULT_STEPS", "QUICK_STEPS", "CONFIDENCE",
-           "INTERVAL_METHOD", "BUNDLE_DIR", "BUNDLE_FILES", "method_configs", "teacher_set", "run_annotation_free",
+           "INTERVAL_METHOD", "BUNDLE_DIR", "BUNDLE_FILES", "STUDY_FILES", "method_configs", "teacher_set", "run_annotation_free",
            "summarize_seeds", "result_methods", "seed_table", "write_seed_tables", "run_frame_teacher_study",
            "compare_frame_teachers", "frame_teacher_table", "bundle_run", "readme_block", "export_model"]
