@@ -119,9 +119,11 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                              "OUT/frame_teachers/ and compare OpenESS across them (e.g. --frame-teachers ssl dense vit)")
     parser.add_argument("--bundle", nargs="?", const=str(BUNDLE_DIR), default=None, metavar="DIR",
                         help="after the run, copy summary.json, run.json and the tables into DIR "
-                             "(default data/annotation_free/) for the README and notebook quotes")
+                             "(default data/annotation_free/) for the README and notebook quotes; with "
+                             "--frame-teachers, the first frame teacher's run and the study's comparison")
     parser.add_argument("--out", default="results", help="output folder (default results/)")
-    parser.add_argument("--export", default=None, help="also write the OpenESS model to this .pt file")
+    parser.add_argument("--export", default=None, help="also write the OpenESS model to this .pt file (first seed; "
+                                                       "with --frame-teachers, the first frame teacher's)")
     parser.add_argument("--teacher-dir", default=None, metavar="DIR",
                         help="teachers from DIR instead of the bundled ones, one weights file per role: the paper's "
                              "real backbones ViT-B-16.openai.<suffix> (MaskCLIP) and "
@@ -154,13 +156,14 @@ def main(args) -> int:
                   n_superpixels=args.superpixels, progress=not args.no_progress, command=command,
                   teacher_dir=args.teacher_dir, e2vid_checkpoint=args.e2vid_checkpoint, **devices)
     if args.frame_teachers:
-        if args.bundle or args.export:
-            raise SystemExit("--bundle and --export take one run; drop them with --frame-teachers")
-        run_frame_teachers(args.frame_teachers, args.data, args.setting, out=args.out, **common)
-        return 0
-    run(args.data, args.setting, out=args.out, export=args.export, frame_teacher=args.frame_teacher, **common)
+        # the first frame teacher's run is the reference: it is exported and bundled, with the comparison
+        run_frame_teachers(args.frame_teachers, args.data, args.setting, out=args.out, export=args.export, **common)
+        bundled = Path(args.out) / "frame_teachers" / args.frame_teachers[0]
+    else:
+        run(args.data, args.setting, out=args.out, export=args.export, frame_teacher=args.frame_teacher, **common)
+        bundled = Path(args.out)
     if args.bundle:
-        for path in bundle_run(args.out, args.bundle):
+        for path in bundle_run(bundled, args.bundle):
             print(f"bundled {path}")
     return 0
 
