@@ -661,10 +661,11 @@ def make_optimizer(model: EventSegModel, cfg: TrainConfig):
 
 
 def save_checkpoint(path, model, opt, sched, step: int, history: list, cfg: TrainConfig) -> Path:
-    """Write a checkpoint atomically (``<path>.partial`` then ``os.replace``)."""
+    """Write a checkpoint atomically (``<path>.<pid>.partial`` then ``os.replace``; one temporary name
+    per process, so two processes writing the same checkpoint never write into one file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.partial")
     torch.save({"format": "openess-lite-train/1", "config": cfg.identity(), "step": step, "history": history,
                 "model_config": asdict(model.config), "model": model.state_dict(), "optimizer": opt.state_dict() if opt else None,
                 "scheduler": sched.state_dict() if sched else None}, tmp)

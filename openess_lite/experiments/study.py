@@ -353,29 +353,38 @@ class CellStore:
         return rec
 
 
-def select_schedules(study: _Study, store: CellStore, fractions, progress_bar=None) -> dict:
+def select_schedules(study: _Study, store: CellStore, fractions, progress_bar=None, from_end: bool = False) -> dict:
     """Per budget, the learning rate of ``lr_grid`` with the best mean hold-out mIoU over the
     :data:`SELECTION_INITS` at the first seed, on the main setting (the hold-out is part of the
-    training split). Returns ``{protocol: {lr, max_steps, eval_every, patience, grid}}``."""
+    training split). Returns ``{protocol: {lr, max_steps, eval_every, patience, grid}}``.
+
+    The runs are measured first (``from_end``: last one first, so a second process splits them
+    with the first), then read back per budget; a run the other process has not stored yet is measured here."""
     cfg, setting, seed = study.cfg, study.cfg.settings[0], study.cfg.seeds[0]
+    runs = [(protocol, lr, init) for protocol in fractions for lr in cfg.lr_grid for init in SELECTION_INITS]
+
+    def measured(protocol, lr, init) -> dict:
+        key = f"select/{setting}/{init}/{protocol}/lr{lr:g}/s{seed}"
+        rec = store.get(key)
+        if rec is None:
+            t0 = time.time()
+            r = study.run_cell(setting, init, protocol, seed, lr=lr)
+            # the whole record: the run at the chosen lr *is* this cell's seed-0 measurement
+            rec = store.put(key, {**r, "setting": setting, "init": init, "protocol": protocol, "seed": seed,
+                                  "lr": lr, "seconds": time.time() - t0, "started_at": t0, "ended_at": time.time(),
+                                  "device": str(study.train_kw.get("device", "cpu"))})
+        return rec
+
+    for run in (runs[::-1] if from_end else runs):
+        measured(*run)
+        if progress_bar is not None:
+            progress_bar.update(1)
     schedules = {}
     for protocol in fractions:
         grid = {}
         for lr in cfg.lr_grid:
             for init in SELECTION_INITS:
-                key = f"select/{setting}/{init}/{protocol}/lr{lr:g}/s{seed}"
-                rec = store.get(key)
-                if rec is None:
-                    t0 = time.time()
-                    r = study.run_cell(setting, init, protocol, seed, lr=lr)
-                    # the whole record: the run at the chosen lr *is* this cell's seed-0 measurement
-                    rec = store.put(key, {**r, "setting": setting, "init": init, "protocol": protocol, "seed": seed,
-                                          "lr": lr, "seconds": time.time() - t0, "started_at": t0,
-                                          "ended_at": time.time(),
-                                          "device": str(study.train_kw.get("device", "cpu"))})
-                grid.setdefault(f"{lr:g}", {})[init] = rec
-                if progress_bar is not None:
-                    progress_bar.update(1)
+                grid.setdefault(f"{lr:g}", {})[init] = measured(protocol, lr, init)
         means = {lr: float(np.mean([r["holdout_miou"] for r in v.values()])) for lr, v in grid.items()}
         best = max(means, key=means.get)
         schedules[protocol] = {"lr": float(best), "max_steps": study.max_steps(setting, protocol),
@@ -453,7 +462,7 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     fractions = sorted({p for _, _, p, _ in cells if p != "LP"}, key=_fraction)
     n_select = len(fractions) * len(cfg.lr_grid) * len(SELECTION_INITS)
     bar = tqdm(total=n_select + len(cells), desc="efficient study (cells)", disable=not progress)
-    schedules = select_schedules(study, store, fractions, bar)
+    schedules = select_schedules(study, store, fractions, bar, from_end=from_end)
     records = []
     for setting, init, protocol, seed in cells:
         key = cell_key(setting, init, protocol, seed)
@@ -516,9 +525,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--readme-sentence", default=None, metavar="EFFICIENT_JSON",
                         help="only print the README's sentence for this results file")
     parser.add_argument("--from-end", action="store_true",
-                        help="work through the cells from the last one: start a second process with the same options "
-                             "and --out once the first has chosen the schedules, and the two split the study (each "
-                             "skips what the other has stored); a last plain run writes the tables")
+                        help="work through the cells (the schedule selection's runs too) from the last one: a second "
+                             "process with the same options and --out splits the study with the first (each skips "
+                             "what the other has stored); whichever ends last writes the full tables")
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)   # --device, --amp, --workers: every pre-training, probe and fine-tuning
