@@ -45,7 +45,22 @@ def test_means_and_intervals_follow_from_the_per_seed_values(summary):
 
 
 def test_readme_quotes_the_bundled_run_verbatim(summary):
-    block = AF.readme_block(summary)
+    run = json.loads((BUNDLE / "run.json").read_text())
+    block = AF.readme_block(summary, run["teacher_frame_pseudo_labels"])
     assert block in README.read_text(), (
         "README.md must quote the bundled run as openess_lite.experiments.annotation_free.readme_block(summary) "
         "writes it:\n" + block)
+
+
+def test_readme_states_the_targets_as_the_bundled_files_give_them(summary):
+    run = json.loads((BUNDLE / "run.json").read_text())
+    study = json.loads((BUNDLE / "frame_teachers.json").read_text())
+    sentence = AF.targets_sentence(AF.check_targets(summary, run, study))
+    assert sentence in README.read_text(), "README.md must quote, verbatim:\n" + sentence
+
+
+def test_readme_quotes_the_frame_teacher_table_verbatim():
+    study = json.loads((BUNDLE / "frame_teachers.json").read_text())
+    table = AF.frame_teacher_table(study).split("\n", 2)[2]        # without its title line
+    assert (BUNDLE / "frame_teachers.md").read_text().strip() == AF.frame_teacher_table(study).strip()
+    assert table in README.read_text(), "README.md must quote, verbatim:\n" + table

@@ -424,19 +424,75 @@ def bundle_run(out="results", dest=BUNDLE_DIR) -> list:
     return written
 
 
-def readme_block(summary: dict) -> str:
+def readme_block(summary: dict, teacher_rows: dict | None = None) -> str:
     """The markdown the README quotes for a bundled run (a test checks the README holds it verbatim):
-    mean ± std per method over the seeds, then OpenESS minus each baseline with its interval."""
+    mean ± std per method over the seeds, the teachers' own frame pseudo-labels (``teacher_rows``,
+    ``run.json``'s ``teacher_frame_pseudo_labels``: one number each, no seed), then OpenESS minus
+    each baseline with its interval."""
     n = len(summary["seeds"])
     lines = [f"| Method (zero-shot, test split, {n} seeds) | mIoU mean ± std | Acc mean ± std |", "|---|---|---|"]
     for m in result_methods(summary):
         r = summary[m]
         lines.append(f"| {m} | {_pm(r['miou'], r['miou_std'])} | {_pm(r['acc'], r['acc_std'])} |")
+    for name, r in (teacher_rows or {}).items():
+        lines.append(f"| *{name}* | {ev.fmt_cell(r['miou'])} | {ev.fmt_cell(r['acc'])} |")
     for name, d in summary["paired_differences"].items():
         lines.append(f"| {name.replace('-', ' − ', 1)} (paired, 95 % interval) | {d['mean']:+.2f} "
                      f"[{d['low']:+.2f}, {d['high']:+.2f}] | |")
     return "\n".join(lines)
 
+
+
+TARGETS = {"openess_minus_dense_teacher": 2.0, "openess_minus_maskclip": 10.0, "openess_minus_own_teacher_frames": 5.0}
+"""The issue's annotation-free targets (mIoU points): OpenESS minus the dense-teacher baseline (with
+the paired interval above 0 too), minus the MaskCLIP baseline, minus its own teacher's frame pseudo-labels."""
+
+
+def check_targets(summary: dict, run: dict, frame_study: dict | None = None) -> dict:
+    """Each annotation-free target of the bundled run, from its files: ``{name: {'met', 'value', ...}}``.
+
+    ``summary`` / ``run``: ``summary.json`` / ``run.json``; ``frame_study``: ``frame_teachers.json``
+    (adds F2E with the self-supervised frame teacher >= F2E with the dense CLIP teacher, paired by seed).
+    """
+    d, out = summary["paired_differences"], {}
+    if "openess-dense_teacher" in d:
+        x = d["openess-dense_teacher"]
+        out["openess_minus_dense_teacher"] = {"met": bool(x["mean"] >= TARGETS["openess_minus_dense_teacher"]
+                                                          and x["low"] > 0), "value": x["mean"],
+                                              "low": x["low"], "high": x["high"],
+                                              "target": TARGETS["openess_minus_dense_teacher"]}
+    if "openess-maskclip" in d:
+        x = d["openess-maskclip"]
+        out["openess_minus_maskclip"] = {"met": bool(x["mean"] >= TARGETS["openess_minus_maskclip"]), "value": x["mean"],
+                                         "low": x["low"], "high": x["high"], "target": TARGETS["openess_minus_maskclip"]}
+    own = run["configs"]["openess"]["pseudo_labels"]
+    teacher = run["teacher_frame_pseudo_labels"][TEACHER_ROWS[own]]["miou"]
+    gap = summary["openess"]["miou"] - teacher
+    out["openess_minus_own_teacher_frames"] = {"met": bool(gap >= TARGETS["openess_minus_own_teacher_frames"]),
+                                               "value": gap, "teacher": own, "teacher_miou": teacher,
+                                               "openess_miou": summary["openess"]["miou"],
+                                               "target": TARGETS["openess_minus_own_teacher_frames"]}
+    if frame_study is not None and "dense" in frame_study["frame_teachers"]:
+        ref = frame_study["reference"]
+        x = frame_study["frame_teachers"]["dense"]["differences"][f"openess({ref})-openess(dense)"]
+        out["f2e_ssl_ge_f2e_dense"] = {"met": bool(x["mean"] >= 0), "value": x["mean"], "low": x["low"],
+                                       "high": x["high"], "target": 0.0}
+    return out
+
+
+def targets_sentence(targets: dict) -> str:
+    """The README's one-paragraph account of :func:`check_targets` (a test checks it is quoted verbatim)."""
+    words = {"openess_minus_dense_teacher": "OpenESS − dense-teacher baseline",
+             "openess_minus_maskclip": "OpenESS − MaskCLIP baseline",
+             "openess_minus_own_teacher_frames": "OpenESS − its own teacher's frame pseudo-labels",
+             "f2e_ssl_ge_f2e_dense": "OpenESS with the self-supervised frame teacher − with the dense CLIP teacher"}
+    parts = []
+    for name, t in targets.items():
+        interval = f" [{t['low']:+.2f}, {t['high']:+.2f}]" if "low" in t else ""
+        need = f"≥ {t['target']:+.1f}" + (" with the interval above 0" if name == "openess_minus_dense_teacher" else "")
+        parts.append(f"{words[name]}: {t['value']:+.2f}{interval} (target {need}: {'met' if t['met'] else 'not met'})")
+    met = sum(t["met"] for t in targets.values())
+    return f"Targets met: {met} of {len(targets)}. " + "; ".join(parts) + "."
 
 def export_model(path, model, cfg, data, metrics: dict, run_info: dict) -> Path:
     """Write a small fp16 model file (plus a ``.md`` beside it with the command and the metrics it
@@ -459,4 +515,5 @@ def export_model(path, model, cfg, data, metrics: dict, run_info: dict) -> Path:
 __all__ = ["RESULT_METHODS", "BASELINES", "TEACHER_ROWS", "DEFAULT_STEPS", "QUICK_STEPS", "CONFIDENCE",
            "INTERVAL_METHOD", "BUNDLE_DIR", "BUNDLE_FILES", "STUDY_FILES", "method_configs", "teacher_set", "run_annotation_free",
            "summarize_seeds", "result_methods", "seed_table", "write_seed_tables", "run_frame_teacher_study",
-           "compare_frame_teachers", "frame_teacher_table", "bundle_run", "readme_block", "export_model"]
+           "compare_frame_teachers", "frame_teacher_table", "bundle_run", "readme_block", "TARGETS", "check_targets",
+           "targets_sentence", "export_model"]
