@@ -6,10 +6,12 @@ import warnings
 
 import numpy as np
 import pytest
+import torch
 from scipy import stats
 
 from openess_lite import cli
 from openess_lite.experiments import annotation_free as AF
+from openess_lite.models import load_model
 
 
 def _metrics(miou, acc, iou):
@@ -165,3 +167,20 @@ def test_targets_follow_the_numbers_by_hand():
     summary["paired_differences"]["openess-dense_teacher"] = interval(3.0, -0.1, 6.1)
     assert AF.check_targets(summary, run)["openess_minus_dense_teacher"]["met"] is False
     assert AF.targets_sentence(t).startswith("Targets met: 2 of 4.")
+
+
+def test_export_finished_run_writes_the_checkpoints_model(seeds_job, tmp_path):
+    """A finished run exports its OpenESS model afterwards: the seed's checkpoint weights (fp16), with
+    that seed's metrics from summary.json; a seed the run lacks is refused."""
+    out = seeds_job["out"]
+    path = AF.export_finished_run(out, tmp_path / "openess.pt", seed=1)
+    model, info = load_model(path)
+    trained, _ = load_model(out / "checkpoints" / "frame2voxel_openess_seed1.pt")
+    for (name, a), (_, b) in zip(model.state_dict().items(), trained.state_dict().items()):
+        if a.is_floating_point():
+            assert torch.allclose(a.float(), b.float(), atol=1e-2, rtol=1e-2), name
+    summary = json.loads((out / "summary.json").read_text())
+    assert info["metrics"]["miou"] == pytest.approx(summary["openess"]["per_seed"]["1"]["miou"])
+    assert "export_finished_run" in (tmp_path / "openess.md").read_text()
+    with pytest.raises(ValueError, match="seed 7"):
+        AF.export_finished_run(out, tmp_path / "x.pt", seed=7)

@@ -43,7 +43,7 @@ from .. import evaluate as ev
 from .. import train as T
 from ..datasets.labels import class_names as dataset_class_names
 from ..datasets.splits import holdout_by_sequence, resolve_splits, split_size
-from ..models import save_model
+from ..models import load_model, save_model
 from ..safe_io import portable_command, portable_record
 
 RESULT_METHODS = ("random", "maskclip", "dense_teacher", "openess")
@@ -202,7 +202,7 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
     run_info = portable_record({**run_info, "command": portable_command(command)})
     (out / "run.json").write_text(json.dumps(ev.json_safe(run_info), indent=2))
     if export and "openess" in first:
-        export_model(export, first["openess"].model, configs[seeds[0]]["openess"], train_data,
+        export_model(export, first["openess"].model, configs[seeds[0]]["openess"], train_data.class_names,
                      per_seed[seeds[0]]["openess"], run_info)
     log(f"wrote {out}/ in {timings['total_s']:.0f} s")
     return summary
@@ -494,9 +494,9 @@ def targets_sentence(targets: dict) -> str:
     met = sum(t["met"] for t in targets.values())
     return f"Targets met: {met} of {len(targets)}. " + "; ".join(parts) + "."
 
-def export_model(path, model, cfg, data, metrics: dict, run_info: dict) -> Path:
+def export_model(path, model, cfg, class_names, metrics: dict, run_info: dict, note: str | None = None) -> Path:
     """Write a small fp16 model file (plus a ``.md`` beside it with the command and the metrics it
-    reached), loadable with :func:`openess_lite.models.load_model`."""
+    reached, and ``note`` if given), loadable with :func:`openess_lite.models.load_model`."""
     path = Path(path)
     clean = {k: v for k, v in run_info.items() if k in ("command", "data", "setting", "steps", "seed", "quick",
                                                          "teachers", "cache_params", "standin_teachers")}
@@ -506,14 +506,38 @@ def export_model(path, model, cfg, data, metrics: dict, run_info: dict) -> Path:
           f"- teachers: {json.dumps(run_info.get('teachers'))}",
           f"- zero-shot on the test split: mIoU {metrics['miou']:.2f}, acc {metrics['acc']:.2f} (percent)",
           "- per-class IoU: " + ", ".join(f"{n} {v:.1f}" if v == v else f"{n} n/a"
-                                          for n, v in zip(data.class_names, metrics["iou"])),
-          "", "Load with `openess_lite.models.load_model(path)`."]
+                                          for n, v in zip(class_names, metrics["iou"])),
+          *([f"- {note}"] if note else []), "", "Load with `openess_lite.models.load_model(path)`."]
     path.with_suffix(".md").write_text("\n".join(md) + "\n")
     return path
+
+
+def export_finished_run(out, path, seed: int | None = None) -> Path:
+    """Export the OpenESS model of a finished run in ``out`` (its first seed by default) from its
+    checkpoint, as ``--export`` would have during the run: same file, metrics from ``summary.json``."""
+    out = Path(out)
+    run, summary = (json.loads((out / n).read_text()) for n in ("run.json", "summary.json"))
+    seed = run["seeds"][0] if seed is None else int(seed)
+    if str(seed) not in summary["openess"]["per_seed"]:
+        raise ValueError(f"{out} has no OpenESS run for seed {seed}; seeds: {run['seeds']}")
+    found = sorted((out / "checkpoints").glob(f"*_openess_seed{seed}.pt"))
+    if len(found) != 1:
+        raise FileNotFoundError(f"expected one OpenESS checkpoint of seed {seed} in {out / 'checkpoints'}, found {found}")
+    cfg = replace(T.config_from_dict(run["configs"]["openess"]), seed=seed, checkpoint=str(found[0]))
+    ckpt = T.load_checkpoint(found[0])
+    if ckpt["config"] != cfg.identity() or ckpt["step"] < cfg.steps:
+        raise ValueError(f"{found[0]} is not the finished OpenESS run recorded in {out / 'run.json'}")
+    metrics = {k: (float("nan") if v is None else v) for k, v in summary["openess"]["per_seed"][str(seed)].items()
+               if k != "iou"}
+    metrics["iou"] = [float("nan") if v is None else v for v in summary["openess"]["per_seed"][str(seed)]["iou"]]
+    model = load_model(found[0])[0]
+    return export_model(path, model, cfg, dataset_class_names(run["cache_params"]["dataset"]), metrics, run,
+                        note=f"exported after the run from its checkpoint `{found[0].name}` "
+                             "(experiments.annotation_free.export_finished_run)")
 
 
 __all__ = ["RESULT_METHODS", "BASELINES", "TEACHER_ROWS", "DEFAULT_STEPS", "QUICK_STEPS", "CONFIDENCE",
            "INTERVAL_METHOD", "BUNDLE_DIR", "BUNDLE_FILES", "STUDY_FILES", "method_configs", "teacher_set", "run_annotation_free",
            "summarize_seeds", "result_methods", "seed_table", "write_seed_tables", "run_frame_teacher_study",
            "compare_frame_teachers", "frame_teacher_table", "bundle_run", "readme_block", "TARGETS", "check_targets",
-           "targets_sentence", "export_model"]
+           "targets_sentence", "export_model", "export_finished_run"]
