@@ -48,6 +48,11 @@ Three forms (:func:`t2e_loss`):
 * ``variant='paper', denominator='all'`` (the kit's earlier reading of Eq. 6, a softmax over
   pixels): the same with the positives in the denominator too, :math:`\sum_i e^{s_{iq}}`.
 
+Training feeds T2E the logits themselves (:func:`t2e_loss_from_logits`), computed through the
+folded text head from the event network's own features
+(:meth:`openess_lite.models.heads.ProjectionHead.cosine_scores`): the same loss as :func:`t2e_loss`
+on the text head's output up to float rounding, without its CLIP-wide map.
+
 The objective is :math:`L = L_{F2E} + \alpha L_{T2E}` (:func:`total_loss`, :class:`OpenESSLoss`).
 
 **Superpixels without events.** Both losses take an optional ``event_mask``. Training does not
@@ -275,12 +280,27 @@ def _check_text_inputs(event_feats, text_embeddings, pseudo_labels, ignore_index
     if text_embeddings.shape[1] != D:
         raise ValueError(f"text_embeddings have D={text_embeddings.shape[1]} but event_feats D={D}; project the "
                          "event features into CLIP's text space first (openess_lite.models.heads.text_head)")
-    _check_id_map("pseudo_labels", pseudo_labels, B, H, W)
-    C = text_embeddings.shape[0]
+    _check_class_ids(pseudo_labels, text_embeddings.shape[0], ignore_index, (B, H, W))
+
+
+def _check_class_ids(pseudo_labels, num_classes: int, ignore_index: int, size: tuple) -> None:
+    _check_id_map("pseudo_labels", pseudo_labels, *size)
+    C = num_classes
     bad = (pseudo_labels != ignore_index) & ((pseudo_labels < 0) | (pseudo_labels >= C))
     if bad.any():
         raise ValueError(f"pseudo_labels hold class ids outside 0..{C - 1} (and not the ignore index "
                          f"{ignore_index}), e.g. {int(pseudo_labels[bad][0])}; one text embedding per class is needed")
+
+
+def _check_t2e_options(variant: str, positives: str, denominator: str) -> None:
+    if variant not in ("paper", "official"):
+        raise ValueError(f"unknown T2E variant {variant!r}; expected 'paper' or 'official'")
+    if positives not in ("sum", "each"):
+        raise ValueError(f"unknown positives mode {positives!r}; expected 'sum' or 'each'")
+    _check_denominator(denominator)
+    if variant == "official" and denominator != "all":
+        raise ValueError("denominator='negatives' belongs to the paper's Eq. 6 (variant='paper'); the official "
+                         "variant is a per-pixel cross-entropy + Dice and has no pixel denominator")
 
 
 def _pixel_logits(event_feats, text_embeddings, tau):
@@ -375,22 +395,34 @@ def t2e_loss(event_feats: torch.Tensor, text_embeddings: torch.Tensor, pseudo_la
     -------
     scalar Tensor (0, still attached to the graph, when no pixel is valid or nothing contrasts)
     """
-    if variant not in ("paper", "official"):
-        raise ValueError(f"unknown T2E variant {variant!r}; expected 'paper' or 'official'")
-    if positives not in ("sum", "each"):
-        raise ValueError(f"unknown positives mode {positives!r}; expected 'sum' or 'each'")
-    _check_denominator(denominator)
-    if variant == "official" and denominator != "all":
-        raise ValueError("denominator='negatives' belongs to the paper's Eq. 6 (variant='paper'); the official "
-                         "variant is a per-pixel cross-entropy + Dice and has no pixel denominator")
+    _check_t2e_options(variant, positives, denominator)
     _check_tau(tau)
     _check_text_inputs(event_feats, text_embeddings, pseudo_labels, ignore_index)
-    B, D, H, W = event_feats.shape
+    return t2e_loss_from_logits(_pixel_logits(event_feats, text_embeddings, tau), pseudo_labels, variant=variant,
+                                positives=positives, denominator=denominator, ignore_index=ignore_index,
+                                event_mask=event_mask, dice_weight=dice_weight)
+
+
+def t2e_loss_from_logits(logits: torch.Tensor, pseudo_labels: torch.Tensor, *, variant: str = "paper",
+                         positives: str = "sum", denominator: str = "all", ignore_index: int = IGNORE_INDEX,
+                         event_mask: torch.Tensor | None = None, dice_weight: float = 1.0) -> torch.Tensor:
+    r""":func:`t2e_loss` from the pixel-class logits :math:`s_{iq} = \cos(e_i, h^{txt}_q)/\tau` themselves.
+
+    ``logits (B, C, H, W)``; every other argument as :func:`t2e_loss`, which is this function applied
+    to the cosines of its ``D``-wide feature map. Training computes the logits without that map,
+    from the event network's own features through the folded text head
+    (``model.text_head.cosine_scores(feats, text) / tau``,
+    :meth:`openess_lite.models.heads.ProjectionHead.cosine_scores`): the same loss up to float
+    rounding, with CLIP's 512 channels never materialised (``tests/test_folded_t2e.py``).
+    """
+    _check_t2e_options(variant, positives, denominator)
+    _check_feature_map("logits", logits)
+    B, C, H, W = logits.shape
+    _check_class_ids(pseudo_labels, C, ignore_index, (B, H, W))
     event_mask = _check_mask(event_mask, B, H, W)
-    labels = pseudo_labels.long().to(event_feats.device)
+    labels = pseudo_labels.long().to(logits.device)
     if event_mask is not None:
         labels = torch.where(event_mask.to(labels.device), labels, torch.full_like(labels, ignore_index))
-    logits = _pixel_logits(event_feats, text_embeddings, tau)          # (B, C, H, W)
     valid = labels != ignore_index
     if not valid.any():
         return logits.sum() * 0.0
@@ -472,5 +504,5 @@ class OpenESSLoss(nn.Module):
                 f"f2e_denominator={self.f2e_denominator!r}, t2e_denominator={self.t2e_denominator!r}")
 
 
-__all__ = ["DENOMINATORS", "offset_superpixels", "superpixel_mean_pool", "f2e_loss", "t2e_loss", "dice_loss", "total_loss",
-           "OpenESSLoss"]
+__all__ = ["DENOMINATORS", "offset_superpixels", "superpixel_mean_pool", "f2e_loss", "t2e_loss", "t2e_loss_from_logits",
+           "dice_loss", "total_loss", "OpenESSLoss"]

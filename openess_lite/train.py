@@ -73,7 +73,7 @@ from .datasets.splits import budget_mask
 from .encodings import VoxelEncoder, leaky_integration, poisson_encode
 from .encodings.recon import log_to_display
 from .evaluate import ConfusionMatrix
-from .losses import DENOMINATORS, f2e_loss, t2e_loss, total_loss
+from .losses import DENOMINATORS, f2e_loss, t2e_loss_from_logits, total_loss
 from .models import EventSegModel, ModelConfig
 from .models.e2vid import E2VIDReconstructor, load_e2vid
 from .models.recon_net import RECON_NET_PATH, load_recon_net, reconstruct
@@ -188,6 +188,8 @@ class TrainConfig:
             raise ValueError(f"steps must be >= 0 and batch_size >= 1, got {self.steps}, {self.batch_size}")
         if not 0.0 < self.label_fraction <= 1.0:
             raise ValueError(f"label_fraction must be in (0, 1], got {self.label_fraction}")
+        if not (self.tau_f2e > 0 and self.tau_t2e > 0):
+            raise ValueError(f"temperatures must be positive, got tau_f2e={self.tau_f2e}, tau_t2e={self.tau_t2e}")
         for name in ("f2e_denominator", "t2e_denominator"):
             if getattr(self, name) not in DENOMINATORS:
                 raise ValueError(f"{name} must be one of {DENOMINATORS}, got {getattr(self, name)!r}")
@@ -621,6 +623,8 @@ def compute_losses(model: EventSegModel, batch: dict, data: DistillData, cfg: Tr
     zero = feats.sum() * 0.0
     out = {"f2e": zero, "t2e": zero, "ce": zero}
     if cfg.method in ("openess", "f2e_only"):
+        # F2E keeps its f2e_dim-wide maps: both heads L2-normalise every pixel before the superpixel
+        # means, so projecting the pooled features instead would be another loss (unlike T2E's fold)
         event, frame, superpixels = model.f2e_head(feats), model.frame_head(batch["frame_features"]), batch["superpixels"]
         if torch.is_grad_enabled() and process_group()[1] > 1:
             # every superpixel of the global batch is a negative, as in one process
@@ -628,9 +632,12 @@ def compute_losses(model: EventSegModel, batch: dict, data: DistillData, cfg: Tr
         out["f2e"] = f2e_loss(event, frame, superpixels, tau=cfg.tau_f2e, event_mask=mask,
                               denominator=cfg.f2e_denominator)
     if cfg.method in ("openess", "maskclip", "dense_teacher"):
-        out["t2e"] = t2e_loss(model.text_head(feats), data.text_embeddings[cfg.text_role].to(feats.device),
-                              batch["pseudo_labels"], tau=cfg.tau_t2e, variant=cfg.t2e_variant, event_mask=mask,
-                              denominator=cfg.t2e_denominator)
+        # T2E's logits through the folded text head: the same loss as losses.t2e_loss on
+        # model.text_head(feats) up to float rounding, without its CLIP-wide (512-channel) map, which
+        # was most of a step's memory (models.heads: ProjectionHead.cosine_scores; tests/test_folded_t2e.py)
+        cosines = model.text_head.cosine_scores(feats, data.text_embeddings[cfg.text_role].to(feats.device))
+        out["t2e"] = t2e_loss_from_logits(cosines / cfg.tau_t2e, batch["pseudo_labels"], variant=cfg.t2e_variant,
+                                          event_mask=mask, denominator=cfg.t2e_denominator)
     if cfg.method == "supervised":
         out["ce"] = F.cross_entropy(model.classifier(feats), batch["labels"], ignore_index=IGNORE_INDEX)
     alpha = cfg.alpha if cfg.method == "openess" else 1.0

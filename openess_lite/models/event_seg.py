@@ -17,7 +17,7 @@ from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from .. import DATA_DIR
 from ..safe_io import load_torch_file
-from .heads import ProjectionHead, f2e_heads, text_head
+from .heads import ProjectionHead, f2e_heads, pointwise_linear, text_head
 from .networks import build_event_network
 
 EXPORT_FORMAT = "openess-lite-model/1"
@@ -94,9 +94,10 @@ class EventSegModel(nn.Module):
         ``t_c . head(up(f)) = up(t_c . head(f))``. The text head's per-pixel L2 normalisation scales
         all classes of a pixel by the same positive factor, so it does not change the argmax and is
         skipped. Here the text head and the (normalised) text embeddings are folded into one
-        ``feat_dim -> C`` 1x1 conv on the half-resolution map, and only the ``C`` class channels are
-        upsampled. Predictions equal ``argmax(cosine(forward(x), text))`` up to float rounding
-        (a pixel whose two best classes tie within rounding may flip; ``tests/test_fast_zero_shot.py``).
+        ``feat_dim -> C`` 1x1 conv on the half-resolution map (:meth:`ProjectionHead.text_scores`,
+        the same fold as training's T2E), and only the ``C`` class channels are upsampled.
+        Predictions equal ``argmax(cosine(forward(x), text))`` up to float rounding (a pixel whose
+        two best classes tie within rounding may flip; ``tests/test_fast_zero_shot.py``).
 
         A text head with a hidden layer is not linear: then this falls back to ``forward``'s cosines.
 
@@ -105,9 +106,8 @@ class EventSegModel(nn.Module):
         x : Tensor ``(B, C_in, H, W)`` (or ``(B, T, C_in, H, W)`` spikes)
         text_embeddings : Tensor ``(C, text_dim)``, any scale (normalised here)
         """
-        text = F.normalize(text_embeddings.float().to(x.device), dim=1)
-        proj = self.text_head.proj
-        if not isinstance(proj, nn.Conv2d):
+        if not self.text_head.is_linear:
+            text = F.normalize(text_embeddings.float().to(x.device), dim=1)
             return torch.einsum("bdhw,cd->bchw", self.forward(x), text)
         h, w = x.shape[-2:]
         multiple = self.backbone.pad_multiple
@@ -117,10 +117,7 @@ class EventSegModel(nn.Module):
         if getattr(self, "channels_last", False) and padded.ndim == 4:
             padded = padded.contiguous(memory_format=torch.channels_last)
         half = self.backbone(padded, full_resolution=False)
-        weight = text @ proj.weight.flatten(1).to(text.dtype)          # (C, feat_dim)
-        bias = text @ proj.bias.to(text.dtype)                         # (C,)
-        # the folded 1x1 conv as one matrix product (torch's CPU conv takes a slow path for it)
-        scores = torch.einsum("cd,bdhw->bchw", weight, half.to(text.dtype)) + bias[:, None, None]
+        scores = self.text_head.text_scores(half, text_embeddings)     # (B, C, h, w): the folded head
         scores = F.interpolate(scores, size=padded.shape[-2:], mode="bilinear", align_corners=False)
         return scores[..., :h, :w]
 
@@ -173,8 +170,7 @@ class PointwiseConv(nn.Module):
                 and module.padding == (0, 0) and module.groups == 1 and module.dilation == (1, 1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = torch.einsum("oi,bihw->bohw", self.weight, x)
-        return y if self.bias is None else y + self.bias[:, None, None]
+        return pointwise_linear(x, self.weight, self.bias)
 
 
 def channel_argmax(scores: torch.Tensor) -> torch.Tensor:

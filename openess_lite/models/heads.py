@@ -1,4 +1,4 @@
-"""The small trainable projection heads OpenESS puts between its networks and its losses.
+r"""The small trainable projection heads OpenESS puts between its networks and its losses.
 
 - F2E: the event network's features and the frozen frame teacher's features live in
   different spaces; one head each maps them into a shared space (256-d in the official code,
@@ -8,6 +8,14 @@
 
 A head is a 1x1 convolution (a per-pixel linear map), optionally with one hidden layer
 (a per-pixel MLP), optional bilinear upsampling, and L2 normalisation over channels.
+
+**Folding the text head.** T2E and zero-shot inference only need the dot products of the text
+head's output with the ``C`` class embeddings, and its length. For a linear head
+:math:`y = W f + b` (``W``: ``(D, F)``, ``D`` = CLIP's width, 512, ``F`` = the event network's, 64)
+both come from the ``F``-channel map ``f`` itself: :math:`\hat t_c \cdot y = (\hat T W)_c f + (\hat T b)_c`
+and :math:`\|y\|^2 = f^\top (W^\top W) f + 2 (W^\top b) \cdot f + \|b\|^2`, so the ``D``-channel map,
+the biggest tensor of a training step, is never made (:meth:`ProjectionHead.text_scores`,
+:meth:`ProjectionHead.cosine_scores`).
 """
 from __future__ import annotations
 
@@ -60,6 +68,68 @@ class ProjectionHead(nn.Module):
     def extra_repr(self) -> str:
         return f"upsample={self.upsample}, normalize={self.normalize}"
 
+    @property
+    def is_linear(self) -> bool:
+        """True for a single 1x1 convolution without upsampling: a per-pixel affine map ``W f + b``
+        (what :meth:`text_scores` and :meth:`cosine_scores` fold)."""
+        return isinstance(self.proj, nn.Conv2d) and self.upsample == 1
+
+    def fold_text(self, text_embeddings: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        r"""The head followed by dot products with the unit text embeddings, as one affine map.
+
+        Returns ``weight (C, in_channels)`` = :math:`\hat T W` and ``bias (C,)`` = :math:`\hat T b`,
+        so that :math:`\hat t_c \cdot (W f + b)` = ``weight[c] @ f + bias[c]`` (linear heads only).
+        ``text_embeddings (C, out_channels)``, any scale (normalised here).
+        """
+        if not self.is_linear:
+            raise ValueError("only a linear head (one 1x1 conv, no upsampling) folds into the text embeddings")
+        weight = self.proj.weight
+        text = F.normalize(text_embeddings.to(device=weight.device, dtype=weight.dtype), dim=1)
+        return text @ weight.flatten(1), text @ self.proj.bias
+
+    def text_scores(self, x: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
+        """Dot products of the (un-normalised) projection ``W x + b`` with each unit text embedding,
+        ``(B, C, H, W)``, computed from the ``in_channels``-wide map (:meth:`fold_text`); linear heads only."""
+        weight, bias = self.fold_text(text_embeddings)
+        return pointwise_linear(x.to(weight.dtype), weight, bias)
+
+    def cosine_scores(self, x: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
+        """Cosine similarity of every pixel's projection with every text embedding, ``(B, C, H, W)``.
+
+        The same numbers (up to float rounding) as normalising ``forward(x)`` and taking its dot
+        products with the unit text embeddings, but for a linear head without the
+        ``out_channels``-wide map (module docstring): the dot products come from :meth:`text_scores`,
+        the length from the ``in_channels x in_channels`` Gram matrix ``W^T W``. The length is
+        clamped at 1e-12 as :func:`torch.nn.functional.normalize` clamps it, and computed in float32
+        even under autocast (its squared form would lose too much in half precision). A head that
+        is not linear (hidden layer, upsampling) computes ``forward(x)`` and its cosines.
+        """
+        if not self.is_linear:
+            text = F.normalize(text_embeddings.to(device=x.device, dtype=x.dtype), dim=1)
+            return torch.einsum("bdhw,cd->bchw", F.normalize(self.forward(x), dim=1), text)
+        dots = self.text_scores(x, text_embeddings)
+        with torch.autocast(x.device.type, enabled=False):
+            f = x.float()
+            w, b = self.proj.weight.flatten(1).float(), self.proj.bias.float()     # (D, F), (D,)
+            gram, wb = w.t() @ w, w.t() @ b                                        # (F, F), (F,)
+            squared = (f * pointwise_linear(f, gram, 2 * wb)).sum(dim=1, keepdim=True) + b @ b
+            length = squared.clamp(min=1e-24).sqrt()                               # = max(|y|, 1e-12)
+        return dots / length
+
+
+def pointwise_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+    """A 1x1 convolution ``(B, I, H, W) -> (B, O, H, W)`` with ``weight (O, I)`` and ``bias (O,)``.
+
+    Without autograd, one matrix product per image (torch's CPU convolution takes a slow path for
+    1x1 kernels: inference). Under autograd, :func:`torch.nn.functional.conv2d`: it saves ``x``
+    itself for the backward pass (the network's graph holds it anyway), where the matrix product
+    would save a channel-major copy of it (training's memory).
+    """
+    if torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad):
+        return F.conv2d(x, weight[:, :, None, None], bias)
+    y = torch.einsum("oi,bihw->bohw", weight, x)
+    return y if bias is None else y + bias[:, None, None]
+
 
 def f2e_heads(event_channels: int, frame_channels: int, dim: int = 256, *, frame_upsample: int = 1,
               hidden_channels: int | None = None) -> tuple[ProjectionHead, ProjectionHead]:
@@ -77,4 +147,4 @@ def text_head(event_channels: int, text_dim: int, hidden_channels: int | None = 
     return ProjectionHead(event_channels, text_dim, hidden_channels=hidden_channels)
 
 
-__all__ = ["ProjectionHead", "f2e_heads", "text_head"]
+__all__ = ["ProjectionHead", "pointwise_linear", "f2e_heads", "text_head"]
