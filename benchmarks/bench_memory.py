@@ -9,9 +9,13 @@ Beside it, what the in-memory path (``train.load_distill_data``) would have to h
 split, computed from the shapes (it is not run: it would not fit).
 
 Run (the issue's measurement; writing the 2,000 samples takes a while, once):
-    taskset -c 1 python benchmarks/bench_memory.py --samples 2000 --steps 20
+    taskset -c 1 env MALLOC_ARENA_MAX=2 python benchmarks/bench_memory.py --samples 2000 --steps 20
+    (add ``--out benchmarks/memory_results.json --conditions "how the machine was loaded"`` to bundle it)
 Quick check of the script:  python benchmarks/bench_memory.py --samples 32 --steps 2 --batch-size 2
 With ``--workers N`` each worker is its own process; ``ru_maxrss`` is then the largest single process.
+It ends with the sentence README.md quotes (:func:`readme_sentence`, ``tests/test_bench_memory_results.py``
+checks the quote against ``benchmarks/memory_results.json``); ``--before`` quotes an earlier run's
+results file beside this one (e.g. the same measurement before a change).
 """
 from __future__ import annotations
 
@@ -42,6 +46,23 @@ def in_memory_bytes(data: T.StreamingDistillData) -> int:
     return n * per_sample
 
 
+def readme_sentence(results: dict) -> str:
+    """The sentence README.md quotes from a results file (``tests/test_bench_memory_results.py``)."""
+    h, w = results["resolution"]
+    config = "the kit's default config" if results["preset"] == "none" else "--preset paper"
+    met = "within" if results["peak_rss_gb"] <= results["target_gb"] else "above"
+    text = (f"Training {results['steps']} steps of {config} (batch {results['batch_size']}, "
+            f"{results['workers']} loader workers) on a {results['samples']:,}-sample {w}×{h} fixture split "
+            f"streamed from its files peaks at {results['peak_rss_gb']:.2f} GB resident memory, {met} the "
+            f"{results['target_gb']:g} GB target ({results['conditions']}); the in-memory path would hold "
+            f"{results['in_memory_path_would_hold_gb']:g} GB for the split.")
+    before = results.get("before")
+    if before:
+        text += (f" {before['label']}, the same measurement (batch {before['batch_size']}) peaked at "
+                 f"{before['peak_rss_gb']:.2f} GB.")
+    return text
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--samples", type=int, default=2000)
@@ -54,6 +75,11 @@ def main() -> int:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--dir", default=str(Path(tempfile.gettempdir()) / "openess_bench_memory"))
     p.add_argument("--out", default=None, help="also write the figures as JSON")
+    p.add_argument("--conditions", default="conditions not stated",
+                   help="how the machine was loaded (stored with --out, quoted in the sentence)")
+    p.add_argument("--before", default=None, metavar="JSON",
+                   help="an earlier results file of this script, quoted beside this run (see --before-label)")
+    p.add_argument("--before-label", default="Before", help="what the earlier run was, e.g. 'Before the change'")
     args = p.parse_args()
     folder = Path(args.dir)
     folder.mkdir(parents=True, exist_ok=True)
@@ -76,12 +102,19 @@ def main() -> int:
         return done.returncode
     peak_gb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024 / 1e9  # Linux: KiB
     figures = {"samples": len(data), "resolution": [data.samples.height, data.samples.width], "steps": args.steps,
-               "preset": args.preset, "batch_size": args.batch_size or 8, "workers": args.workers,
+               "preset": args.preset, "batch_size": args.batch_size or T.TrainConfig().batch_size,
+               "workers": args.workers,
                "peak_rss_gb": round(peak_gb, 2), "target_gb": TARGET_GB,
-               "in_memory_path_would_hold_gb": round(in_memory_bytes(data) / 1e9, 1), "train_wall_s": round(wall, 1)}
+               "in_memory_path_would_hold_gb": round(in_memory_bytes(data) / 1e9, 1), "train_wall_s": round(wall, 1),
+               "conditions": args.conditions}
     for k, v in figures.items():
         print(f"{k:>30}: {v}")
     print(f"target: peak RSS <= {TARGET_GB} GB -> {'met' if peak_gb <= TARGET_GB else 'NOT met'}")
+    if args.before:
+        old = json.loads(Path(args.before).read_text())
+        figures["before"] = {"label": args.before_label, "peak_rss_gb": old["peak_rss_gb"],
+                             "batch_size": old["batch_size"], "steps": old["steps"], "samples": old["samples"]}
+    print(readme_sentence(figures))
     if args.out:
         Path(args.out).write_text(json.dumps(figures, indent=1))
     return 0
