@@ -1,8 +1,8 @@
 """Tables, figures and files of the annotation-efficient study (the paper's Tables 3 and 4, its
+per-class appendix tables and its superpixel figure), from the study's per-seed cells.
 
 Why one file of ~580 lines: every table and figure of the study is rendered from one results
 layout; keeping them together keeps the paper's columns and the kit's side by side.
-per-class appendix tables and its superpixel figure), from the study's per-seed cells.
 
 :func:`summarise` turns the cells into means ± std and paired differences; :func:`write_efficient`
 writes ``table3_annotation_efficient.{md,json}``, ``table4_ablation.{md,json}``,
