@@ -647,18 +647,30 @@ def cache_is_valid(cache_path, prov: dict) -> bool:
 # ---------------------------------------------------------------------------------------------
 
 
-def default_cache_path(split_path, variant: str | None = None) -> Path:
-    """``<cache dir>/<split>-<hash of its folder>[-<variant>].teacher_cache.h5``.
+def default_cache_path(split_path, variant: str | None = None, key: str | None = None) -> Path:
+    """``<cache dir>/<split>-<hash of its folder>[-<variant>][-<key>].teacher_cache.h5``.
 
     The cache dir is ``$OPENESS_CACHE_DIR`` or ``cache/`` at the repository root (git-ignored), not
     the split's own folder: a cache is rebuilt on demand and must not grow the bundled data. The
     folder hash keeps two splits of the same name (``train.h5`` here and there) apart; ``variant``
-    (:func:`real_teacher_tag` for real backbones) keeps their caches beside the bundled teachers' one.
+    (:func:`real_teacher_tag` for real backbones) keeps their caches beside the bundled teachers' one;
+    ``key`` (the first 8 hex digits of :func:`provenance_key`, as :func:`build_cache` names its files)
+    keeps caches of other parameters (frame teacher, readouts, M) beside each other instead of one
+    replacing the other.
     """
     split_path = Path(split_path).resolve()
     root = Path(os.environ.get("OPENESS_CACHE_DIR", CACHE_DIR))
     folder = hashlib.sha1(str(split_path.parent).encode()).hexdigest()[:8]
-    return root / f"{split_path.stem}-{folder}{'-' + variant if variant else ''}.teacher_cache.h5"
+    parts = [split_path.stem, folder] + [p for p in (variant, key[:8] if key else None) if p]
+    return root / ("-".join(parts) + ".teacher_cache.h5")
+
+
+def existing_caches(split_path) -> list:
+    """The complete teacher caches of a split in the cache dir (any parameters), newest first."""
+    stem = default_cache_path(split_path).name[:-len(".teacher_cache.h5")]
+    found = [p for p in default_cache_path(split_path).parent.glob(f"{stem}*.teacher_cache.h5")
+             if read_provenance(p) is not None]
+    return sorted(found, key=lambda p: p.stat().st_mtime, reverse=True)
 
 
 def build_cache(split_path, cache_path=None, params: CacheParams | None = None, *,
@@ -699,14 +711,19 @@ def build_cache(split_path, cache_path=None, params: CacheParams | None = None, 
         if missing:
             raise ValueError(f"teachers dict lacks role(s) {missing}; got {sorted(teachers)}")
         params = with_teacher_readouts(params, teachers)
-        cache_path = (Path(cache_path) if cache_path is not None else
-                      default_cache_path(split_path, real_teacher_tag(teachers)))
         if indices is not None:
             indices = [int(i) for i in indices]
             if not indices or min(indices) < 0 or max(indices) >= len(samples):
                 raise ValueError(f"indices must be a non-empty list of sample ids in [0, {len(samples)}), "
                                  f"got {len(indices)} ids" + (f" in [{min(indices)}, {max(indices)}]" if indices else ""))
         prov = provenance(split_path, params, teachers, indices)
+        if cache_path is None:
+            variant = real_teacher_tag(teachers)
+            cache_path = default_cache_path(split_path, variant, key=provenance_key(prov))
+            unkeyed = default_cache_path(split_path, variant)       # how caches were named before keys
+            if not cache_path.exists() and cache_is_valid(unkeyed, prov):
+                os.replace(unkeyed, cache_path)
+        cache_path = Path(cache_path)
         if cache_is_valid(cache_path, prov):
             return cache_path
         if cache_path.exists() and read_provenance(cache_path) is None:
@@ -839,4 +856,4 @@ __all__ = ["CACHE_FORMAT", "TEACHER_ROLES", "FRAME_TEACHERS", "TEACHER_CARD_JSON
            "READOUT_FIELDS", "FrozenFrameTeacher", "load_frame_teacher_role", "frame_teacher_available",
            "with_frame_teacher", "FrozenTeacher", "load_teacher", "standin_teacher", "teachers_available", "CacheParams",
            "provenance", "provenance_key", "read_provenance", "cache_is_valid", "build_cache",
-           "default_cache_path", "TeacherCache", "state_dict_hash", "split_fingerprint", "default_pseudo_labels"]
+           "default_cache_path", "existing_caches", "TeacherCache", "state_dict_hash", "split_fingerprint", "default_pseudo_labels"]

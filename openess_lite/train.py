@@ -66,7 +66,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
 
-from .cache import CacheParams, TeacherCache, build_cache, default_cache_path, read_provenance
+from .cache import CacheParams, TeacherCache, build_cache, read_provenance
 from .datasets.labels import IGNORE_INDEX
 from .datasets.samples import SampleFile
 from .datasets.splits import budget_mask
@@ -1089,12 +1089,12 @@ def _cache_for(split, cache, n_superpixels: int, rank: int, world: int) -> Path:
     """The split's teacher cache: the given file, or the default one, built by rank 0 if missing."""
     if cache is not None:
         return Path(cache)
-    path = default_cache_path(split)
+    params = CacheParams(n_superpixels=n_superpixels)
     if rank == 0:
-        build_cache(split, path, CacheParams(n_superpixels=n_superpixels))
+        build_cache(split, None, params)
     if world > 1:
         dist.barrier()
-    return path
+    return build_cache(split, None, params, progress=False)   # built: every rank just gets its path
 
 
 def main(args) -> int:

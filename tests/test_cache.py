@@ -158,3 +158,19 @@ def test_default_cache_lives_outside_the_split_folder(tmp_path, monkeypatch):
     monkeypatch.delenv("OPENESS_CACHE_DIR")
     from openess_lite import CACHE_DIR, DATA_DIR
     assert C.default_cache_path(DATA_DIR / "test.h5").parent == CACHE_DIR != DATA_DIR
+
+
+def test_default_caches_of_other_parameters_live_side_by_side(split, teachers, tmp_path, monkeypatch):
+    """Two parameter sets of one split get two default files (the key is in the name), so building
+    one never replaces the other; a valid cache under the old, unkeyed name is adopted, not rebuilt."""
+    monkeypatch.setenv("OPENESS_CACHE_DIR", str(tmp_path / "cache"))
+    a = C.build_cache(split, None, PARAMS, teachers=teachers, progress=False)
+    b = C.build_cache(split, None, C.CacheParams(n_superpixels=4), teachers=teachers, progress=False)
+    assert a != b and a.exists() and b.exists()
+    assert a.name == C.default_cache_path(split, key=h5py.File(a, "r").attrs["key"]).name
+    assert C.existing_caches(split) == sorted([a, b], key=lambda p: p.stat().st_mtime, reverse=True)
+    unkeyed = C.default_cache_path(split)
+    a.rename(unkeyed)                                       # as a cache was named before keys
+    stamp = unkeyed.stat().st_mtime_ns
+    again = C.build_cache(split, None, PARAMS, teachers=teachers, progress=False)
+    assert again == a and not unkeyed.exists() and again.stat().st_mtime_ns == stamp   # moved, not rebuilt

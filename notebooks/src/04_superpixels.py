@@ -361,7 +361,7 @@ for m in (25, 200):
 
 # %% [markdown]
 # **On CLIP's pseudo-labels.** Once `openess reproduce` has built the teacher cache of the bundled
-# test split (`cache.default_cache_path(DATA_DIR / "test.h5")`, under `cache/`: SLIC superpixels and both teachers'
+# test split (`cache.existing_caches(DATA_DIR / "test.h5")`, under `cache/`: SLIC superpixels and both teachers'
 # pseudo-labels), the next cell repeats the count on the teachers' pseudo-labels; without the
 # cache it says so and the ground-truth proxy above stands. Pseudo-labels that lump classes
 # together only raise the conflict.
@@ -370,9 +370,11 @@ for m in (25, 200):
 from openess_lite import DATA_DIR, cache
 from openess_lite.datasets.samples import SampleFile
 
-CACHE_PATH = cache.default_cache_path(DATA_DIR / "test.h5")
-if cache.read_provenance(CACHE_PATH) is None:
-    print(f"no teacher cache at {CACHE_PATH}: ground truth (above) stays the only proxy; "
+found = cache.existing_caches(DATA_DIR / "test.h5")       # any parameters: the newest complete one
+CACHE_PATH = found[0] if found else None
+if CACHE_PATH is None:
+    print(f"no teacher cache of the test split in {cache.default_cache_path(DATA_DIR / 'test.h5').parent}: "
+          "ground truth (above) stays the only proxy; "
           "`openess reproduce` builds the cache, and this cell then repeats the count on CLIP pseudo-labels")
 else:
     tc = cache.TeacherCache(CACHE_PATH)
