@@ -64,3 +64,12 @@ def test_readme_quotes_the_frame_teacher_table_verbatim():
     table = AF.frame_teacher_table(study).split("\n", 2)[2]        # without its title line
     assert (BUNDLE / "frame_teachers.md").read_text().strip() == AF.frame_teacher_table(study).strip()
     assert table in README.read_text(), "README.md must quote, verbatim:\n" + table
+
+
+def test_readme_quotes_the_bundled_timings_verbatim():
+    run = json.loads((BUNDLE / "run.json").read_text())
+    sentence = AF.timing_sentence(run)
+    assert sentence in " ".join(README.read_text().split()), "README.md must quote, verbatim:\n" + sentence
+    t = run["timings_s"]                                     # the sentence's one-seed figure, by hand
+    one_seed = t["cache_s"] + t["encode_s"] + sum(t[f"{m}_seed{run['seeds'][0]}_s"] for m in run["methods"])
+    assert f"is {one_seed / 60:.1f} min." in sentence

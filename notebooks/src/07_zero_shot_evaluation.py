@@ -29,17 +29,19 @@
 #    happens to a class that never appears);
 # 3. how to read the kit's Table-1 layout next to the paper's real-DSEC numbers (not comparable in
 #    absolute terms: the orderings are the point);
-# 4. per class, where the event network matches, beats or trails its teacher's frame pseudo-labels.
+# 4. with three seeds and paired intervals, which differences between methods hold, and which
+#    frame features F2E should distil;
+# 5. per class, where the event network matches, beats or trails its teacher's frame pseudo-labels.
 
 # %%
 # %matplotlib inline
-import json, os, tempfile, time, warnings
-from pathlib import Path
+import json, os, time, warnings
 
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
 from IPython.display import Markdown, display
+from scipy import stats
 
 from openess_lite import DATA_DIR
 from openess_lite import cache as C
@@ -47,12 +49,12 @@ from openess_lite import evaluate as ev
 from openess_lite import train as T
 from openess_lite.datasets.labels import class_names
 from openess_lite.datasets.synthetic import split_path
+from openess_lite.experiments.annotation_free import TEACHER_ROWS
 from openess_lite.models import load_model
 from openess_lite.viz import prediction_gallery
 
 torch.set_num_threads(1)
 SMALL = os.environ.get("OPENESS_CI_SMALL") == "1"
-WORK = Path(tempfile.mkdtemp(prefix="openess07_"))
 NAMES = list(class_names("synthetic"))
 t_notebook = time.time()
 
@@ -60,9 +62,12 @@ t_notebook = time.time()
 # ## 1 · The bundled model and the test split
 #
 # `data/synthetic/openess_voxel.pt` is the OpenESS event network (frame2voxel: voxel grids into an
-# E2VID-like UNet) trained by `openess reproduce --export`; the file beside it
-# (`openess_voxel.md`) records the command and the test metrics it reached. The teacher cache of
-# the test split gives the frames' pseudo-labels and the class text embeddings.
+# E2VID-like UNet), the first seed's OpenESS of the bundled 3-seed run (section 4b); the file beside
+# it (`openess_voxel.md`) records the command and the test metrics it reached. The teacher cache of
+# the test split gives the frames' pseudo-labels and the class text embeddings. It is the kit's own
+# cache (`cache/`, keyed by the teachers, readouts and frame teacher the model was trained with): the
+# first notebook or `openess reproduce` run that needs it builds it (about a minute: the teachers'
+# sliding-window readouts), every later one reuses it.
 
 # %%
 model, info = load_model(DATA_DIR / "openess_voxel.pt")
@@ -75,7 +80,7 @@ indices = list(range(0, 80, 2)) if SMALL else None   # None = the whole test spl
 params = C.CacheParams(**info["run"]["cache_params"])
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
-    cache_path = C.build_cache(test_file, WORK / "test_cache.h5", params, indices=indices, progress=False)
+    cache_path = C.build_cache(test_file, None, params, indices=indices, progress=False)   # None: the kit's cache
 test = T.load_distill_data(test_file, cache_path, info["model_config"].setting, progress=False)
 print(len(test), "test samples; text embeddings", tuple(test.text_embeddings[text_role].shape))
 
@@ -210,6 +215,104 @@ else:
 # the paper's columns come from the kit's constants, not from this notebook
 paper_row = ev.PAPER_TABLE1_ANNOTATION_FREE[ev.TABLE1_ROWS["openess"][1]]
 print("paper, OpenESS:", {d: v.get("miou") for d, v in paper_row.items()})
+
+# %% [markdown]
+# ## 4b · Three seeds: which differences hold
+#
+# One training run is one draw: change the seed (initialisation, batch order, flips) and every
+# number moves. The bundled run (`data/annotation_free/`, made by
+# `openess reproduce --seeds 0 1 2 --frame-teachers ssl dense vit --bundle`) trained every method
+# with seeds 0, 1 and 2. A difference OpenESS − baseline is **paired by seed** (the two runs of a
+# seed share initialisation and batches): with the per-seed differences $d_s$, its 95 % interval is
+# $\bar d \pm t_{0.975,\,n-1}\, s_d / \sqrt n$ (Student-t; $t_{0.975,2} = 4.30$ for three seeds).
+# A claim holds when the whole interval lies on one side of 0. The cell recomputes every interval
+# from the per-seed values with `scipy` and checks the file's.
+
+# %%
+BUNDLE = DATA_DIR.parent / "annotation_free"
+seeds_run = json.loads((BUNDLE / "summary.json").read_text())
+seeds_info = json.loads((BUNDLE / "run.json").read_text())
+display(Markdown((BUNDLE / "table1_seeds.md").read_text()))
+
+
+def paired_interval(ours, theirs, confidence=0.95):
+    """Mean of the per-seed differences and its Student-t interval (by hand, with scipy's t quantile)."""
+    d = np.asarray(ours) - np.asarray(theirs)
+    half = stats.t.ppf(0.5 + confidence / 2, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
+    return d.mean(), d.mean() - half, d.mean() + half
+
+
+seed_keys = [str(s) for s in seeds_run["seeds"]]
+per_seed_miou = {m: [seeds_run[m]["per_seed"][s]["miou"] for s in seed_keys]
+                 for m in ("random", "maskclip", "dense_teacher", "openess")}
+intervals = {}
+for base in ("dense_teacher", "maskclip", "random"):
+    intervals[base] = paired_interval(per_seed_miou["openess"], per_seed_miou[base])
+    stored = seeds_run["paired_differences"][f"openess-{base}"]
+    assert np.allclose(intervals[base], (stored["mean"], stored["low"], stored["high"])), (base, stored)
+    print(f"OpenESS - {base:>13}: {intervals[base][0]:+6.2f}  95 % interval [{intervals[base][1]:+.2f}, {intervals[base][2]:+.2f}]")
+
+# %% [markdown]
+# What the three seeds say:
+#
+# * OpenESS beats distilling the MaskCLIP pseudo-labels and the random network: both intervals lie
+#   above 0.
+# * With the self-supervised frame teacher (the paper's choice, the kit's default), OpenESS
+#   **trails** distilling the dense teacher's pseudo-labels alone (T2E without F2E): that whole
+#   interval lies below 0. This is the opposite of the paper's Table 1, and the kit reports it as
+#   measured. Section 4c compares the frame teachers; notebook 08's Table 4 shows what F2E adds as
+#   pre-training for linear probing and fine-tuning; the README's annotation-free section
+#   discusses the causes.
+# * No seed of OpenESS reaches the frame pseudo-labels of the teacher whose pseudo-labels its T2E
+#   distils (the dense teacher, scored on the RGB frames): the events-only network stays below its
+#   teacher here.
+
+# %%
+low, high = {b: v[1] for b, v in intervals.items()}, {b: v[2] for b, v in intervals.items()}
+assert low["maskclip"] > 0 and low["random"] > 0, low
+assert high["dense_teacher"] < 0, high                 # OpenESS below T2E alone, by the whole interval
+own = seeds_info["configs"]["openess"]["pseudo_labels"]
+own_frames = seeds_info["teacher_frame_pseudo_labels"][TEACHER_ROWS[own]]["miou"]
+print(f"OpenESS per seed {np.round(per_seed_miou['openess'], 2)} vs its teacher ({own}) on frames: {own_frames:.2f}")
+assert max(per_seed_miou["openess"]) < own_frames
+
+# %% [markdown]
+# ## 4c · Which frame features should F2E distil?
+#
+# The paper's experiments distil a frozen self-supervised frame network (DINO, MoCo v2 or SwAV)
+# with F2E; its method section also allows CLIP's own image features. The bundled study trained
+# OpenESS once per F2E frame teacher, with the same seeds: `ssl` (the kit's MoCo v2 encoder, the
+# default), `dense` (the dense CLIP teacher's features, the space T2E also distils) and `vit` (the
+# CLS-pooled CLIP teacher's MaskCLIP features). The baselines never read frame features, so every
+# frame teacher is compared with the same baseline runs.
+
+# %%
+frame_study = json.loads((BUNDLE / "frame_teachers.json").read_text())
+display(Markdown((BUNDLE / "frame_teachers.md").read_text()))
+ref = frame_study["reference"]
+by_teacher = {ft: e["openess"]["miou"] for ft, e in frame_study["frame_teachers"].items()}
+print("OpenESS mIoU by F2E frame teacher:", {ft: round(v, 2) for ft, v in by_teacher.items()})
+for ft, e in frame_study["frame_teachers"].items():    # the same paired intervals, recomputed
+    d = e["differences"]["openess-dense_teacher"]
+    assert np.allclose(paired_interval(e["openess"]["per_seed_miou"], per_seed_miou["dense_teacher"]),
+                       (d["mean"], d["low"], d["high"]))
+
+# %% [markdown]
+# What the study says:
+#
+# * every frame teacher leaves OpenESS below T2E alone (the whole interval of OpenESS − dense-teacher
+#   baseline lies below 0 for each): adding F2E costs zero-shot mIoU here, whatever it distils;
+# * the cost is smallest with the dense CLIP teacher's features and largest with the
+#   self-supervised encoder: F2E with `ssl` is below F2E with `dense` by the whole interval. A
+#   plausible reading, not tested on its own: the dense teacher's features already lie in the space whose text embeddings T2E uses, so F2E pulls
+#   the event features where T2E wants them; the self-supervised features organise the scene some
+#   other way, and F2E pulls against T2E.
+
+# %%
+for ft, e in frame_study["frame_teachers"].items():
+    assert e["differences"]["openess-dense_teacher"]["high"] < 0, ft
+assert frame_study["frame_teachers"]["dense"]["differences"][f"openess({ref})-openess(dense)"]["high"] < 0
+assert by_teacher["dense"] == max(by_teacher.values()) and by_teacher[ref] == min(by_teacher.values())
 
 # %% [markdown]
 # ## 5 · Per class: the event network against its teacher

@@ -494,6 +494,18 @@ def targets_sentence(targets: dict) -> str:
     met = sum(t["met"] for t in targets.values())
     return f"Targets met: {met} of {len(targets)}. " + "; ".join(parts) + "."
 
+def timing_sentence(run: dict) -> str:
+    """The README's account of a bundled run's ``timings_s`` (a test checks it is quoted verbatim):
+    the teacher cache, each seed's training, and what a one-seed run of the same job costs."""
+    t, seeds = run["timings_s"], run["seeds"]
+    per_seed = [sum(v for k, v in t.items() if k.endswith(f"_seed{s}_s")) for s in seeds]
+    one_seed = t["cache_s"] + t["encode_s"] + per_seed[0]
+    return (f"Its timings (`run.json`): the teacher cache {t['cache_s']:.0f} s, then "
+            + ", ".join(f"{x / 60:.1f}" for x in per_seed) + f" min for the {len(run['methods'])} methods of seeds "
+            + ", ".join(map(str, seeds)) + f"; {t['total_s'] / 60:.1f} min in all. A one-seed run of the same job "
+            f"(the cache, then seed {seeds[0]}) is {one_seed / 60:.1f} min.")
+
+
 def export_model(path, model, cfg, class_names, metrics: dict, run_info: dict, note: str | None = None) -> Path:
     """Write a small fp16 model file (plus a ``.md`` beside it with the command and the metrics it
     reached, and ``note`` if given), loadable with :func:`openess_lite.models.load_model`."""
@@ -540,4 +552,4 @@ __all__ = ["RESULT_METHODS", "BASELINES", "TEACHER_ROWS", "DEFAULT_STEPS", "QUIC
            "INTERVAL_METHOD", "BUNDLE_DIR", "BUNDLE_FILES", "STUDY_FILES", "method_configs", "teacher_set", "run_annotation_free",
            "summarize_seeds", "result_methods", "seed_table", "write_seed_tables", "run_frame_teacher_study",
            "compare_frame_teachers", "frame_teacher_table", "bundle_run", "readme_block", "TARGETS", "check_targets",
-           "targets_sentence", "export_model", "export_finished_run"]
+           "targets_sentence", "timing_sentence", "export_model", "export_finished_run"]
