@@ -299,3 +299,8 @@ def test_from_end_splits_a_study_between_two_processes(study, toy, tmp_path):
     ran = [rec["key"] for rec in measured if rec["protocol"] == "LP"]     # fine-tuned seed-0 cells come from selection
     assert ran == sorted(ran, key=order.index, reverse=True)
     assert r["timings_s"]["wall_s"] > 0
+
+
+def test_rounded_rounds_floats_only_and_keeps_the_layout():
+    got = R.rounded({"a": [1.234567, 2, None, "x"], "b": {"c": 0.00004999}, "d": (3.14159,)}, 4)
+    assert got == {"a": [1.2346, 2, None, "x"], "b": {"c": 0.0}, "d": [3.1416]}

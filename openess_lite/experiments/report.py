@@ -394,8 +394,21 @@ def write_efficient(result: dict, out_dir) -> dict:
         fig.savefig(paths["superpixels_png"], dpi=100)
         plt.close(fig)
     paths["json"] = out / "efficient.json"
-    paths["json"].write_text(json.dumps(json_safe(result), indent=2))
+    # compact: the bundled copy of this file counts against data/synthetic/'s 60 MiB
+    paths["json"].write_text(json.dumps(json_safe(result), separators=(",", ":")))
     return paths
+
+
+def rounded(obj, digits: int = 4):
+    """``obj`` with every float rounded to ``digits`` decimals (recursively): the cells are stored so,
+    and the summary is computed from the rounded cells, so the file agrees with itself."""
+    if isinstance(obj, float):
+        return round(obj, digits)
+    if isinstance(obj, dict):
+        return {k: rounded(v, digits) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [rounded(v, digits) for v in obj]
+    return obj
 
 
 def merge_studies(paths, out_dir) -> dict:
@@ -585,7 +598,7 @@ def _target_words(key: str, t: dict) -> str:
     return f"{key.replace('_', ' ')}: {nums}"
 
 
-__all__ = ["INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
+__all__ = ["rounded", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
            "summarise", "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
            "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets", "write_efficient",
            "merge_studies", "load_efficient", "from_legacy", "gain_claims", "claim_sentence", "efficient_sentence"]

@@ -52,7 +52,7 @@ from .annotation_free import teacher_set
 from .budgets import BUDGETS, labelled_data
 from .finetune import OFFICIAL_LR, finetune, model_from_checkpoint, official_steps, pretrain
 from .probe import linear_probe, random_model
-from .report import (ABLATION_INITS, INITS, efficient_sentence, load_efficient, merge_studies, summarise,
+from .report import (ABLATION_INITS, INITS, efficient_sentence, load_efficient, merge_studies, rounded, summarise,
                      write_efficient)
 
 SUPERPIXEL_COUNTS = (25, 50, 100, 150, 200)
@@ -486,6 +486,8 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
                    "command": command, "standin_teachers": standin, "device": str(device), "amp": bool(amp),
                    "num_fit": len(sp["fit"]),
                    "num_holdout": len(sp["holdout"]), "num_test": len(sp["test"])}
+    # 4 decimals of a percent are far below seed noise; rounded first, so the summary follows from the cells
+    records, schedules = rounded(records), rounded(schedules)
     result = summarise(records, {p: part_config for p in cfg.parts}, schedules,
                        class_names=list(sp["fit"].class_names))
     result["timings_s"] = {"total_s": time.time() - t_start,
