@@ -21,6 +21,8 @@ from openess_lite.datasets.samples import SampleFile, SampleWriter
 from openess_lite.datasets.splits import resolve_splits
 from openess_lite.experiments.annotation_free import run_annotation_free
 from openess_lite.models import EventSegModel, ModelConfig, load_model, save_model
+from openess_lite.models.frame_encoder import load_frame_teacher
+from openess_lite.models.recon_net import load_recon_net
 from openess_lite.safe_io import CorruptFileError
 from test_safe_io import damaged_copies
 from toy_data import make_toy_split, toy_teachers
@@ -305,3 +307,17 @@ def test_truncated_checkpoint_is_set_aside_and_the_run_starts_afresh(toy_cache, 
     assert [r["loss"] for r in again.history] == [r["loss"] for r in fresh.history]
     assert (tmp_path / "run.pt.corrupt").read_bytes() == cut  # nothing deleted
     assert T.load_checkpoint(ckpt)["step"] == 3               # and a good checkpoint in its place
+
+
+def test_a_truncated_frame_teacher_or_recon_net_names_the_file_and_the_remedy(tmp_path):
+    """Both bundled weight loaders read through safe_io: a cut file is a CorruptFileError that says
+    what the file was and how to remake it, not torch's zip error."""
+    cut = tmp_path / "cut.pt"
+    torch.save({"x": torch.zeros(1000)}, cut)
+    cut.write_bytes(cut.read_bytes()[:300])
+    with pytest.raises(CorruptFileError, match="frame teacher .*openess train-frame-teacher --export"):
+        load_frame_teacher(cut)
+    with pytest.raises(CorruptFileError, match="ReconNet weights .*openess train-recon"):
+        load_recon_net(cut)
+    with pytest.raises(FileNotFoundError, match="openess train-recon"):
+        load_recon_net(tmp_path / "missing.pt")

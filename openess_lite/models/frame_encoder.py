@@ -30,6 +30,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from .. import DATA_DIR
+from ..safe_io import load_torch_file
 from .recon_resnet import BasicBlock
 from .voxel_unet import conv_bn_relu, pad_to_multiple
 
@@ -153,10 +154,8 @@ def load_frame_teacher(path=None) -> FrameEncoder:
     ``teacher.meta``.
     """
     path = Path(path) if path else DATA_DIR / FRAME_TEACHER_FILE
-    if not path.exists():
-        raise FileNotFoundError(f"frame teacher {path} not found; train and export it with "
-                                f"`openess train-frame-teacher --export`")
-    ck = torch.load(path, map_location="cpu", weights_only=False)
+    # missing: FileNotFoundError; truncated or garbage: CorruptFileError; both name the file and the remedy
+    ck = load_torch_file(path, "frame teacher", "train and export it with `openess train-frame-teacher --export`")
     if not isinstance(ck, dict) or ck.get("format") != FORMAT:
         raise ValueError(f"{path} is not an openess-lite frame teacher (expected format {FORMAT!r})")
     encoder = build_frame_encoder(ck["config"])

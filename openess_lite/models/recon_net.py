@@ -16,6 +16,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .. import DATA_DIR
+from ..safe_io import load_torch_file
 from ..datasets.samples import SampleFile
 from ..encodings.recon import (DEFAULT_STEPS, fit_gain_offset, leaky_integration, recon_input,
                                reconstruction_metrics)
@@ -97,9 +98,8 @@ def load_recon_net(path=None) -> ReconNet:
     file is not a ReconNet checkpoint.
     """
     path = Path(path) if path is not None else RECON_NET_PATH
-    if not path.exists():
-        raise FileNotFoundError(f"ReconNet weights {path} not found; {TRAIN_HOWTO}")
-    raw = torch.load(path, map_location="cpu", weights_only=True)
+    # missing: FileNotFoundError; truncated or garbage: CorruptFileError; both name the file and the remedy
+    raw = load_torch_file(path, "ReconNet weights", TRAIN_HOWTO, weights_only=True)
     if not isinstance(raw, dict) or raw.get("arch") != "ReconNet" or "state_dict" not in raw:
         raise ValueError(f"{path} is not a ReconNet checkpoint (expected a dict with arch='ReconNet', "
                          f"'config', 'state_dict')")
