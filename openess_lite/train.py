@@ -112,11 +112,14 @@ class TrainConfig:
     t2e_variant : str
         ``'official'`` (per-pixel CE + Dice against the pseudo-labels, with the frozen text embeddings
         as the classifier: what the released code trains; the default) or ``'paper'`` (the
-        class-grouped contrastive form the paper writes), see :func:`~openess_lite.losses.t2e_loss`.
-        The paper form is a softmax over *pixels* per class, blind to a per-class offset of the
-        similarities, while zero-shot inference is an argmax over *classes* per pixel; on a held-out
-        part of the synthetic train split it distilled far worse (3.8 vs ~18 mIoU after 100-150 steps
-        with interim teachers), so the kit follows the official code.
+        class-grouped contrastive form of the paper's Eq. 6), see :func:`~openess_lite.losses.t2e_loss`.
+        With ``t2e_denominator='all'`` (the default) ``'paper'`` is the *softmax reading* of Eq. 6 (its
+        denominator over every pixel); Eq. 6 as printed sums over the negatives only
+        (``t2e_denominator='negatives'``). Both are contrasts over *pixels* per class, blind to a
+        per-class offset of the similarities, while zero-shot inference is an argmax over *classes*
+        per pixel; on a held-out part of the synthetic train split the softmax reading distilled far
+        worse (3.8 vs ~18 mIoU after 100-150 steps with interim teachers), so the kit follows the
+        official code.
     f2e_denominator, t2e_denominator : str
         ``'all'`` (default: InfoNCE for F2E, as SLidR and the official code) or ``'negatives'`` (the
         paper's Eq. 4 / Eq. 6 as printed; T2E's only with ``t2e_variant='paper'``), see
