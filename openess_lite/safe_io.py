@@ -13,7 +13,9 @@ outside it, its name and a hash of its bytes.
 """
 from __future__ import annotations
 
+import gzip
 import hashlib
+import io
 import os
 import pickle
 import shlex
@@ -39,8 +41,11 @@ _TORCH_READ_ERRORS = (RuntimeError, OSError, EOFError, pickle.UnpicklingError, z
                       IndexError, KeyError, AttributeError, ImportError, UnicodeDecodeError)
 
 
+GZIP_MAGIC = b"\x1f\x8b"
+
+
 def load_torch_file(path, what: str, remedy: str, *, weights_only: bool = False):
-    """``torch.load(path)`` on CPU, or a clear error naming the file and the remedy.
+    """``torch.load(path)`` on CPU (a gzip-compressed file too), or a clear error naming the file and the remedy.
 
     Parameters
     ----------
@@ -63,6 +68,11 @@ def load_torch_file(path, what: str, remedy: str, *, weights_only: bool = False)
     if not path.exists():
         raise FileNotFoundError(f"{what} {path} does not exist; {remedy}")
     try:
+        with open(path, "rb") as f:
+            gzipped = f.read(2) == GZIP_MAGIC
+        if gzipped:        # a bundled file compressed to fit data/synthetic/'s budget (``gzip -9 -n``)
+            with gzip.open(path, "rb") as f:
+                return torch.load(io.BytesIO(f.read()), map_location="cpu", weights_only=weights_only)
         return torch.load(path, map_location="cpu", weights_only=weights_only)
     except PermissionError:
         raise

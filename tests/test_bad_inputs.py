@@ -321,3 +321,19 @@ def test_a_truncated_frame_teacher_or_recon_net_names_the_file_and_the_remedy(tm
         load_recon_net(cut)
     with pytest.raises(FileNotFoundError, match="openess train-recon"):
         load_recon_net(tmp_path / "missing.pt")
+
+
+def test_a_gzip_compressed_model_file_loads_as_the_plain_one_and_a_cut_one_is_named(tmp_path):
+    """The bundled event network is stored gzip-compressed (data/synthetic/ has a size budget):
+    load_torch_file reads it transparently, and a cut compressed file is a CorruptFileError."""
+    import gzip
+    from openess_lite.safe_io import load_torch_file
+    plain = tmp_path / "m.pt"
+    torch.save({"w": torch.arange(1000.0)}, plain)
+    packed = tmp_path / "m_gz.pt"
+    packed.write_bytes(gzip.compress(plain.read_bytes()))
+    assert torch.equal(load_torch_file(packed, "model", "x")["w"], torch.arange(1000.0))
+    cut = tmp_path / "cut_gz.pt"
+    cut.write_bytes(packed.read_bytes()[:200])
+    with pytest.raises(CorruptFileError, match="model .*cut_gz.pt"):
+        load_torch_file(cut, "model", "x")
