@@ -304,3 +304,10 @@ def test_from_end_splits_a_study_between_two_processes(study, toy, tmp_path):
 def test_rounded_rounds_floats_only_and_keeps_the_layout():
     got = R.rounded({"a": [1.234567, 2, None, "x"], "b": {"c": 0.00004999}, "d": (3.14159,)}, 4)
     assert got == {"a": [1.2346, 2, None, "x"], "b": {"c": 0.0}, "d": [3.1416]}
+
+
+def test_still_improving_counts_curves_that_peak_at_their_last_evaluation():
+    cells = [{"protocol": "0.01", "holdout_curve": [[10, 1.0], [20, 3.0]]},        # best at the end
+             {"protocol": "full", "holdout_curve": [[10, 5.0], [20, 4.0]]},        # peaked earlier
+             {"protocol": "LP", "holdout_curve": [[10, 1.0], [20, 9.0]]}]          # a probe: not a fine-tune
+    assert R.still_improving({"cells": cells}) == (1, 2)

@@ -288,10 +288,9 @@ print(P.efficient_sentence(study))
 #   are sized for a 2-core CPU (`pretrain_steps`, `epoch_scale` in the file's `config`), with the
 #   learning rate of each budget chosen on the training hold-out instead of the official 1e-5,
 #   which is too small for runs this short (the schedules table shows its hold-out score);
-# * **old format**: a file marked `legacy` above predates the seeded study: its fine-tuning ran a
-#   fixed 40 steps with no hold-out, too short for full supervision to pass linear probing, and with
-#   one seed no difference can be called a gain. `python -m openess_lite.experiments --out results`
-#   regenerates it (see the README).
+# * **pre-training**: the study pre-trains every initialisation for `pretrain_steps` (60) steps, not
+#   the annotation-free run's 500, to keep the whole grid of cells CPU-sized; the initialisations it
+#   compares are all shorter-trained than notebook 07's networks, by the same budget.
 #
 # ## What to try next
 #

@@ -571,6 +571,10 @@ def efficient_sentence(result: dict) -> str:
     if short:
         text += f" Short of the issue's targets: {len(short)} of {len(result['targets'])} checks (" + \
             "; ".join(_target_words(k, result["targets"][k]) for k in short) + ")."
+    rising, runs = still_improving(result)
+    if runs:
+        text += (f" {rising} of {runs} fine-tuning runs scored their best hold-out mIoU at their last evaluation "
+                 "(still improving when the schedule ended).")
     timings = _flat_timings(result.get("timings_s"))
     # the cells' own clocks (wall_s) where the file has them: a study split between two processes or
     # resumed is then timed right; older files have only each run's total_s
@@ -579,6 +583,14 @@ def efficient_sentence(result: dict) -> str:
     if wall:
         text += f" It took {wall / 60:.0f} min of wall time in all (`timings_s`)."
     return text
+
+
+def still_improving(result: dict) -> tuple:
+    """``(n, total)``: of the fine-tuning cells with a hold-out curve, how many had their best
+    hold-out mIoU at their last evaluation (not converged when their schedule ended)."""
+    curves = [c["holdout_curve"] for c in result.get("cells", []) if c.get("protocol") != "LP" and c.get("holdout_curve")]
+    rising = sum(1 for curve in curves if max(curve, key=lambda point: point[1])[0] == curve[-1][0])
+    return rising, len(curves)
 
 
 def _flat_timings(t) -> dict:
@@ -598,7 +610,7 @@ def _target_words(key: str, t: dict) -> str:
     return f"{key.replace('_', ' ')}: {nums}"
 
 
-__all__ = ["rounded", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
+__all__ = ["rounded", "still_improving", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
            "summarise", "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
            "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets", "write_efficient",
            "merge_studies", "load_efficient", "from_legacy", "gain_claims", "claim_sentence", "efficient_sentence"]
