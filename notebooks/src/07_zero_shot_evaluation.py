@@ -265,7 +265,8 @@ for base in ("dense_teacher", "maskclip", "random"):
 #   discusses the causes.
 # * No seed of OpenESS reaches the frame pseudo-labels of the teacher whose pseudo-labels its T2E
 #   distils (the dense teacher, scored on the RGB frames): the events-only network stays below its
-#   teacher here.
+#   teacher here, and neither does any other student: distilling the dense teacher's pseudo-labels
+#   alone comes closest.
 
 # %%
 low, high = {b: v[1] for b, v in intervals.items()}, {b: v[2] for b, v in intervals.items()}
@@ -275,6 +276,10 @@ own = seeds_info["configs"]["openess"]["pseudo_labels"]
 own_frames = seeds_info["teacher_frame_pseudo_labels"][TEACHER_ROWS[own]]["miou"]
 print(f"OpenESS per seed {np.round(per_seed_miou['openess'], 2)} vs its teacher ({own}) on frames: {own_frames:.2f}")
 assert max(per_seed_miou["openess"]) < own_frames
+# the README's wording: below T2E alone on every seed, and no student (T2E alone the closest) reaches the teacher's frames
+assert all(o < d for o, d in zip(per_seed_miou["openess"], per_seed_miou["dense_teacher"]))
+assert max(max(v) for v in per_seed_miou.values()) < own_frames
+assert max(per_seed_miou, key=lambda m: np.mean(per_seed_miou[m])) == "dense_teacher"
 
 # %% [markdown]
 # ## 4c · Which frame features should F2E distil?
