@@ -43,6 +43,7 @@
 
 # %%
 # %matplotlib inline
+import json
 import os
 
 import matplotlib.pyplot as plt
@@ -238,6 +239,10 @@ print(f"bundled study: {len(study['cells'])} cells, seeds {seeds}, main setting 
 if study.get("legacy"):
     print("format:", study["config"]["table3"]["legacy"])
 assert P.check_targets(study) == study["targets"]          # the stored summary follows from the cells
+# the pre-training budget named in "Why the kit's numbers differ": this study's steps vs the annotation-free run's
+annotation_free_steps = json.loads((openess_lite.DATA_DIR.parent / "annotation_free" / "run.json").read_text())["steps"]
+print("pre-training steps:", study["config"]["table3"]["pretrain_steps"], "| annotation-free run:", annotation_free_steps)
+assert (study["config"]["table3"]["pretrain_steps"], annotation_free_steps) == (60, 500)
 
 # %%
 for setting in study["summary"]:
