@@ -10,7 +10,7 @@ import torch.nn.functional as F
 
 from openess_lite.evaluate import predict_zero_shot
 from openess_lite.models import EventSegModel, ModelConfig
-from openess_lite.models.event_seg import PointwiseConv, channel_argmax
+from openess_lite.models.event_seg import PointwiseConv, channel_argmax, pointwise_weights
 
 INPUTS = {"frame2voxel": lambda b, h, w: torch.randn(b, 5, h, w),
           "frame2recon": lambda b, h, w: torch.rand(b, 1, h, w),
@@ -65,6 +65,43 @@ def test_channel_argmax_is_torch_argmax_first_maximum_on_ties():
     scores = torch.randint(0, 4, (3, 6, 9, 11), generator=g).float()  # many ties
     assert torch.equal(channel_argmax(scores), scores.argmax(dim=1))
     assert torch.equal(channel_argmax(scores[:, :1]), torch.zeros(3, 9, 11, dtype=torch.long))
+    channels_last = scores.contiguous(memory_format=torch.channels_last)     # the reduction path
+    assert torch.equal(channel_argmax(channels_last), scores.argmax(dim=1))
+
+
+def test_pointwise_linear_channels_last_is_the_conv():
+    torch.manual_seed(0)
+    conv = torch.nn.Conv2d(6, 4, 1)
+    x = torch.randn(2, 6, 5, 7).contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        out = PointwiseConv(conv)(x)
+        assert torch.allclose(out, conv(x.contiguous()), atol=1e-6)
+    assert out.is_contiguous(memory_format=torch.channels_last)   # stays in the layout it came in
+
+
+def test_pointwise_weights_of_both_layer_forms():
+    conv = torch.nn.Conv2d(6, 4, 1, bias=False)
+    w, b = pointwise_weights(conv)
+    assert w.shape == (4, 6) and torch.equal(b, torch.zeros(4))
+    w2, _ = pointwise_weights(PointwiseConv(conv))
+    assert torch.equal(w, w2)
+    with pytest.raises(ValueError, match="1x1 convolution"):
+        pointwise_weights(torch.nn.Conv2d(6, 4, 3))
+
+
+@pytest.mark.parametrize("setting", ["frame2voxel", "frame2recon"])
+def test_prediction_layer_folds_into_the_text_scores(setting):
+    """Networks with a ``trunk`` and a 1x1 ``pred``: the fast path never runs ``pred`` itself."""
+    model, text = model_and_text(setting)
+    calls = []
+    model.backbone.pred.register_forward_hook(lambda *a: calls.append(1))
+    x = INPUTS[setting](1, 44, 64)
+    with torch.no_grad():
+        fast = model.class_scores(x, text)
+        half = model.backbone.pred(model.backbone.trunk(x))  # of the padded input: crop to compare
+    assert calls == [1]                                      # only the reference call above
+    assert torch.allclose(model.features(x, full_resolution=False), half[..., :22, :32], atol=1e-6)
+    assert fast.shape == (1, 7, 44, 64)
 
 
 @pytest.mark.parametrize("setting", sorted(INPUTS))
@@ -91,3 +128,4 @@ def test_pointwise_conv_is_the_conv_it_replaces():
         assert torch.allclose(PointwiseConv(conv)(x), conv(x), atol=1e-6)
     assert not PointwiseConv.can_replace(torch.nn.Conv2d(6, 4, 3))
     assert not PointwiseConv.can_replace(torch.nn.Conv2d(6, 4, 1, stride=2))
+

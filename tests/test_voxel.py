@@ -104,6 +104,43 @@ def test_normalize_standardises_nonzero_cells_only():
     assert abs(float(g[nz].std()) - 1) < 1e-4
 
 
+def reference_standardise(grid):
+    """The non-zero cells' (v - mean) / std in float64 numpy, std with Bessel's correction (or
+    only the mean removed when std is 0 or undefined): the slow reference for both backends."""
+    g = grid.numpy().astype(np.float64)
+    nz = g != 0
+    if nz.sum() == 0:
+        return g
+    v = g[nz]
+    std = v.std(ddof=1) if v.size > 1 else 0.0
+    g[nz] = (v - v.mean()) / std if std > 0 else v - v.mean()
+    return g
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("case", ["random", "single", "equal", "empty"])
+def test_normalize_backends_match_float64_reference(backend, case):
+    if backend == "numba" and not V.numba_available():
+        pytest.skip("numba not installed")
+    raw = {"random": lambda: voxel_grid(random_events(3000, seed=4), 5, 12, 17),
+           "single": lambda: voxel_grid(E.make_events([1], [1], [5], [1]), 3, 2, 2),
+           "equal": lambda: voxel_grid(E.make_events([0, 1], [0, 0], [5, 5], [1, 1]), 3, 2, 2),
+           "empty": lambda: torch.zeros(2, 3, 4)}[case]()
+    expected = reference_standardise(raw)
+    out = V.normalize_nonzero(raw.clone(), backend=backend)
+    np.testing.assert_allclose(out.numpy(), expected, rtol=1e-5, atol=1e-6)
+    assert (out[raw == 0] == 0).all()                         # empty cells stay empty
+
+
+def test_normalize_numba_backend_refuses_what_it_cannot_take():
+    if not V.numba_available():
+        pytest.skip("numba not installed")
+    with pytest.raises(ValueError, match="contiguous float32"):
+        V.normalize_nonzero(torch.ones(2, 3, 4, dtype=torch.float64), backend="numba")
+    with pytest.raises(ValueError, match="backend must be one of"):
+        V.normalize_nonzero(torch.ones(2, 3, 4), backend="gpu")
+
+
 def test_normalize_with_zero_std_is_finite():
     one = E.make_events([1], [1], [5], [1])                   # a single non-zero cell
     g = voxel_grid(one, 3, 2, 2, normalize=True)

@@ -119,3 +119,33 @@ def scatter(ev, num_bins, height, width, fraction_floor, out):
             if k + plane < size:                     # an event on the last bin has no upper neighbour
                 out[k + plane] += w_high[j]
     return 0
+
+
+@njit(cache=True, nogil=True)
+def standardize_nonzero(flat):
+    """In place over a float32 ``flat`` grid: ``(v - mean) / std`` for its non-zero cells, zeros kept.
+
+    ``voxel.normalize_nonzero``'s arithmetic (mean, then the Bessel std of the deviations; with
+    fewer than two non-zero cells or zero spread only the mean is subtracted), accumulated in
+    float64 over three plain loops instead of torch's masked copies (a 5 x 440 x 640 grid: about
+    an eighth of the time). Returns the number of non-zero cells.
+    """
+    n = 0
+    total = 0.0
+    for v in flat:
+        if v != 0:
+            n += 1
+            total += v
+    if n == 0:
+        return 0
+    mean = total / n
+    squares = 0.0
+    for v in flat:
+        if v != 0:
+            squares += (v - mean) * (v - mean)
+    std = np.sqrt(squares / (n - 1)) if n > 1 else 0.0
+    scale = 1.0 / std if std > 0 else 1.0
+    for i in range(flat.size):
+        if flat[i] != 0:
+            flat[i] = (flat[i] - mean) * scale
+    return n

@@ -32,6 +32,7 @@ from .. import events as E
 BACKENDS = ("auto", "numba", "numpy")
 
 _NUMBA_KERNEL = None  # compiled lazily on first use; False once we know numba is missing
+_NUMBA_STANDARDIZE = None  # the numba form of normalize_nonzero, loaded with the kernel
 
 FRACTION_FLOOR = np.float32(2.0 ** -24)
 """Fractions of a bin below float32's resolution count as 0 (see :func:`_scatter_numpy`)."""
@@ -41,12 +42,13 @@ def _numba_kernel():
     """Return the compiled numba kernel, or ``None`` when numba is not installed."""
     global _NUMBA_KERNEL
     if _NUMBA_KERNEL is None:
+        global _NUMBA_STANDARDIZE
         try:  # numba is heavy to import and optional: imported on first use only
             from . import _voxel_numba
         except ImportError:
-            _NUMBA_KERNEL = False
+            _NUMBA_KERNEL = _NUMBA_STANDARDIZE = False
         else:
-            _NUMBA_KERNEL = _voxel_numba.scatter
+            _NUMBA_KERNEL, _NUMBA_STANDARDIZE = _voxel_numba.scatter, _voxel_numba.standardize_nonzero
     return _NUMBA_KERNEL or None
 
 
@@ -144,16 +146,27 @@ def voxel_grid(ev: np.ndarray, num_bins: int, height: int, width: int, normalize
         t0, span = int(t[0]), float(t[-1] - t[0])         # ΔT = 0: every t* is 0, bin 0
         flat = _scatter_numpy(ev["x"], ev["y"], t, ev["p"], t0, span, num_bins, height, width)
     grid = torch.from_numpy(flat.reshape(num_bins, height, width))
-    return normalize_nonzero(grid) if normalize else grid
+    return normalize_nonzero(grid, backend="numba" if kernel is not None else "numpy") if normalize else grid
 
 
-def normalize_nonzero(grid: torch.Tensor) -> torch.Tensor:
+def normalize_nonzero(grid: torch.Tensor, *, backend: str = "auto") -> torch.Tensor:
     """Standardise the non-zero cells of ``grid`` by their mean and std (in place, returned).
 
     Zero cells (no event) stay zero, so "nothing happened" keeps one meaning. The std is the
     unbiased (Bessel) one, as ``torch.std``; when it is 0 or undefined (fewer than two non-zero
-    cells) only the mean is subtracted.
+    cells) only the mean is subtracted. ``backend``: "numba" (``_voxel_numba.standardize_nonzero``,
+    float64 sums, the default for a contiguous float32 CPU grid when numba is installed) or "numpy"
+    (the torch arithmetic below, float32); the two agree to float32 rounding.
     """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    fast = (backend != "numpy" and _numba_kernel() is not None and grid.device.type == "cpu"
+            and grid.dtype == torch.float32 and grid.is_contiguous())
+    if backend == "numba" and not fast:
+        raise ValueError("backend='numba' needs numba and a contiguous float32 CPU grid")
+    if fast:
+        _NUMBA_STANDARDIZE(grid.numpy().reshape(-1))
+        return grid
     mask = grid != 0
     n = int(mask.sum())
     if n == 0:

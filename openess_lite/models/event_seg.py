@@ -94,8 +94,12 @@ class EventSegModel(nn.Module):
         ``t_c . head(up(f)) = up(t_c . head(f))``. The text head's per-pixel L2 normalisation scales
         all classes of a pixel by the same positive factor, so it does not change the argmax and is
         skipped. Here the text head and the (normalised) text embeddings are folded into one
-        ``feat_dim -> C`` 1x1 conv on the half-resolution map (:meth:`ProjectionHead.text_scores`,
-        the same fold as training's T2E), and only the ``C`` class channels are upsampled.
+        ``feat_dim -> C`` 1x1 conv on the half-resolution map (:meth:`ProjectionHead.fold_text`,
+        the same fold as training's T2E), and only the ``C`` class channels are upsampled. When the
+        network ends in a 1x1 prediction layer (``backbone.pred`` after ``backbone.trunk``: the
+        voxel UNet and the reconstruction ResNet), that layer is linear too and folds in as well:
+        one ``C x F`` product per pixel on the trunk's ``F`` channels (16 for the voxel UNet)
+        instead of ``feat_dim x F`` and then ``C x feat_dim``.
         Predictions equal ``argmax(cosine(forward(x), text))`` up to float rounding (a pixel whose
         two best classes tie within rounding may flip; ``tests/test_fast_zero_shot.py``).
 
@@ -110,16 +114,30 @@ class EventSegModel(nn.Module):
             text = F.normalize(text_embeddings.float().to(x.device), dim=1)
             return torch.einsum("bdhw,cd->bchw", self.forward(x), text)
         h, w = x.shape[-2:]
+        scores = self.half_resolution_scores(x, text_embeddings)
+        scores = F.interpolate(scores, scale_factor=2, mode="bilinear", align_corners=False)
+        return scores[..., :h, :w]
+
+    def half_resolution_scores(self, x: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
+        """The class scores of :meth:`class_scores` before its ×2 bilinear upsampling:
+        ``(B, C, Hp / 2, Wp / 2)`` for the input zero-padded to ``(Hp, Wp)`` (multiples of the
+        network's ``pad_multiple``); linear text heads only."""
+        h, w = x.shape[-2:]
         multiple = self.backbone.pad_multiple
         ph, pw = (-h) % multiple, (-w) % multiple
         # pad as the network would, so its half map is the one its full-resolution output upsamples
         padded = F.pad(x, (0, pw, 0, ph)) if ph or pw else x
         if getattr(self, "channels_last", False) and padded.ndim == 4:
             padded = padded.contiguous(memory_format=torch.channels_last)
-        half = self.backbone(padded, full_resolution=False)
-        scores = self.text_head.text_scores(half, text_embeddings)     # (B, C, h, w): the folded head
-        scores = F.interpolate(scores, size=padded.shape[-2:], mode="bilinear", align_corners=False)
-        return scores[..., :h, :w]
+        weight, bias = self.text_head.fold_text(text_embeddings)       # (C, feat_dim), (C,)
+        pred = getattr(self.backbone, "pred", None)
+        if hasattr(self.backbone, "trunk") and pred is not None:
+            w_pred, b_pred = pointwise_weights(pred)                   # (feat_dim, F), (feat_dim,)
+            weight, bias = weight @ w_pred, weight @ b_pred + bias     # (C, F), (C,)
+            half = self.backbone.trunk(padded)
+        else:
+            half = self.backbone(padded, full_resolution=False)
+        return pointwise_linear(half.to(weight.dtype), weight, bias)   # (B, C, Hp/2, Wp/2): the folded head
 
     @torch.no_grad()
     def predict_zero_shot(self, x: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
@@ -173,10 +191,27 @@ class PointwiseConv(nn.Module):
         return pointwise_linear(x, self.weight, self.bias)
 
 
+def pointwise_weights(layer: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(weight (O, I), bias (O,))`` of a 1x1 layer (:class:`~torch.nn.Conv2d` or :class:`PointwiseConv`),
+    a zero bias where it has none: the matrix form that :func:`pointwise_linear` and folding use."""
+    if isinstance(layer, PointwiseConv):
+        weight, bias = layer.weight, layer.bias
+    elif PointwiseConv.can_replace(layer):
+        weight, bias = layer.weight.flatten(1), layer.bias
+    else:
+        raise ValueError(f"expected a 1x1 convolution, got {layer}")
+    return weight, (torch.zeros(weight.shape[0], dtype=weight.dtype, device=weight.device) if bias is None else bias)
+
+
 def channel_argmax(scores: torch.Tensor) -> torch.Tensor:
-    """``scores.argmax(dim=1)`` for ``(B, C, H, W)`` -> ``(B, H, W)`` int64 (the first maximum on ties),
-    as a running maximum over the C channels: each pass reads one contiguous map, where torch's
-    argmax over the channel axis strides through memory (at 640x440 it cost more than the network)."""
+    """``scores.argmax(dim=1)`` for ``(B, C, H, W)`` -> ``(B, H, W)`` int64 (the first maximum on ties).
+
+    Channels-last scores (what :meth:`EventSegModel.class_scores` gives a :meth:`~EventSegModel.for_inference`
+    model) keep each pixel's C scores side by side, and torch's reduction over them is fast. In the
+    default layout that reduction strides through memory (at 640x440 it cost more than the network),
+    so there it is a running maximum over the C channels: each pass reads one contiguous map."""
+    if scores.shape[1] > 1 and not scores.is_contiguous() and scores.is_contiguous(memory_format=torch.channels_last):
+        return scores.max(dim=1).indices
     best, index = scores[:, 0].clone(), torch.zeros(scores.shape[:1] + scores.shape[2:], dtype=torch.long,
                                                     device=scores.device)
     for c in range(1, scores.shape[1]):
@@ -228,4 +263,4 @@ def load_model(path=None) -> tuple[EventSegModel, dict]:
     return model.eval(), record
 
 
-__all__ = ["ModelConfig", "EventSegModel", "save_model", "load_model", "channel_argmax", "BUNDLED_MODEL"]
+__all__ = ["pointwise_weights", "ModelConfig", "EventSegModel", "save_model", "load_model", "channel_argmax", "BUNDLED_MODEL"]

@@ -127,6 +127,11 @@ def pointwise_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor |
     """
     if torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad):
         return F.conv2d(x, weight[:, :, None, None], bias)
+    if not x.is_contiguous() and x.is_contiguous(memory_format=torch.channels_last):
+        # channels-last: each pixel's I channels are contiguous, so this is one (BHW, I) x (I, O)
+        # product whose result is the channels-last (B, O, H, W) map, no layout change in between
+        y = torch.matmul(x.permute(0, 2, 3, 1), weight.t())
+        return (y if bias is None else y + bias).permute(0, 3, 1, 2)
     y = torch.einsum("oi,bihw->bohw", weight, x)
     return y if bias is None else y + bias[:, None, None]
 

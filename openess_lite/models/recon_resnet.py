@@ -67,17 +67,23 @@ class ReconResNet(nn.Module):
     def forward(self, x: torch.Tensor, full_resolution: bool = True) -> torch.Tensor:
         """``(B, feat_dim, H, W)``, or the half-resolution map before the final upsampling
         (``full_resolution=False``, see :meth:`VoxelUNet.forward`)."""
+        h, w = x.shape[-2:]
+        out = self.pred(self.trunk(x))
+        if not full_resolution:
+            return out[..., :-(-h // 2), :-(-w // 2)]
+        out = F.interpolate(out, size=(2 * out.shape[-2], 2 * out.shape[-1]), mode="bilinear", align_corners=False)
+        return out[..., :h, :w]
+
+    def trunk(self, x: torch.Tensor) -> torch.Tensor:
+        """Everything before the 1x1 prediction layer ``pred``: the fused map ``(B, w1, Hp / 2, Wp / 2)``
+        of the input zero-padded to ``(Hp, Wp)`` (see :meth:`VoxelUNet.trunk`)."""
         if x.ndim != 4 or x.shape[1] != self.in_channels:
             raise ValueError(f"expected reconstructions (B, {self.in_channels}, H, W), got {tuple(x.shape)}")
-        x, (h, w) = pad_to_multiple(x, self.pad_multiple)
+        x, _ = pad_to_multiple(x, self.pad_multiple)
         s1 = self.stage1(self.stem(x))
         s2 = self.stage2(s1)
         s3 = self.stage3(s2)
         size = s1.shape[-2:]
         fused = sum(F.interpolate(lat(s), size=size, mode="bilinear", align_corners=False)
                     for lat, s in zip(self.lateral, (s1, s2, s3)))
-        out = self.pred(self.fuse(fused))
-        if not full_resolution:
-            return out[..., :-(-h // 2), :-(-w // 2)]
-        out = F.interpolate(out, size=x.shape[-2:], mode="bilinear", align_corners=False)
-        return out[..., :h, :w]
+        return self.fuse(fused)

@@ -95,10 +95,20 @@ class VoxelUNet(nn.Module):
         map ``(B, feat_dim, ceil(H / 2), ceil(W / 2))``, without the final bilinear upsampling (what
         training's losses at ``loss_stride=2`` use: upsampling only to pool back down costs a
         fifth of a training step)."""
+        h, w = x.shape[-2:]
+        x = self.pred(self.trunk(x))
+        if not full_resolution:
+            return x[..., :-(-h // 2), :-(-w // 2)]
+        x = F.interpolate(x, size=(2 * x.shape[-2], 2 * x.shape[-1]), mode="bilinear", align_corners=False)
+        return x[..., :h, :w]
+
+    def trunk(self, x: torch.Tensor) -> torch.Tensor:
+        """Everything before the 1x1 prediction layer ``pred``: ``(B, base, Hp / 2, Wp / 2)`` for the
+        input zero-padded to ``(Hp, Wp)`` (multiples of :attr:`pad_multiple`). Zero-shot inference
+        folds ``pred`` into the text head (:meth:`EventSegModel.class_scores`), so it starts here."""
         if x.ndim != 4 or x.shape[1] != self.in_channels:
             raise ValueError(f"expected voxel grids (B, {self.in_channels}, H, W), got {tuple(x.shape)}")
-        x, (h, w) = pad_to_multiple(x, self.pad_multiple)
-        size = x.shape[-2:]
+        x, _ = pad_to_multiple(x, self.pad_multiple)
         x = self.head(x)
         skips = [x]
         for enc in self.encoders:
@@ -106,9 +116,6 @@ class VoxelUNet(nn.Module):
             skips.append(x)
         x = self.bottleneck(x)
         for i in reversed(range(self.levels)):
-            x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
+            x = F.interpolate(x, size=(2 * x.shape[-2], 2 * x.shape[-1]), mode="bilinear", align_corners=False)
             x = self.decoders[i](x) + skips[i]
-        if not full_resolution:
-            return self.pred(x)[..., :-(-h // 2), :-(-w // 2)]
-        x = F.interpolate(self.pred(x), size=size, mode="bilinear", align_corners=False)
-        return x[..., :h, :w]
+        return x
