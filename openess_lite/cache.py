@@ -599,6 +599,20 @@ def with_frame_teacher(teachers: dict, params: CacheParams) -> dict:
     return teachers
 
 
+def teacher_set(image_size, params: CacheParams, teacher_dir=None) -> dict:
+    """The frozen teachers of both CLIP cache roles, plus the self-supervised frame teacher when
+    ``params.frame_teacher='ssl'``: the bundled teachers at their ``params`` readouts, or those of
+    ``teacher_dir`` (:func:`load_teacher_dir`): per role, the paper's real backbone
+    (``ViT-B-16.openai.<suffix>``, ``convnext_large_d_320.laion2b_s29b_b131k_ft_soup.<suffix>``, read out
+    its own way) or a ``<bundled name>.pt`` checkpoint. ``image_size``: the split's ``(H, W)``."""
+    if teacher_dir:
+        teachers = load_teacher_dir(teacher_dir, params, image_size=image_size)
+    else:
+        teachers = {role: load_teacher(role, image_size=image_size, readout=params.readout(role))
+                    for role in TEACHER_ROLES}
+    return with_frame_teacher(teachers, params)
+
+
 def split_fingerprint(path) -> dict:
     """Identity of a sample file: name, byte size and a sha256 of its frames and labels."""
     path = Path(path)
@@ -852,7 +866,7 @@ class TeacherCache:
 
 __all__ = ["CACHE_FORMAT", "TEACHER_ROLES", "FRAME_TEACHERS", "TEACHER_CARD_JSON", "FALLBACK_READOUTS",
            "chosen_readout", "REAL_TEACHERS", "RealTeacher", "WEIGHT_SUFFIXES", "teacher_dir_files",
-           "load_real_teacher", "load_teacher_dir", "fetch_real_teacher", "real_teacher_tag", "with_teacher_readouts",
+           "load_real_teacher", "load_teacher_dir", "teacher_set", "fetch_real_teacher", "real_teacher_tag", "with_teacher_readouts",
            "READOUT_FIELDS", "FrozenFrameTeacher", "load_frame_teacher_role", "frame_teacher_available",
            "with_frame_teacher", "FrozenTeacher", "load_teacher", "standin_teacher", "teachers_available", "CacheParams",
            "provenance", "provenance_key", "read_provenance", "cache_is_valid", "build_cache",

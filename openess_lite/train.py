@@ -66,16 +66,17 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
 
-from .cache import CacheParams, TeacherCache, build_cache, read_provenance
+from .cache import CacheParams, TeacherCache, build_cache, read_provenance, teacher_set
 from .datasets.labels import IGNORE_INDEX
 from .datasets.samples import SampleFile
-from .datasets.splits import budget_mask
+from .datasets.splits import budget_mask, split_size
 from .encodings import VoxelEncoder, leaky_integration, poisson_encode
 from .encodings.recon import log_to_display
 from .evaluate import ConfusionMatrix
 from .losses import DENOMINATORS, f2e_loss, t2e_loss_from_logits, total_loss
 from .models import EventSegModel, ModelConfig
 from .models.e2vid import E2VIDReconstructor, load_e2vid
+from .models.event_seg import channel_argmax
 from .models.recon_net import RECON_NET_PATH, load_recon_net, reconstruct
 from .safe_io import file_sha256, load_or_set_aside, load_torch_file
 from .superpixels import PRESETS as SUPERPIXEL_PRESETS
@@ -835,7 +836,8 @@ def process_group() -> tuple[int, int]:
 
 
 def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None, progress: bool = True,
-          callback=None, device="cpu", amp: bool = False, workers: int = 0) -> TrainResult:
+          callback=None, device="cpu", amp: bool = False, workers: int = 0, monitor=None,
+          monitor_every: int = 0) -> TrainResult:
     """Run (or resume) one training run.
 
     Parameters
@@ -857,6 +859,13 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
         Mixed precision on CUDA (bfloat16 autocast where supported, else float16 with loss scaling).
     workers : int
         DataLoader worker processes reading and encoding batches ahead (0: in this process).
+    monitor : callable, optional
+        ``monitor(model, steps_done) -> bool`` every ``monitor_every`` steps and after the last
+        step, with the model in eval mode (back in train mode afterwards); True stops the run there
+        (a checkpoint is written as for ``stop_after``). E.g. early stopping on a hold-out
+        (:func:`openess_lite.experiments.finetune.finetune`). It must not change the model: then
+        the run is the one without it, step for step. In a torch.distributed job every process
+        calls it and all must return the same answer.
 
     Inside a torch.distributed job (``torchrun``, see :func:`main`) the model is wrapped in
     DistributedDataParallel, each process trains on its block of every global batch of
@@ -872,6 +881,8 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
     device = resolve_device(device)
     check_amp(device, amp)
     rank, world = process_group()
+    if monitor is not None and monitor_every < 1:
+        raise ValueError(f"monitor_every must be >= 1 with a monitor, got {monitor_every}")
     if cfg.batch_size % world:
         raise ValueError(f"batch_size {cfg.batch_size} must be a multiple of the {world} processes")
     model = build_model(cfg, data)
@@ -931,12 +942,27 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
         if callback is not None:
             callback(step, record)
         done = step + 1
-        if ckpt_path is not None and (done % cfg.checkpoint_every == 0 or done == end):
+        stop = monitor is not None and (done % monitor_every == 0 or done == end) and _monitored(
+            monitor, model, done, cfg)
+        if ckpt_path is not None and (done % cfg.checkpoint_every == 0 or done == end or stop):
             _save_on_rank0(ckpt_path, model, opt, sched, done, history, cfg, rank, world)
+        if stop:
+            break
     if ckpt_path is not None and end == start and not ckpt_path.exists():
         _save_on_rank0(ckpt_path, model, opt, sched, start, history, cfg, rank, world)
     model.eval()
     return TrainResult(model, history, cfg, resumed_from)
+
+
+def _monitored(monitor, model: EventSegModel, done: int, cfg: TrainConfig) -> bool:
+    """``monitor(model, done)`` with the model in eval mode, then back in train mode (the
+    backbone's BatchNorm statistics stay frozen with ``freeze_backbone``, as in :func:`train`)."""
+    model.eval()
+    stop = bool(monitor(model, done))
+    model.train()
+    if cfg.freeze_backbone:
+        model.backbone.eval()
+    return stop
 
 
 def _save_on_rank0(path, model, opt, sched, step, history, cfg, rank: int, world: int) -> None:
@@ -974,7 +1000,9 @@ def iter_predictions(model: EventSegModel, data, text_embeddings: torch.Tensor |
 
     Zero-shot through :meth:`EventSegModel.predict_zero_shot` (class scores at the network's half
     resolution, upsampled last; the same argmax as the full-resolution cosines up to float
-    rounding), or through the linear classifier if ``classifier``. Runs on the model's device.
+    rounding), or through the linear classifier if ``classifier`` (:meth:`EventSegModel.classifier_scores`:
+    the same fold, so the argmax of ``classifier(features(x))`` up to float rounding, without the
+    ``feat_dim``-wide full-resolution map; ``tests/test_fast_finetune.py``). Runs on the model's device.
     """
     model.eval()
     device = next(model.parameters()).device
@@ -984,7 +1012,7 @@ def iter_predictions(model: EventSegModel, data, text_embeddings: torch.Tensor |
     for b in loader:
         x = b["input"].to(device, non_blocking=True)
         if classifier:
-            pred = model.classifier(model.features(x)).argmax(1)
+            pred = channel_argmax(model.classifier_scores(x))
         else:
             pred = model.predict_zero_shot(x, text_embeddings)
         yield pred.cpu(), b["labels"]
@@ -1064,6 +1092,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--e2vid-checkpoint", default=None, metavar="PATH",
                         help="frame2recon only: reconstructions from this E2VID checkpoint (rpg_e2vid's format, e.g. "
                              "E2VID_lightweight.pth.tar) instead of the kit's ReconNet")
+    parser.add_argument("--teacher-dir", default=None, metavar="DIR",
+                        help="build missing default caches with this folder's CLIP teachers (the paper's real "
+                             "backbones by file name, e.g. ViT-B-16.openai.safetensors, or <bundled name>.pt; "
+                             "see README) instead of the bundled ones")
     for name, kind in (("steps", int), ("batch-size", int), ("lr", float), ("seed", int)):
         parser.add_argument(f"--{name}", type=kind, default=None)
     parser.add_argument("--checkpoint", default=None, help="checkpoint to write every --checkpoint-every steps "
@@ -1088,16 +1120,20 @@ def config_from_args(args) -> TrainConfig:
     return TrainConfig(**given)
 
 
-def _cache_for(split, cache, n_superpixels: int, rank: int, world: int) -> Path:
-    """The split's teacher cache: the given file, or the default one, built by rank 0 if missing."""
+def _cache_for(split, cache, n_superpixels: int, rank: int, world: int, teacher_dir=None) -> Path:
+    """The split's teacher cache: the given file, or the default one (of ``teacher_dir``'s teachers
+    when given: :func:`openess_lite.cache.teacher_set`), built by rank 0 if missing."""
     if cache is not None:
+        if teacher_dir is not None:
+            raise ValueError("--teacher-dir builds the default cache; it cannot apply to a given --cache file")
         return Path(cache)
     params = CacheParams(n_superpixels=n_superpixels)
+    teachers = None if teacher_dir is None else teacher_set(split_size(split), params, teacher_dir)
     if rank == 0:
-        build_cache(split, None, params)
+        build_cache(split, None, params, teachers=teachers)
     if world > 1:
         dist.barrier()
-    return build_cache(split, None, params, progress=False)   # built: every rank just gets its path
+    return build_cache(split, None, params, teachers=teachers, progress=False)   # built: every rank gets its path
 
 
 def main(args) -> int:
@@ -1115,7 +1151,8 @@ def main(args) -> int:
     try:
         cfg = config_from_args(args)
         m = paper_superpixels(args.data) if args.preset == "paper" else 100
-        data = StreamingDistillData(args.data, _cache_for(args.data, args.cache, m, rank, world), cfg.setting,
+        data = StreamingDistillData(args.data, _cache_for(args.data, args.cache, m, rank, world, args.teacher_dir),
+                                    cfg.setting,
                                     seed=cfg.seed, e2vid_checkpoint=args.e2vid_checkpoint)
         result = train(cfg, data, progress=not args.no_progress, amp=args.amp, workers=args.workers, device=device,
                        stop_after=args.stop_after)
@@ -1124,7 +1161,8 @@ def main(args) -> int:
                       "reconstruction": data.encoder.reconstruction,
                       "resumed_from": result.resumed_from, "history": result.history}
             if args.test:
-                test = StreamingDistillData(args.test, _cache_for(args.test, args.test_cache, m, 0, 1), cfg.setting,
+                test = StreamingDistillData(args.test, _cache_for(args.test, args.test_cache, m, 0, 1, args.teacher_dir),
+                                            cfg.setting,
                                             seed=cfg.seed, e2vid_checkpoint=args.e2vid_checkpoint)
                 record["metrics"] = evaluate_model(result.model, test, cfg, workers=args.workers)
                 print(f"test mIoU {record['metrics']['miou']:.2f} (official: all classes, absent = 0: "

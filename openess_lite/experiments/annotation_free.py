@@ -70,18 +70,7 @@ def method_configs(setting: str, steps: int, seed: int = 0, methods=RESULT_METHO
     return {m: replace(base, method=m) for m in methods}
 
 
-def teacher_set(image_size, params, teacher_dir=None) -> dict:
-    """The frozen teachers of both CLIP cache roles, plus the self-supervised frame teacher when
-    ``params.frame_teacher='ssl'``: the bundled teachers at their ``params`` readouts, or those of
-    ``teacher_dir`` (:func:`openess_lite.cache.load_teacher_dir`): per role, the paper's real backbone
-    (``ViT-B-16.openai.<suffix>``, ``convnext_large_d_320.laion2b_s29b_b131k_ft_soup.<suffix>``, read out
-    its own way) or a ``<bundled name>.pt`` checkpoint."""
-    if teacher_dir:
-        teachers = C.load_teacher_dir(teacher_dir, params, image_size=image_size)
-    else:
-        teachers = {role: C.load_teacher(role, image_size=image_size, readout=params.readout(role))
-                    for role in C.TEACHER_ROLES}
-    return C.with_frame_teacher(teachers, params)
+teacher_set = C.teacher_set  # the teachers of a run (the bundled ones, or a --teacher-dir's); re-exported here
 
 
 def checkpoint_name(setting: str, method: str, seed: int, variants=()) -> str:
