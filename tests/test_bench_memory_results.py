@@ -1,31 +1,16 @@
 """README.md's peak-memory sentence is quoted from the bundled memory benchmark results file."""
-import importlib.util
 import json
-import sys
 from pathlib import Path
+
+from bench_modules import load_bench_module, squash
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "memory_results.json"
 
 
-def _bench_module():
-    sys.path.insert(0, str(ROOT / "benchmarks"))          # bench_memory imports paper_fixture beside it
-    try:
-        spec = importlib.util.spec_from_file_location("bench_memory", ROOT / "benchmarks" / "bench_memory.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    return module
-
-
-def _squash(text: str) -> str:
-    return " ".join(text.split())
-
-
 def test_readme_quotes_the_bundled_memory_benchmark_word_for_word():
-    sentence = _bench_module().readme_sentence(json.loads(RESULTS.read_text()))
-    assert _squash(sentence) in _squash((ROOT / "README.md").read_text()), (
+    sentence = load_bench_module("bench_memory").readme_sentence(json.loads(RESULTS.read_text()))
+    assert squash(sentence) in squash((ROOT / "README.md").read_text()), (
         "README's peak-memory sentence differs from benchmarks/memory_results.json; rerun "
         "benchmarks/bench_memory.py --out benchmarks/memory_results.json and paste the sentence it prints")
 
@@ -34,12 +19,12 @@ def test_the_results_file_is_the_issues_measurement_and_states_its_conditions():
     results = json.loads(RESULTS.read_text())
     assert results["conditions"] != "conditions not stated"
     assert results["samples"] == 2000 and results["resolution"] == [440, 640] and results["steps"] >= 20
-    assert 0 < results["peak_rss_gb"] and results["target_gb"] == _bench_module().TARGET_GB
+    assert 0 < results["peak_rss_gb"] and results["target_gb"] == load_bench_module("bench_memory").TARGET_GB
 
 
 def test_the_sentence_follows_the_file():
     results = json.loads(RESULTS.read_text())
-    bench = _bench_module()
+    bench = load_bench_module("bench_memory")
     over = {**results, "peak_rss_gb": results["target_gb"] + 1.0}
     assert "above the" in bench.readme_sentence(over) and f"{over['peak_rss_gb']:.2f} GB" in bench.readme_sentence(over)
     under = {**results, "peak_rss_gb": results["target_gb"] - 1.0}

@@ -1,9 +1,10 @@
 """README.md's `openess reproduce --quick` timing is quoted from the bundled benchmark results file."""
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
+
+from bench_modules import load_bench_module, squash
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "quick_results.json"
@@ -11,16 +12,9 @@ RESULTS = ROOT / "benchmarks" / "quick_results.json"
 pytestmark = pytest.mark.skipif(not RESULTS.exists(), reason="benchmarks/quick_results.json not measured yet")
 
 
-def _bench_module():
-    spec = importlib.util.spec_from_file_location("bench_reproduce_quick", ROOT / "benchmarks" / "bench_reproduce_quick.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_readme_quotes_the_quick_timing_word_for_word():
-    sentence = _bench_module().readme_sentence(json.loads(RESULTS.read_text()))
-    assert " ".join(sentence.split()) in " ".join((ROOT / "README.md").read_text().split()), sentence
+    sentence = load_bench_module("bench_reproduce_quick").readme_sentence(json.loads(RESULTS.read_text()))
+    assert squash(sentence) in squash((ROOT / "README.md").read_text()), sentence
 
 
 def test_the_measurement_states_its_conditions_and_its_phases_add_up():

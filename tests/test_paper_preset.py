@@ -1,7 +1,6 @@
 """``--preset paper`` (issue 15 item 4): the paper's settings from the split's class set, and 2 steps of
 it on fixture files (DDD17's 352x200, the preset's network, optimiser and losses; batch 2 instead of 8
 to keep a CPU test short), streamed through the DataLoader."""
-import importlib.util
 import math
 import warnings
 from pathlib import Path
@@ -14,14 +13,9 @@ from openess_lite import train as T
 from openess_lite.datasets.samples import SampleWriter
 from openess_lite.superpixels import PRESETS
 
+from bench_modules import load_bench_module
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _fixture_module():
-    spec = importlib.util.spec_from_file_location("paper_fixture", ROOT / "benchmarks" / "paper_fixture.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def blank_split(path, height, width, class_set, n=3):
@@ -50,7 +44,7 @@ def test_paper_config_follows_the_dataset(tmp_path):
 
 
 def test_two_steps_of_the_paper_preset_on_fixture_files(tmp_path):
-    fx = _fixture_module()
+    fx = load_bench_module("paper_fixture")
     split = fx.write_samples(tmp_path / "ddd17.h5", 4, "ddd17", distinct=2)
     cache = fx.write_cache(split, tmp_path / "ddd17.cache.h5", n_superpixels=T.paper_superpixels(split))
     with warnings.catch_warnings():
