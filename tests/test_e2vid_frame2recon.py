@@ -7,7 +7,6 @@ the official checkpoint format; the reconstruction the encoder gives is checked 
 called directly on voxel grids cut by hand (rpg_e2vid's 0.35 events per pixel per grid, oldest grid
 first, state carried between grids, reset per window).
 """
-import importlib.util
 import json
 import math
 import warnings
@@ -25,6 +24,9 @@ from openess_lite.datasets.samples import SampleFile
 from openess_lite.encodings.voxel import voxel_grid
 from openess_lite.models import e2vid as E2V
 from openess_lite.safe_io import file_sha256
+
+from bench_modules import load_bench_module
+from toy_data import reproduce_on_toy_splits
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,15 +90,8 @@ def test_an_e2vid_checkpoint_needs_frame2recon(e2vid, tmp_path):
         T.SampleEncoder("frame2recon", 8, 8, e2vid_checkpoint=tmp_path / "absent.pth.tar")
 
 
-def _fixture_module():
-    spec = importlib.util.spec_from_file_location("paper_fixture", ROOT / "benchmarks" / "paper_fixture.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_two_paper_preset_steps_on_e2vid_reconstructions(e2vid, tmp_path):
-    fx = _fixture_module()
+    fx = load_bench_module("paper_fixture")
     split = fx.write_samples(tmp_path / "ddd17.h5", 4, "ddd17", distinct=2)     # 352 x 200, 32,000 events
     cache = fx.write_cache(split, tmp_path / "ddd17.cache.h5", n_superpixels=T.paper_superpixels(split))
     cfg = T.paper_config(split, steps=2, batch_size=2, setting="frame2recon")
@@ -124,15 +119,8 @@ def test_two_paper_preset_steps_on_e2vid_reconstructions(e2vid, tmp_path):
 
 
 def test_reproduce_frame2recon_with_e2vid(e2vid, toy_splits, tmp_path, monkeypatch):
-    monkeypatch.setenv("OPENESS_CACHE_DIR", str(tmp_path / "cache"))
-    out = tmp_path / "results"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        code = cli.main(["reproduce", "--data", str(toy_splits["train"]), "--test", str(toy_splits["test"]),
-                         "--setting", "frame2recon", "--e2vid-checkpoint", str(e2vid["path"]), "--steps", "2",
-                         "--superpixels", "8", "--out", str(out), "--no-progress", "--threads", "1"])
-    assert code == 0
-    run = json.loads((out / "run.json").read_text())
+    out, run = reproduce_on_toy_splits(toy_splits, tmp_path, monkeypatch,
+                                       "--setting", "frame2recon", "--e2vid-checkpoint", str(e2vid["path"]))
     assert run["setting"] == "frame2recon"
     assert run["reconstruction"]["network"] == "E2VID" and run["reconstruction"]["sha256"] == file_sha256(e2vid["path"])
     names = sorted(p.name for p in (out / "checkpoints").glob("*.pt"))

@@ -12,7 +12,6 @@ the same weights: MaskCLIP on the resized frame for the ViT, FC-CLIP's own way o
 """
 import json
 import re
-import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -23,10 +22,12 @@ import torch.nn.functional as F
 from safetensors.torch import save_file
 
 from openess_lite import cache as C
-from openess_lite import cli, clip
+from openess_lite import clip
 from openess_lite.clip import dense as D
 from openess_lite.datasets.samples import SampleFile
 from openess_lite.safe_io import file_sha256
+
+from toy_data import reproduce_on_toy_splits
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
@@ -234,15 +235,7 @@ def test_params_record_a_real_teachers_readout(tiny_registry):
 
 
 def test_reproduce_with_a_teacher_dir_of_real_backbones(tiny_registry, toy_splits, tmp_path, monkeypatch):
-    monkeypatch.setenv("OPENESS_CACHE_DIR", str(tmp_path / "cache"))
-    out = tmp_path / "results"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        code = cli.main(["reproduce", "--data", str(toy_splits["train"]), "--test", str(toy_splits["test"]),
-                         "--steps", "2", "--superpixels", "8", "--teacher-dir", str(tiny_registry["dir"]),
-                         "--out", str(out), "--no-progress", "--threads", "1"])
-    assert code == 0
-    run = json.loads((out / "run.json").read_text())
+    out, run = reproduce_on_toy_splits(toy_splits, tmp_path, monkeypatch, "--teacher-dir", str(tiny_registry["dir"]))
     files = tiny_registry["files"]
     for role in ("maskclip", "dense_teacher"):
         spec = C.REAL_TEACHERS[role]

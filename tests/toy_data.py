@@ -1,11 +1,16 @@
 """One toy split shared by the cache, training, protocol, reproduce and widget tests.
 
 Frames of two colour regions split at a random column (red: road, id 5; blue: car, id 8),
-labels that follow the split, and random events.
+labels that follow the split, and random events. :func:`reproduce_on_toy_splits` runs
+``openess reproduce`` on them for the tests that check what one option of it records.
 """
+import json
+import warnings
+
 import numpy as np
 
 from openess_lite import cache as C
+from openess_lite import cli
 from openess_lite import events as E
 from openess_lite.models.frame_encoder import build_frame_encoder
 from openess_lite.datasets.samples import SampleWriter
@@ -48,3 +53,28 @@ def toy_teachers(height=H, width=W, seed=0):
     teachers = {role: C.standin_teacher(name, (height, width)) for role, name in C.TEACHER_ROLES.items()}
     teachers["frame_ssl"] = C.FrozenFrameTeacher(build_frame_encoder(TINY_FRAME_ENCODER, seed))
     return teachers
+
+
+def reproduce_on_toy_splits(toy_splits, tmp_path, monkeypatch, *options):
+    """``openess reproduce`` for 2 steps (8 superpixels, one thread) on the toy splits, plus ``options``.
+
+    The teacher cache goes to ``tmp_path/cache`` (``OPENESS_CACHE_DIR``), the results to
+    ``tmp_path/results``; warnings (the toy data is far from the paper's) are silenced. Asserts
+    the command succeeded.
+
+    Returns
+    -------
+    out : Path
+        The results folder.
+    run : dict
+        Its ``run.json``.
+    """
+    monkeypatch.setenv("OPENESS_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "results"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        code = cli.main(["reproduce", "--data", str(toy_splits["train"]), "--test", str(toy_splits["test"]),
+                         "--steps", "2", "--superpixels", "8", *options, "--out", str(out), "--no-progress",
+                         "--threads", "1"])
+    assert code == 0, f"openess reproduce {' '.join(options)} exited with {code}"
+    return out, json.loads((out / "run.json").read_text())
