@@ -1,0 +1,115 @@
+"""The F2E / T2E balance study (:mod:`openess_lite.experiments.loss_balance`): its bookkeeping by hand,
+its resume and sharding with the training replaced by a fast fake, and the bundled result (when
+present) against its own cells and the README."""
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from openess_lite.experiments import loss_balance as LB
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_cell_keys_round_trip():
+    keys = LB.cell_keys((1.0, 3.0), (0, 1), chosen_alpha=3.0)
+    assert len(keys) == 2 * 2 + 2 + 2 and len(set(keys)) == len(keys)
+    assert LB.parse_key("holdout/openess/a3/s1") == ("holdout", "openess", 3.0, 1)
+    assert LB.parse_key("holdout/dense_teacher/s2") == ("holdout", "dense_teacher", 1.0, 2)
+    assert LB.parse_key("test/openess/a10/s0") == ("test", "openess", 10.0, 0)
+
+
+def test_loss_terms_are_window_means():
+    history = [{"step": i, "lr": 0.1, "loss": float(i), "f2e": 2.0 * i, "t2e": 1.0} for i in range(10)]
+    terms = LB.loss_terms(history, window=3)
+    assert terms["first"] == {"loss": 1.0, "f2e": 2.0, "t2e": 1.0}          # steps 0, 1, 2
+    assert terms["last"] == {"loss": 8.0, "f2e": 16.0, "t2e": 1.0}          # steps 7, 8, 9
+
+
+def fake_cells(alphas, seeds, chosen=None):
+    """Cells whose mIoU is a known function of (part, alpha, seed)."""
+    cells = {}
+    for key in LB.cell_keys(alphas, seeds, chosen):
+        part, method, alpha, seed = LB.parse_key(key)
+        base = 30.0 if method == "dense_teacher" else 20.0 + 2 * math.log(alpha)
+        cells[key] = {"miou": base + seed + (5 if part == "test" else 0),
+                      "loss_terms": {"last": {"f2e": 4.0 / alpha, "t2e": 1.0 + seed}}}
+    return cells
+
+
+def test_choose_alpha_takes_the_best_mean_and_the_smaller_on_ties():
+    assert LB.choose_alpha(fake_cells((1.0, 3.0, 10.0), (0, 1, 2)), (1.0, 3.0, 10.0), (0, 1, 2)) == 10.0
+    tied = {f"holdout/openess/a{a:g}/s{s}": {"miou": 5.0} for a in (1.0, 3.0) for s in (0, 1)}
+    assert LB.choose_alpha(tied, (3.0, 1.0), (0, 1)) == 1.0
+
+
+def test_summary_against_a_hand_computation():
+    alphas, seeds = (1.0, 3.0), (0, 1, 2)
+    cells = fake_cells(alphas, seeds, chosen=3.0)
+    bundled = {m: {"per_seed": {str(s): {"miou": v + s} for s in seeds}}
+               for m, v in (("openess", 21.0), ("dense_teacher", 32.0))}
+    s = LB.summarize(cells, alphas, seeds, 3.0, bundled)
+    row = s["holdout"]["openess"]["3"]
+    assert row["mean"] == pytest.approx(20 + 2 * math.log(3) + 1)
+    assert row["minus_t2e_alone"]["mean"] == pytest.approx(2 * math.log(3) - 10)   # constant difference
+    assert row["f2e_last"] == pytest.approx(4 / 3) and row["t2e_last"] == pytest.approx(2.0)
+    test = s["test"]
+    d = np.array(test["chosen"]["miou"]) - np.array([21.0, 22.0, 23.0])
+    half = stats.t.ppf(0.975, 2) * d.std(ddof=1) / math.sqrt(3)
+    assert test["chosen_minus_alpha1"]["mean"] == pytest.approx(d.mean())
+    assert test["chosen_minus_alpha1"]["high"] - test["chosen_minus_alpha1"]["mean"] == pytest.approx(half)
+
+
+def test_study_resumes_and_two_shards_run_every_cell_once(tmp_path, monkeypatch):
+    calls = []
+    truth = fake_cells((1.0, 3.0), (0, 1), chosen=3.0)
+
+    def fake_run_cell(key, data, steps, checkpoint_dir, progress):
+        calls.append(key)
+        return {**truth[key], "key": key, "seconds": 0.0}
+
+    monkeypatch.setattr(LB, "run_cell", fake_run_cell)
+    monkeypatch.setattr(LB, "load_parts", lambda progress: {})
+    bundle = tmp_path / "bundle"
+    bundle.mkdir()
+    (bundle / "summary.json").write_text(json.dumps(
+        {m: {"per_seed": {str(s): {"miou": 20.0 + s} for s in (0, 1)}} for m in ("openess", "dense_teacher")}))
+    monkeypatch.setattr(LB, "BUNDLE_DIR", bundle)
+    monkeypatch.setattr(LB, "sentence", lambda result: "sentence")
+    kw = dict(alphas=(1.0, 3.0), seeds=(0, 1), steps=2, progress=False, log=lambda *a: None)
+    assert LB.run_study(tmp_path / "out", shard=(0, 2), **kw) is None      # the other shard's cells are missing
+    result = LB.run_study(tmp_path / "out", shard=(1, 2), **kw)             # ... and it finishes its own
+    assert result is None or result["summary"]["chosen_alpha"] == 3.0
+    LB.run_study(tmp_path / "out", shard=(0, 2), **kw)                      # shard 0's test cells
+    result = LB.run_study(tmp_path / "out", **kw)                           # nothing left: only the summary
+    assert sorted(calls) == sorted(truth) and len(calls) == len(set(calls))
+    assert result["summary"]["chosen_alpha"] == 3.0
+    assert json.loads((tmp_path / "out" / "loss_balance.json").read_text())["sentence"] == "sentence"
+
+
+def test_bad_arguments_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="seeds"):
+        LB.run_study(tmp_path, seeds=(0,))
+    with pytest.raises(ValueError, match="alphas"):
+        LB.run_study(tmp_path, alphas=(0.0,))
+    with pytest.raises(SystemExit):
+        LB.main(["--shard", "2/2", "--out", str(tmp_path)])
+
+
+@pytest.mark.skipif(not LB.BUNDLED.exists(), reason="the loss-balance study is not bundled yet")
+def test_bundled_result_is_its_cells_and_the_readme_quotes_it():
+    result = json.loads(LB.BUNDLED.read_text())
+    alphas, seeds = result["alphas"], result["seeds"]
+    assert len(seeds) >= 3
+    chosen = LB.choose_alpha(result["cells"], alphas, seeds)
+    assert chosen == result["summary"]["chosen_alpha"]
+    bundled = json.loads((LB.BUNDLE_DIR / "summary.json").read_text())
+    again = LB.summarize(result["cells"], alphas, seeds, chosen, bundled)
+    assert json.dumps(again, sort_keys=True) == json.dumps(result["summary"], sort_keys=True)
+    assert result["sentence"] == LB.sentence(result)
+    readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
+    assert LB.sentence(result) in readme
