@@ -15,7 +15,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .voxel_unet import conv_bn_relu, pad_to_multiple
+from .voxel_unet import conv_bn_relu, half_map_to_input, pad_to_multiple
 
 
 class BasicBlock(nn.Module):
@@ -67,12 +67,7 @@ class ReconResNet(nn.Module):
     def forward(self, x: torch.Tensor, full_resolution: bool = True) -> torch.Tensor:
         """``(B, feat_dim, H, W)``, or the half-resolution map before the final upsampling
         (``full_resolution=False``, see :meth:`VoxelUNet.forward`)."""
-        h, w = x.shape[-2:]
-        out = self.pred(self.trunk(x))
-        if not full_resolution:
-            return out[..., :-(-h // 2), :-(-w // 2)]
-        out = F.interpolate(out, size=(2 * out.shape[-2], 2 * out.shape[-1]), mode="bilinear", align_corners=False)
-        return out[..., :h, :w]
+        return half_map_to_input(self.pred(self.trunk(x)), x.shape[-2:], full_resolution)
 
     def trunk(self, x: torch.Tensor) -> torch.Tensor:
         """Everything before the 1x1 prediction layer ``pred``: the fused map ``(B, w1, Hp / 2, Wp / 2)``

@@ -48,6 +48,17 @@ def pad_to_multiple(x: torch.Tensor, multiple: int) -> tuple[torch.Tensor, tuple
     return x, (h, w)
 
 
+def half_map_to_input(half: torch.Tensor, size, full_resolution: bool = True) -> torch.Tensor:
+    """A network's map at half the padded input's resolution, back to the input's ``size = (H, W)``:
+    upsampled x2 (bilinear) and cropped to ``(B, C, H, W)``, or with ``full_resolution=False`` only
+    cropped to ``(B, C, ceil(H / 2), ceil(W / 2))`` (the padding's share removed)."""
+    h, w = size
+    if not full_resolution:
+        return half[..., :-(-h // 2), :-(-w // 2)]
+    up = F.interpolate(half, size=(2 * half.shape[-2], 2 * half.shape[-1]), mode="bilinear", align_corners=False)
+    return up[..., :h, :w]
+
+
 class VoxelUNet(nn.Module):
     """E2VID-shaped UNet: head, ``levels`` stride-2 encoders, residual bottleneck, additive skips.
 
@@ -95,12 +106,7 @@ class VoxelUNet(nn.Module):
         map ``(B, feat_dim, ceil(H / 2), ceil(W / 2))``, without the final bilinear upsampling (what
         training's losses at ``loss_stride=2`` use: upsampling only to pool back down costs a
         fifth of a training step)."""
-        h, w = x.shape[-2:]
-        x = self.pred(self.trunk(x))
-        if not full_resolution:
-            return x[..., :-(-h // 2), :-(-w // 2)]
-        x = F.interpolate(x, size=(2 * x.shape[-2], 2 * x.shape[-1]), mode="bilinear", align_corners=False)
-        return x[..., :h, :w]
+        return half_map_to_input(self.pred(self.trunk(x)), x.shape[-2:], full_resolution)
 
     def trunk(self, x: torch.Tensor) -> torch.Tensor:
         """Everything before the 1x1 prediction layer ``pred``: ``(B, base, Hp / 2, Wp / 2)`` for the
