@@ -10,6 +10,7 @@ from openess_lite import clip
 from openess_lite.clip import teacher as CT
 from openess_lite.recipes import teacher as T
 from openess_lite.recipes import teacher_data as TD
+from openess_lite.safe_io import CorruptFileError
 from openess_lite.clip.prompts import DSEC11_VOCABULARY
 
 L = importlib.import_module("openess_lite.clip.load")
@@ -116,6 +117,23 @@ def test_train_resume_export_and_load(bank, tmp_path, monkeypatch):
     assert all(v.dtype == torch.float16 for v in sd.values() if v.is_floating_point())
     model, _, _ = clip.load("openess-synthetic-vit")
     assert torch.allclose(model.visual.proj, state["model"]["visual.proj"].half().float())
+
+
+def test_a_truncated_checkpoint_is_set_aside_and_the_run_starts_afresh(bank, tmp_path):
+    cfg = T.TeacherTrainConfig(name="openess-synthetic-vit", out_dir=str(tmp_path), steps=2, batch_size=8,
+                               warmup_steps=1, eval_every_s=1e9, val_frames=1)
+    ckpt = T.train_teacher(cfg, bank=bank, log=lambda s: None)
+    cut = ckpt.read_bytes()[: ckpt.stat().st_size // 2]     # a copy that ran out of disk
+    ckpt.write_bytes(cut)
+    with pytest.raises(CorruptFileError, match=r"teacher training checkpoint .*last\.pt is truncated or corrupt"):
+        T.export_teacher(ckpt, "openess-synthetic-vit", dest=tmp_path / "teacher_vit.pt")
+    with pytest.raises(CorruptFileError, match="teacher weights .* is truncated or corrupt"):
+        T.teacher_meta("openess-synthetic-vit", ckpt)
+    logs = []
+    with pytest.warns(UserWarning, match=r"last\.pt is truncated or corrupt.*Set aside as .*last\.pt\.corrupt"):
+        ckpt = T.train_teacher(cfg, bank=bank, log=logs.append)
+    assert ckpt.with_name("last.pt.corrupt").read_bytes() == cut and not any("resumed" in s for s in logs)
+    assert torch.load(ckpt, weights_only=False)["step"] == 2                     # trained from step 0 again
 
 
 def test_unknown_teacher_name():

@@ -214,6 +214,21 @@ def test_training_runs_checkpoints_and_resumes(tmp_path):
     assert set(scores) == {"leaky", "mean_frame", "reconnet", "reconnet_fitted"} and scores["reconnet"]["n"] == 4
 
 
+def test_a_truncated_checkpoint_is_set_aside_and_training_starts_afresh(tmp_path):
+    split = _tiny_split(tmp_path / "train.h5")
+    out, ckpt = tmp_path / "rn.pt", tmp_path / "rn.pt.ckpt"
+    RR.train_recon_net(split, out, max_epochs=1, batch_size=2, channels=4, log=lambda s: None)
+    cut = ckpt.read_bytes()[: ckpt.stat().st_size // 2]     # a copy that ran out of disk
+    ckpt.write_bytes(cut)
+    logs = []
+    with pytest.warns(UserWarning, match=r"ReconNet training checkpoint .*rn\.pt\.ckpt is truncated or corrupt.*"
+                                         r"Set aside as .*rn\.pt\.ckpt\.corrupt"):
+        RR.train_recon_net(split, out, max_epochs=2, batch_size=2, channels=4, log=logs.append)
+    assert (tmp_path / "rn.pt.ckpt.corrupt").read_bytes() == cut and not any("resumed" in s for s in logs)
+    assert sum(line.startswith("epoch ") for line in logs) == 2 and RN.load_recon_net(out).meta["epochs"] == 2
+    assert not list(tmp_path.glob("*.partial"))                                   # the checkpoint is written whole
+
+
 def test_training_needs_intensity(tmp_path):
     split = _tiny_split(tmp_path / "real.h5", with_intensity=False)
     with pytest.raises(ValueError, match="no 'intensity' field"):

@@ -4,6 +4,7 @@ L1 + SSIM loss on the synthetic world's true intensity; CPU-time budget, resumab
 """
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from ..datasets.samples import SampleFile
 from ..datasets.synthetic import split_path
 from ..encodings.recon import DEFAULT_STEPS, recon_input
 from ..models.recon_net import RECON_NET_PATH, ReconNet, evaluate_reconstructions, save_recon_net
+from ..safe_io import load_or_set_aside, load_torch_file
 
 
 def _load_split(path, num_steps: int, limit: int | None = None):
@@ -67,8 +69,12 @@ def train_recon_net(train_path, out_path=RECON_NET_PATH, *, minutes: float = 14.
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max_epochs)
     epoch, elapsed = 0, 0.0
-    if resume and ckpt_path.exists():
-        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+    # an unreadable checkpoint (truncated, garbage) is set aside as .corrupt with a warning naming
+    # it, and the run starts afresh, as train.train does; a missing one gives None
+    ck = load_or_set_aside(ckpt_path, lambda p: load_torch_file(p, "ReconNet training checkpoint",
+                                                                "it cannot be resumed"),
+                           "ReconNet training") if resume else None
+    if ck is not None:
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
         sched.load_state_dict(ck["sched"])
@@ -100,9 +106,11 @@ def train_recon_net(train_path, out_path=RECON_NET_PATH, *, minutes: float = 14.
         sched.step()
         epoch += 1
         elapsed = time.process_time() - start
+        tmp = ckpt_path.with_name(ckpt_path.name + ".partial")   # written whole, then renamed: never half a file
         torch.save({"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
                     "epoch": epoch, "elapsed": elapsed, "rng": rng.bit_generator.state,
-                    "torch_rng": torch.get_rng_state()}, ckpt_path)
+                    "torch_rng": torch.get_rng_state()}, tmp)
+        os.replace(tmp, ckpt_path)
         log(f"epoch {epoch}: loss {total / max(1, n - n % batch_size):.4f}  ({elapsed / 60:.1f} CPU min, "
             f"{(time.time() - wall0) / 60:.1f} min wall this session)")
     save_recon_net(model, out_path, epochs=epoch, cpu_minutes=round(elapsed / 60, 1), train_split=Path(train_path).name,

@@ -56,6 +56,7 @@ from ..datasets.labels import DSEC11_NAMES
 from ..datasets.samples import SampleFile
 from ..datasets.synthetic import split_path
 from ..evaluate import confusion_matrix, json_safe, metrics_from_confusion
+from ..safe_io import load_or_set_aside, load_torch_file
 from ..synthetic import world as synthetic_world
 from .frame_teacher import lr_factor
 from .teacher_data import (NUM_CLASSES, CaptionWriter, FrameBank, bank_from_sample_file, load_or_render_bank,
@@ -231,8 +232,11 @@ def train_teacher(cfg: TeacherTrainConfig, bank: FrameBank | None = None, log=pr
     model, tokenizer = build_teacher(cfg.name, seed=cfg.seed)
     opt = torch.optim.AdamW(_param_groups(model, cfg.weight_decay), lr=cfg.lr, betas=(0.9, 0.98), eps=1e-6)
     step, elapsed, history, cpu_done = 0, 0.0, [], 0.0
-    if ckpt_path.exists():
-        ck = torch.load(ckpt_path, weights_only=False)
+    # an unreadable checkpoint (truncated, garbage) is set aside as .corrupt with a warning naming
+    # it, and the run starts afresh, as train.train does; a missing one gives None
+    ck = load_or_set_aside(ckpt_path, lambda p: load_torch_file(p, "teacher training checkpoint",
+                                                                "it cannot be resumed"), f"{cfg.name} training")
+    if ck is not None:
         model.load_state_dict(ck["model"]); opt.load_state_dict(ck["opt"])
         step, elapsed, history = ck["step"], ck["elapsed_s"], ck["history"]
         cpu_done = ck.get("cpu_s") or 0.0
@@ -307,7 +311,8 @@ def export_teacher(ckpt_path, name: str, dest=None, run_facts: dict | None = Non
     ``run_facts`` (e.g. ``{"cpu_minutes": 51.2, "meanwhile": "..."}``) is stored beside the training
     facts; the model card quotes it.
     """
-    ck = torch.load(ckpt_path, weights_only=False)
+    ck = load_torch_file(ckpt_path, "teacher training checkpoint",
+                         "rerun `openess train-teacher` (it resumes from the last readable checkpoint) and export again")
     sd = {k: v.half() if v.is_floating_point() else v for k, v in ck["model"].items()}
     dest = Path(dest) if dest else DATA_DIR / BUNDLED_TEACHERS[name]["file"]
     dest.parent.mkdir(parents=True, exist_ok=True)
@@ -379,7 +384,9 @@ CARD_READOUTS = {
 def teacher_meta(name: str, path=None) -> dict:
     """Training facts stored beside the bundled weights (steps, minutes, config, history)."""
     path = path or bundled_weight_path(name)
-    return json.loads(torch.load(path, weights_only=False)["openess_teacher"])
+    record = load_torch_file(path, "teacher weights", "restore the bundled file (git checkout data/synthetic/) "
+                             "or export it again with `openess train-teacher --export`")
+    return json.loads(record["openess_teacher"])
 
 
 def heldout_frames(meta: dict) -> FrameBank:
