@@ -1,6 +1,7 @@
 """Evaluation: confusion matrix, mIoU, pixel accuracy, per-class IoU, zero-shot prediction, tables.
 
-Everything here works on label maps and features; nothing trains. The metrics follow the usual
+Everything here works on label maps and features; nothing trains a network (the one fit,
+:func:`fit_linear_head`, is the linear probe's head on frozen features). The metrics follow the usual
 semantic-segmentation convention (and ESS / OpenESS's evaluation code):
 
 * a confusion matrix ``cm[c_true, c_pred]`` counts pixels, ignoring pixels whose *target* is
@@ -27,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from scipy import stats
 
 from .clip.dense import pixel_text_cosine
@@ -68,6 +70,80 @@ class ConfusionMatrix:
 
     def metrics(self) -> dict:
         return metrics_from_confusion(self.matrix)
+
+
+# ---------------------------------------------------------------------------------------------
+# Linear probe head
+# ---------------------------------------------------------------------------------------------
+
+
+def fit_linear_head(X: torch.Tensor, y: torch.Tensor, num_classes: int, *, epochs: int = 300, lr: float = 0.05,
+                    weight_decay: float = 1e-4, seed: int | None = 0, batch_size: int | None = None,
+                    generator: torch.Generator | None = None):
+    """Multinomial logistic regression on frozen features: the point-wise linear probe's head.
+
+    The one copy behind both probes: the event network's
+    (:func:`openess_lite.experiments.probe.linear_probe`, full batch) and the frame teacher's card
+    (:func:`openess_lite.recipes.frame_teacher.linear_probe`, shuffled mini-batches). Features are
+    standardised per channel (so a random network's features, whatever their scale, get a fair
+    probe); the fitted weights are folded back, so the returned head applies to the raw features:
+    ``logits = X @ weight.T + bias``. Adam on cross-entropy.
+
+    The logits are computed class-major, ``(C, P) = W Z^T + b``, and the cross-entropy as the mean
+    of ``-log_softmax`` over that first axis: the same loss as ``F.cross_entropy(lin(Z), y)`` up to
+    float rounding, and several times faster on a CPU (a log-softmax over a last axis of a few
+    classes is much slower than over the first axis of a ``(C, P)`` tensor).
+
+    Parameters
+    ----------
+    X : Tensor (P, D) float
+        One feature vector per labelled pixel.
+    y : LongTensor (P,), values in [0, num_classes)
+    num_classes : int
+    epochs : int
+        Passes over the ``P`` pixels. Full batch (``batch_size=None``) takes one Adam step per
+        pass, so ``epochs`` is the number of steps.
+    lr, weight_decay : float
+        Adam's.
+    seed : int or None
+        ``torch.manual_seed(seed)`` before the layer is initialised (it seeds torch's global RNG,
+        as any ``manual_seed`` does); None initialises it from the global RNG as the caller left it.
+    batch_size : int, optional
+        Mini-batches of this many pixels, in a new random order every pass; None: full batch.
+    generator : torch.Generator, optional
+        Draws the mini-batch order (a caller that sampled the pixels with it passes it on);
+        default: a new one seeded with ``seed`` (0 when None).
+
+    Returns
+    -------
+    weight : Tensor (C, D); bias : Tensor (C,)
+    """
+    if X.ndim != 2 or y.ndim != 1 or len(X) != len(y):
+        raise ValueError(f"expected X (P, D) and y (P,), got {tuple(X.shape)} and {tuple(y.shape)}")
+    if len(y) and (int(y.min()) < 0 or int(y.max()) >= num_classes):
+        raise ValueError(f"labels must be in [0, {num_classes}), got [{int(y.min())}, {int(y.max())}]")
+    if batch_size is not None and batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1 or None (full batch), got {batch_size}")
+    mean, std = X.mean(0), X.std(0).clamp(min=1e-6)
+    Z = (X - mean) / std
+    if seed is not None:
+        torch.manual_seed(seed)
+    lin = torch.nn.Linear(X.shape[1], num_classes)
+    opt = torch.optim.Adam(lin.parameters(), lr=lr, weight_decay=weight_decay)
+    if batch_size is not None and generator is None:
+        generator = torch.Generator().manual_seed(0 if seed is None else seed)
+    ZT, target = Z.t().contiguous(), y[None]           # (D, P), (1, P): class-major logits, see above
+    for _ in range(epochs):
+        order = [slice(None)] if batch_size is None else torch.randperm(len(Z), generator=generator).split(batch_size)
+        for b in order:
+            opt.zero_grad(set_to_none=True)
+            logits = torch.addmm(lin.bias[:, None], lin.weight, ZT[:, b])                 # (C, B)
+            (-F.log_softmax(logits, dim=0).gather(0, target[:, b]).mean()).backward()     # cross-entropy
+            opt.step()
+    with torch.no_grad():
+        weight = lin.weight / std                       # W z = W (x - m) / s = (W / s) x - (W / s) m
+        bias = lin.bias - weight @ mean
+    return weight.detach(), bias.detach()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -304,7 +380,7 @@ def write_tables(results: dict, out_dir, class_names, *, setting: str = "frame2v
 
 
 __all__ = ["confusion_matrix", "metrics_from_confusion", "segmentation_metrics", "ConfusionMatrix",
-           "paired_difference_interval",
+           "paired_difference_interval", "fit_linear_head",
            "zero_shot_logits", "predict_zero_shot", "annotation_free_table", "per_class_table",
            "write_tables", "json_safe", "fmt_cell", "PAPER_TABLE1_ANNOTATION_FREE", "PAPER_TABLE1_FULLY_SUPERVISED",
            "PAPER_TABLE1_OPEN_VOCABULARY", "PAPER_PER_CLASS_DSEC",

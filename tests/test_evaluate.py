@@ -8,6 +8,7 @@ import torch
 from scipy import stats
 
 from openess_lite import evaluate as ev
+from openess_lite.experiments import probe as P
 
 # A hand-worked example (4 classes, class 3 absent everywhere, one ignored pixel):
 #   target  0 1 1      pred  0 0 1
@@ -155,3 +156,62 @@ def test_paired_difference_interval_rejects_bad_input():
         ev.paired_difference_interval([1.0], [2.0])
     with pytest.raises(ValueError, match="confidence"):
         ev.paired_difference_interval([1.0, 2.0], [0.0, 0.0], 1.5)
+
+
+# --- the linear probe's head -----------------------------------------------------------------------
+
+
+def _probe_data(n=300, d=5, classes=3, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    X = torch.randn(n, d, generator=g) * torch.tensor([3.0, 0.1, 1.0, 10.0, 1.0])[:d] + 2.0
+    y = torch.randint(0, classes, (n,), generator=g)
+    return X, y
+
+
+def test_fit_linear_head_full_batch_is_the_event_probes_head():
+    """The event network's probe (experiments.probe, full batch) and this head are one fit (up to float rounding)."""
+    X, y = _probe_data()
+    w, b = ev.fit_linear_head(X, y, 3, epochs=40, lr=0.05, weight_decay=1e-4, seed=3)
+    pw, pb = P.fit_linear_head(X, y, 3, steps=40, lr=0.05, weight_decay=1e-4, seed=3)
+    torch.testing.assert_close(w, pw, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(b, pb, rtol=1e-4, atol=1e-5)
+    assert not torch.allclose(w, ev.fit_linear_head(X, y, 3, epochs=40, seed=4)[0], atol=1e-3)   # a real check
+
+
+def test_fit_linear_head_mini_batches_equal_a_hand_written_loop():
+    """Shuffled mini-batches (the frame teacher card's probe) against a slow loop written out here."""
+    X, y = _probe_data(n=250)
+    w, b = ev.fit_linear_head(X, y, 3, epochs=4, lr=5e-3, weight_decay=0.0, seed=1, batch_size=64,
+                              generator=torch.Generator().manual_seed(9))
+    mean, std = X.mean(0), X.std(0)
+    Z = (X - mean) / std
+    torch.manual_seed(1)
+    lin = torch.nn.Linear(5, 3)
+    opt = torch.optim.Adam(lin.parameters(), lr=5e-3)
+    order = torch.Generator().manual_seed(9)
+    for _ in range(4):
+        perm = torch.randperm(len(Z), generator=order)
+        for start in range(0, len(Z), 64):
+            idx = perm[start:start + 64]
+            opt.zero_grad()
+            torch.nn.functional.cross_entropy(lin(Z[idx]), y[idx]).backward()
+            opt.step()
+    with torch.no_grad():
+        ref_logits = lin(Z)
+    torch.testing.assert_close(X @ w.t() + b, ref_logits, rtol=1e-5, atol=1e-5)   # folded onto the raw X
+
+
+def test_fit_linear_head_without_a_seed_follows_the_global_rng():
+    X, y = _probe_data(n=100)
+    kw = dict(epochs=3, lr=5e-3, batch_size=32, generator=None)
+    seeded = ev.fit_linear_head(X, y, 3, seed=4, **kw)
+    torch.manual_seed(4)
+    unseeded = ev.fit_linear_head(X, y, 3, seed=None, **kw)      # default generator: seeded with 0
+    torch.manual_seed(5)
+    other = ev.fit_linear_head(X, y, 3, seed=None, **kw)
+    seeded_0 = ev.fit_linear_head(X, y, 3, seed=4, **{**kw, "generator": torch.Generator().manual_seed(0)})
+    assert torch.equal(unseeded[0], seeded_0[0]) and torch.equal(unseeded[1], seeded_0[1])
+    assert not torch.equal(other[0], unseeded[0])
+    assert not torch.equal(seeded[0], seeded_0[0])               # seed 4 shuffles with seed 4 by default
+    with pytest.raises(ValueError, match="batch_size"):
+        ev.fit_linear_head(X, y, 3, batch_size=0)

@@ -16,6 +16,7 @@ from openess_lite.evaluate import segmentation_metrics
 from openess_lite.models.frame_encoder import (FORMAT, FrameEncoder, FrameEncoderConfig, build_frame_encoder,
                                                load_frame_teacher)
 from openess_lite.recipes import frame_teacher as FT
+from openess_lite.safe_io import CorruptFileError
 from openess_lite.synthetic import world
 
 from toy_data import make_toy_split
@@ -218,6 +219,30 @@ def test_resume_gives_the_same_state_as_an_uninterrupted_run(tmp_path):
             assert torch.equal(torch.as_tensor(oa[i][k]), torch.as_tensor(ob[i][k]))
 
 
+def _truncate(path):
+    """Cut a checkpoint file to half its bytes, as a copy that ran out of disk would leave it; returns them."""
+    data = path.read_bytes()[: path.stat().st_size // 2]
+    path.write_bytes(data)
+    return data
+
+
+def test_a_truncated_checkpoint_is_set_aside_and_the_run_starts_afresh(tmp_path):
+    frames = toy_frames()
+    part = tiny_config(tmp_path / "part")
+    ckpt = FT.train_frame_teacher(part, frames, log=lambda s: None, stop_after_steps=2)
+    cut = _truncate(ckpt)
+    with pytest.raises(CorruptFileError, match=r"frame teacher checkpoint .*last\.pt is truncated or corrupt"):
+        FT.export_frame_teacher(ckpt, tmp_path / "teacher.pt")
+    logs = []
+    with pytest.warns(UserWarning, match=r"last\.pt is truncated or corrupt.*Set aside as .*last\.pt\.corrupt"):
+        FT.train_frame_teacher(part, frames, log=logs.append)
+    assert (tmp_path / "part" / "last.pt.corrupt").read_bytes() == cut          # kept, not deleted
+    assert not any("resumed" in line for line in logs)
+    fresh = FT.train_frame_teacher(tiny_config(tmp_path / "fresh"), frames, log=lambda s: None)
+    (ma, _, sa), (mb, _, sb) = _checkpoint_state(ckpt), _checkpoint_state(fresh)
+    assert sa == sb == 4 and all(torch.equal(ma[k], mb[k]) for k in mb)            # as if never started
+
+
 def test_export_then_load_round_trip(tmp_path):
     ckpt = FT.train_frame_teacher(tiny_config(tmp_path, steps=2), toy_frames(), log=lambda s: None)
     dest = FT.export_frame_teacher(ckpt, tmp_path / "teacher.pt", command="openess train-frame-teacher --steps 2")
@@ -303,7 +328,8 @@ def _fake_results():
             "config": dict(FrameEncoderConfig().__dict__),
             "meta": {"objective": "MoCo v2", "steps": 10, "heldout_frames": 4, "cpu_minutes": 1.5,
                      "wall_minutes": 3.0, "frames": 64,
-                     "loadavg_start_end": [[1, 1, 1], [2, 2, 2]], "command": "openess train-frame-teacher",
+                     "loadavg_start_end": [[1, 1, 1], [2, 2, 2]],
+                     "command": "openess train-frame-teacher --out-dir /tmp/ft --dest /tmp/ft/t.pt --export",
                      "history": [{"step": 0, "heldout_infonce": 1.3}, {"step": 5, "loss": 7.1},
                                  {"step": 10, "loss": 6.2}, {"step": 10, "heldout_infonce": 1.1}],
                      "config": vars(tiny_config("/tmp/x"))},
@@ -325,10 +351,25 @@ def _check_card_against(card_text, res):
     for label, key in (("MoCo v2 (this teacher)", "ssl"), ("random init", "random-init")):
         assert rows[label] == (round(res["probe"][key]["miou"], 1), round(res["probe"][key]["acc"], 1))
     assert f"{res['meta']['cpu_minutes']} CPU minutes" in card_text
-    assert f"`{res['meta']['command']}`" in card_text
+    assert f"`{FT.card_command(res['meta']['command'])}`" in card_text
+    command = next(line for line in card_text.splitlines() if line.startswith("* command: "))
+    assert not [w for w in command.split() if w.strip("`'\"").startswith("/")], command   # no machine path
     for h in res["meta"]["history"]:
         if "heldout_infonce" in h:
             assert f"step {h['step']} {h['heldout_infonce']}" in card_text
+
+
+def test_card_command_replaces_this_machines_paths():
+    recorded = ("openess train-frame-teacher --cpu-minutes 12 --out-dir /work/ft_out --dest /work/ft_out/sub/t.pt "
+                "--export --meanwhile 'a helper'\"'\"'s tests' --card-path=/elsewhere/CARD.md --bank train-split")
+    expected = ("openess train-frame-teacher --cpu-minutes 12 --out-dir <dir> --dest <dir>/sub/t.pt "
+                "--export --meanwhile 'a helper'\"'\"'s tests' --card-path=<path>/CARD.md --bank train-split")
+    assert FT.card_command(recorded) == expected
+    assert FT.card_command(expected) == expected                        # a template stays as it is
+    assert FT.card_command("openess train-frame-teacher --out-dir=/a/b --steps 2") == \
+        "openess train-frame-teacher --out-dir=<dir> --steps 2"
+    assert FT.card_command("openess train-frame-teacher --meanwhile '<b> x'") == \
+        "openess train-frame-teacher --meanwhile '<b> x'"
 
 
 def test_card_quotes_exactly_its_results_file(tmp_path):

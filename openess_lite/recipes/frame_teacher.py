@@ -55,6 +55,7 @@ import copy
 import json
 import math
 import os
+import re
 import shlex
 import sys
 import time
@@ -71,9 +72,10 @@ from .. import CACHE_DIR, DATA_DIR
 from ..datasets.labels import DSEC11_NAMES
 from ..datasets.samples import SampleFile
 from ..datasets.synthetic import split_path
-from ..evaluate import segmentation_metrics
+from ..evaluate import fit_linear_head, segmentation_metrics
 from ..models.frame_encoder import (FRAME_TEACHER_FILE, FrameEncoder, FrameEncoderConfig, build_frame_encoder,
                                     load_frame_teacher, save_frame_teacher)
+from ..safe_io import load_or_set_aside, load_torch_file
 from ..synthetic import world as synthetic_world
 
 CARD_FILE = "FRAME_TEACHER_CARD.md"
@@ -463,8 +465,11 @@ def train_frame_teacher(cfg: FrameTeacherConfig, frames: np.ndarray, log=print,
                              {"params": no_decay, "weight_decay": 0.0}], lr=cfg.lr)
     step, cpu_s, wall_s, history = 0, 0.0, 0.0, []
     load = [list(os.getloadavg())]
-    if ckpt_path.exists():
-        ck = torch.load(ckpt_path, weights_only=False)
+    # an unreadable checkpoint (truncated, garbage) is set aside as .corrupt with a warning naming
+    # it, and the run starts afresh, as train.train does; a missing one gives None
+    ck = load_or_set_aside(ckpt_path, lambda p: load_torch_file(p, "frame teacher checkpoint", "it cannot be resumed"),
+                           "frame teacher training")
+    if ck is not None:
         moco.load_state_dict(ck["moco"])
         opt.load_state_dict(ck["opt"])
         step, cpu_s, wall_s, history, load = ck["step"], ck["cpu_s"], ck["wall_s"], ck["history"], ck["load"]
@@ -542,7 +547,8 @@ def train_frame_teacher(cfg: FrameTeacherConfig, frames: np.ndarray, log=print,
 
 def export_frame_teacher(ckpt_path, dest=None, command: str = "") -> Path:
     """Write the checkpoint's query encoder as the bundled fp16 frame teacher, training facts inside."""
-    ck = torch.load(ckpt_path, weights_only=False)
+    ck = load_torch_file(ckpt_path, "frame teacher checkpoint", "rerun `openess train-frame-teacher` (it resumes "
+                         "from the last readable checkpoint) with --export")
     cfg = ck["config"]
     encoder = build_frame_encoder(cfg["encoder"])
     prefix = "encoder_q."
@@ -595,11 +601,14 @@ def linear_probe(encoder: FrameEncoder, train_frames, train_labels, test_frames,
     """Per-pixel linear probe of frozen dense features: train on ``train_*``, score on ``test_*``.
 
     Features are upsampled bilinearly to pixels. Training uses ``pixels_per_frame`` random
-    labelled pixels per train frame (features standardised with their train mean and std), a
-    linear layer and cross-entropy (Adam, ``epochs`` passes). Because the probe is linear, test
-    logits are computed on the feature grid and *then* upsampled, which equals classifying the
-    upsampled features. Returns :func:`~openess_lite.evaluate.segmentation_metrics` (percent) of
-    the argmax over all test pixels.
+    labelled pixels per train frame and the kit's one probe head,
+    :func:`~openess_lite.evaluate.fit_linear_head` (features standardised with their train mean
+    and std, a linear layer and cross-entropy; Adam, ``epochs`` passes in shuffled mini-batches of
+    4,096 pixels drawn by the pixel sampler's generator, no weight decay). The layer is initialised
+    from torch's global RNG as the caller left it, which is how the bundled card was measured.
+    Because the probe is linear, test logits are computed on the feature grid and *then* upsampled,
+    which equals classifying the upsampled features. Returns
+    :func:`~openess_lite.evaluate.segmentation_metrics` (percent) of the argmax over all test pixels.
     """
     g = torch.Generator().manual_seed(seed)
     stride = encoder.stride
@@ -611,21 +620,12 @@ def linear_probe(encoder: FrameEncoder, train_frames, train_labels, test_frames,
     x = sample_at_pixels(feats, rows, cols, stride).reshape(-1, feats.shape[1])
     y = labels[torch.arange(N)[:, None], rows, cols].reshape(-1)
     keep = y < NUM_CLASSES                                          # drop ignore (255)
-    x, y = x[keep], y[keep]
-    mean, std = x.mean(0), x.std(0) + 1e-6
-    x = (x - mean) / std
-    probe = nn.Linear(x.shape[1], NUM_CLASSES)
-    opt = torch.optim.Adam(probe.parameters(), lr=lr)
-    for _ in range(epochs):
-        for b in torch.randperm(len(x), generator=g).split(4096):
-            loss = F.cross_entropy(probe(x[b]), y[b])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
+    # seed=None: not re-seeded, so the bundled card's figures still follow (seeding moves them by ~0.01)
+    weight, bias = fit_linear_head(x[keep], y[keep], NUM_CLASSES, epochs=epochs, lr=lr, weight_decay=0.0,
+                                   seed=None, batch_size=4096, generator=g)
     with torch.no_grad():
         tf = dense_features(encoder, test_frames)
-        logits = torch.einsum("kd,ndhw->nkhw", probe.weight / std, tf - mean.view(1, -1, 1, 1))
-        logits = logits + probe.bias.view(1, -1, 1, 1)
+        logits = torch.einsum("kd,ndhw->nkhw", weight, tf) + bias.view(1, -1, 1, 1)
         test_labels = np.asarray(test_labels)
         pred = upsample_to_pixels(logits, test_labels.shape[1], test_labels.shape[2], stride).argmax(1)
     return segmentation_metrics(pred.numpy(), test_labels, NUM_CLASSES)
@@ -686,6 +686,45 @@ def _row(label: str, m: dict) -> str:
     return f"| {label} | {m['miou']:.1f} | {m['acc']:.1f} | {iou} |"
 
 
+def card_command(command: str) -> str:
+    """A recorded training command with this machine's paths replaced by placeholders, for the card.
+
+    ``--out-dir``'s value becomes ``<dir>``, an absolute path inside it ``<dir>/<the rest>``, any
+    other absolute path ``<path>/<its name>``; every other word is kept, quoted for a POSIX shell
+    (placeholders are left bare, so the command reads as a template). Applied twice, nothing changes.
+
+    Examples
+    --------
+    >>> card_command("openess train-frame-teacher --out-dir /work/ft_out --dest /work/ft_out/t.pt --meanwhile 'a b'")
+    "openess train-frame-teacher --out-dir <dir> --dest <dir>/t.pt --meanwhile 'a b'"
+    """
+    words = shlex.split(command)
+    out_dir = None
+    for i, word in enumerate(words):
+        if word == "--out-dir" and i + 1 < len(words):
+            out_dir = words[i + 1]
+        elif word.startswith("--out-dir="):
+            out_dir = word.split("=", 1)[1]
+
+    def placeholder(value: str) -> str | None:
+        path = Path(value)
+        if out_dir is not None and value == out_dir:
+            return "<dir>"
+        if out_dir is not None and os.path.isabs(out_dir) and path.is_relative_to(out_dir):
+            return f"<dir>/{path.relative_to(out_dir).as_posix()}"
+        return f"<path>/{path.name}" if path.is_absolute() else None
+
+    parts = []
+    for word in words:
+        opt, eq, value = word.partition("=") if word.startswith("--") else ("", "", word)
+        if re.fullmatch(r"<(dir|path)>(/.*)?", value):    # already a placeholder
+            new = value
+        else:
+            new = placeholder(value) if (eq or not opt) else None
+        parts.append(shlex.quote(word) if new is None else f"{opt}{eq}{new}")
+    return " ".join(parts)
+
+
 def card_markdown(res: dict) -> str:
     """The card's text, every number taken from ``res`` (as written to ``frame_teacher_card.json``)."""
     meta, cfg, p = res["meta"], res["meta"].get("config", {}), res["probe"]
@@ -716,7 +755,7 @@ def card_markdown(res: dict) -> str:
         f"* file `data/synthetic/{res['teacher_file']}`: {res['bytes'] / 1e6:.2f} MB (fp16 state dict, "
         "config inside)", "",
         "## Training", "",
-        f"* command: `{meta.get('command', '')}`",
+        f"* command: `{card_command(meta.get('command', ''))}`",
         f"* {meta.get('steps')} steps of batch {cfg.get('batch_size')}, {meta.get('cpu_minutes')} CPU minutes "
         f"of the training loop ({cfg.get('threads')} thread), {meta.get('wall_minutes')} wall minutes of it "
         "(rendering the frame bank, once, is not counted)",
