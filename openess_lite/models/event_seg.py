@@ -113,15 +113,29 @@ class EventSegModel(nn.Module):
         if not self.text_head.is_linear:
             text = F.normalize(text_embeddings.float().to(x.device), dim=1)
             return torch.einsum("bdhw,cd->bchw", self.forward(x), text)
-        h, w = x.shape[-2:]
-        scores = self.half_resolution_scores(x, text_embeddings)
-        scores = F.interpolate(scores, scale_factor=2, mode="bilinear", align_corners=False)
-        return scores[..., :h, :w]
+        return _upsampled(self.half_resolution_scores(x, text_embeddings), x)
+
+    def classifier_scores(self, x: torch.Tensor) -> torch.Tensor:
+        """The linear classifier's logits ``(B, num_classes, H, W)``, computed as :meth:`class_scores`
+        computes the zero-shot scores: the classifier (a 1x1 conv, with the network's 1x1 ``pred``
+        folded in) on the half-resolution map, then only the ``num_classes`` channels upsampled.
+        Equal to ``classifier(features(x))`` up to float rounding (the same commuting of two linear
+        per-pixel maps; argmaxes may differ only where two classes tie within rounding). The
+        evaluation path of linear probing and fine-tuning (:func:`openess_lite.train.iter_predictions`).
+        """
+        return _upsampled(self.half_resolution_affine(x, *pointwise_weights(self.classifier.proj)), x)
 
     def half_resolution_scores(self, x: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
         """The class scores of :meth:`class_scores` before its ×2 bilinear upsampling:
         ``(B, C, Hp / 2, Wp / 2)`` for the input zero-padded to ``(Hp, Wp)`` (multiples of the
         network's ``pad_multiple``); linear text heads only."""
+        return self.half_resolution_affine(x, *self.text_head.fold_text(text_embeddings))
+
+    def half_resolution_affine(self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        """A per-pixel affine map ``weight (C, feat_dim)``, ``bias (C,)`` of the network's features,
+        computed on its half-resolution map: ``(B, C, Hp / 2, Wp / 2)`` for the input zero-padded to
+        ``(Hp, Wp)`` (the folded text head of :meth:`half_resolution_scores`, the classifier of
+        :meth:`classifier_scores`)."""
         h, w = x.shape[-2:]
         multiple = self.backbone.pad_multiple
         ph, pw = (-h) % multiple, (-w) % multiple
@@ -129,7 +143,6 @@ class EventSegModel(nn.Module):
         padded = F.pad(x, (0, pw, 0, ph)) if ph or pw else x
         if getattr(self, "channels_last", False) and padded.ndim == 4:
             padded = padded.contiguous(memory_format=torch.channels_last)
-        weight, bias = self.text_head.fold_text(text_embeddings)       # (C, feat_dim), (C,)
         pred = getattr(self.backbone, "pred", None)
         if hasattr(self.backbone, "trunk") and pred is not None:
             w_pred, b_pred = pointwise_weights(pred)                   # (feat_dim, F), (feat_dim,)
@@ -189,6 +202,12 @@ class PointwiseConv(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return pointwise_linear(x, self.weight, self.bias)
+
+
+def _upsampled(half: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """Half-resolution scores of the padded input ×2 bilinear, cropped to ``x``'s ``(H, W)``."""
+    h, w = x.shape[-2:]
+    return F.interpolate(half, scale_factor=2, mode="bilinear", align_corners=False)[..., :h, :w]
 
 
 def pointwise_weights(layer: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
