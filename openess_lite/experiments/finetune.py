@@ -181,30 +181,33 @@ def finetune(init: str | None, train_data, test_data, fraction: float = 1.0, *, 
 
 def _train_early_stopped(cfg: TrainConfig, data, holdout, eval_every: int, patience: int, progress: bool,
                          train_kw: dict | None = None):
-    """Train in chunks of ``eval_every`` steps (resuming a temporary checkpoint: the same run as an
-    uninterrupted one), keep the weights of the best hold-out mIoU, stop after ``patience``
-    evaluations without improvement. ``train_kw``: ``device``, ``amp``, ``workers`` of
+    """Train with a hold-out evaluation every ``eval_every`` steps (and after the last), keep the
+    weights of the best hold-out mIoU, stop after ``patience`` evaluations without improvement.
+
+    One uninterrupted :func:`~openess_lite.train.train` run whose ``monitor`` evaluates in place
+    (formerly a run resumed from a temporary checkpoint every ``eval_every`` steps: the same steps
+    and weights, bitwise, without rebuilding the model and writing and reading the checkpoint each
+    time; ``tests/test_fast_finetune.py``). ``train_kw``: ``device``, ``amp``, ``workers`` of
     :func:`~openess_lite.train.train`. Returns (best model, record)."""
     train_kw = train_kw or {}
     if eval_every < 1 or patience < 1:
         raise ValueError(f"eval_every and patience must be >= 1, got {eval_every}, {patience}")
-    curve, best, best_state, best_step, since = [], -1.0, None, 0, 0
-    with tempfile.TemporaryDirectory() as tmp:
-        run = replace(cfg, checkpoint=str(Path(tmp) / "finetune.pt"), checkpoint_every=eval_every)
-        done = 0
-        while done < cfg.steps and since < patience:
-            r = train(run, data, stop_after=eval_every, progress=progress, **train_kw)
-            done = min(cfg.steps, done + eval_every)
-            score = evaluate_model(r.model, holdout, cfg, workers=train_kw.get("workers", 0))["miou"]
-            curve.append([done, score])
-            if score > best:
-                best, best_step, since = score, done, 0
-                best_state = {k: v.clone() for k, v in r.model.state_dict().items()}
-            else:
-                since += 1
-        model = r.model
-    model.load_state_dict(best_state)
-    return model.eval(), {"best_step": best_step, "steps_run": done, "holdout_miou": best, "holdout_curve": curve}
+    state = {"curve": [], "best": -1.0, "best_state": None, "best_step": 0, "since": 0}
+
+    def monitor(model, done: int) -> bool:
+        score = evaluate_model(model, holdout, cfg, workers=train_kw.get("workers", 0))["miou"]
+        state["curve"].append([done, score])
+        if score > state["best"]:
+            state.update(best=score, best_step=done, since=0,
+                         best_state={k: v.clone() for k, v in model.state_dict().items()})
+        else:
+            state["since"] += 1
+        return state["since"] >= patience
+
+    model = train(cfg, data, progress=progress, monitor=monitor, monitor_every=eval_every, **train_kw).model
+    model.load_state_dict(state["best_state"])
+    return model.eval(), {"best_step": state["best_step"], "steps_run": state["curve"][-1][0],
+                          "holdout_miou": state["best"], "holdout_curve": state["curve"]}
 
 
 def _check_backbone_loads(init, cfg, data) -> None:
