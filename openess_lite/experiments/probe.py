@@ -58,6 +58,12 @@ def fit_linear_head(X: torch.Tensor, y: torch.Tensor, num_classes: int, *, steps
     get a fair probe); the fitted weights are folded back, so the returned head applies to the raw
     features: ``logits = X @ weight.T + bias``. Full-batch Adam on cross-entropy.
 
+    The logits are computed class-major, ``(C, P) = W Z^T + b``, and the cross-entropy as the mean
+    of ``-log_softmax`` over that first axis: the same loss as ``F.cross_entropy(lin(Z), y)`` up to
+    float rounding, about 3x faster on a CPU (torch's log-softmax over a last axis of a few classes
+    is ~10x slower than over the first axis of a ``(C, P)`` tensor; ``benchmarks/bench_efficient_cell.py``,
+    ``tests/test_fast_finetune.py`` against the per-pixel-major loss).
+
     Parameters
     ----------
     X : Tensor (P, D) float
@@ -77,9 +83,11 @@ def fit_linear_head(X: torch.Tensor, y: torch.Tensor, num_classes: int, *, steps
     torch.manual_seed(seed)
     lin = torch.nn.Linear(X.shape[1], num_classes)
     opt = torch.optim.Adam(lin.parameters(), lr=lr, weight_decay=weight_decay)
+    ZT, target = Z.t().contiguous(), y[None]           # (D, P), (1, P): class-major logits
     for _ in range(steps):
         opt.zero_grad(set_to_none=True)
-        F.cross_entropy(lin(Z), y).backward()
+        logits = torch.addmm(lin.bias[:, None], lin.weight, ZT)                 # (C, P)
+        (-F.log_softmax(logits, dim=0).gather(0, target).mean()).backward()     # cross-entropy
         opt.step()
     with torch.no_grad():
         weight = lin.weight / std                       # W z = W (x - m) / s = (W / s) x - (W / s) m
