@@ -132,6 +132,17 @@ def test_normalize_backends_match_float64_reference(backend, case):
     assert (out[raw == 0] == 0).all()                         # empty cells stay empty
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_normalize_backends_agree_bit_for_bit(seed):
+    """The numba passes keep torch's reductions and per-cell float32 arithmetic: grids equal exactly
+    (so training inputs, and the bundled runs, do not depend on whether numba is installed)."""
+    if not V.numba_available():
+        pytest.skip("numba not installed")
+    raw = voxel_grid(random_events(200 + 3000 * seed, height=31, width=45, seed=seed), 5, 31, 45)
+    assert torch.equal(V.normalize_nonzero(raw.clone(), backend="numba"),
+                       V.normalize_nonzero(raw.clone(), backend="numpy"))
+
+
 def test_normalize_numba_backend_refuses_what_it_cannot_take():
     if not V.numba_available():
         pytest.skip("numba not installed")

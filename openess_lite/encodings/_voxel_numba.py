@@ -121,31 +121,32 @@ def scatter(ev, num_bins, height, width, fraction_floor, out):
     return 0
 
 
-@njit(cache=True, nogil=True)
-def standardize_nonzero(flat):
-    """In place over a float32 ``flat`` grid: ``(v - mean) / std`` for its non-zero cells, zeros kept.
 
-    ``voxel.normalize_nonzero``'s arithmetic (mean, then the Bessel std of the deviations; with
-    fewer than two non-zero cells or zero spread only the mean is subtracted), accumulated in
-    float64 over three plain loops instead of torch's masked copies (a 5 x 440 x 640 grid: about
-    an eighth of the time). Returns the number of non-zero cells.
-    """
+@njit(cache=True, nogil=True)
+def gather_nonzero(flat):
+    """The non-zero cells of a float32 ``flat`` grid, in order (``grid[grid != 0]`` in one pass)."""
     n = 0
-    total = 0.0
     for v in flat:
         if v != 0:
             n += 1
-            total += v
-    if n == 0:
-        return 0
-    mean = total / n
-    squares = 0.0
+    values = np.empty(n, np.float32)
+    k = 0
     for v in flat:
         if v != 0:
-            squares += (v - mean) * (v - mean)
-    std = np.sqrt(squares / (n - 1)) if n > 1 else 0.0
-    scale = 1.0 / std if std > 0 else 1.0
+            values[k] = v
+            k += 1
+    return values
+
+
+@njit(cache=True, nogil=True)
+def standardize_nonzero(flat, mean, std):
+    """In place: every non-zero cell ``v`` of a float32 ``flat`` grid becomes ``(v - mean) / std``
+    (``std <= 0``: ``v - mean``), one float32 subtraction and one float32 division per cell, the
+    same per-element arithmetic as ``voxel.normalize_nonzero``'s torch path, so the grids agree bit
+    for bit when ``mean`` and ``std`` come from torch's own reductions (they do: see its caller)."""
+    m, s = np.float32(mean), np.float32(std)
     for i in range(flat.size):
-        if flat[i] != 0:
-            flat[i] = (flat[i] - mean) * scale
-    return n
+        v = flat[i]
+        if v != 0:
+            c = np.float32(v - m)
+            flat[i] = np.float32(c / s) if s > 0 else c

@@ -32,7 +32,7 @@ from .. import events as E
 BACKENDS = ("auto", "numba", "numpy")
 
 _NUMBA_KERNEL = None  # compiled lazily on first use; False once we know numba is missing
-_NUMBA_STANDARDIZE = None  # the numba form of normalize_nonzero, loaded with the kernel
+_NUMBA_NONZERO = None  # the numba gather / update of normalize_nonzero, loaded with the kernel
 
 FRACTION_FLOOR = np.float32(2.0 ** -24)
 """Fractions of a bin below float32's resolution count as 0 (see :func:`_scatter_numpy`)."""
@@ -42,13 +42,14 @@ def _numba_kernel():
     """Return the compiled numba kernel, or ``None`` when numba is not installed."""
     global _NUMBA_KERNEL
     if _NUMBA_KERNEL is None:
-        global _NUMBA_STANDARDIZE
+        global _NUMBA_NONZERO
         try:  # numba is heavy to import and optional: imported on first use only
             from . import _voxel_numba
         except ImportError:
-            _NUMBA_KERNEL = _NUMBA_STANDARDIZE = False
+            _NUMBA_KERNEL = _NUMBA_NONZERO = False
         else:
-            _NUMBA_KERNEL, _NUMBA_STANDARDIZE = _voxel_numba.scatter, _voxel_numba.standardize_nonzero
+            _NUMBA_KERNEL = _voxel_numba.scatter
+            _NUMBA_NONZERO = (_voxel_numba.gather_nonzero, _voxel_numba.standardize_nonzero)
     return _NUMBA_KERNEL or None
 
 
@@ -154,9 +155,13 @@ def normalize_nonzero(grid: torch.Tensor, *, backend: str = "auto") -> torch.Ten
 
     Zero cells (no event) stay zero, so "nothing happened" keeps one meaning. The std is the
     unbiased (Bessel) one, as ``torch.std``; when it is 0 or undefined (fewer than two non-zero
-    cells) only the mean is subtracted. ``backend``: "numba" (``_voxel_numba.standardize_nonzero``,
-    float64 sums, the default for a contiguous float32 CPU grid when numba is installed) or "numpy"
-    (the torch arithmetic below, float32); the two agree to float32 rounding.
+    cells) only the mean is subtracted.
+
+    ``backend``: "numpy" is the torch arithmetic written out below; "numba" (the default for a
+    contiguous float32 CPU grid when numba is installed) does its two passes over the grid (gather
+    the non-zero cells, write them back standardised) as numba loops instead of torch's masked
+    indexing (at 5 x 440 x 640, 17 ms of a 100-ms inference budget), while the mean and std are
+    still torch's reductions of the same gathered values: the two give the same grid bit for bit.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -165,18 +170,26 @@ def normalize_nonzero(grid: torch.Tensor, *, backend: str = "auto") -> torch.Ten
     if backend == "numba" and not fast:
         raise ValueError("backend='numba' needs numba and a contiguous float32 CPU grid")
     if fast:
-        _NUMBA_STANDARDIZE(grid.numpy().reshape(-1))
+        gather, update = _NUMBA_NONZERO
+        flat = grid.numpy().reshape(-1)
+        values = torch.from_numpy(gather(flat))
+        if len(values):
+            mean, std = _nonzero_moments(values)
+            update(flat, float(mean), float(std))
         return grid
     mask = grid != 0
-    n = int(mask.sum())
-    if n == 0:
-        return grid
     values = grid[mask]
-    mean = values.mean()
-    std = values.std() if n > 1 else torch.zeros(())
+    if len(values) == 0:
+        return grid
+    mean, std = _nonzero_moments(values)
     centred = values - mean
     grid[mask] = centred / std if float(std) > 0 else centred
     return grid
+
+
+def _nonzero_moments(values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean and Bessel std (0 for a single value) of the non-zero cells, float32 torch scalars."""
+    return values.mean(), (values.std() if len(values) > 1 else torch.zeros(()))
 
 
 def _check_event_array(ev) -> None:
