@@ -17,7 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_cell_keys_round_trip():
     keys = LB.cell_keys((1.0, 3.0), (0, 1), chosen_alpha=3.0)
-    assert len(keys) == 2 * 2 + 2 + 2 and len(set(keys)) == len(keys)
+    assert len(keys) == 2 * 2 + 2 + 2 * 2 and len(set(keys)) == len(keys)     # alpha 3 and 1 on test
+    assert len(LB.cell_keys((1.0, 3.0), (0, 1), chosen_alpha=1.0)) == 2 * 2 + 2 + 2
     assert LB.parse_key("holdout/openess/a3/s1") == ("holdout", "openess", 3.0, 1)
     assert LB.parse_key("holdout/dense_teacher/s2") == ("holdout", "dense_teacher", 1.0, 2)
     assert LB.parse_key("test/openess/a10/s0") == ("test", "openess", 10.0, 0)
@@ -58,7 +59,9 @@ def test_summary_against_a_hand_computation():
     assert row["minus_t2e_alone"]["mean"] == pytest.approx(2 * math.log(3) - 10)   # constant difference
     assert row["f2e_last"] == pytest.approx(4 / 3) and row["t2e_last"] == pytest.approx(2.0)
     test = s["test"]
-    d = np.array(test["chosen"]["miou"]) - np.array([21.0, 22.0, 23.0])
+    alpha1 = [25.0 + seed for seed in seeds]                 # fake_cells' test cells at alpha 1
+    assert test["alpha1"] == alpha1 and test["alpha1_minus_bundled_max_abs"] == pytest.approx(4.0)
+    d = np.array(test["chosen"]["miou"]) - np.array(alpha1)
     half = stats.t.ppf(0.975, 2) * d.std(ddof=1) / math.sqrt(3)
     assert test["chosen_minus_alpha1"]["mean"] == pytest.approx(d.mean())
     assert test["chosen_minus_alpha1"]["high"] - test["chosen_minus_alpha1"]["mean"] == pytest.approx(half)

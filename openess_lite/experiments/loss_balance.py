@@ -14,8 +14,9 @@ This study tests it without touching the test split:
    hold-out. Each run also records its loss terms (mean over the first and the last
    :data:`LOSS_WINDOW` steps), so the F2E / T2E magnitudes are measured, not assumed.
 2. **Measure** the chosen ``alpha`` (the best mean hold-out mIoU) once: trained on the whole train
-   split with the same seeds and scored on test, beside the bundled run's OpenESS (``alpha = 1``) and
-   T2E alone of the same seeds, with paired 95 % intervals.
+   split with the same seeds and scored on test, beside OpenESS at ``alpha = 1`` trained again the
+   same way (which must reproduce the bundled run's OpenESS: a check that the comparison is like for
+   like) and the bundled run's T2E alone of the same seeds, with paired 95 % intervals.
 
 Every run is one *cell*, stored as its own JSON file as soon as it ends, so an interrupted study
 resumes where it stopped and two processes can share the cells (``--shard 0/2`` and ``--shard 1/2``);
@@ -51,11 +52,11 @@ BUNDLED = BUNDLE_DIR / "loss_balance.json"
 
 def cell_keys(alphas, seeds, chosen_alpha=None) -> list[str]:
     """Every run of the study: ``holdout/openess/a<alpha>/s<seed>``, ``holdout/dense_teacher/s<seed>``
-    and, once ``alpha`` is chosen, ``test/openess/a<alpha>/s<seed>``."""
+    and, once ``alpha`` is chosen, ``test/openess/a<alpha>/s<seed>`` for it and for ``alpha = 1``."""
     keys = [f"holdout/openess/a{a:g}/s{s}" for a in alphas for s in seeds]
     keys += [f"holdout/dense_teacher/s{s}" for s in seeds]
     if chosen_alpha is not None:
-        keys += [f"test/openess/a{chosen_alpha:g}/s{s}" for s in seeds]
+        keys += [f"test/openess/a{a:g}/s{s}" for a in sorted({float(chosen_alpha), 1.0}) for s in seeds]
     return keys
 
 
@@ -96,14 +97,17 @@ def summarize(cells: dict, alphas, seeds, chosen: float, bundled_summary: dict) 
                           "f2e_last": float(np.mean([x["f2e"] for x in last])),
                           "t2e_last": float(np.mean([x["t2e"] for x in last]))}
     test = per_seed(f"test/openess/a{chosen:g}/s{{s}}")
+    alpha1 = per_seed("test/openess/a1/s{s}")
     bundled = {m: [bundled_summary[m]["per_seed"][str(s)]["miou"] for s in seeds]
                for m in ("openess", "dense_teacher")}
     return {"holdout": {"openess": rows, "t2e_alone": {"miou": t2e, "mean": float(np.mean(t2e)),
                                                         "std": float(np.std(t2e, ddof=1))}},
             "chosen_alpha": chosen,
             "test": {"chosen": {"miou": test, "mean": float(np.mean(test)), "std": float(np.std(test, ddof=1))},
-                     "bundled_openess_alpha1": bundled["openess"], "bundled_t2e_alone": bundled["dense_teacher"],
-                     "chosen_minus_alpha1": ev.paired_difference_interval(test, bundled["openess"], CONFIDENCE),
+                     "alpha1": alpha1, "bundled_openess_alpha1": bundled["openess"],
+                     "alpha1_minus_bundled_max_abs": float(np.max(np.abs(np.subtract(alpha1, bundled["openess"])))),
+                     "bundled_t2e_alone": bundled["dense_teacher"],
+                     "chosen_minus_alpha1": ev.paired_difference_interval(test, alpha1, CONFIDENCE),
                      "chosen_minus_t2e_alone": ev.paired_difference_interval(test, bundled["dense_teacher"],
                                                                              CONFIDENCE)}}
 
@@ -120,7 +124,8 @@ def sentence(result: dict) -> str:
             f"against {t2e['mean']:.1f} for T2E alone; at alpha = 1 the F2E term ends at {one['f2e_last']:.2f} and "
             f"the T2E term at {one['t2e_last']:.2f}. The hold-out chooses alpha = {s['chosen_alpha']:g}; on test it "
             f"scores {test['chosen']['mean']:.1f}, {d1['mean']:+.2f} [{d1['low']:+.2f}, {d1['high']:+.2f}] against "
-            f"the bundled OpenESS (alpha = 1) and {dt['mean']:+.2f} [{dt['low']:+.2f}, {dt['high']:+.2f}] against "
+            f"OpenESS at alpha = 1 (trained again: within {test['alpha1_minus_bundled_max_abs']:.3f} mIoU of the "
+            f"bundled run on every seed) and {dt['mean']:+.2f} [{dt['low']:+.2f}, {dt['high']:+.2f}] against "
             f"T2E alone (paired 95 % intervals).")
 
 
