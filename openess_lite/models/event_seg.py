@@ -19,6 +19,7 @@ from .. import DATA_DIR
 from ..safe_io import load_torch_file
 from .heads import ProjectionHead, f2e_heads, pointwise_linear, text_head
 from .networks import build_event_network
+from .voxel_unet import half_map_to_input
 
 EXPORT_FORMAT = "openess-lite-model/1"
 TRAIN_FORMAT = "openess-lite-train/1"
@@ -113,7 +114,7 @@ class EventSegModel(nn.Module):
         if not self.text_head.is_linear:
             text = F.normalize(text_embeddings.float().to(x.device), dim=1)
             return torch.einsum("bdhw,cd->bchw", self.forward(x), text)
-        return _upsampled(self.half_resolution_scores(x, text_embeddings), x)
+        return half_map_to_input(self.half_resolution_scores(x, text_embeddings), x.shape[-2:])
 
     def classifier_scores(self, x: torch.Tensor) -> torch.Tensor:
         """The linear classifier's logits ``(B, num_classes, H, W)``, computed as :meth:`class_scores`
@@ -123,7 +124,8 @@ class EventSegModel(nn.Module):
         per-pixel maps; argmaxes may differ only where two classes tie within rounding). The
         evaluation path of linear probing and fine-tuning (:func:`openess_lite.train.iter_predictions`).
         """
-        return _upsampled(self.half_resolution_affine(x, *pointwise_weights(self.classifier.proj)), x)
+        return half_map_to_input(self.half_resolution_affine(x, *pointwise_weights(self.classifier.proj)),
+                                 x.shape[-2:])
 
     def half_resolution_scores(self, x: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
         """The class scores of :meth:`class_scores` before its ×2 bilinear upsampling:
@@ -202,12 +204,6 @@ class PointwiseConv(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return pointwise_linear(x, self.weight, self.bias)
-
-
-def _upsampled(half: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-    """Half-resolution scores of the padded input ×2 bilinear, cropped to ``x``'s ``(H, W)``."""
-    h, w = x.shape[-2:]
-    return F.interpolate(half, scale_factor=2, mode="bilinear", align_corners=False)[..., :h, :w]
 
 
 def pointwise_weights(layer: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
