@@ -40,7 +40,9 @@ CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-back
                   "--disable-component-update", "--disable-sync", "--no-first-run"]
 NEW_PROMPT = "red car"
 SERVER_START_S = 120
+APP_LOAD_S = 180  # JupyterLab's page script loading and starting its plugins; slow on a busy core
 RUN_ALL_S = 600   # notebook 09 takes well under 90 s alone; a shared 1-core machine is slower
+WIDGET_S = 180    # a widget view rendering, or the figure re-drawn after a new prompt, on a busy core
 
 
 def _chromium() -> str | None:
@@ -122,7 +124,13 @@ def jupyterlab(chromium, tmp_path):
 
 
 # JavaScript run in the page through the exposed JupyterLab app ------------------------------------
+# The page's "load" event comes before JupyterLab has started its plugins: window.jupyterapp (and
+# its shell) appear only later, so the scripts below run only once _APP_READY holds. The polled
+# _NOTEBOOK_STATE still answers null, rather than throwing, while the app or the notebook panel is not there.
+_APP_READY = "() => !!(window.jupyterapp && window.jupyterapp.shell)"
+
 _NOTEBOOK_STATE = """() => {
+  if (!window.jupyterapp || !window.jupyterapp.shell) return null;
   const panel = window.jupyterapp.shell.currentWidget;
   if (!panel || !panel.content || !panel.content.model || !panel.sessionContext) return null;
   const cells = panel.content.model.cells;
@@ -141,7 +149,9 @@ _NOTEBOOK_STATE = """() => {
 }"""
 
 _ASK_KERNEL = """async (code) => {
-  const kernel = window.jupyterapp.shell.currentWidget.sessionContext.session.kernel;
+  const panel = window.jupyterapp.shell.currentWidget;
+  const kernel = panel && panel.sessionContext && panel.sessionContext.session && panel.sessionContext.session.kernel;
+  if (!kernel) throw new Error('the current widget has no kernel to ask');
   let text = '';
   const future = kernel.requestExecute({code, silent: false, store_history: false});
   future.onIOPub = (msg) => {
@@ -150,6 +160,14 @@ _ASK_KERNEL = """async (code) => {
   };
   await future.done;
   return text;
+}"""
+
+# Saves the notebook and answers whether the model is clean afterwards. The command's promise
+# resolves once the server has written the file (atomically), so no fixed pause is needed after it.
+_SAVE = """async () => {
+  await window.jupyterapp.commands.execute('docmanager:save');
+  const panel = window.jupyterapp.shell.currentWidget;
+  return !!(panel && panel.context && !panel.context.model.dirty);
 }"""
 
 _TITLES = ("import json as _json; print(_json.dumps([ax.get_title() for ax in playground.last['axes']]))")
@@ -179,6 +197,8 @@ def test_playground_renders_and_reacts_in_chromium(chromium, jupyterlab, tmp_pat
             page.on("pageerror", lambda err: page_errors.append(str(err)))
             page.on("console", lambda msg: console_errors.append(msg.text) if msg.type == "error" else None)
             page.goto(f"{base}/lab/tree/{NOTEBOOK.name}?token={token}", timeout=120_000)
+            # "load" fired, but JupyterLab may not have started yet: wait for its app and shell
+            page.wait_for_function(_APP_READY, timeout=APP_LOAD_S * 1000)
 
             # the notebook is open and its kernel is idle
             _wait_until(page, lambda: (s := page.evaluate(_NOTEBOOK_STATE)) and s["status"] == "idle" and s,
@@ -193,8 +213,8 @@ def test_playground_renders_and_reacts_in_chromium(chromium, jupyterlab, tmp_pat
 
             # the playground widget rendered (not a placeholder) with its prompt box and figure
             prompt_box = page.locator(".widget-text input[type='text']").first
-            prompt_box.scroll_into_view_if_needed(timeout=60_000)
-            _wait_until(page, lambda: page.locator(".widget-output img").count() > 0, 60,
+            prompt_box.scroll_into_view_if_needed(timeout=WIDGET_S * 1000)
+            _wait_until(page, lambda: page.locator(".widget-output img").count() > 0, WIDGET_S,
                         "the playground's figure inside its Output widget")
             body = page.inner_text("body")
             for placeholder in ("Loading widget", "Error displaying widget"):
@@ -208,7 +228,7 @@ def test_playground_renders_and_reacts_in_chromium(chromium, jupyterlab, tmp_pat
             prompt_box.fill(NEW_PROMPT)
             prompt_box.press("Enter")
             _wait_until(page, lambda: (img := page.locator(".widget-output img")).count() > 0
-                        and img.first.get_attribute("src") != before_png, 120, "the figure to be re-drawn")
+                        and img.first.get_attribute("src") != before_png, WIDGET_S, "the figure to be re-drawn")
             titles_after = json.loads(page.evaluate(_ASK_KERNEL, _TITLES))
             assert f'similarity: "{NEW_PROMPT}"' in titles_after, titles_after
             assert titles_after != titles_before
@@ -220,9 +240,8 @@ def test_playground_renders_and_reacts_in_chromium(chromium, jupyterlab, tmp_pat
             page.screenshot(path=str(shot))
             print(f"screenshot: {shot}; browser console errors: {console_errors}")
 
-            # saved to disk, the notebook has every cell run and no error output
-            page.evaluate("() => window.jupyterapp.commands.execute('docmanager:save')")
-            page.wait_for_timeout(2000)
+            # saved to disk (the save awaited, not a fixed pause): every cell run, no error output
+            assert page.evaluate(_SAVE), "the notebook is still unsaved after docmanager:save"
         finally:
             browser.close()
     assert shot.stat().st_size > 10_000
