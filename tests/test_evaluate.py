@@ -8,7 +8,6 @@ import torch
 from scipy import stats
 
 from openess_lite import evaluate as ev
-from openess_lite.experiments import probe as P
 
 # A hand-worked example (4 classes, class 3 absent everywhere, one ignored pixel):
 #   target  0 1 1      pred  0 0 1
@@ -166,16 +165,6 @@ def _probe_data(n=300, d=5, classes=3, seed=0):
     X = torch.randn(n, d, generator=g) * torch.tensor([3.0, 0.1, 1.0, 10.0, 1.0])[:d] + 2.0
     y = torch.randint(0, classes, (n,), generator=g)
     return X, y
-
-
-def test_fit_linear_head_full_batch_is_the_event_probes_head():
-    """The event network's probe (experiments.probe, full batch) and this head are one fit (up to float rounding)."""
-    X, y = _probe_data()
-    w, b = ev.fit_linear_head(X, y, 3, epochs=40, lr=0.05, weight_decay=1e-4, seed=3)
-    pw, pb = P.fit_linear_head(X, y, 3, steps=40, lr=0.05, weight_decay=1e-4, seed=3)
-    torch.testing.assert_close(w, pw, rtol=1e-4, atol=1e-5)
-    torch.testing.assert_close(b, pb, rtol=1e-4, atol=1e-5)
-    assert not torch.allclose(w, ev.fit_linear_head(X, y, 3, epochs=40, seed=4)[0], atol=1e-3)   # a real check
 
 
 def test_fit_linear_head_mini_batches_equal_a_hand_written_loop():

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 
 from openess_lite import experiments as P
 from openess_lite.experiments.finetune import _train_early_stopped
-from openess_lite.experiments.probe import fit_linear_head
+from openess_lite.evaluate import fit_linear_head
 from openess_lite.models import EventSegModel, ModelConfig
 from openess_lite.models.event_seg import channel_argmax
 from openess_lite.train import TrainConfig, evaluate_model, iter_predictions, load_checkpoint, train
@@ -168,7 +168,7 @@ def test_class_major_probe_is_the_pixel_major_one():
     X = torch.randn(3000, 12, generator=g) * torch.rand(12, generator=g) * 4 + 2
     y = (X @ torch.randn(12, 5, generator=g) + torch.randn(3000, 5, generator=g) * 2).argmax(1)
     w_ref, b_ref = slow_fit_linear_head(X, y, 5, steps=120, seed=4)
-    w, b = fit_linear_head(X, y, 5, steps=120, seed=4)
+    w, b = fit_linear_head(X, y, 5, epochs=120, seed=4)   # full batch: one step per epoch
     assert torch.allclose(w, w_ref, rtol=1e-4, atol=1e-5 * w_ref.abs().max())
     assert torch.allclose(b, b_ref, rtol=1e-4, atol=1e-5 * b_ref.abs().max())
     logits, ref_logits = X @ w.t() + b, X @ w_ref.t() + b_ref

@@ -66,10 +66,10 @@ def test_fit_linear_head_separates_and_ignores_feature_scale():
     g = torch.Generator().manual_seed(0)
     X = torch.randn(600, 4, generator=g)
     y = (X[:, 0] > 0).long() + 2 * (X[:, 1] > 0).long()        # 4 classes, linearly separable
-    w, b = P.fit_linear_head(X, y, 4, steps=400, lr=0.1)
+    w, b = P.fit_linear_head(X, y, 4, epochs=400, lr=0.1)
     assert ((X @ w.t() + b).argmax(1) == y).float().mean() > 0.97
     Xs = X * torch.tensor([1000.0, 0.001, 1.0, 1.0])          # standardisation makes scale irrelevant
-    ws, bs = P.fit_linear_head(Xs, y, 4, steps=400, lr=0.1)
+    ws, bs = P.fit_linear_head(Xs, y, 4, epochs=400, lr=0.1)
     assert torch.equal((Xs @ ws.t() + bs).argmax(1), (X @ w.t() + b).argmax(1))
 
 

@@ -8,10 +8,9 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn.functional as F
 
 from ..datasets.labels import IGNORE_INDEX
-from ..evaluate import ConfusionMatrix
+from ..evaluate import ConfusionMatrix, fit_linear_head  # the probe's head (one copy, also the frame card's)
 from ..train import TrainConfig, build_model, predict, resolve_device
 
 
@@ -50,51 +49,6 @@ def sample_pixel_features(model, data, n_pixels: int = 100_000, *, seed: int = 0
     return torch.cat(xs).float(), torch.cat(ys)
 
 
-def fit_linear_head(X: torch.Tensor, y: torch.Tensor, num_classes: int, *, steps: int = 300, lr: float = 0.05,
-                    weight_decay: float = 1e-4, seed: int = 0):
-    """Multinomial logistic regression on frozen features: the point-wise linear probe.
-
-    Features are standardised per channel (so a random network's features, whatever their scale,
-    get a fair probe); the fitted weights are folded back, so the returned head applies to the raw
-    features: ``logits = X @ weight.T + bias``. Full-batch Adam on cross-entropy.
-
-    The logits are computed class-major, ``(C, P) = W Z^T + b``, and the cross-entropy as the mean
-    of ``-log_softmax`` over that first axis: the same loss as ``F.cross_entropy(lin(Z), y)`` up to
-    float rounding, about 3x faster on a CPU (torch's log-softmax over a last axis of a few classes
-    is ~10x slower than over the first axis of a ``(C, P)`` tensor; ``benchmarks/bench_efficient_cell.py``,
-    ``tests/test_fast_finetune.py`` against the per-pixel-major loss).
-
-    Parameters
-    ----------
-    X : Tensor (P, D) float
-    y : LongTensor (P,), values in [0, num_classes)
-    num_classes : int
-
-    Returns
-    -------
-    weight : Tensor (C, D); bias : Tensor (C,)
-    """
-    if X.ndim != 2 or y.ndim != 1 or len(X) != len(y):
-        raise ValueError(f"expected X (P, D) and y (P,), got {tuple(X.shape)} and {tuple(y.shape)}")
-    if len(y) and (int(y.min()) < 0 or int(y.max()) >= num_classes):
-        raise ValueError(f"labels must be in [0, {num_classes}), got [{int(y.min())}, {int(y.max())}]")
-    mean, std = X.mean(0), X.std(0).clamp(min=1e-6)
-    Z = (X - mean) / std
-    torch.manual_seed(seed)
-    lin = torch.nn.Linear(X.shape[1], num_classes)
-    opt = torch.optim.Adam(lin.parameters(), lr=lr, weight_decay=weight_decay)
-    ZT, target = Z.t().contiguous(), y[None]           # (D, P), (1, P): class-major logits
-    for _ in range(steps):
-        opt.zero_grad(set_to_none=True)
-        logits = torch.addmm(lin.bias[:, None], lin.weight, ZT)                 # (C, P)
-        (-F.log_softmax(logits, dim=0).gather(0, target).mean()).backward()     # cross-entropy
-        opt.step()
-    with torch.no_grad():
-        weight = lin.weight / std                       # W z = W (x - m) / s = (W / s) x - (W / s) m
-        bias = lin.bias - weight @ mean
-    return weight.detach(), bias.detach()
-
-
 def set_classifier(model, weight: torch.Tensor, bias: torch.Tensor) -> None:
     """Write a linear head ``(C, D)``, ``(C,)`` into ``model.classifier`` (a 1x1 convolution)."""
     conv = model.classifier.proj
@@ -117,7 +71,7 @@ def linear_probe(model, train_data, test_data, *, n_pixels: int = 100_000, steps
     if device is not None:
         model.to(resolve_device(device))
     X, y = sample_pixel_features(model, train_data, n_pixels, seed=seed)
-    weight, bias = fit_linear_head(X, y, train_data.num_classes, steps=steps, lr=lr, seed=seed)
+    weight, bias = fit_linear_head(X, y, train_data.num_classes, epochs=steps, lr=lr, seed=seed)  # full batch
     set_classifier(model, weight, bias)
     cm = ConfusionMatrix(test_data.num_classes)
     cm.update(predict(model, test_data, classifier=True), test_data.labels)
