@@ -3,10 +3,11 @@
 The paper's point: at inference OpenESS needs the event network only (events -> voxel grid ->
 network -> features . text embeddings), not the CLIP teacher on frames. We time both:
 
-* event branch: voxel grid of a 100k-event window (the ``VoxelEncoder``) + the frame2voxel
-  network + zero-shot argmax through :meth:`EventSegModel.predict_zero_shot` (text head folded
-  with the text embeddings into one conv on the half-resolution map, class scores upsampled
-  last), and the other two settings' networks for reference;
+* event branch: voxel grid of a 100k-event window (the ``VoxelEncoder``, standardised) + the
+  frame2voxel network + zero-shot argmax through :meth:`EventSegModel.predict_zero_shot` (the
+  network's 1x1 prediction layer, the text head and the text embeddings folded into one small map
+  on the half-resolution trunk, channels-last, class scores upsampled last), and the other two
+  settings' networks for reference;
 * the same event branch the full-resolution way (``forward``: features upsampled, text head on
   every pixel, cosine, argmax: what inference did before), with the share of pixels on which the
   two predictions agree;
