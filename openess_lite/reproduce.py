@@ -5,7 +5,8 @@
 caches, the four methods, zero-shot evaluation, ``results/summary.json``, tables, ``run.json``) and
 draws its figures here (loss curves, per-class IoU, a prediction gallery); ``--protocol efficient``
 runs :func:`~openess_lite.experiments.study.run_efficient` (Tables 3 and 4). ``--device``, ``--amp``,
-``--workers`` (:func:`openess_lite.train.add_device_args`) go to every training run and evaluation of either.
+``--workers`` (:func:`openess_lite.train.add_device_args`) go to every training run and evaluation of either;
+``--teacher-dir`` and ``--e2vid-checkpoint`` (the real-data options) to either too.
 """
 from __future__ import annotations
 
@@ -131,8 +132,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                              ".safetensors/.bin/.pt/.pth (openess_lite.cache.fetch_real_teacher writes them), or "
                              "<bundled-name>.pt checkpoints (openess-synthetic-vit.pt, openess-synthetic-dense.pt)")
     parser.add_argument("--e2vid-checkpoint", default=None, metavar="PATH",
-                        help="with --setting frame2recon: the reconstructions come from this E2VID checkpoint "
-                             "(rpg_e2vid's format, e.g. E2VID_lightweight.pth.tar) instead of the kit's ReconNet")
+                        help="with --setting frame2recon (or --protocol efficient: its frame2recon cells): the "
+                             "reconstructions come from this E2VID checkpoint (rpg_e2vid's format, e.g. "
+                             "E2VID_lightweight.pth.tar) instead of the kit's ReconNet")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)   # --device, --amp, --workers: every training run and evaluation of the job
@@ -142,14 +144,9 @@ def main(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     devices = device_kwargs(args)   # an unavailable --device (or --amp off CUDA) fails here, before any work
-    if args.protocol == "efficient":
-        ignored = [opt for opt, value in (("--teacher-dir", args.teacher_dir), ("--e2vid-checkpoint", args.e2vid_checkpoint))
-                   if value is not None]
-        if ignored:   # the study reads the bundled teachers and ReconNet; never drop an option silently
-            raise SystemExit(f"{' and '.join(ignored)} take the annotation-free protocol only; drop them with "
-                             "--protocol efficient")
-        run_efficient(args.out, args.data, quick=args.quick, test=args.test,
-                      progress=not args.no_progress, **devices)
+    if args.protocol == "efficient":   # the study takes the real-data options too (its settings are its own)
+        run_efficient(args.out, args.data, quick=args.quick, test=args.test, progress=not args.no_progress,
+                      teacher_dir=args.teacher_dir, e2vid_checkpoint=args.e2vid_checkpoint, **devices)
         return 0
     command = "openess reproduce " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 1 else None
     common = dict(quick=args.quick, test=args.test, steps=args.steps, seed=args.seed, seeds=args.seeds,

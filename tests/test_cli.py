@@ -37,4 +37,5 @@ def test_reproduce_protocol_efficient_runs_the_annotation_efficient_study(monkey
     monkeypatch.setattr(reproduce, "run", lambda *a, **kw: pytest.fail("the zero-shot job must not run"))
     assert cli.main(["reproduce", "--protocol", "efficient", "--quick", "--out", str(tmp_path)]) == 0
     assert calls == [(str(tmp_path), "synthetic", {"quick": True, "test": None, "progress": True,
+                                                   "teacher_dir": None, "e2vid_checkpoint": None,
                                                    "device": torch.device("cpu"), "amp": False, "workers": 0})]

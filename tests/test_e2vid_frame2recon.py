@@ -138,10 +138,3 @@ def test_readme_quotes_the_grid_size():
     assert (f"{E2V.EVENTS_PER_PIXEL} events per pixel (rpg_e2vid's default: "
             f"{rec.events_per_grid(440, 640):,} events at 640×440)") in readme
 
-
-def test_the_efficient_protocol_refuses_options_it_would_ignore(monkeypatch, e2vid, tmp_path):
-    from openess_lite import reproduce
-    monkeypatch.setattr(reproduce, "run_efficient", lambda *a, **kw: pytest.fail("the study must not start"))
-    for option, value in (("--e2vid-checkpoint", str(e2vid["path"])), ("--teacher-dir", str(tmp_path))):
-        with pytest.raises(SystemExit, match=f"{option} take the annotation-free protocol only"):
-            cli.main(["reproduce", "--protocol", "efficient", option, value, "--out", str(tmp_path / "out")])

@@ -21,8 +21,17 @@ scored on test with its best hold-out weights. The chosen schedules are recorded
 (``schedules`` in ``efficient.json``). Every cell's result is written to ``OUT/cells/`` as soon as it
 is measured, so an interrupted study resumes at the next cell.
 
-Why one file of ~510 lines: the cells, the schedule selection and the driver share one
-:class:`_Study` (splits, teachers, folders, devices) and are read in the order a study runs them;
+The real-data options are ``openess reproduce``'s: ``teacher_dir`` (``--teacher-dir``) takes the
+teachers from a folder (the paper's real CLIP backbones by file name, each read out its own way, or
+``<bundled name>.pt`` checkpoints; :func:`openess_lite.cache.teacher_set`); ``e2vid_checkpoint``
+(``--e2vid-checkpoint``) makes the frame2recon cells' inputs E2VID's reconstructions (the other
+settings' inputs are unchanged). Both are recorded in the config (file names and sha256) and are part of
+the study's identity and of its checkpoints' names (a teacher dir's, of its teacher cache's name too), so
+a study on other teachers or inputs never reuses the cells, pre-trainings or cache of one made with the
+bundled teachers and ReconNet.
+
+Why one file of ~690 lines: the cells, the schedule selection and the driver share one
+:class:`_Study` (splits, teachers, inputs, folders, devices) and are read in the order a study runs them;
 the pieces that stand alone already live beside it (``finetune``, ``probe``, ``report``).
 """
 from __future__ import annotations
@@ -46,8 +55,9 @@ from ..datasets.samples import SampleFile
 from ..datasets.splits import budget_mask, holdout_by_sequence, resolve_splits, sequence_indices, split_size
 from ..evaluate import json_safe
 from ..models import SETTINGS
+from ..safe_io import file_sha256, portable_command, portable_record
 from ..superpixels import sam_superpixels, slic
-from ..train import add_device_args, check_amp, device_kwargs, load_distill_data, resolve_device
+from ..train import SampleEncoder, add_device_args, check_amp, device_kwargs, load_distill_data, resolve_device
 from .annotation_free import teacher_set
 from .budgets import BUDGETS, labelled_data
 from .finetune import OFFICIAL_LR, finetune, model_from_checkpoint, official_steps, pretrain
@@ -224,6 +234,9 @@ class _Study:
     progress: bool
     log: object
     train_kw: dict = field(default_factory=dict)    # device, amp, workers of every training / evaluation
+    e2vid_checkpoint: str | None = None             # frame2recon's inputs from E2VID (None: ReconNet)
+    e2vid_sha256: str | None = None                 # its file's hash (the checkpoints' names)
+    cache_variant: str | None = None                # teachers other than the bundled ones: in the cache's name
     _splits: dict = field(default_factory=dict)
 
     @property
@@ -233,6 +246,19 @@ class _Study:
     @property
     def batch_size(self) -> int:
         return int(self.cfg.train_overrides.get("batch_size", 8))
+
+    def encode_kw(self, setting: str) -> dict:
+        """How a setting's inputs are encoded: E2VID's reconstructions for frame2recon when a checkpoint
+        is given (the other settings read no reconstruction)."""
+        use_e2vid = self.e2vid_checkpoint is not None and setting == "frame2recon"
+        return {"e2vid_checkpoint": self.e2vid_checkpoint} if use_e2vid else {}
+
+    def checkpoint_variant(self, setting: str) -> str:
+        """Added to a pre-training checkpoint's name: E2VID's file hash for frame2recon with E2VID inputs,
+        so such a run never reuses (or resumes) one trained on ReconNet's reconstructions."""
+        if not self.encode_kw(setting):
+            return ""
+        return f"_e2vid-{self.e2vid_sha256[:8]}"
 
     def splits(self, setting: str) -> dict:
         """``fit`` (labels for probes and budgets), ``holdout`` (selection, early stopping), ``test``,
@@ -244,11 +270,12 @@ class _Study:
         return self._splits[setting]
 
     def _make_splits(self, setting: str) -> dict:
-        tr = labelled_data(self.train_path, setting, indices=self.train_idx, progress=self.progress)
+        enc = self.encode_kw(setting)
+        tr = labelled_data(self.train_path, setting, indices=self.train_idx, progress=self.progress, **enc)
         keep = None
         if self.test_path is not None:
             te = labelled_data(self.test_path, setting, progress=self.progress,
-                               indices=sequence_indices(self.test_path, self.cfg.test_sequences))
+                               indices=sequence_indices(self.test_path, self.cfg.test_sequences), **enc)
         else:                                        # no test split: hold out the last sequences first
             is_test = holdout_by_sequence(tr.sequence)
             keep = torch.nonzero(~is_test).squeeze(1)
@@ -273,12 +300,14 @@ class _Study:
         path = None
         if self.cache_dir is not None:
             n = "all" if self.train_idx is None else len(self.train_idx)
-            path = self.cache_dir / f"{self.train_path.stem}_M{DEFAULT_M}_n{n}.h5"
+            variant = "" if self.cache_variant is None else f"-{self.cache_variant}"
+            path = self.cache_dir / f"{self.train_path.stem}_M{DEFAULT_M}_n{n}{variant}.h5"
             path.parent.mkdir(parents=True, exist_ok=True)
         cache = C.build_cache(self.train_path, path, params=p, teachers=self.teachers, indices=self.train_idx,
                               progress=self.progress)
         inputs = sp["all_train"].inputs if sp["keep"] is None else None
-        dd = load_distill_data(self.train_path, cache, setting, inputs=inputs, progress=self.progress)
+        dd = load_distill_data(self.train_path, cache, setting, inputs=inputs, progress=self.progress,
+                               **self.encode_kw(setting))
         if superpixels != DEFAULT_M:
             dd = replace(dd, superpixels=self._superpixel_maps(superpixels))
         return dd if sp["keep"] is None else dd.subset(sp["keep"])
@@ -297,7 +326,8 @@ class _Study:
         method, m = _pretraining_of(init)
         return pretrain(method, setting, functools.partial(self.distill_data, setting, m),
                         steps=self.cfg.pretrain_steps, ckpt_dir=self.ckpt_dir, seed=seed,
-                        tag=f"{self.tag}{'' if m == DEFAULT_M else f'_M{m}'}_seed{seed}", progress=False,
+                        tag=f"{self.tag}{self.checkpoint_variant(setting)}{'' if m == DEFAULT_M else f'_M{m}'}"
+                            f"_seed{seed}", progress=False,
                         log=self.log, **self.train_kw, **self.cfg.train_overrides)
 
     def max_steps(self, setting: str, protocol: str) -> int:
@@ -319,11 +349,18 @@ class _Study:
                         **self.train_kw, **ft_kw, **({} if ckpt else self.arch))
 
 
-def _identity(cfg: EfficientConfig, teacher_ids: dict, data: str) -> str:
-    """A hash of what makes a cell's number (not which parts or settings a run asked for)."""
+def _identity(cfg: EfficientConfig, teacher_ids: dict, data: str, e2vid: dict | None = None) -> str:
+    """A hash of what makes a cell's number (not which parts or settings a run asked for).
+
+    ``teacher_ids``: :func:`study_teachers`' (a teacher dir's files are in it); ``e2vid``: the E2VID
+    checkpoint's record (:attr:`~openess_lite.train.SampleEncoder.reconstruction`), None for ReconNet,
+    which leaves the hash as it was before E2VID inputs existed (the bundled study's cells stay valid)."""
     keep = {k: v for k, v in asdict(cfg).items() if k not in ("parts", "settings", "table3_settings", "seeds",
                                                               "superpixel_counts", "inits", "budgets", "full")}
-    blob = json.dumps(json_safe({"cfg": keep, "teachers": teacher_ids, "data": data}), sort_keys=True)
+    what = {"cfg": keep, "teachers": teacher_ids, "data": data}
+    if e2vid is not None:
+        what["e2vid"] = {"file": e2vid["file"], "sha256": e2vid["sha256"]}
+    blob = json.dumps(json_safe(what), sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
@@ -401,10 +438,78 @@ def _is_selection_run(cfg: EfficientConfig, setting: str, init: str, seed: int) 
     return setting == cfg.settings[0] and init in SELECTION_INITS and seed == cfg.seeds[0]
 
 
+def _short_hash(obj) -> str:
+    """8 hex digits of the sha256 of ``obj``'s JSON (sorted keys): a name for what ``obj`` describes."""
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:8]
+
+
+def teacher_dir_record(teacher_dir, teachers: dict) -> dict:
+    """What a teacher dir gave each CLIP role, as the study's config records it: ``{role: {'kind', 'file',
+    'sha256', ...}}`` (``kind``: ``'real'`` or ``'bundled'``, :func:`openess_lite.cache.teacher_dir_files`;
+    a real backbone's model, tag and readout too). File names and hashes only, never a path of this machine."""
+    record = {}
+    for role, (kind, path) in C.teacher_dir_files(teacher_dir).items():
+        source = getattr(teachers[role], "source", None) or {}     # a real backbone's file, tag, sha256
+        record[role] = {**source, "kind": kind, "file": path.name,
+                        "sha256": source.get("sha256") or file_sha256(path)}
+    return record
+
+
+def study_teachers(train_path, class_set: str, teacher_dir=None) -> tuple:
+    """The study's teachers, their cache params and what identifies them.
+
+    The main job's teachers at its readouts (each CLIP teacher's held-out choice) and frame teacher, or
+    those of ``teacher_dir`` (:func:`openess_lite.cache.teacher_set`), whose real backbones bring their
+    own readouts (:func:`openess_lite.cache.with_teacher_readouts`), as ``openess reproduce`` does.
+
+    Returns
+    -------
+    teachers : dict
+        Role -> frozen teacher.
+    params : CacheParams
+    teacher_ids : dict
+        What the pre-training distils: every teacher's weights hash (the frame teacher's too) and the
+        cache params; with a teacher dir also ``teacher_dir``, its files (:func:`teacher_dir_record`).
+    """
+    teacher_dir = None if teacher_dir is None else Path(teacher_dir)
+    params = C.CacheParams(dataset=class_set)
+    teachers = teacher_set(split_size(train_path), params, teacher_dir)
+    params = C.with_teacher_readouts(params, teachers)
+    teacher_ids = {**{role: t.weights_hash for role, t in sorted(teachers.items())},
+                   "cache_params": json_safe(asdict(params))}
+    if teacher_dir is not None:
+        teacher_ids["teacher_dir"] = teacher_dir_record(teacher_dir, teachers)
+    return teachers, params, teacher_ids
+
+
+def study_reconstruction(cfg: EfficientConfig, size, e2vid_checkpoint=None) -> dict | None:
+    """The network that makes the frame2recon cells' inputs (:attr:`openess_lite.train.SampleEncoder.reconstruction`:
+    E2VID's file and sha256 with ``e2vid_checkpoint``, else ReconNet's); None when no cell is frame2recon.
+
+    Raises
+    ------
+    ValueError
+        An E2VID checkpoint for a study without a frame2recon cell (it would be ignored), or a file that
+        is not one (it is loaded here, before any work).
+    FileNotFoundError
+        ``e2vid_checkpoint`` does not exist.
+    """
+    reads_recon = any(setting == "frame2recon" for setting, *_ in study_cells(cfg))
+    if e2vid_checkpoint is not None and not reads_recon:
+        raise ValueError(f"an E2VID checkpoint makes frame2recon's inputs, but this study runs no frame2recon cell "
+                         f"(settings {list(cfg.settings)}, table3_settings {list(cfg.table3_settings)}, parts "
+                         f"{list(cfg.parts)}): add frame2recon to --settings or --table3-settings, or drop "
+                         "--e2vid-checkpoint")
+    if not reads_recon:
+        return None
+    return SampleEncoder("frame2recon", *size, e2vid_checkpoint=e2vid_checkpoint).reconstruction
+
+
 def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = False, *, test: str | None = None,
                   config: EfficientConfig | None = None, progress: bool = True, log=print,
                   checkpoint_dir=None, cache_dir=None, command: str | None = None, device="cpu", amp: bool = False,
-                  workers: int = 0, from_end: bool = False, **overrides) -> dict:
+                  workers: int = 0, from_end: bool = False, teacher_dir=None, e2vid_checkpoint=None,
+                  **overrides) -> dict:
     """Run (or resume) the annotation-efficient study and write its tables and figures into ``out_dir``.
 
     Parameters
@@ -423,6 +528,15 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
         Where every pre-training, probe and fine-tuning runs (:func:`openess_lite.train.train`;
         default the CPU, deterministic), recorded in the config and in every cell measured. Not
         part of a cell's identity: a study resumed on another device keeps the cells it has.
+    teacher_dir : path, optional
+        Teachers from this folder instead of the bundled ones (:func:`study_teachers`; ``openess
+        reproduce --teacher-dir``): the paper's real backbones by file name or ``<bundled name>.pt``.
+    e2vid_checkpoint : path, optional
+        The frame2recon cells' inputs are this E2VID checkpoint's reconstructions instead of ReconNet's
+        (:class:`openess_lite.train.SampleEncoder`); the study must have a frame2recon cell.
+        Both are recorded in the config (``teacher_dir``, ``reconstruction``: file names and sha256) and
+        are part of the cells' identity and of the checkpoints' names (a teacher dir's, of the teacher
+        cache's name too).
     **overrides : fields of :class:`EfficientConfig`
 
     Returns
@@ -437,25 +551,28 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     train_kw = {"device": device, "amp": bool(amp), "workers": int(workers)}
     t_start = time.time()
     out = Path(out_dir)
-    ckpt_dir = Path(checkpoint_dir) if checkpoint_dir else out / "checkpoints"
-    ckpt_dir.mkdir(parents=True, exist_ok=True)
     train_path, test_path, class_set = resolve_splits(data, test)
     train_idx = sequence_indices(train_path, cfg.train_sequences)
-    params = C.CacheParams(dataset=class_set)
-    # the main job's teachers at its readouts (each CLIP teacher's held-out choice) and frame teacher
-    teachers = teacher_set(split_size(train_path), params)
+    # a bad E2VID file, a teacher dir without its files, fail here, before any folder is made
+    reconstruction = study_reconstruction(cfg, split_size(train_path), e2vid_checkpoint)
+    e2vid = reconstruction if e2vid_checkpoint is not None else None
+    teachers, params, teacher_ids = study_teachers(train_path, class_set, teacher_dir)
     standin = any(t.standin for t in teachers.values())
     if standin:
         log("WARNING: bundled teachers missing; pre-training uses random STAND-IN teachers (numbers meaningless)")
-    # what the pre-training distils: every teacher's weights (the frame teacher's too) and the readouts
-    teacher_ids = {**{role: t.weights_hash for role, t in sorted(teachers.items())},
-                   "cache_params": json_safe(asdict(params))}
+    # a teacher dir's caches and checkpoints carry its name: real backbones' tag, or a hash of its files
+    variant = C.real_teacher_tag(teachers) or (None if teacher_dir is None else
+                                               f"dir-{_short_hash(teacher_ids['teacher_dir'])}")
     # Checkpoints are named after the teachers: new teacher weights never reuse an old pre-training.
-    tag = ("" if train_idx is None else f"_n{len(train_idx)}") + \
-        "_t" + hashlib.sha256(json.dumps(teacher_ids, sort_keys=True).encode()).hexdigest()[:8]
+    tag = ("" if train_idx is None else f"_n{len(train_idx)}") + "_t" + _short_hash(teacher_ids) + \
+        ("" if variant is None else f"_{variant}")
+    ckpt_dir = Path(checkpoint_dir) if checkpoint_dir else out / "checkpoints"
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
     study = _Study(cfg, train_path, test_path, train_idx, params, teachers, ckpt_dir,
-                   Path(cache_dir) if cache_dir else None, tag, progress, log, train_kw)
-    store = CellStore(out / "cells", _identity(cfg, teacher_ids, str(data)))
+                   Path(cache_dir) if cache_dir else None, tag, progress, log, train_kw,
+                   e2vid_checkpoint=None if e2vid is None else str(e2vid_checkpoint),
+                   e2vid_sha256=None if e2vid is None else e2vid["sha256"], cache_variant=variant)
+    store = CellStore(out / "cells", _identity(cfg, teacher_ids, str(data), e2vid))
     cells = study_cells(cfg)
     if from_end:        # a second process on the same OUT: each skips the cells the other has stored
         cells = cells[::-1]
@@ -483,9 +600,11 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     bar.close()
     sp = study.splits(cfg.settings[0])
     part_config = {**json_safe(asdict(cfg)), "identity": store.identity, "teachers": teacher_ids, "data": str(data),
-                   "command": command, "standin_teachers": standin, "device": str(device), "amp": bool(amp),
-                   "num_fit": len(sp["fit"]),
+                   "teacher_dir": teacher_ids.get("teacher_dir"), "reconstruction": reconstruction,
+                   "command": portable_command(command), "standin_teachers": standin, "device": str(device),
+                   "amp": bool(amp), "num_fit": len(sp["fit"]),
                    "num_holdout": len(sp["holdout"]), "num_test": len(sp["test"])}
+    part_config = portable_record(part_config)    # paths relative to the working directory, or name + hash
     # 4 decimals of a percent are far below seed noise; rounded first, so the summary follows from the cells
     records, schedules = rounded(records), rounded(schedules)
     result = summarise(records, {p: part_config for p in cfg.parts}, schedules,
@@ -522,6 +641,13 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--parts", nargs="+", default=None, choices=PARTS)
     parser.add_argument("--checkpoints", default=None, help="pre-training checkpoint folder (default OUT/checkpoints)")
     parser.add_argument("--caches", default=None, help="teacher cache folder (default: the kit's cache/, shared with openess reproduce)")
+    parser.add_argument("--teacher-dir", default=None, metavar="DIR",
+                        help="teachers from DIR instead of the bundled ones, as openess reproduce --teacher-dir: the "
+                             "paper's real backbones by file name (ViT-B-16.openai.<suffix>, "
+                             "convnext_large_d_320.laion2b_s29b_b131k_ft_soup.<suffix>) or <bundled-name>.pt")
+    parser.add_argument("--e2vid-checkpoint", default=None, metavar="PATH",
+                        help="the frame2recon cells' inputs from this E2VID checkpoint (rpg_e2vid's format) instead "
+                             "of the kit's ReconNet; the study must have frame2recon among its settings")
     parser.add_argument("--merge", nargs="+", default=None, metavar="EFFICIENT_JSON",
                         help="only merge these runs' efficient.json into --out (tables and figures)")
     parser.add_argument("--readme-sentence", default=None, metavar="EFFICIENT_JSON",
@@ -554,10 +680,11 @@ def main(args) -> int:
         return 0
     command = "python -m openess_lite.experiments " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     run_efficient(args.out, args.data, quick=args.quick, test=args.test, progress=not args.no_progress,
-                  checkpoint_dir=args.checkpoints, cache_dir=args.caches, command=command, from_end=args.from_end, **device_kwargs(args),
-                  **over)
+                  checkpoint_dir=args.checkpoints, cache_dir=args.caches, command=command, from_end=args.from_end,
+                  teacher_dir=args.teacher_dir, e2vid_checkpoint=args.e2vid_checkpoint, **device_kwargs(args), **over)
     return 0
 
 
 __all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "cell_key", "study_cells",
-           "superpixel_init", "superpixel_maps", "CellStore", "select_schedules", "study_wall_s", "run_efficient", "configure_parser", "main"]
+           "superpixel_init", "superpixel_maps", "CellStore", "study_teachers", "teacher_dir_record",
+           "study_reconstruction", "select_schedules", "study_wall_s", "run_efficient", "configure_parser", "main"]
