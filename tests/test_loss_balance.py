@@ -76,7 +76,7 @@ def test_study_resumes_and_two_shards_run_every_cell_once(tmp_path, monkeypatch)
         return {**truth[key], "key": key, "seconds": 0.0}
 
     monkeypatch.setattr(LB, "run_cell", fake_run_cell)
-    monkeypatch.setattr(LB, "load_parts", lambda progress: {})
+    monkeypatch.setattr(LB, "load_parts", lambda progress: {"identity": "teachers-a"})
     bundle = tmp_path / "bundle"
     bundle.mkdir()
     (bundle / "summary.json").write_text(json.dumps(
@@ -92,6 +92,12 @@ def test_study_resumes_and_two_shards_run_every_cell_once(tmp_path, monkeypatch)
     assert sorted(calls) == sorted(truth) and len(calls) == len(set(calls))
     assert result["summary"]["chosen_alpha"] == 3.0
     assert json.loads((tmp_path / "out" / "loss_balance.json").read_text())["sentence"] == "sentence"
+    monkeypatch.setattr(LB, "load_parts", lambda progress: {"identity": "teachers-b"})   # other teachers
+    with pytest.raises(ValueError, match="fresh --out"):
+        LB.run_study(tmp_path / "out", **kw)
+    monkeypatch.setattr(LB, "load_parts", lambda progress: {"identity": "teachers-a"})
+    with pytest.raises(ValueError, match="fresh --out"):                     # other steps
+        LB.run_study(tmp_path / "out", **{**kw, "steps": 3})
 
 
 def test_bad_arguments_are_refused(tmp_path):

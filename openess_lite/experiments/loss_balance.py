@@ -144,7 +144,8 @@ def run_cell(key: str, data: dict, steps: int, checkpoint_dir: Path, progress: b
 
 
 def load_parts(progress: bool) -> dict:
-    """``{'holdout': (fit, holdout), 'test': (train, test)}``: the bundled split's encoded samples."""
+    """``{'holdout': (fit, holdout), 'test': (train, test), 'identity': str}``: the bundled split's
+    encoded samples, and the train cache's provenance key (its teachers, readouts and parameters)."""
     train_path, test_path, class_set = resolve_splits("synthetic", None)
     params = C.CacheParams(dataset=class_set)
     teachers = C.teacher_set(split_size(train_path), params)
@@ -155,7 +156,18 @@ def load_parts(progress: bool) -> dict:
     held = holdout_by_sequence(train_data.sequence)
     fit = train_data.subset(torch.nonzero(~held).squeeze(1))
     holdout = train_data.subset(torch.nonzero(held).squeeze(1))
-    return {"holdout": (fit, holdout), "test": (train_data, test_data)}
+    return {"holdout": (fit, holdout), "test": (train_data, test_data),
+            "identity": C.provenance_key(C.read_provenance(caches["train"]))}
+
+
+def check_identity(out: Path, identity: dict) -> None:
+    """Record what the study's cells depend on in ``out/identity.json`` on the first call; refuse a
+    folder whose cells were made with other teachers, readouts or steps (they would be reused)."""
+    path = out / "identity.json"
+    if path.exists() and json.loads(path.read_text()) != identity:
+        raise ValueError(f"{out} holds cells made with {json.loads(path.read_text())}, not {identity} "
+                         "(other teachers, readouts or steps): use a fresh --out")
+    path.write_text(json.dumps(identity))
 
 
 def run_study(out, alphas=ALPHAS, seeds=(0, 1, 2), steps: int = DEFAULT_STEPS, shard=(0, 1),
@@ -168,17 +180,16 @@ def run_study(out, alphas=ALPHAS, seeds=(0, 1, 2), steps: int = DEFAULT_STEPS, s
     if len(seeds) < 2 or not alphas or any(a <= 0 for a in alphas):
         raise ValueError(f"need >= 2 seeds and positive alphas, got seeds {seeds}, alphas {alphas}")
     index, count = shard
-    data = None
+    data = load_parts(progress)
+    check_identity(out, {"cache": data.get("identity"), "steps": steps})
 
     def cell_file(key):
         return out / "cells" / (key.replace("/", "_") + ".json")
 
     def run_missing(keys):
-        nonlocal data
         for i, key in enumerate(keys):
             if i % count != index or cell_file(key).exists():
                 continue
-            data = data or load_parts(progress)
             cell = run_cell(key, data, steps, out / "checkpoints", progress)
             tmp = cell_file(key).with_suffix(".partial")
             tmp.write_text(json.dumps(ev.json_safe(cell), indent=1))
@@ -220,7 +231,7 @@ def run_study(out, alphas=ALPHAS, seeds=(0, 1, 2), steps: int = DEFAULT_STEPS, s
 
 
 __all__ = ["ALPHAS", "LOSS_WINDOW", "BUNDLED", "cell_keys", "parse_key", "loss_terms", "choose_alpha", "summarize",
-           "sentence", "run_cell", "load_parts", "run_study", "main"]
+           "sentence", "run_cell", "load_parts", "check_identity", "run_study", "main"]
 
 
 def main(argv=None) -> int:
