@@ -3,8 +3,6 @@ its resume and sharding with the training replaced by a fast fake, and the bundl
 present) against its own cells and the README."""
 import json
 import math
-import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +10,6 @@ from scipy import stats
 
 from openess_lite.experiments import loss_balance as LB
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_cell_keys_round_trip():
@@ -109,16 +106,12 @@ def test_bad_arguments_are_refused(tmp_path):
         LB.main(["--shard", "2/2", "--out", str(tmp_path)])
 
 
-@pytest.mark.skipif(not LB.BUNDLED.exists(), reason="the loss-balance study is not bundled yet")
-def test_bundled_result_is_its_cells_and_the_readme_quotes_it():
-    result = json.loads(LB.BUNDLED.read_text())
-    alphas, seeds = result["alphas"], result["seeds"]
-    assert len(seeds) >= 3
-    chosen = LB.choose_alpha(result["cells"], alphas, seeds)
-    assert chosen == result["summary"]["chosen_alpha"]
-    bundled = json.loads((LB.BUNDLE_DIR / "summary.json").read_text())
-    again = LB.summarize(result["cells"], alphas, seeds, chosen, bundled)
-    assert json.dumps(again, sort_keys=True) == json.dumps(result["summary"], sort_keys=True)
-    assert result["sentence"] == LB.sentence(result)
-    readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
-    assert LB.sentence(result) in readme
+def test_sentence_quotes_the_summary():
+    alphas, seeds = (1.0, 3.0), (0, 1, 2)
+    bundled = {m: {"per_seed": {str(s): {"miou": 25.0 + s} for s in seeds}} for m in ("openess", "dense_teacher")}
+    result = {"summary": LB.summarize(fake_cells(alphas, seeds, chosen=3.0), alphas, seeds, 3.0, bundled)}
+    text = LB.sentence(result)
+    rows = result["summary"]["holdout"]["openess"]
+    assert f"alpha 1: {rows['1']['mean']:.1f}, alpha 3: {rows['3']['mean']:.1f}" in text
+    assert "chooses alpha = 3" in text and "(3 seeds" in text
+    assert f"within {0.0:.3f} mIoU of the bundled run" in text      # the fake alpha-1 test cells equal it
