@@ -18,9 +18,10 @@ import torch.nn.functional as F
 from openess_lite import experiments as P
 from openess_lite.experiments.finetune import _train_early_stopped
 from openess_lite.evaluate import fit_linear_head
-from openess_lite.models import EventSegModel, ModelConfig
 from openess_lite.models.event_seg import channel_argmax
 from openess_lite.train import TrainConfig, evaluate_model, iter_predictions, load_checkpoint, train
+
+from test_fast_zero_shot import INPUTS, model_and_text  # one copy of the models and inputs
 
 ARCH = dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2})
 
@@ -98,21 +99,9 @@ def test_monitor_stops_the_run_and_its_checkpoint(toy, tmp_path):
 
 # --- the classifier's half-resolution scores --------------------------------------------------------
 
-INPUTS = {"frame2voxel": lambda b, h, w: torch.randn(b, 5, h, w),
-          "frame2recon": lambda b, h, w: torch.rand(b, 1, h, w),
-          "frame2spike": lambda b, h, w: (torch.rand(b, 3, 5, h, w) < 0.3).float()}
-CHANNELS = {"frame2voxel": 5, "frame2recon": 1, "frame2spike": 5}
-
-
 def random_classifier_model(setting, seed=0):
-    torch.manual_seed(seed)
-    model = EventSegModel(ModelConfig(setting, CHANNELS[setting], frame_dim=16, text_dim=32, num_classes=7,
-                                      feat_dim=24)).eval()
-    for m in model.modules():  # BatchNorm statistics that are not the identity
-        if isinstance(m, torch.nn.BatchNorm2d):
-            m.running_mean.uniform_(-0.5, 0.5)
-            m.running_var.uniform_(0.5, 2.0)
-    return model
+    """The small random model (BatchNorm statistics that are not the identity) of the zero-shot tests."""
+    return model_and_text(setting, seed)[0]
 
 
 @pytest.mark.parametrize("setting", sorted(INPUTS))
