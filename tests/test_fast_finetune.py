@@ -13,7 +13,6 @@ from dataclasses import replace
 
 import pytest
 import torch
-import torch.nn.functional as F
 
 from openess_lite import experiments as P
 from openess_lite.experiments.finetune import _train_early_stopped
@@ -21,6 +20,7 @@ from openess_lite.evaluate import fit_linear_head
 from openess_lite.models.event_seg import channel_argmax
 from openess_lite.train import TrainConfig, evaluate_model, iter_predictions, load_checkpoint, train
 
+from bench_modules import load_bench_module
 from test_fast_zero_shot import INPUTS, model_and_text  # one copy of the models and inputs
 
 ARCH = dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2})
@@ -136,27 +136,12 @@ def test_evaluation_predictions_are_the_full_resolution_argmax(toy):
 # --- the linear probe's head ----------------------------------------------------------------------
 
 
-def slow_fit_linear_head(X, y, num_classes, steps, lr=0.05, weight_decay=1e-4, seed=0):
-    """The former loop: pixel-major logits ``lin(Z)`` and ``F.cross_entropy``."""
-    mean, std = X.mean(0), X.std(0).clamp(min=1e-6)
-    Z = (X - mean) / std
-    torch.manual_seed(seed)
-    lin = torch.nn.Linear(X.shape[1], num_classes)
-    opt = torch.optim.Adam(lin.parameters(), lr=lr, weight_decay=weight_decay)
-    for _ in range(steps):
-        opt.zero_grad(set_to_none=True)
-        F.cross_entropy(lin(Z), y).backward()
-        opt.step()
-    with torch.no_grad():
-        weight = lin.weight / std
-        return weight, lin.bias - weight @ mean
-
-
 def test_class_major_probe_is_the_pixel_major_one():
     g = torch.Generator().manual_seed(0)
     X = torch.randn(3000, 12, generator=g) * torch.rand(12, generator=g) * 4 + 2
     y = (X @ torch.randn(12, 5, generator=g) + torch.randn(3000, 5, generator=g) * 2).argmax(1)
-    w_ref, b_ref = slow_fit_linear_head(X, y, 5, steps=120, seed=4)
+    # the reference is the benchmark's copy of the former pixel-major loop (one copy of it)
+    w_ref, b_ref = load_bench_module("bench_efficient_cell").before_fit_head(X, y, 5, steps=120, seed=4)
     w, b = fit_linear_head(X, y, 5, epochs=120, seed=4)   # full batch: one step per epoch
     assert torch.allclose(w, w_ref, rtol=1e-4, atol=1e-5 * w_ref.abs().max())
     assert torch.allclose(b, b_ref, rtol=1e-4, atol=1e-5 * b_ref.abs().max())
