@@ -76,10 +76,12 @@ def test_target_checks_follow_the_numbers(card):
 
 
 def test_bundled_teachers_are_the_held_out_best_candidates():
-    """Of the recipes tried, the bundled weights are the ones with the best held-out mIoU."""
+    """Of the recipes tried whose weights exist, the bundled weights have the best held-out mIoU
+    (a run whose weights were lost before bundling stays in the file, marked, and cannot be chosen)."""
     cands = json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]
+    assert not any(c["bundled"] and not c.get("weights_kept", True) for c in cands)
     for name in BUNDLED_TEACHERS:
-        mine = [c for c in cands if c["teacher"] == name]
+        mine = [c for c in cands if c["teacher"] == name and c.get("weights_kept", True)]
         best = max(mine, key=lambda c: max(c["heldout_miou"].values()))
         assert best["bundled"] and sum(c["bundled"] for c in mine) == 1
 

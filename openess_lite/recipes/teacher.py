@@ -459,13 +459,15 @@ def readme_summary(results: dict) -> str:
 
 def candidates_section(candidates: dict) -> list[str]:
     """Markdown lines: every candidate weight tried for each teacher, its recipe and its best held-out
-    readout, from ``teacher_candidates.json`` (which candidate is bundled is the held-out arg-max)."""
+    readout, from ``teacher_candidates.json`` (which candidate is bundled is the held-out arg-max of
+    those whose weights were kept; ``"weights_kept": false`` marks a run scored but lost before bundling)."""
     lines = ["## Recipes tried (held-out teacher frames, mIoU %, best readout of each)", "",
              candidates["about"], "", "| candidate | teacher | bundled | best held-out readout | mIoU | recipe | training |",
              "|---|---|---|---|---|---|---|"]
     for c in candidates["candidates"]:
         best = max(c["heldout_miou"], key=c["heldout_miou"].get)
-        lines.append(f"| {c['label']} | {c['teacher']} | {'yes' if c['bundled'] else 'no'} | {best} | "
+        bundled = "yes" if c["bundled"] else "no" if c.get("weights_kept", True) else "no (weights lost)"
+        lines.append(f"| {c['label']} | {c['teacher']} | {bundled} | {best} | "
                      f"{c['heldout_miou'][best]:.1f} | {c['recipe']} | {c['training']} |")
     return lines + [""]
 
