@@ -1,6 +1,6 @@
 """The F2E / T2E balance study (:mod:`openess_lite.experiments.loss_balance`): its bookkeeping by hand,
-its resume and sharding with the training replaced by a fast fake, and the bundled result (when
-present) against its own cells and the README."""
+its resume and sharding with the training replaced by a fast fake, and the bundled result
+(``data/annotation_free/loss_balance.json``) against its own cells, the annotation-free run and the README."""
 import json
 import math
 
@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from openess_lite import evaluate as ev
 from openess_lite.experiments import loss_balance as LB
 
 
@@ -115,3 +116,50 @@ def test_sentence_quotes_the_summary():
     assert f"alpha 1: {rows['1']['mean']:.1f}, alpha 3: {rows['3']['mean']:.1f}" in text
     assert "chooses alpha = 3" in text and "(3 seeds" in text
     assert f"within {0.0:.3f} mIoU of the bundled run" in text      # the fake alpha-1 test cells equal it
+
+
+# --------------------------------------------------------------------------- the bundled result
+
+@pytest.fixture(scope="module")
+def bundled():
+    return json.loads(LB.BUNDLED.read_text())
+
+
+def test_bundled_result_holds_every_cell_and_its_own_summary(bundled):
+    alphas, seeds = bundled["alphas"], bundled["seeds"]
+    cells = bundled["cells"]
+    assert len(seeds) >= 3
+    assert set(cells) == set(LB.cell_keys(alphas, seeds, bundled["summary"]["chosen_alpha"]))
+    summary_of_run = json.loads((LB.BUNDLE_DIR / "summary.json").read_text())
+    again = LB.summarize(cells, alphas, seeds, bundled["summary"]["chosen_alpha"], summary_of_run)
+    # the file stores what summarize() returned, through JSON: compare both as JSON
+    assert json.loads(json.dumps(ev.json_safe(again))) == bundled["summary"]
+
+
+def test_bundled_choice_is_the_best_hold_out_mean(bundled):
+    """The chosen alpha has the highest mean hold-out mIoU (a loop over the cells), never a test score."""
+    seeds = bundled["seeds"]
+    means = {a: sum(bundled["cells"][f"holdout/openess/a{a:g}/s{s}"]["miou"] for s in seeds) / len(seeds)
+             for a in bundled["alphas"]}
+    chosen = bundled["summary"]["chosen_alpha"]
+    assert all(means[chosen] >= m for m in means.values())
+
+
+def test_bundled_alpha1_reproduces_the_annotation_free_run(bundled):
+    """OpenESS at alpha = 1 trained again matches the bundled annotation-free run seed by seed (same
+    teachers, data and steps), so the test comparison is like for like."""
+    run = json.loads((LB.BUNDLE_DIR / "run.json").read_text())
+    assert bundled["steps"] == run["steps"]
+    test = bundled["summary"]["test"]
+    assert test["alpha1_minus_bundled_max_abs"] == pytest.approx(
+        max(abs(a - b) for a, b in zip(test["alpha1"], test["bundled_openess_alpha1"])))
+    # not bitwise: the bundled run and this study ran on different machines, whose math kernels round
+    # differently; that moved a 500-step run by under a fifth of a point; the seeds' own spread is about 0.3, and a
+    # different teacher (issue 12's run 4) moved OpenESS by about 1 point
+    assert test["alpha1_minus_bundled_max_abs"] < 0.5
+
+
+def test_readme_quotes_the_bundled_sentence(bundled):
+    from bench_modules import ROOT, squash
+    assert bundled["sentence"] == LB.sentence(bundled)
+    assert squash(bundled["sentence"]) in squash((ROOT / "README.md").read_text())

@@ -29,8 +29,8 @@
 #    happens to a class that never appears);
 # 3. how to read the kit's Table-1 layout next to the paper's real-DSEC numbers (not comparable in
 #    absolute terms: the orderings are the point);
-# 4. with three seeds and paired intervals, which differences between methods hold, and which
-#    frame features F2E should distil;
+# 4. with three seeds and paired intervals, which differences between methods hold, which
+#    frame features F2E should distil, and whether the weight of T2E in the loss explains the gap;
 # 5. per class, where the event network matches, beats or trails its teacher's frame pseudo-labels.
 
 # %%
@@ -320,6 +320,73 @@ assert frame_study["frame_teachers"]["dense"]["differences"][f"openess({ref})-op
 assert by_teacher["dense"] == max(by_teacher.values()) and by_teacher[ref] == min(by_teacher.values())
 
 # %% [markdown]
+# ## 4d · Does F2E's share of the loss explain it?
+#
+# OpenESS trains $L = L_{F2E} + \alpha\, L_{T2E}$ with $\alpha = 1$, the paper's equation and the
+# official code's default. If F2E is the larger of the two terms, it shapes the small shared event
+# network, and T2E, the part that carries the class names, is fitted less well than when it is
+# trained alone. The bundled ablation (`data/annotation_free/loss_balance.json`, made by
+# `python -m openess_lite.experiments.loss_balance`) tests this without touching the test split:
+# OpenESS at $\alpha$ = 1, 3 and 10 and T2E alone, 3 seeds each, trained on the train split minus its
+# last sequences and scored zero-shot on those held-out sequences. Each run also records its loss
+# terms (means over its first and last 50 steps). The $\alpha$ with the best hold-out mean is then
+# trained on the whole train split and measured on test, beside $\alpha = 1$ trained again the same way.
+
+# %%
+balance = json.loads((BUNDLE / "loss_balance.json").read_text())
+hold, cells = balance["summary"]["holdout"], balance["cells"]
+alphas = [float(a) for a in hold["openess"]]
+t2e_alone_loss = np.mean([cells[f"holdout/dense_teacher/s{s}"]["loss_terms"]["last"]["t2e"] for s in balance["seeds"]])
+print(f"{'':>12} | hold-out mIoU (mean ± std) | F2E loss, last 50 steps | T2E loss, last 50 steps")
+for a, row in hold["openess"].items():
+    print(f"{'alpha ' + a:>12} | {row['mean']:6.2f} ± {row['std']:.2f}{'':14} | {row['f2e_last']:6.2f}{'':17} | {row['t2e_last']:6.2f}")
+print(f"{'T2E alone':>12} | {hold['t2e_alone']['mean']:6.2f} ± {hold['t2e_alone']['std']:.2f}{'':14} | {'-':>6}{'':17} | {t2e_alone_loss:6.2f}")
+
+fig, ax = plt.subplots(1, 2, figsize=(10, 3.2))
+means = [hold["openess"][f"{a:g}"]["mean"] for a in alphas]
+ax[0].errorbar(alphas, means, yerr=[hold["openess"][f"{a:g}"]["std"] for a in alphas], marker="o", capsize=3,
+               label="OpenESS (mean ± std of 3 seeds)")
+ax[0].axhline(hold["t2e_alone"]["mean"], color="k", ls="--", label="T2E alone")
+ax[0].set(xscale="log", xlabel="alpha (weight of T2E)", ylabel="hold-out mIoU (%)", title="zero-shot, hold-out")
+ax[0].legend(fontsize=8)
+ax[1].plot(alphas, [hold["openess"][f"{a:g}"]["f2e_last"] for a in alphas], "o-", label="F2E term")
+ax[1].plot(alphas, [hold["openess"][f"{a:g}"]["t2e_last"] for a in alphas], "s-", label="T2E term (unweighted)")
+ax[1].axhline(t2e_alone_loss, color="k", ls="--", label="T2E alone's T2E")
+ax[1].set(xscale="log", xlabel="alpha", ylabel="loss, last 50 steps", title="what each run fitted")
+ax[1].legend(fontsize=8)
+plt.tight_layout(); plt.show()
+
+# %% [markdown]
+# What the ablation says (each statement is asserted below):
+#
+# * at the faithful $\alpha = 1$, F2E is the larger term at the end of training, and T2E ends *less*
+#   well fitted than when it is trained alone: F2E takes part of the small network's capacity;
+# * the hold-out mIoU rises with every step of $\alpha$, and the hold-out chooses the largest weight
+#   of the grid, its edge;
+# * on test that choice scores far above OpenESS at $\alpha = 1$ (the whole interval above 0) and the
+#   same as T2E alone (the interval contains 0). Giving T2E its share back closes the gap; it does not
+#   turn it into a gain. In this world F2E adds nothing to *zero-shot* mIoU at any weight tried;
+#   notebook 08 asks what it adds as pre-training;
+# * $\alpha = 1$ trained again reproduces the bundled run within a fraction of a point on every seed,
+#   so the comparison is like for like. The kit's default stays the faithful $\alpha = 1$.
+
+# %%
+test_part = balance["summary"]["test"]
+chosen = balance["summary"]["chosen_alpha"]
+d_alpha1, d_t2e = test_part["chosen_minus_alpha1"], test_part["chosen_minus_t2e_alone"]
+print(f"hold-out chooses alpha = {chosen:g}; on test {test_part['chosen']['mean']:.2f} mIoU: "
+      f"{d_alpha1['mean']:+.2f} [{d_alpha1['low']:+.2f}, {d_alpha1['high']:+.2f}] vs alpha = 1, "
+      f"{d_t2e['mean']:+.2f} [{d_t2e['low']:+.2f}, {d_t2e['high']:+.2f}] vs T2E alone")
+one = hold["openess"]["1"]
+assert one["f2e_last"] > one["t2e_last"] and one["t2e_last"] > t2e_alone_loss
+assert all(b > a for a, b in zip(means, means[1:])), means            # rises with alpha
+assert chosen == max(alphas) == alphas[int(np.argmax(means))]
+for d, other in ((d_alpha1, test_part["alpha1"]), (d_t2e, test_part["bundled_t2e_alone"])):   # recomputed by hand
+    assert np.allclose(paired_interval(test_part["chosen"]["miou"], other), (d["mean"], d["low"], d["high"]))
+assert d_alpha1["low"] > 0 and d_t2e["low"] < 0 < d_t2e["high"]
+assert test_part["alpha1_minus_bundled_max_abs"] < 0.5
+
+# %% [markdown]
 # ## 5 · Per class: the event network against its teacher
 #
 # The paper's point is that the event branch alone suffices at inference. Per class, how does the
@@ -386,5 +453,7 @@ print(f"notebook compute: {time.time() - t_notebook:.0f} s")
 # * Swap the text embeddings: evaluate the same model against the *other* teacher's text space
 #   (`test.text_embeddings['maskclip']`). The text head was trained into one space: what happens?
 # * Notebook 09 types arbitrary prompts ("red car", "vehicle") against the same features.
+# * Extend section 4d's grid past its edge (`python -m openess_lite.experiments.loss_balance --alphas 10 30
+#   100 --out results/lb_wide`): does OpenESS ever pass T2E alone, or does it only approach it?
 # * Compute the metrics on DDD17's 6 classes by merging classes of the confusion matrix
 #   (`datasets.labels.DSEC11_TO_DDD17`): which merged classes gain the most?
