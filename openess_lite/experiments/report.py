@@ -585,6 +585,63 @@ def efficient_sentence(result: dict) -> str:
     return text
 
 
+def schedule_comparison(short: dict, long: dict, setting: str = "frame2voxel") -> dict:
+    """The cells two studies share, at their two fine-tuning lengths (``config.epoch_scale``).
+
+    ``long`` may hold a subset of ``short``'s grid (e.g. one setting, LP / 1 % / Full): only its
+    initialisations and protocols are compared. Returns ``{"epoch_scale", "inits", "protocols",
+    "miou": {init: {protocol: {"short", "long"}}}, "full_minus_lp": {init: {"short", "long"}},
+    "openess_minus_random": {protocol: {"short", "long"}}`` (paired intervals) ``, "still_improving":
+    {"short", "long"}`` ((runs whose best hold-out evaluation was their last, fine-tuning runs) over
+    the compared cells) ``, "lr": {protocol: {"short", "long"}}}``.
+    """
+    both = {"short": short, "long": long}
+    protocols = [p for p in ("LP", "0.01", "0.05", "0.1", "0.2", "full")
+                 if any(cell_mean(long, setting, i, p) is not None for i in INITS)]
+    inits = [i for i in INITS if all(cell_mean(long, setting, i, p) is not None for p in protocols)]
+    if not protocols or not inits:
+        raise ValueError(f"the longer study has no complete {setting} row to compare")
+
+    def scale(result):
+        return next(iter(result["config"].values()))["epoch_scale"]
+
+    def rising(result):
+        curves = [c["holdout_curve"] for c in result["cells"] if c["setting"] == setting and c["init"] in inits
+                  and c["protocol"] in protocols and c["protocol"] != "LP" and c.get("holdout_curve")]
+        return [sum(max(cv, key=lambda point: point[1])[0] == cv[-1][0] for cv in curves), len(curves)]
+
+    diffs = {k: (r.get("differences") or {}).get(setting, {}) for k, r in both.items()}
+    return {
+        "setting": setting, "epoch_scale": {k: scale(r) for k, r in both.items()}, "inits": inits,
+        "protocols": protocols,
+        "miou": {i: {p: {k: cell_mean(r, setting, i, p) for k, r in both.items()} for p in protocols} for i in inits},
+        "full_minus_lp": {i: {k: cell_mean(r, setting, i, "full") - cell_mean(r, setting, i, "LP")
+                              for k, r in both.items()} for i in inits} if "full" in protocols else {},
+        "openess_minus_random": {p: {k: (diffs[k].get(p) or {}).get("openess - random") for k in both}
+                                 for p in protocols if p != "LP" and {"openess", "random"} <= set(inits)},
+        "still_improving": {k: rising(r) for k, r in both.items()},
+        "lr": {p: {k: ((r.get("schedules") or {}).get(p) or {}).get("lr") for k, r in both.items()}
+               for p in protocols if p != "LP"},
+    }
+
+
+def schedule_sentence(cmp: dict) -> str:
+    """The README's sentence for :func:`schedule_comparison` (a test ties it to the two files)."""
+    s, l = cmp["epoch_scale"]["short"], cmp["epoch_scale"]["long"]
+    fl = "; ".join(f"{i} {v['long']:+.1f} (was {v['short']:+.1f})" for i, v in cmp["full_minus_lp"].items())
+    text = (f"At `--epoch-scale {l:g}` ({cmp['setting']}, {', '.join(column_label(p) for p in cmp['protocols'])}; "
+            f"against the bundled study's {s:g}), Full minus LP is {fl} mIoU")
+    for p, d in cmp["openess_minus_random"].items():
+        if d["long"] and d["short"]:
+            text += (f"; OpenESS minus random at {column_label(p)} is {d['long']['mean']:+.1f} "
+                     f"[{d['long']['low']:+.1f}, {d['long']['high']:+.1f}] (was {d['short']['mean']:+.1f} "
+                     f"[{d['short']['low']:+.1f}, {d['short']['high']:+.1f}])")
+    (r_l, n_l), (r_s, n_s) = cmp["still_improving"]["long"], cmp["still_improving"]["short"]
+    lrs = ", ".join(f"{column_label(p)} {v['long']:g} (was {v['short']:g})" for p, v in cmp["lr"].items())
+    return (text + f". {r_l} of {n_l} of these fine-tuning runs scored their best hold-out mIoU at their last "
+            f"evaluation (was {r_s} of {n_s}); the hold-out chose learning rates {lrs}.")
+
+
 def still_improving(result: dict) -> tuple:
     """``(n, total)``: of the fine-tuning cells with a hold-out curve, how many had their best
     hold-out mIoU at their last evaluation (not converged when their schedule ended)."""
@@ -610,7 +667,7 @@ def _target_words(key: str, t: dict) -> str:
     return f"{key.replace('_', ' ')}: {nums}"
 
 
-__all__ = ["rounded", "still_improving", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
+__all__ = ["rounded", "still_improving", "schedule_comparison", "schedule_sentence", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
            "summarise", "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
            "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets", "write_efficient",
            "merge_studies", "load_efficient", "from_legacy", "gain_claims", "claim_sentence", "efficient_sentence"]

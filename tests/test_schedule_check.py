@@ -1,0 +1,79 @@
+"""The fine-tuning-length check (:func:`~openess_lite.experiments.report.schedule_comparison`): two
+studies' shared cells at their two ``epoch_scale`` values, against a hand-built pair, and the bundled
+pair against the README."""
+import json
+
+import pytest
+
+from openess_lite import DATA_DIR
+from openess_lite.experiments import report as R
+
+from bench_modules import ROOT, squash
+
+SHORT_FILE = DATA_DIR / "efficient_results.json"
+LONG_FILE = ROOT / "data" / "annotation_efficient" / "efficient_scale1_voxel.json"
+
+
+def fake_study(scale, means, curves, lrs, diff=None):
+    """A study file with the fields the comparison reads: ``means[init][protocol]``, fine-tuning
+    ``curves[(init, protocol)]`` and the chosen ``lrs[protocol]``."""
+    return {"config": {"table3": {"epoch_scale": scale}},
+            "summary": {"frame2voxel": {i: {p: {"miou_mean": v} for p, v in per.items()} for i, per in means.items()}},
+            "differences": {"frame2voxel": {"0.01": {"openess - random": diff}}} if diff else {},
+            "cells": [{"setting": "frame2voxel", "init": i, "protocol": p, "holdout_curve": c}
+                      for (i, p), c in curves.items()],
+            "schedules": {p: {"lr": lr} for p, lr in lrs.items()}}
+
+
+def test_comparison_and_sentence_by_hand():
+    short = fake_study(0.4, {"random": {"LP": 5.0, "0.01": 10.0, "full": 20.0, "0.05": 12.0},
+                             "openess": {"LP": 25.0, "0.01": 15.0, "full": 30.0, "0.05": 18.0}},
+                       {("random", "full"): [[20, 1.0], [40, 2.0]],          # best at the last evaluation
+                        ("openess", "full"): [[20, 3.0], [40, 2.0]],
+                        ("random", "0.05"): [[20, 1.0], [40, 2.0]]},         # a protocol the long study lacks
+                       {"0.01": 1e-3, "full": 1e-3}, diff={"mean": 5.0, "low": -1.0, "high": 11.0})
+    long = fake_study(1.0, {"random": {"LP": 5.0, "0.01": 12.0, "full": 26.0},
+                            "openess": {"LP": 25.0, "0.01": 20.0, "full": 40.0}},
+                      {("random", "full"): [[20, 1.0], [40, 2.0], [60, 1.5]],
+                       ("openess", "full"): [[20, 3.0], [40, 4.0]]},
+                      {"0.01": 1e-4, "full": 1e-3}, diff={"mean": 8.0, "low": 2.0, "high": 14.0})
+    cmp = R.schedule_comparison(short, long)
+    assert cmp["protocols"] == ["LP", "0.01", "full"] and cmp["inits"] == ["random", "openess"]
+    assert cmp["full_minus_lp"] == {"random": {"short": 15.0, "long": 21.0}, "openess": {"short": 5.0, "long": 15.0}}
+    assert cmp["still_improving"] == {"short": [1, 2], "long": [1, 2]}      # the 5 % curve is not compared
+    assert cmp["lr"] == {"0.01": {"short": 1e-3, "long": 1e-4}, "full": {"short": 1e-3, "long": 1e-3}}
+    text = R.schedule_sentence(cmp)
+    assert "Full minus LP is random +21.0 (was +15.0); openess +15.0 (was +5.0) mIoU" in text
+    assert "OpenESS minus random at 1% is +8.0 [+2.0, +14.0] (was +5.0 [-1.0, +11.0])" in text
+    assert "1 of 2 of these fine-tuning runs" in text and "1% 0.0001 (was 0.001)" in text
+
+
+def test_comparison_refuses_a_study_without_a_complete_row():
+    short = fake_study(0.4, {"random": {"LP": 5.0}}, {}, {})
+    with pytest.raises(ValueError, match="complete"):
+        R.schedule_comparison(short, fake_study(1.0, {}, {}, {}))
+
+
+def test_readme_quotes_the_bundled_comparison():
+    cmp = R.schedule_comparison(R.load_efficient(SHORT_FILE), R.load_efficient(LONG_FILE))
+    assert squash(R.schedule_sentence(cmp)) in squash((ROOT / "README.md").read_text())
+
+
+def test_bundled_longer_study_holds_what_the_readme_says_of_it():
+    """The README's prose beside the sentence: the same study at the official length, every Full run
+    at least LP + 10, every 1 % run stopped early, 11 of 12 Full runs at their last step's budget."""
+    long = R.load_efficient(LONG_FILE)
+    cfg = long["config"]["table3"]
+    assert cfg["epoch_scale"] == 1.0 and cfg["settings"] == ["frame2voxel"] and len(cfg["seeds"]) >= 3
+    cmp = R.schedule_comparison(R.load_efficient(SHORT_FILE), long)
+    assert cmp["inits"] == list(R.INITS) and cmp["protocols"] == ["LP", "0.01", "full"]
+    assert all(v["long"] >= 10 for v in cmp["full_minus_lp"].values())
+    finetunes = [c for c in long["cells"] if c["protocol"] != "LP"]
+    max_steps = {p: s["max_steps"] for p, s in long["schedules"].items()}
+    assert all(c["steps_run"] < max_steps["0.01"] for c in finetunes if c["protocol"] == "0.01")
+    full = [c for c in finetunes if c["protocol"] == "full"]
+    assert sum(c["steps_run"] == max_steps["full"] for c in full) == 11 and len(full) == 12
+    assert all(c["holdout_curve"][-1][0] - c["best_step"] <= 2 * cfg["eval_every"]
+               for c in full if c["steps_run"] == max_steps["full"])
+    d = cmp["openess_minus_random"]
+    assert d["0.01"]["long"]["low"] > 0 and d["full"]["long"]["low"] < 0 < d["full"]["long"]["high"]
