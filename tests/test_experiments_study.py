@@ -219,6 +219,24 @@ def test_study_resumes_cell_by_cell(study, toy):
     assert again["summary"] == study["result"]["summary"]                  # the same numbers (seeded)
 
 
+def test_study_resumes_on_a_new_machine_from_its_results_file(study, toy, tmp_path, monkeypatch):
+    """``resume_from``: a fresh OUT (no cells, no checkpoints) seeded from the finished study's
+    efficient.json measures nothing and gives the same numbers; cells of another identity are ignored."""
+    def no_training(*a, **k):
+        raise AssertionError("a cell was measured again")
+
+    monkeypatch.setattr(S._Study, "run_cell", no_training)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        again = P.run_efficient(tmp_path / "new", str(toy["train"]), test=str(toy["test"]), config=study["cfg"],
+                                progress=False, log=lambda *a: None, cache_dir=study["caches"],
+                                resume_from=[study["out"] / "efficient.json"])
+    assert again["summary"] == study["result"]["summary"]
+    other = S.CellStore(tmp_path / "other", "another-identity")
+    assert S.import_cells([study["out"] / "efficient.json"], other, log=lambda *a: None) == 0
+    assert not list((tmp_path / "other").glob("*.json"))
+
+
 def test_merge_keeps_each_parts_config(study, tmp_path):
     r = study["result"]
     a = {**r, "cells": [c for c in r["cells"] if c["seed"] == 0], "config": {"table3": r["config"]["table3"]}}

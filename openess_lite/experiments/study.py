@@ -390,6 +390,33 @@ class CellStore:
         return rec
 
 
+def import_cells(paths, store: CellStore, log=print) -> int:
+    """Put the cells and schedule-selection runs of earlier results files (``efficient.json``, a
+    bundled or committed copy) into ``store`` where their identity is the store's and the store
+    lacks them; returns how many it added.
+
+    This carries a study across machines: a session that ends mid-study commits its
+    ``efficient.json`` and the next one resumes from it. Checkpoints are not carried, so a pre-training
+    that a missing cell needs is trained again (seeded: the same run, up to the CPU's rounding). A
+    rounded file (:func:`~.report.rounded`) gives its cells rounded to its digits.
+    """
+    added = foreign = 0
+    for path in paths:
+        result = json.loads(Path(path).read_text())
+        records = list(result.get("cells") or [])
+        for schedule in (result.get("schedules") or {}).values():
+            for per_init in (schedule.get("grid") or {}).values():
+                records += list(per_init.values())
+        for rec in records:
+            if rec.get("identity") != store.identity or "key" not in rec:
+                foreign += 1        # other teachers, sizes or lengths: never reused
+            elif store.get(rec["key"]) is None:
+                store.put(rec["key"], {k: v for k, v in rec.items() if k not in ("key", "identity")})
+                added += 1
+    log(f"imported {added} cells from {len(paths)} file(s); {foreign} of another study's identity ignored")
+    return added
+
+
 def select_schedules(study: _Study, store: CellStore, fractions, progress_bar=None, from_end: bool = False) -> dict:
     """Per budget, the learning rate of ``lr_grid`` with the best mean hold-out mIoU over the
     :data:`SELECTION_INITS` at the first seed, on the main setting (the hold-out is part of the
@@ -509,7 +536,7 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
                   config: EfficientConfig | None = None, progress: bool = True, log=print,
                   checkpoint_dir=None, cache_dir=None, command: str | None = None, device="cpu", amp: bool = False,
                   workers: int = 0, from_end: bool = False, teacher_dir=None, e2vid_checkpoint=None,
-                  **overrides) -> dict:
+                  resume_from=None, **overrides) -> dict:
     """Run (or resume) the annotation-efficient study and write its tables and figures into ``out_dir``.
 
     Parameters
@@ -537,6 +564,9 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
         Both are recorded in the config (``teacher_dir``, ``reconstruction``: file names and sha256) and
         are part of the cells' identity and of the checkpoints' names (a teacher dir's, of the teacher
         cache's name too).
+    resume_from : list of paths, optional
+        Results files whose cells of this study's identity are taken first (:func:`import_cells`):
+        a study carried to another machine in a committed ``efficient.json``.
     **overrides : fields of :class:`EfficientConfig`
 
     Returns
@@ -573,6 +603,8 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
                    e2vid_checkpoint=None if e2vid is None else str(e2vid_checkpoint),
                    e2vid_sha256=None if e2vid is None else e2vid["sha256"], cache_variant=variant)
     store = CellStore(out / "cells", _identity(cfg, teacher_ids, str(data), e2vid))
+    if resume_from:
+        import_cells(resume_from, store, log)
     cells = study_cells(cfg)
     if from_end:        # a second process on the same OUT: each skips the cells the other has stored
         cells = cells[::-1]
@@ -652,6 +684,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="only merge these runs' efficient.json into --out (tables and figures)")
     parser.add_argument("--readme-sentence", default=None, metavar="EFFICIENT_JSON",
                         help="only print the README's sentence for this results file")
+    parser.add_argument("--resume-from", nargs="+", default=None, metavar="EFFICIENT_JSON",
+                        help="first take the cells of these results files (e.g. a committed efficient.json of "
+                             "an interrupted study) whose identity matches; only the missing cells run")
     parser.add_argument("--from-end", action="store_true",
                         help="work through the cells (the schedule selection's runs too) from the last one: a second "
                              "process with the same options and --out splits the study with the first (each skips "
@@ -681,10 +716,11 @@ def main(args) -> int:
     command = "python -m openess_lite.experiments " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     run_efficient(args.out, args.data, quick=args.quick, test=args.test, progress=not args.no_progress,
                   checkpoint_dir=args.checkpoints, cache_dir=args.caches, command=command, from_end=args.from_end,
+                  resume_from=args.resume_from,
                   teacher_dir=args.teacher_dir, e2vid_checkpoint=args.e2vid_checkpoint, **device_kwargs(args), **over)
     return 0
 
 
 __all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "cell_key", "study_cells",
-           "superpixel_init", "superpixel_maps", "CellStore", "study_teachers", "teacher_dir_record",
+           "superpixel_init", "superpixel_maps", "CellStore", "import_cells", "study_teachers", "teacher_dir_record",
            "study_reconstruction", "select_schedules", "study_wall_s", "run_efficient", "configure_parser", "main"]
