@@ -61,19 +61,22 @@ def test_readme_quotes_the_bundled_comparison():
 
 def test_bundled_longer_study_holds_what_the_readme_says_of_it():
     """The README's prose beside the sentence: the same study at the official length, every Full run
-    at least LP + 10, every 1 % run stopped early, 11 of 12 Full runs at their last step's budget."""
+    at least LP + 10, every 1 % and 5 % run stopped early, 11 of 12 Full runs at their step budget and
+    peaking within their last three evaluations, the 1 % and 5 % gains' intervals above 0."""
     long = R.load_efficient(LONG_FILE)
     cfg = long["config"]["table3"]
     assert cfg["epoch_scale"] == 1.0 and cfg["settings"] == ["frame2voxel"] and len(cfg["seeds"]) >= 3
     cmp = R.schedule_comparison(R.load_efficient(SHORT_FILE), long)
-    assert cmp["inits"] == list(R.INITS) and cmp["protocols"] == ["LP", "0.01", "full"]
+    assert cmp["inits"] == list(R.INITS) and cmp["protocols"] == ["LP", "0.01", "0.05", "full"]
+    assert len(long["cells"]) == 48
     assert all(v["long"] >= 10 for v in cmp["full_minus_lp"].values())
     finetunes = [c for c in long["cells"] if c["protocol"] != "LP"]
     max_steps = {p: s["max_steps"] for p, s in long["schedules"].items()}
-    assert all(c["steps_run"] < max_steps["0.01"] for c in finetunes if c["protocol"] == "0.01")
+    assert all(c["steps_run"] < max_steps[c["protocol"]] for c in finetunes if c["protocol"] in ("0.01", "0.05"))
     full = [c for c in finetunes if c["protocol"] == "full"]
     assert sum(c["steps_run"] == max_steps["full"] for c in full) == 11 and len(full) == 12
     assert all(c["holdout_curve"][-1][0] - c["best_step"] <= 2 * cfg["eval_every"]
                for c in full if c["steps_run"] == max_steps["full"])
     d = cmp["openess_minus_random"]
-    assert d["0.01"]["long"]["low"] > 0 and d["full"]["long"]["low"] < 0 < d["full"]["long"]["high"]
+    assert d["0.01"]["long"]["low"] > 0 and d["0.05"]["long"]["low"] > 0
+    assert d["full"]["long"]["low"] < 0 < d["full"]["long"]["high"]
