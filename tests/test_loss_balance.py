@@ -11,6 +11,8 @@ from scipy import stats
 from openess_lite import evaluate as ev
 from openess_lite.experiments import loss_balance as LB
 
+from bench_modules import ROOT, squash
+
 
 
 def test_cell_keys_round_trip():
@@ -128,7 +130,7 @@ def bundled():
 def test_bundled_result_holds_every_cell_and_its_own_summary(bundled):
     alphas, seeds = bundled["alphas"], bundled["seeds"]
     cells = bundled["cells"]
-    assert len(seeds) >= 3
+    assert len(seeds) >= 3 and len(cells) == 18 and bundled["steps"] == 500   # README: 18 runs of 500 steps
     assert set(cells) == set(LB.cell_keys(alphas, seeds, bundled["summary"]["chosen_alpha"]))
     summary_of_run = json.loads((LB.BUNDLE_DIR / "summary.json").read_text())
     again = LB.summarize(cells, alphas, seeds, bundled["summary"]["chosen_alpha"], summary_of_run)
@@ -160,6 +162,5 @@ def test_bundled_alpha1_reproduces_the_annotation_free_run(bundled):
 
 
 def test_readme_quotes_the_bundled_sentence(bundled):
-    from bench_modules import ROOT, squash
     assert bundled["sentence"] == LB.sentence(bundled)
     assert squash(bundled["sentence"]) in squash((ROOT / "README.md").read_text())

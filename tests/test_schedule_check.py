@@ -72,6 +72,9 @@ def test_bundled_longer_study_holds_what_the_readme_says_of_it():
     assert all(v["long"] >= 10 for v in cmp["full_minus_lp"].values())
     finetunes = [c for c in long["cells"] if c["protocol"] != "LP"]
     max_steps = {p: s["max_steps"] for p, s in long["schedules"].items()}
+    assert max_steps == {"0.01": 250, "0.05": 250, "full": 480}              # README: at most 250 / 480 steps
+    selection = [r for s in long["schedules"].values() for per in s["grid"].values() for r in per.values()]
+    assert len(selection) == 18                                              # README: 18 selection runs
     assert all(c["steps_run"] < max_steps[c["protocol"]] for c in finetunes if c["protocol"] in ("0.01", "0.05"))
     full = [c for c in finetunes if c["protocol"] == "full"]
     assert sum(c["steps_run"] == max_steps["full"] for c in full) == 11 and len(full) == 12

@@ -99,3 +99,13 @@ def test_pseudo_labels_use_the_chosen_readout(card):
     """The teacher cache (what distillation's pseudo-labels come from) reads the card's choice."""
     for name, r in card.items():
         assert C.chosen_readout(name) == r["chosen_readout"]
+
+
+def test_card_notes_quote_the_candidates_file():
+    """The hand-written notes compare run 4 with the bundled dense teacher: both figures are the
+    candidates file's best held-out readouts."""
+    cands = {c["label"]: c for c in json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]}
+    best = {k: max(cands[k]["heldout_miou"].values()) for k in ("dense64-run4-110min", "dense48-bundled")}
+    notes = (DATA_DIR / T.CARD_FILE).read_text().split("## Notes\n", 1)[1]
+    assert f"`tokens-win32` {best['dense64-run4-110min']:.1f} against {best['dense48-bundled']:.1f}" in notes
+    assert cands["dense64-run4-110min"]["heldout_miou"]["tokens-win32"] == best["dense64-run4-110min"]

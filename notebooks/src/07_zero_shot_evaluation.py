@@ -381,6 +381,7 @@ one = hold["openess"]["1"]
 assert one["f2e_last"] > one["t2e_last"] and one["t2e_last"] > t2e_alone_loss
 assert all(b > a for a, b in zip(means, means[1:])), means            # rises with alpha
 assert chosen == max(alphas) == alphas[int(np.argmax(means))]
+assert max(means) < hold["t2e_alone"]["mean"]                    # no weight tried passes T2E alone on the hold-out
 for d, other in ((d_alpha1, test_part["alpha1"]), (d_t2e, test_part["bundled_t2e_alone"])):   # recomputed by hand
     assert np.allclose(paired_interval(test_part["chosen"]["miou"], other), (d["mean"], d["low"], d["high"]))
 assert d_alpha1["low"] > 0 and d_t2e["low"] < 0 < d_t2e["high"]

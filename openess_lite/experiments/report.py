@@ -590,7 +590,7 @@ def schedule_comparison(short: dict, long: dict, setting: str = "frame2voxel") -
 
     ``long`` may hold a subset of ``short``'s grid (e.g. one setting, LP / 1 % / Full): only its
     initialisations and protocols are compared. Returns ``{"epoch_scale", "inits", "protocols",
-    "miou": {init: {protocol: {"short", "long"}}}, "full_minus_lp": {init: {"short", "long"}},
+    "full_minus_lp": {init: {"short", "long"}},
     "openess_minus_random": {protocol: {"short", "long"}}`` (paired intervals) ``, "still_improving":
     {"short", "long"}`` ((runs whose best hold-out evaluation was their last, fine-tuning runs) over
     the compared cells) ``, "lr": {protocol: {"short", "long"}}}``.
@@ -605,16 +605,15 @@ def schedule_comparison(short: dict, long: dict, setting: str = "frame2voxel") -
     def scale(result):
         return next(iter(result["config"].values()))["epoch_scale"]
 
-    def rising(result):
-        curves = [c["holdout_curve"] for c in result["cells"] if c["setting"] == setting and c["init"] in inits
-                  and c["protocol"] in protocols and c["protocol"] != "LP" and c.get("holdout_curve")]
-        return [sum(max(cv, key=lambda point: point[1])[0] == cv[-1][0] for cv in curves), len(curves)]
+    def rising(result):   # still_improving over the compared cells only
+        compared = [c for c in result["cells"] if c["setting"] == setting and c["init"] in inits
+                    and c["protocol"] in protocols]
+        return list(still_improving({"cells": compared}))
 
     diffs = {k: (r.get("differences") or {}).get(setting, {}) for k, r in both.items()}
     return {
         "setting": setting, "epoch_scale": {k: scale(r) for k, r in both.items()}, "inits": inits,
         "protocols": protocols,
-        "miou": {i: {p: {k: cell_mean(r, setting, i, p) for k, r in both.items()} for p in protocols} for i in inits},
         "full_minus_lp": {i: {k: cell_mean(r, setting, i, "full") - cell_mean(r, setting, i, "LP")
                               for k, r in both.items()} for i in inits} if "full" in protocols else {},
         "openess_minus_random": {p: {k: (diffs[k].get(p) or {}).get("openess - random") for k in both}
