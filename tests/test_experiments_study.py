@@ -320,8 +320,12 @@ def test_from_end_splits_a_study_between_two_processes(study, toy, tmp_path):
 
 
 def test_rounded_rounds_floats_only_and_keeps_the_layout():
-    got = R.rounded({"a": [1.234567, 2, None, "x"], "b": {"c": 0.00004999}, "d": (3.14159,)}, 4)
-    assert got == {"a": [1.2346, 2, None, "x"], "b": {"c": 0.0}, "d": [3.1416]}
+    got = R.rounded({"a": [1.234567, 2, None, "x"], "b": {"c": 0.00004999}, "d": (3.14159,), "e": 0.0}, 4)
+    assert got == {"a": [1.2346, 2, None, "x"], "b": {"c": 4.999e-05}, "d": [3.1416], "e": 0.0}
+
+
+def test_rounded_never_turns_the_official_learning_rate_into_zero():
+    assert R.rounded({"lr": 1e-5, "lr_grid": [1e-5, 1e-4]}, 4) == {"lr": 1e-5, "lr_grid": [1e-5, 1e-4]}
 
 
 def test_still_improving_counts_curves_that_peak_at_their_last_evaluation():

@@ -7,6 +7,7 @@ import pytest
 
 from openess_lite import DATA_DIR
 from openess_lite.experiments import report as R
+from openess_lite.experiments.study import OFFICIAL_LR
 
 from bench_modules import ROOT, squash
 
@@ -83,3 +84,15 @@ def test_bundled_longer_study_holds_what_the_readme_says_of_it():
     d = cmp["openess_minus_random"]
     assert d["0.01"]["long"]["low"] > 0 and d["0.05"]["long"]["low"] > 0
     assert d["full"]["long"]["low"] < 0 < d["full"]["long"]["high"]
+
+
+@pytest.mark.parametrize("path", [SHORT_FILE, LONG_FILE], ids=["scale0.4", "scale1"])
+def test_bundled_studies_keep_their_learning_rates(path):
+    """Every schedule-selection run stores the learning rate its key names, and the grid starts at the
+    official 1e-5 (a rounding to 4 decimals once stored it as 0)."""
+    study = R.load_efficient(path)
+    for part in study["config"].values():
+        assert part["lr_grid"][0] == OFFICIAL_LR
+    runs = [r for s in study["schedules"].values() for per in s["grid"].values() for r in per.values()]
+    assert runs and all(r["lr"] == float(r["key"].split("/lr")[1].split("/")[0]) for r in runs)
+    assert all(r["lr"] > 0 for r in study["cells"] if r["protocol"] != "LP")

@@ -401,9 +401,13 @@ def write_efficient(result: dict, out_dir) -> dict:
 
 def rounded(obj, digits: int = 4):
     """``obj`` with every float rounded to ``digits`` decimals (recursively): the cells are stored so,
-    and the summary is computed from the rounded cells, so the file agrees with itself."""
+    and the summary is computed from the rounded cells, so the file agrees with itself.
+
+    A non-zero float that would round to 0 keeps ``digits`` significant figures instead: the official
+    learning rate 1e-5 must not be stored as 0."""
     if isinstance(obj, float):
-        return round(obj, digits)
+        short = round(obj, digits)
+        return short if short != 0 or obj == 0 else float(f"{obj:.{digits}g}")
     if isinstance(obj, dict):
         return {k: rounded(v, digits) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
