@@ -1,6 +1,7 @@
 """The annotation-efficient study (issue 17): official-shape schedules, early stopping on a training
 hold-out, cells with seeds, paired intervals, the paper's layouts, resuming, merging, the bundled
 file and the README sentence rendered from it."""
+import argparse
 import ast
 import json
 import math
@@ -235,6 +236,39 @@ def test_study_resumes_on_a_new_machine_from_its_results_file(study, toy, tmp_pa
     other = S.CellStore(tmp_path / "other", "another-identity")
     assert S.import_cells([study["out"] / "efficient.json"], other, log=lambda *a: None) == 0
     assert not list((tmp_path / "other").glob("*.json"))
+
+
+def test_a_pack_of_the_cell_store_resumes_a_study_midway(study, toy, tmp_path, monkeypatch):
+    """``--pack-cells``: the cells of an unfinished study (here: one missing) packed into one file; a
+    fresh OUT resumed from it measures only the missing cell and gives the finished study's numbers."""
+    store = tmp_path / "half"
+    (store / "cells").mkdir(parents=True)
+    missing = "frame2voxel__openess__LP__s1.json"
+    for f in (study["out"] / "cells").glob("*.json"):
+        if f.name != missing:
+            (store / "cells" / f.name).write_text(f.read_text())
+    pack = tmp_path / "committed" / "pack.json"
+    assert S.pack_cells(store, pack) == len(list((study["out"] / "cells").glob("*.json"))) - 1
+    assert json.loads(pack.read_text())["format"] == S.PACK_FORMAT
+    parser = argparse.ArgumentParser()
+    S.configure_parser(parser)
+    by_cli = tmp_path / "by_cli.json"
+    assert S.main(parser.parse_args(["--out", str(store), "--pack-cells", str(by_cli)])) == 0
+    assert json.loads(by_cli.read_text()) == json.loads(pack.read_text())
+    measured = []
+    real = S._Study.run_cell
+    monkeypatch.setattr(S._Study, "run_cell", lambda self, *a, **k: measured.append(a) or real(self, *a, **k))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        again = P.run_efficient(tmp_path / "new", str(toy["train"]), test=str(toy["test"]), config=study["cfg"],
+                                progress=False, log=lambda *a: None, cache_dir=study["caches"], resume_from=[pack])
+    assert measured == [("frame2voxel", "openess", "LP", 1)]
+    assert again["summary"] == study["result"]["summary"]
+
+
+def test_pack_refuses_an_empty_store(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nothing to pack"):
+        S.pack_cells(tmp_path, tmp_path / "pack.json")
 
 
 def test_merge_keeps_each_parts_config(study, tmp_path):

@@ -417,6 +417,30 @@ def import_cells(paths, store: CellStore, log=print) -> int:
     return added
 
 
+PACK_FORMAT = "openess-lite cell pack 1"
+
+
+def pack_cells(out_dir, path) -> int:
+    """Write every cell stored under ``out_dir/cells/`` (schedule-selection runs included, unrounded)
+    into one JSON file ``path`` and return how many: what a session commits when it must stop
+    mid-study. ``--resume-from path`` (:func:`import_cells`) takes them back in another clone.
+
+    Each record keeps its ``identity``, so a pack may hold several studies' cells and a resumed
+    study takes only its own. Raises FileNotFoundError if ``out_dir`` holds no cells."""
+    files = sorted((Path(out_dir) / "cells").glob("*.json"))
+    if not files:
+        raise FileNotFoundError(f"no stored cells under {Path(out_dir) / 'cells'}: nothing to pack")
+    records = [json.loads(f.read_text()) for f in files]
+    pack = {"format": PACK_FORMAT, "identities": sorted({r.get("identity", "?") for r in records}),
+            "cells": records}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".partial")
+    tmp.write_text(json.dumps(pack, indent=0) + "\n")
+    tmp.replace(path)
+    return len(records)
+
+
 def select_schedules(study: _Study, store: CellStore, fractions, progress_bar=None, from_end: bool = False) -> dict:
     """Per budget, the learning rate of ``lr_grid`` with the best mean hold-out mIoU over the
     :data:`SELECTION_INITS` at the first seed, on the main setting (the hold-out is part of the
@@ -687,6 +711,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume-from", nargs="+", default=None, metavar="EFFICIENT_JSON",
                         help="first take the cells of these results files (e.g. a committed efficient.json of "
                              "an interrupted study) whose identity matches; only the missing cells run")
+    parser.add_argument("--pack-cells", default=None, metavar="FILE",
+                        help="only write every cell stored under --out (selection runs included) into FILE, to "
+                             "commit a study that must stop midway; --resume-from FILE continues it elsewhere")
     parser.add_argument("--from-end", action="store_true",
                         help="work through the cells (the schedule selection's runs too) from the last one: a second "
                              "process with the same options and --out splits the study with the first (each skips "
@@ -710,6 +737,9 @@ def main(args) -> int:
     if args.readme_sentence:
         print(efficient_sentence(load_efficient(args.readme_sentence)))
         return 0
+    if args.pack_cells:
+        print(f"packed {pack_cells(args.out, args.pack_cells)} cells of {args.out} into {args.pack_cells}")
+        return 0
     if args.merge:
         merge_studies(args.merge, args.out)
         return 0
@@ -722,5 +752,5 @@ def main(args) -> int:
 
 
 __all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "cell_key", "study_cells",
-           "superpixel_init", "superpixel_maps", "CellStore", "import_cells", "study_teachers", "teacher_dir_record",
+           "superpixel_init", "superpixel_maps", "CellStore", "import_cells", "pack_cells", "PACK_FORMAT", "study_teachers", "teacher_dir_record",
            "study_reconstruction", "select_schedules", "study_wall_s", "run_efficient", "configure_parser", "main"]
