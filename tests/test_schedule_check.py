@@ -60,29 +60,47 @@ def test_readme_quotes_the_bundled_comparison():
     assert squash(R.schedule_sentence(cmp)) in squash((ROOT / "README.md").read_text())
 
 
+def stopping_counts(study) -> dict:
+    """Per fine-tuning budget: (runs, runs that used their whole step budget, runs whose best hold-out
+    evaluation is their last one), counted from the cells' own curves."""
+    max_steps = {p: s["max_steps"] for p, s in study["schedules"].items()}
+    counts = {}
+    for p in max_steps:
+        cells = [c for c in study["cells"] if c["protocol"] == p]
+        counts[p] = (len(cells), sum(c["steps_run"] == max_steps[p] for c in cells),
+                     sum(c["best_step"] == c["holdout_curve"][-1][0] for c in cells))
+    return counts
+
+
 def test_bundled_longer_study_holds_what_the_readme_says_of_it():
-    """The README's prose beside the sentence: the same study at the official length, every Full run
-    at least LP + 10, every 1 % and 5 % run stopped early, 11 of 12 Full runs at their step budget and
-    peaking within their last three evaluations, the 1 % and 5 % gains' intervals above 0."""
+    """The README's prose beside the sentence: the same study at the official length for Table 3's
+    whole frame2voxel half, every Full run at least LP + 10, the step budgets and how many runs used
+    them up or still improved, the gains' intervals above 0 at every budget but Full."""
     long = R.load_efficient(LONG_FILE)
     cfg = long["config"]["table3"]
     assert cfg["epoch_scale"] == 1.0 and cfg["settings"] == ["frame2voxel"] and len(cfg["seeds"]) >= 3
     cmp = R.schedule_comparison(R.load_efficient(SHORT_FILE), long)
-    assert cmp["inits"] == list(R.INITS) and cmp["protocols"] == ["LP", "0.01", "0.05", "full"]
-    assert len(long["cells"]) == 48
+    budgets = ["0.01", "0.05", "0.1", "0.2"]
+    assert cmp["inits"] == list(R.INITS) and cmp["protocols"] == ["LP", *budgets, "full"]
+    assert len(long["cells"]) == 72 == len(R.INITS) * 6 * len(cfg["seeds"])
     assert all(v["long"] >= 10 for v in cmp["full_minus_lp"].values())
-    finetunes = [c for c in long["cells"] if c["protocol"] != "LP"]
     max_steps = {p: s["max_steps"] for p, s in long["schedules"].items()}
-    assert max_steps == {"0.01": 250, "0.05": 250, "full": 480}              # README: at most 250 / 480 steps
     selection = [r for s in long["schedules"].values() for per in s["grid"].values() for r in per.values()]
-    assert len(selection) == 18                                              # README: 18 selection runs
-    assert all(c["steps_run"] < max_steps[c["protocol"]] for c in finetunes if c["protocol"] in ("0.01", "0.05"))
-    full = [c for c in finetunes if c["protocol"] == "full"]
-    assert sum(c["steps_run"] == max_steps["full"] for c in full) == 11 and len(full) == 12
-    assert all(c["holdout_curve"][-1][0] - c["best_step"] <= 2 * cfg["eval_every"]
-               for c in full if c["steps_run"] == max_steps["full"])
+    readme = squash((ROOT / "README.md").read_text())
+    assert squash(f"at most {max_steps['0.01']} steps at 1 % and 5 %, {max_steps['0.1']} at 10 % and 20 %, "
+                  f"{max_steps['full']} for Full") in readme
+    assert max_steps["0.01"] == max_steps["0.05"] and max_steps["0.1"] == max_steps["0.2"]
+    assert squash(f"{len(long['cells'])} cells and {len(selection)} schedule-selection runs") in readme
+    n = stopping_counts(long)
+    assert n["0.01"][1:] == n["0.05"][1:] == (0, 0)          # README: every 1 % and 5 % run stops early
+    assert n["0.1"][2] == 0                                   # ... no 10 % run is still improving
+    assert squash(f"at 10 % {n['0.1'][1]} of {n['0.1'][0]} runs and at 20 % {n['0.2'][1]} of {n['0.2'][0]} "
+                  f"use all {max_steps['0.1']} steps") in readme
+    assert squash(f"{n['0.2'][2]} of the 20 % runs and {n['full'][2]} of the Full runs peak at their last "
+                  f"evaluation") in readme
+    assert squash(f"{n['full'][1]} of the {n['full'][0]} Full runs use all {max_steps['full']} steps") in readme
     d = cmp["openess_minus_random"]
-    assert d["0.01"]["long"]["low"] > 0 and d["0.05"]["long"]["low"] > 0
+    assert all(d[p]["long"]["low"] > 0 for p in budgets)
     assert d["full"]["long"]["low"] < 0 < d["full"]["long"]["high"]
 
 
@@ -96,3 +114,10 @@ def test_bundled_studies_keep_their_learning_rates(path):
     runs = [r for s in study["schedules"].values() for per in s["grid"].values() for r in per.values()]
     assert runs and all(r["lr"] == float(r["key"].split("/lr")[1].split("/")[0]) for r in runs)
     assert all(r["lr"] > 0 for r in study["cells"] if r["protocol"] != "LP")
+
+
+def test_readme_gives_the_range_of_the_longer_studys_gains():
+    d = R.schedule_comparison(R.load_efficient(SHORT_FILE), R.load_efficient(LONG_FILE))["openess_minus_random"]
+    means = [d[p]["long"]["mean"] for p in ("0.01", "0.05", "0.1", "0.2")]
+    assert squash(f"at every budget (+{min(means):.1f} to +{max(means):.1f}; the 1 % target is +5)") in \
+        squash((ROOT / "README.md").read_text())
