@@ -279,6 +279,45 @@ print()
 print(P.efficient_sentence(study))
 
 # %% [markdown]
+# ### How long to fine-tune: the same half of Table 3 at the official length
+#
+# The bundled study fine-tunes at `epoch_scale` 0.4 of the official epochs, to keep its whole grid
+# CPU-sized, and the sentence above counts how many of its runs were still improving when their
+# schedule ended. `data/annotation_efficient/efficient_scale1_voxel.json` reran Table 3's frame2voxel
+# half (the four initialisations, LP to Full, the same three seeds, the learning rates chosen again on
+# the training hold-out) at the official length. Left: the bundled study; right: the official length.
+# Three things change, and the cell after the plot asserts each: full supervision ends at least 10
+# points above linear probing for every initialisation; fewer runs are still improving at the end;
+# and OpenESS's gain over random at every budget from 1 % to 20 % has its whole 95 % interval above
+# zero. The gain itself stays under the +5 mIoU the issue asks for at 1 %; what the longer schedule
+# shrank is the spread between seeds (each interval is narrower than at 0.4), not the gap.
+
+# %%
+official = P.load_efficient(openess_lite.DATA_DIR.parent / "annotation_efficient" / "efficient_scale1_voxel.json")
+length = P.schedule_comparison(study, official)
+fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+for ax, (name, result) in zip(axes, (("epoch_scale 0.4 (bundled study)", study), ("official length", official))):
+    P.plot_budgets(result, SETTING, ax)
+    ax.set_title(f"{SETTING}, {name}", fontsize=9)
+plt.show()
+print(P.schedule_sentence(length))
+
+# %%
+BUDGETS_1_TO_20 = ("0.01", "0.05", "0.1", "0.2")
+assert all(v["long"] >= 10 for v in length["full_minus_lp"].values()), length["full_minus_lp"]
+(rising_long, runs_long), (rising_short, runs_short) = length["still_improving"]["long"], length["still_improving"]["short"]
+assert runs_long == runs_short and rising_long < rising_short
+official_claims = P.gain_claims(official, SETTING, protocols=BUDGETS_1_TO_20)
+over_random = [c for c in official_claims if c["comparison"] == "openess - random"]
+assert len(over_random) == len(BUDGETS_1_TO_20) and all(c["low"] > 0 for c in over_random), over_random
+assert all(c["mean"] < 5 for c in over_random)
+width = {k: {p: d[k]["high"] - d[k]["low"] for p, d in length["openess_minus_random"].items() if p in BUDGETS_1_TO_20}
+         for k in ("short", "long")}
+assert all(width["long"][p] < width["short"][p] for p in BUDGETS_1_TO_20), width
+for c in official_claims:
+    print(P.claim_sentence(c))
+
+# %% [markdown]
 # ### Why the kit's numbers differ from the paper's
 #
 # The side tables are not comparable in absolute terms, and the gaps need not match either:
