@@ -309,6 +309,20 @@ def test_readme_quotes_the_sentence_rendered_from_the_bundled_file():
     assert P.efficient_sentence(P.load_efficient(BUNDLED)) in readme
 
 
+def test_readme_reading_of_the_lp_ablation_holds_in_the_bundled_file():
+    """README ("What limits it"): OpenESS does not lead the pseudo-label initialisations at LP, and at
+    LP F2E + T2E is above F2E alone in every setting and below T2E alone (Table 4's rows)."""
+    r = P.load_efficient(BUNDLED)
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert ("at LP, F2E + T2E is above F2E alone in every setting and below T2E alone" in readme
+            and "OpenESS does not lead the pseudo-label initialisations at LP" in readme)
+    lp = {s: {i: R.cell_mean(r, s, i, "LP") for i in ("f2e_only", "dense_teacher", "openess")} for s in r["summary"]}
+    assert len(lp) == 3
+    assert all(m["f2e_only"] < m["openess"] < m["dense_teacher"] for m in lp.values()), lp
+    assert R.cell_mean(r, "frame2voxel", "openess", "LP") < max(
+        R.cell_mean(r, "frame2voxel", i, "LP") for i in ("maskclip", "dense_teacher"))
+
+
 def test_sentence_numbers_come_from_the_file(study):
     text = P.efficient_sentence(study["result"])
     d = study["result"]["differences"]["frame2voxel"]["LP"]["openess - random"]

@@ -60,13 +60,13 @@ def test_readme_quotes_the_bundled_comparison():
     assert squash(R.schedule_sentence(cmp)) in squash((ROOT / "README.md").read_text())
 
 
-def stopping_counts(study) -> dict:
-    """Per fine-tuning budget: (runs, runs that used their whole step budget, runs whose best hold-out
-    evaluation is their last one), counted from the cells' own curves."""
+def stopping_counts(study, setting="frame2voxel") -> dict:
+    """Per fine-tuning budget, over Table 3's cells of ``setting``: (runs, runs that used their whole
+    step budget, runs whose best hold-out evaluation is their last one), from the cells' own curves."""
     max_steps = {p: s["max_steps"] for p, s in study["schedules"].items()}
     counts = {}
     for p in max_steps:
-        cells = [c for c in study["cells"] if c["protocol"] == p]
+        cells = [c for c in study["cells"] if c["protocol"] == p and c["setting"] == setting and c["init"] in R.INITS]
         counts[p] = (len(cells), sum(c["steps_run"] == max_steps[p] for c in cells),
                      sum(c["best_step"] == c["holdout_curve"][-1][0] for c in cells))
     return counts
