@@ -633,7 +633,7 @@ def schedule_sentence(cmp: dict) -> str:
     s, l = cmp["epoch_scale"]["short"], cmp["epoch_scale"]["long"]
     fl = "; ".join(f"{i} {v['long']:+.1f} (was {v['short']:+.1f})" for i, v in cmp["full_minus_lp"].items())
     text = (f"At `--epoch-scale {l:g}` ({cmp['setting']}, {', '.join(column_label(p) for p in cmp['protocols'])}; "
-            f"against the bundled study's {s:g}), Full minus LP is {fl} mIoU")
+            f"\"was\": the same cells at {s:g}), Full minus LP is {fl} mIoU")
     for p, d in cmp["openess_minus_random"].items():
         if d["long"] and d["short"]:
             text += (f"; OpenESS minus random at {column_label(p)} is {d['long']['mean']:+.1f} "
