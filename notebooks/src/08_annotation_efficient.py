@@ -281,22 +281,23 @@ print(P.efficient_sentence(study))
 # %% [markdown]
 # ### How long to fine-tune: the same half of Table 3 at the official length
 #
-# The bundled study fine-tunes at `epoch_scale` 0.4 of the official epochs, to keep its whole grid
-# CPU-sized, and the sentence above counts how many of its runs were still improving when their
-# schedule ended. `data/annotation_efficient/efficient_scale1_voxel.json` reran Table 3's frame2voxel
+# The bundled study fine-tunes for a fraction of the official epochs (`epoch_scale` in its
+# `config`), to keep its grid CPU-sized, and the sentence above counts how many of its runs were
+# still improving when their schedule ended. `data/annotation_efficient/efficient_scale1_voxel.json` reran Table 3's frame2voxel
 # half (the four initialisations, LP to Full, the same three seeds, the learning rates chosen again on
 # the training hold-out) at the official length. Left: the bundled study; right: the official length.
 # Three things change, and the cell after the plot asserts each: full supervision ends at least 10
 # points above linear probing for every initialisation; fewer runs are still improving at the end;
 # and OpenESS's gain over random at every budget from 1 % to 20 % has its whole 95 % interval above
 # zero. The gain itself stays under the +5 mIoU the issue asks for at 1 %; what the longer schedule
-# shrank is the spread between seeds (each interval is narrower than at 0.4), not the gap.
+# shrank is the spread between seeds (each interval is narrower than at the shorter length), not the gap.
 
 # %%
 official = P.load_efficient(openess_lite.DATA_DIR.parent / "annotation_efficient" / "efficient_scale1_voxel.json")
 length = P.schedule_comparison(study, official)
 fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
-for ax, (name, result) in zip(axes, (("epoch_scale 0.4 (bundled study)", study), ("official length", official))):
+shorter = f"epoch_scale {length['epoch_scale']['short']:g} (bundled study)"
+for ax, (name, result) in zip(axes, ((shorter, study), ("official length", official))):
     P.plot_budgets(result, SETTING, ax)
     ax.set_title(f"{SETTING}, {name}", fontsize=9)
 plt.show()
