@@ -53,9 +53,9 @@ def test_methods_use_their_terms(data):
         model = T.build_model(cfg, data)
         losses = T.compute_losses(model, T.make_batch(data, cfg, 0), data, cfg)
         for term in ("f2e", "t2e", "ce"):
-            assert (float(losses[term]) != 0.0) == (term in active), (method, term)
+            assert (float(losses[term].detach()) != 0.0) == (term in active), (method, term)
         expect = losses["f2e"] + (cfg.alpha if method == "openess" else 1.0) * losses["t2e"] + losses["ce"]
-        assert float(losses["loss"]) == pytest.approx(float(expect))
+        assert float(losses["loss"].detach()) == pytest.approx(float(expect.detach()))
 
 
 def test_baselines_distil_their_own_pseudo_labels(data):
