@@ -68,7 +68,7 @@ def stopping_counts(study, setting="frame2voxel") -> dict:
     for p in max_steps:
         cells = [c for c in study["cells"] if c["protocol"] == p and c["setting"] == setting and c["init"] in R.INITS]
         counts[p] = (len(cells), sum(c["steps_run"] == max_steps[p] for c in cells),
-                     sum(c["best_step"] == c["holdout_curve"][-1][0] for c in cells))
+                     R.still_improving({"cells": cells})[0])
     return counts
 
 

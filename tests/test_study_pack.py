@@ -17,7 +17,7 @@ LONG_FILE = ANNOTATION_EFFICIENT / "efficient_scale1_voxel.json"
 def default_keys(cfg: S.EfficientConfig) -> set:
     """Every cell key of ``cfg``'s study, its schedule-selection runs included."""
     fractions = [f"{f:g}" for f in cfg.budgets] + (["full"] if cfg.full else [])
-    select = {f"select/{cfg.settings[0]}/{i}/{p}/lr{lr:g}/s{cfg.seeds[0]}"
+    select = {S.selection_key(cfg.settings[0], i, p, lr, cfg.seeds[0])
               for p in fractions for lr in cfg.lr_grid for i in S.SELECTION_INITS}
     return {S.cell_key(*c) for c in S.study_cells(cfg)} | select
 

@@ -170,6 +170,11 @@ def cell_key(setting: str, init: str, protocol: str, seed: int) -> str:
     return f"{setting}/{init}/{protocol}/s{seed}"
 
 
+def selection_key(setting: str, init: str, protocol: str, lr: float, seed: int) -> str:
+    """The key of one schedule-selection run (a fine-tuning at one learning rate of the grid)."""
+    return f"select/{setting}/{init}/{protocol}/lr{lr:g}/s{seed}"
+
+
 def study_cells(cfg: EfficientConfig) -> list:
     """Every cell ``(setting, init, protocol, seed)`` the parts of ``cfg`` need, each once, in run
     order (setting by setting, so each setting's data is encoded once)."""
@@ -452,7 +457,7 @@ def select_schedules(study: _Study, store: CellStore, fractions, progress_bar=No
     runs = [(protocol, lr, init) for protocol in fractions for lr in cfg.lr_grid for init in SELECTION_INITS]
 
     def measured(protocol, lr, init) -> dict:
-        key = f"select/{setting}/{init}/{protocol}/lr{lr:g}/s{seed}"
+        key = selection_key(setting, init, protocol, lr, seed)
         rec = store.get(key)
         if rec is None:
             t0 = time.time()
@@ -751,6 +756,6 @@ def main(args) -> int:
     return 0
 
 
-__all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "cell_key", "study_cells",
+__all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "cell_key", "selection_key", "study_cells",
            "superpixel_init", "superpixel_maps", "CellStore", "import_cells", "pack_cells", "PACK_FORMAT", "study_teachers", "teacher_dir_record",
            "study_reconstruction", "select_schedules", "study_wall_s", "run_efficient", "configure_parser", "main"]
