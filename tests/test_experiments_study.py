@@ -330,6 +330,13 @@ def test_sentence_numbers_come_from_the_file(study):
     assert re.search(r"2 seeds, \d+ cells", text)
 
 
+def test_sentence_states_wall_time_and_cpu_hours_from_the_timings(study):
+    """The sentence's times are the file's: wall_s in minutes and runs_s (core-seconds) in CPU-hours
+    (hand-worked: 5,400 s of wall time is 90 min; 9,000 core-seconds are 2.5 CPU-hours)."""
+    result = {**study["result"], "timings_s": {"total_s": 3.0, "cells_s": 8000.0, "runs_s": 9000.0, "wall_s": 5400.0}}
+    text = P.efficient_sentence(result)
+    assert text.endswith("It took 90 min of wall time in all (`timings_s`). Its runs took 2.5 CPU-hours.")
+
 def test_notebook_08_quotes_no_number_of_its_own():
     """Notebook 08's text words its results from the bundled file at run time: no result figure
     (a decimal number) is typed into its markdown cells."""
@@ -340,14 +347,32 @@ def test_notebook_08_quotes_no_number_of_its_own():
     assert "notebook 09" in markdown.lower()
 
 
-def test_wall_time_spans_the_cells_own_clocks():
-    """Two processes splitting a study overlap in time: the wall time is first start to last end,
-    not the sum of the cells' seconds (hand-worked: cells 0-10 s and 4-12 s, selection 1-3 s)."""
+def test_wall_time_is_how_long_some_run_was_going():
+    """Two processes splitting a study overlap in time, and a study resumed in a later session has a
+    break: the wall time is the union of the runs' intervals, neither the sum of their seconds nor first
+    start to last end. Hand-worked: cells 0-10 s and 4-12 s, selection run 1-3 s, then a break and a
+    cell 1000-1005 s: 12 + 5 = 17 s. The CPU seconds add every run once: 10 + 8 + 2 + 5 = 25."""
     cells = [{"started_at": 100.0, "ended_at": 110.0, "seconds": 10.0},
-             {"started_at": 104.0, "ended_at": 112.0, "seconds": 8.0}]
-    schedules = {"0.01": {"grid": {"1e-05": {"random": {"started_at": 101.0, "ended_at": 103.0}}}}}
-    assert S.study_wall_s(cells, schedules) == pytest.approx(12.0)
+             {"started_at": 104.0, "ended_at": 112.0, "seconds": 8.0},
+             {"started_at": 1100.0, "ended_at": 1105.0, "seconds": 5.0}]
+    chosen = {"started_at": 101.0, "ended_at": 103.0, "seconds": 2.0}
+    schedules = {"0.01": {"grid": {"1e-05": {"random": chosen}}}}
+    assert S.study_wall_s(cells, schedules) == pytest.approx(17.0)
+    assert S.study_wall_s(cells + [dict(chosen)], schedules) == pytest.approx(17.0)   # a cell copied from it
+    assert S.study_run_s(cells + [dict(chosen)], schedules) == pytest.approx(25.0)     # counted once
     assert S.study_wall_s(cells + [{"seconds": 1.0}], schedules) is None      # a cell without clocks
+
+
+def test_wall_time_matches_a_slow_second_by_second_count():
+    """Property: on random overlapping intervals (whole seconds), the union's length is the number of
+    seconds during which at least one run was going, counted one by one."""
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        starts = rng.integers(0, 200, size=8)
+        runs = [{"started_at": float(a), "ended_at": float(a + d), "seconds": float(d)}
+                for a, d in zip(starts, rng.integers(1, 40, size=8))]
+        busy = sum(any(r["started_at"] <= t < r["ended_at"] for r in runs) for t in range(300))
+        assert S.study_wall_s(runs, {}) == pytest.approx(busy)
 
 
 def test_from_end_splits_a_study_between_two_processes(study, toy, tmp_path):

@@ -580,12 +580,15 @@ def efficient_sentence(result: dict) -> str:
         text += (f" {rising} of {runs} fine-tuning runs scored their best hold-out mIoU at their last evaluation "
                  "(still improving when the schedule ended).")
     timings = _flat_timings(result.get("timings_s"))
-    # the cells' own clocks (wall_s) where the file has them: a study split between two processes or
-    # resumed is then timed right; older files have only each run's total_s
+    # the runs' own clocks (wall_s: how long some run was going) where the file has them: a study split
+    # between two processes or resumed after a break is then timed right; older files have only total_s
     key = "wall_s" if any(k.startswith("wall_s") and v for k, v in timings.items()) else "total_s"
     wall = sum(v for k, v in timings.items() if k.startswith(key) and v)
     if wall:
         text += f" It took {wall / 60:.0f} min of wall time in all (`timings_s`)."
+    cpu = sum(v for k, v in timings.items() if k.startswith("runs_s") and v)
+    if cpu:     # each process runs on one thread: the runs' seconds added are core-seconds
+        text += f" Its runs took {cpu / 3600:.1f} CPU-hours."
     return text
 
 

@@ -155,15 +155,42 @@ class EfficientConfig:
         return ("LP",) + tuple(f"{f:g}" for f in self.budgets) + (("full",) if self.full else ())
 
 
-def study_wall_s(records, schedules) -> float | None:
-    """Wall time of the study by its cells' own clocks: the first cell's start to the last one's end,
-    the schedule selection's runs included. Right however the cells were run (one process, or two on
-    the same OUT with ``from_end``, or resumed: then the break counts too). None for cells recorded
-    before the clocks were stored."""
+def _timed_runs(records, schedules) -> list:
+    """Every fine-tuning run of a study once: its cells and its schedule-selection runs (a cell copied
+    from the selection run at the chosen learning rate shares that run's clock and is counted once)."""
     runs = list(records) + [r for s in schedules.values() for by_init in s["grid"].values() for r in by_init.values()]
+    seen, distinct = set(), []
+    for r in runs:
+        clock = (r.get("started_at"), r.get("ended_at"))
+        if clock == (None, None) or clock not in seen:
+            seen.add(clock)
+            distinct.append(r)
+    return distinct
+
+
+def study_wall_s(records, schedules) -> float | None:
+    """Wall time of the study by its runs' own clocks: how long at least one run was going, in
+    seconds (the union of the runs' [start, end] intervals). Right however the study was run: two
+    processes on the same OUT overlap and count once, and the breaks of a study resumed over several
+    sessions do not count. A pre-training happens inside the first run that needs it, so it is
+    included. None for runs recorded before the clocks were stored."""
+    runs = _timed_runs(records, schedules)
     if not runs or any("started_at" not in r or "ended_at" not in r for r in runs):
         return None
-    return float(max(r["ended_at"] for r in runs) - min(r["started_at"] for r in runs))
+    busy, (start, end) = 0.0, (None, None)
+    for s, e in sorted((r["started_at"], r["ended_at"]) for r in runs):
+        if end is None or s > end:          # a gap: close the interval so far
+            busy += 0.0 if end is None else end - start
+            start, end = s, e
+        else:
+            end = max(end, e)
+    return float(busy + end - start)
+
+
+def study_run_s(records, schedules) -> float:
+    """Seconds of every run summed (cells and selection runs, each once): the study's CPU time in
+    core-seconds when each process runs on one thread."""
+    return float(sum(r.get("seconds", 0.0) for r in _timed_runs(records, schedules)))
 
 
 def cell_key(setting: str, init: str, protocol: str, seed: int) -> str:
@@ -672,6 +699,7 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
                        class_names=list(sp["fit"].class_names))
     result["timings_s"] = {"total_s": time.time() - t_start,
                            "cells_s": float(sum(r.get("seconds", 0.0) for r in records)),
+                           "runs_s": study_run_s(records, schedules),
                            "wall_s": study_wall_s(records, schedules)}
     write_efficient(result, out)
     log(f"wrote {out}/ (annotation-efficient study, {len(records)} cells) in {time.time() - t_start:.0f} s")
@@ -758,4 +786,4 @@ def main(args) -> int:
 
 __all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "cell_key", "selection_key", "study_cells",
            "superpixel_init", "superpixel_maps", "CellStore", "import_cells", "pack_cells", "PACK_FORMAT", "study_teachers", "teacher_dir_record",
-           "study_reconstruction", "select_schedules", "study_wall_s", "run_efficient", "configure_parser", "main"]
+           "study_reconstruction", "select_schedules", "study_wall_s", "study_run_s", "run_efficient", "configure_parser", "main"]
