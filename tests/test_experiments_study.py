@@ -266,6 +266,20 @@ def test_a_pack_of_the_cell_store_resumes_a_study_midway(study, toy, tmp_path, m
     assert again["summary"] == study["result"]["summary"]
 
 
+def test_cli_study_without_budgets_and_without_early_stopping(monkeypatch):
+    """``--budgets`` alone leaves only LP and Full (Table 3's ends), ``--patience`` reaches the config
+    (and the cells' identity), and a patience below one evaluation is refused before anything runs."""
+    parser = argparse.ArgumentParser()
+    S.configure_parser(parser)
+    seen = {}
+    monkeypatch.setattr(S, "run_efficient", lambda out, data, **kw: seen.update(kw))
+    assert S.main(parser.parse_args(["--budgets", "--patience", "1000", "--parts", "table3"])) == 0
+    cfg = S.EfficientConfig(**{k: seen[k] for k in ("budgets", "patience", "parts")})
+    assert cfg.protocols == ("LP", "full") and cfg.patience == 1000
+    assert S._identity(cfg, {}, "synthetic") != S._identity(replace(cfg, patience=3), {}, "synthetic")
+    with pytest.raises(ValueError, match="patience"):
+        S.EfficientConfig(patience=0)
+
 def test_pack_refuses_an_empty_store(tmp_path):
     with pytest.raises(FileNotFoundError, match="nothing to pack"):
         S.pack_cells(tmp_path, tmp_path / "pack.json")

@@ -140,6 +140,9 @@ class EfficientConfig:
             raise ValueError("seeds must name at least one seed")
         if not self.lr_grid:
             raise ValueError("lr_grid must hold at least one learning rate")
+        if self.patience < 1 or self.eval_every < 1:
+            raise ValueError(f"patience and eval_every count hold-out evaluations and steps: both must be >= 1, "
+                             f"got {self.patience}, {self.eval_every}")
 
     @classmethod
     def quick(cls, **kw) -> "EfficientConfig":
@@ -719,12 +722,17 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epoch-scale", type=float, default=None,
                         help="fine-tuning length as a fraction of the official epochs")
     parser.add_argument("--lr-grid", type=float, nargs="+", default=None)
+    parser.add_argument("--patience", type=int, default=None,
+                        help="fine-tuning stops after this many hold-out evaluations without improvement "
+                             "(default 3; more than a schedule's evaluations: no early stopping, the best "
+                             "hold-out weights are still kept)")
     parser.add_argument("--probe-steps", type=int, default=None)
     parser.add_argument("--superpixels", type=int, nargs="*", default=None, help="SLIC counts M of the study")
     parser.add_argument("--train-sequences", type=int, default=None, help="use only the first sequences")
     parser.add_argument("--test-sequences", type=int, default=None)
     parser.add_argument("--sam-checkpoint", default=None, help="local SAM weights: adds a SAM row")
-    parser.add_argument("--budgets", type=float, nargs="+", default=None, help="label budgets (fractions)")
+    parser.add_argument("--budgets", type=float, nargs="*", default=None,
+                        help="label budgets (fractions); the flag alone: none (LP and Full only)")
     parser.add_argument("--inits", nargs="+", default=None, choices=INITS, help="Table 3's initialisations")
     parser.add_argument("--no-full", action="store_true", help="skip full supervision")
     parser.add_argument("--parts", nargs="+", default=None, choices=PARTS)
@@ -762,7 +770,8 @@ def main(args) -> int:
     tup = lambda v: tuple(v) if v is not None else None  # noqa: E731
     over = {k: v for k, v in dict(settings=tup(args.settings), table3_settings=tup(args.table3_settings),
                                   seeds=tup(args.seeds), pretrain_steps=args.pretrain_steps,
-                                  epoch_scale=args.epoch_scale, lr_grid=tup(args.lr_grid), probe_steps=args.probe_steps,
+                                  epoch_scale=args.epoch_scale, lr_grid=tup(args.lr_grid), patience=args.patience,
+                                  probe_steps=args.probe_steps,
                                   superpixel_counts=tup(args.superpixels), train_sequences=args.train_sequences,
                                   test_sequences=args.test_sequences, sam_checkpoint=args.sam_checkpoint,
                                   parts=tup(args.parts), budgets=tup(args.budgets), inits=tup(args.inits),
