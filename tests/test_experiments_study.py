@@ -337,6 +337,54 @@ def test_readme_reading_of_the_lp_ablation_holds_in_the_bundled_file():
         R.cell_mean(r, "frame2voxel", i, "LP") for i in ("maskclip", "dense_teacher"))
 
 
+def test_readme_limits_paragraph_is_the_bundled_files():
+    """README ("What limits it"): the still-improving runs by budget, Full against LP + 10 on
+    frame2recon with its early-stopped runs, the 1 % gains, the spike rows' range against the LP
+    target, and the CPU time; every figure recomputed from the bundled file's cells."""
+    r = P.load_efficient(BUNDLED)
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    fine_tuned = [c for c in r["cells"] if c["protocol"] != "LP"]
+    rising = {p: sum(c["best_step"] == c["steps_run"] for c in fine_tuned if c["protocol"] == p)
+              for p in ("0.01", "0.05", "0.1", "0.2", "full")}                  # a slow count, not still_improving
+    assert sum(rising.values()) == R.still_improving(r)[0]
+    small = sum(c["protocol"] in ("0.01", "0.05") for c in fine_tuned)
+    assert (f"Of the sentence's {sum(rising.values())} still-improving runs, {rising['0.2']} are at 20 % and "
+            f"{rising['full']} at Full, so the largest budgets could gain a little from longer schedules; at 1 % "
+            f"and 5 % it is {rising['0.01'] + rising['0.05']} of {small}.") in readme
+    assert rising["0.2"] + rising["full"] > sum(rising.values()) / 2        # "the largest budgets"
+    # Full >= LP + 10: every init on voxel grids, random only on reconstructions
+    full_minus_lp = {(s, i): R.cell_mean(r, s, i, "full") - R.cell_mean(r, s, i, "LP")
+                     for s in ("frame2voxel", "frame2recon") for i in R.INITS}
+    assert [i for i in R.INITS if full_minus_lp["frame2recon", i] >= 10] == ["random"]
+    assert all(full_minus_lp["frame2voxel", i] >= 10 for i in R.INITS)
+    assert "on frame2recon for random only" in readme
+    cap = r["schedules"]["full"]["max_steps"]
+    recon_full = [c for c in fine_tuned if c["setting"] == "frame2recon" and c["protocol"] == "full"]
+    stopped = [c["miou"] for c in recon_full if c["steps_run"] < cap]
+    went_on = [c["miou"] for c in recon_full if c["steps_run"] == cap]
+    assert (f"{len(stopped)} of the {len(recon_full)} Full runs stopped early, at a dip of their noisy hold-out "
+            f"curve, before their {cap} steps: they score {min(stopped):.1f} to {max(stopped):.1f} mIoU, the "
+            f"{len(went_on)} that ran all {cap} steps {min(went_on):.1f} to {max(went_on):.1f}") in readme
+    assert max(stopped) < min(went_on)                                   # the two groups do not overlap
+    # 1 %: real on voxel and recon, under +5 everywhere
+    gain = {s: r["differences"][s]["0.01"]["openess - random"] for s in r["summary"]}
+    assert all(gain[s]["low"] > 0 for s in ("frame2voxel", "frame2recon")) and all(g["mean"] < 5 for g in gain.values())
+    assert (f"short of the +5 target: {gain['frame2voxel']['mean']:+.1f} and {gain['frame2recon']['mean']:+.1f} "
+            f"mIoU; on spikes {gain['frame2spike']['mean']:+.1f}") in readme
+    spikes = r["summary"]["frame2spike"]
+    means = [spikes[i][p]["miou_mean"] for i in spikes for p in ("0.05", "0.1", "0.2")]
+    lp = R.cell_mean(r, "frame2spike", "openess", "LP")
+    needed = R.cell_mean(r, "frame2spike", "random", "LP") + 15
+    assert len(means) == 3 * len(R.ABLATION_INITS)
+    assert (f"every initialisation's mean (random included) lies between {min(means):.1f} and {max(means):.1f} "
+            f"mIoU, against OpenESS's {lp:.1f} at LP") in readme
+    assert f"would need OpenESS above {needed:.1f}, beyond what any initialisation reaches with labels" in readme
+    assert max(means) - min(means) < 2 and abs(lp - max(means)) < 2 and max(means) < needed   # "hardly moves"
+    hours = r["timings_s"]["runs_s"] / 3600
+    assert f"its runs took {hours:.1f} CPU-hours, about {hours / 2:.1f} hours on two cores" in readme
+    assert r["timings_s"]["wall_s"] > 3600
+
+
 def test_sentence_numbers_come_from_the_file(study):
     text = P.efficient_sentence(study["result"])
     d = study["result"]["differences"]["frame2voxel"]["LP"]["openess - random"]

@@ -11,8 +11,8 @@ from openess_lite.experiments.study import OFFICIAL_LR
 
 from bench_modules import ROOT, squash
 
-SHORT_FILE = DATA_DIR / "efficient_results.json"
-LONG_FILE = ROOT / "data" / "annotation_efficient" / "efficient_scale1_voxel.json"
+SHORT_FILE = ROOT / "data" / "annotation_efficient" / "efficient_scale04.json"     # the earlier, shorter study
+LONG_FILE = DATA_DIR / "efficient_results.json"                                      # the bundled one
 
 
 def fake_study(scale, means, curves, lrs, diff=None):
@@ -78,11 +78,12 @@ def test_bundled_longer_study_holds_what_the_readme_says_of_it():
     them up or still improved, the gains' intervals above 0 at every budget but Full."""
     long = R.load_efficient(LONG_FILE)
     cfg = long["config"]["table3"]
-    assert cfg["epoch_scale"] == 1.0 and cfg["settings"] == ["frame2voxel"] and len(cfg["seeds"]) >= 3
+    assert cfg["epoch_scale"] == 1.0 and cfg["settings"][0] == "frame2voxel" and len(cfg["seeds"]) >= 3
     cmp = R.schedule_comparison(R.load_efficient(SHORT_FILE), long)
     budgets = ["0.01", "0.05", "0.1", "0.2"]
     assert cmp["inits"] == list(R.INITS) and cmp["protocols"] == ["LP", *budgets, "full"]
-    assert len(long["cells"]) == 72 == len(R.INITS) * 6 * len(cfg["seeds"])
+    table3_voxel = [c for c in long["cells"] if c["setting"] == "frame2voxel" and c["init"] in R.INITS]
+    assert len(table3_voxel) == 72 == len(R.INITS) * 6 * len(cfg["seeds"])
     assert all(v["long"] >= 10 for v in cmp["full_minus_lp"].values())
     max_steps = {p: s["max_steps"] for p, s in long["schedules"].items()}
     selection = [r for s in long["schedules"].values() for per in s["grid"].values() for r in per.values()]
@@ -90,7 +91,7 @@ def test_bundled_longer_study_holds_what_the_readme_says_of_it():
     assert squash(f"at most {max_steps['0.01']} steps at 1 % and 5 %, {max_steps['0.1']} at 10 % and 20 %, "
                   f"{max_steps['full']} for Full") in readme
     assert max_steps["0.01"] == max_steps["0.05"] and max_steps["0.1"] == max_steps["0.2"]
-    assert squash(f"{len(long['cells'])} cells and {len(selection)} schedule-selection runs") in readme
+    assert squash(f"{len(table3_voxel)} cells and {len(selection)} schedule-selection runs") in readme
     n = stopping_counts(long)
     assert n["0.01"][1:] == n["0.05"][1:] == (0, 0)          # README: every 1 % and 5 % run stops early
     assert n["0.1"][2] == 0                                   # ... no 10 % run is still improving

@@ -279,13 +279,14 @@ print()
 print(P.efficient_sentence(study))
 
 # %% [markdown]
-# ### How long to fine-tune: the same half of Table 3 at the official length
+# ### How long to fine-tune: the official length against a shorter one
 #
-# The bundled study fine-tunes for a fraction of the official epochs (`epoch_scale` in its
-# `config`), to keep its grid CPU-sized, and the sentence above counts how many of its runs were
-# still improving when their schedule ended. `data/annotation_efficient/efficient_scale1_voxel.json` reran Table 3's frame2voxel
-# half (the four initialisations, LP to Full, the same three seeds, the learning rates chosen again on
-# the training hold-out) at the official length. Left: the bundled study; right: the official length.
+# The bundled study fine-tunes for the official configs' epochs (`epoch_scale` in its `config`).
+# An earlier run of the same grid for a fraction of them, kept as
+# `data/annotation_efficient/efficient_scale04.json`, shows what a shorter schedule costs. Table 3's
+# frame2voxel half (the four initialisations, LP to Full, the same three seeds, the learning rates
+# chosen on the training hold-out at each length) is compared. Left: the shorter run; right: the
+# bundled study.
 # Three things change, and the cell after the plot asserts each: full supervision ends at least 10
 # points above linear probing for every initialisation; fewer runs are still improving at the end;
 # and OpenESS's gain over random at every budget from 1 % to 20 % has its whole 95 % interval above
@@ -293,11 +294,13 @@ print(P.efficient_sentence(study))
 # shrank is the spread between seeds (each interval is narrower than at the shorter length), not the gap.
 
 # %%
-official = P.load_efficient(openess_lite.DATA_DIR.parent / "annotation_efficient" / "efficient_scale1_voxel.json")
-length = P.schedule_comparison(study, official)
+official = study
+earlier = P.load_efficient(openess_lite.DATA_DIR.parent / "annotation_efficient" / "efficient_scale04.json")
+length = P.schedule_comparison(earlier, official)
+assert length["epoch_scale"]["long"] == 1 > length["epoch_scale"]["short"]     # the official length, and a shorter
 fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
-shorter = f"epoch_scale {length['epoch_scale']['short']:g} (bundled study)"
-for ax, (name, result) in zip(axes, ((shorter, study), ("official length", official))):
+shorter = f"epoch_scale {length['epoch_scale']['short']:g}"
+for ax, (name, result) in zip(axes, ((shorter, earlier), ("official length (bundled study)", official))):
     P.plot_budgets(result, SETTING, ax)
     ax.set_title(f"{SETTING}, {name}", fontsize=9)
 plt.show()
@@ -329,10 +332,11 @@ for c in official_claims:
 # * **teachers**: the paper distils full-size CLIP models (MaskCLIP's ViT-B/16, FC-CLIP's ConvNeXt)
 #   and a DINO-trained ResNet for F2E; the kit's teachers are tiny networks trained on the synthetic
 #   world, so the pseudo-labels (and the features) that pre-training passes on are weaker;
-# * **lengths**: the paper pre-trains 30 epochs and fine-tunes 1,000 epochs at 1 %; the kit's runs
-#   are sized for a 2-core CPU (`pretrain_steps`, `epoch_scale` in the file's `config`), with the
-#   learning rate of each budget chosen on the training hold-out instead of the official 1e-5,
-#   which is too small for runs this short (the schedules table shows its hold-out score);
+# * **lengths**: the paper pre-trains 30 epochs; the kit's study pre-trains `pretrain_steps`
+#   steps (below). It fine-tunes for the official epochs (`epoch_scale` in the file's
+#   `config`), but the epochs of a few labelled samples are a few hundred optimiser steps, and the
+#   learning rate of each budget is chosen on the training hold-out instead of the official 1e-5,
+#   which is too small for runs of that many steps (the schedules table shows its hold-out score);
 # * **pre-training**: the study pre-trains every initialisation for `pretrain_steps` (60) steps, not
 #   the annotation-free run's 500, to keep the whole grid of cells CPU-sized; the initialisations it
 #   compares are all shorter-trained than notebook 07's networks, by the same budget.
