@@ -648,6 +648,45 @@ def schedule_sentence(cmp: dict) -> str:
             f"evaluation (was {r_s} of {n_s}); the hold-out chose learning rates {lrs}.")
 
 
+def seed_scores(result: dict, setting: str, init: str, protocol: str) -> dict:
+    """``{seed: test mIoU}`` of one row's cells in a study file."""
+    return {c["seed"]: c["miou"] for c in result["cells"]
+            if (c["setting"], c["init"], c["protocol"]) == (setting, init, protocol)}
+
+
+def variant_comparison(base: dict, variant: dict, setting: str) -> dict:
+    """What one change of the study's options (a longer pre-training, no early stopping) did, on the
+    cells a ``variant`` study shares with the ``base`` study, seed by seed.
+
+    Both studies must use the same seeds, so seed ``s`` of a row shares its data order (and, where the
+    change leaves it alone, its pre-training) in both. Returns ``{"setting", "seeds", "rows":
+    {init: {protocol: {"base", "variant"}}}`` (means over the seeds) ``, "change": {init: {protocol:
+    interval}}`` (variant − base, paired by seed, :func:`~openess_lite.evaluate.paired_difference_interval`)
+    ``, "openess_minus_random": {protocol: {"base", "variant"}}`` (each study's paired interval, where
+    both rows are in the variant)``}``."""
+    rows = sorted({(c["init"], c["protocol"]) for c in variant["cells"] if c["setting"] == setting},
+                  key=lambda ip: (INITS.index(ip[0]) if ip[0] in INITS else len(INITS), _protocol_order(ip[1])))
+    if not rows:
+        raise ValueError(f"the variant study has no {setting} cells")
+    scores = {k: {ip: seed_scores(r, setting, *ip) for ip in rows} for k, r in (("base", base), ("variant", variant))}
+    seeds = sorted(scores["variant"][rows[0]])
+    for k in scores:
+        for ip, by_seed in scores[k].items():
+            if sorted(by_seed) != seeds:
+                raise ValueError(f"{k} study's {setting} {ip[0]} {ip[1]} has seeds {sorted(by_seed)}, not {seeds}")
+    out = {"setting": setting, "seeds": seeds, "rows": {}, "change": {}, "openess_minus_random": {}}
+    for init, protocol in rows:
+        b, v = ([scores[k][init, protocol][s] for s in seeds] for k in ("base", "variant"))
+        out["rows"].setdefault(init, {})[protocol] = {"base": float(np.mean(b)), "variant": float(np.mean(v))}
+        out["change"].setdefault(init, {})[protocol] = paired_difference_interval(v, b)
+    for protocol in {p for _, p in rows}:
+        if ("openess", protocol) in rows and ("random", protocol) in rows:
+            out["openess_minus_random"][protocol] = {
+                k: paired_difference_interval([scores[k]["openess", protocol][s] for s in seeds],
+                                              [scores[k]["random", protocol][s] for s in seeds]) for k in scores}
+    return out
+
+
 def still_improving(result: dict) -> tuple:
     """``(n, total)``: of the fine-tuning cells with a hold-out curve, how many had their best
     hold-out mIoU at their last evaluation (not converged when their schedule ended)."""
@@ -673,7 +712,7 @@ def _target_words(key: str, t: dict) -> str:
     return f"{key.replace('_', ' ')}: {nums}"
 
 
-__all__ = ["rounded", "still_improving", "schedule_comparison", "schedule_sentence", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
+__all__ = ["rounded", "still_improving", "schedule_comparison", "schedule_sentence", "seed_scores", "variant_comparison", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
            "summarise", "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
            "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets", "write_efficient",
            "merge_studies", "load_efficient", "from_legacy", "gain_claims", "claim_sentence", "efficient_sentence"]
