@@ -105,6 +105,16 @@ def test_bundled_longer_study_holds_what_the_readme_says_of_it():
     assert d["full"]["long"]["low"] < 0 < d["full"]["long"]["high"]
 
 
+def test_readme_states_the_earlier_studys_schedule():
+    """README: the 0.4 file is the same grid at ``--epoch-scale 0.4``, at most 100 steps per budget and
+    192 for Full; both from its own schedules."""
+    short = R.load_efficient(SHORT_FILE)
+    steps = {p: s["max_steps"] for p, s in short["schedules"].items()}
+    assert all(c["epoch_scale"] == 0.4 for c in short["config"].values())
+    assert max(v for p, v in steps.items() if p != "full") == 100 and steps["full"] == 192
+    assert squash("grid at `--epoch-scale 0.4` (at most 100 steps per budget, 192 for Full)") in \
+        squash((ROOT / "README.md").read_text())
+
 @pytest.mark.parametrize("path", [SHORT_FILE, LONG_FILE], ids=["scale0.4", "scale1"])
 def test_bundled_studies_keep_their_learning_rates(path):
     """Every schedule-selection run stores the learning rate its key names, and the grid starts at the
