@@ -36,3 +36,17 @@ def test_variant_comparison_refuses_unpaired_seeds_and_missing_cells():
         R.variant_comparison(base, cells("frame2recon", {("random", "full"): [33, 35]}), "frame2recon")
     with pytest.raises(ValueError, match="no frame2voxel cells"):
         R.variant_comparison(base, cells("frame2recon", {("random", "full"): [33, 35, 34]}), "frame2voxel")
+
+
+def test_plot_variant_draws_both_studies_means_and_the_target():
+    """The bars are the two studies' means, in the initialisations' order; the floor is drawn per init."""
+    import matplotlib
+    matplotlib.use("Agg")
+    base = cells("frame2recon", {("random", "full"): [30, 31, 32], ("openess", "full"): [40, 41, 42]})
+    variant = cells("frame2recon", {("random", "full"): [33, 35, 34], ("openess", "full"): [41, 43, 45]})
+    cmp = R.variant_comparison(base, variant, "frame2recon")
+    ax = R.plot_variant(cmp, "full", floor={"random": 36.0})
+    heights = [round(bar.get_height(), 6) for bar in ax.patches]
+    assert heights == [31, 41, 34, 43]                    # bundled bars first, then the variant's
+    assert [t.get_text().split("\n")[0] for t in ax.texts] == ["+3.0", "+2.0"]
+    assert len(ax.collections) == 1                       # one floor line, for random only

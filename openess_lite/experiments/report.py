@@ -330,6 +330,32 @@ def plot_budgets(result: dict, setting: str = "frame2voxel", ax=None):
     return ax
 
 
+def plot_variant(cmp: dict, protocol: str, ax=None, names=("bundled", "variant"), floor=None):
+    """One column of :func:`variant_comparison` as paired bars: per initialisation, the bundled study's
+    mean and the variant's (test mIoU %, over the seeds), with the paired change's 95 % interval
+    written above. ``floor``: ``{init: value}`` drawn as a short black line per initialisation (a
+    target, e.g. LP + 10)."""
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5, 3.4))
+    inits = [i for i in cmp["rows"] if protocol in cmp["rows"][i]]
+    x = np.arange(len(inits))
+    for k, (key, name) in enumerate(zip(("base", "variant"), names)):
+        ax.bar(x + (k - 0.5) * 0.38, [cmp["rows"][i][protocol][key] for i in inits], 0.38, label=name)
+    for xi, i in zip(x, inits):
+        d = cmp["change"][i][protocol]
+        top = max([*cmp["rows"][i][protocol].values(), *([floor[i]] if floor and i in floor else [])]) + 0.5
+        ax.annotate(f"{d['mean']:+.1f}\n[{d['low']:+.1f}, {d['high']:+.1f}]", (xi, top), ha="center",
+                    va="bottom", fontsize=7)
+        if floor and i in floor:
+            ax.hlines(floor[i], xi - 0.4, xi + 0.4, color="k", lw=1.5)
+    ax.set_xticks(x, [INIT_LABELS[i].split(" (")[0].replace(" pseudo-labels", "") for i in inits], fontsize=8)
+    ax.set_ylabel("test mIoU (%)")
+    ax.set_ylim(0, ax.get_ylim()[1] * 1.12)             # room for the intervals above the bars
+    ax.set_title(f"{cmp['setting']}, {column_label(protocol)}", fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    return ax
+
+
 def write_efficient(result: dict, out_dir) -> dict:
     """Write the tables (markdown + JSON), ``efficient.json`` and the figures; returns the paths."""
     out = Path(out_dir)
@@ -712,7 +738,7 @@ def _target_words(key: str, t: dict) -> str:
     return f"{key.replace('_', ' ')}: {nums}"
 
 
-__all__ = ["rounded", "still_improving", "schedule_comparison", "schedule_sentence", "seed_scores", "variant_comparison", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
+__all__ = ["rounded", "still_improving", "schedule_comparison", "schedule_sentence", "seed_scores", "variant_comparison", "plot_variant", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
            "summarise", "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
            "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets", "write_efficient",
            "merge_studies", "load_efficient", "from_legacy", "gain_claims", "claim_sentence", "efficient_sentence"]
