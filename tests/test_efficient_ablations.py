@@ -1,7 +1,10 @@
 """The annotation-efficient study's ablations: the comparison of a variant study with the bundled
 one (hand-worked), and the README's figures for the two bundled ablations, recomputed from the files."""
+from pathlib import Path
+
 import pytest
 
+import openess_lite
 from openess_lite.experiments import report as R
 
 
@@ -50,3 +53,80 @@ def test_plot_variant_draws_both_studies_means_and_the_target():
     assert heights == [31, 41, 34, 43]                    # bundled bars first, then the variant's
     assert [t.get_text().split("\n")[0] for t in ax.texts] == ["+3.0", "+2.0"]
     assert len(ax.collections) == 1                       # one floor line, for random only
+
+
+# --- the two bundled ablations, against the README ----------------------------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+ABLATIONS = ROOT / "data" / "annotation_efficient"
+BUNDLED = R.load_efficient(openess_lite.DATA_DIR / "efficient_results.json")
+README = " ".join((ROOT / "README.md").read_text().split())
+
+
+def interval(d):
+    return f"{d['mean']:+.1f} [{d['low']:+.1f}, {d['high']:+.1f}]"
+
+
+def test_ablations_are_the_bundled_study_with_one_option_changed():
+    """Same teachers, data, seeds and fine-tuning length as the bundled study; only the named option differs."""
+    base = BUNDLED["config"]["table3"]
+    for name, changed in (("recon_full_no_early_stop.json", {"patience": 1000, "lr_grid": [0.001]}),
+                          ("pretrain500_voxel.json", {"pretrain_steps": 500})):
+        cfg = R.load_efficient(ABLATIONS / name)["config"]["table3"]
+        assert cfg["teachers"] == base["teachers"] and cfg["data"] == base["data"], name
+        for key in ("seeds", "epoch_scale", "probe_steps", "eval_every", "patience", "pretrain_steps", "lr_grid"):
+            assert cfg[key] == changed.get(key, base[key]), (name, key)
+
+
+def test_readme_early_stopping_ablation_is_its_file():
+    study = R.load_efficient(ABLATIONS / "recon_full_no_early_stop.json")
+    cmp = R.variant_comparison(BUNDLED, study, "frame2recon")
+    cap = BUNDLED["schedules"]["full"]["max_steps"]
+    full = [c for c in study["cells"] if c["protocol"] == "full"]
+    assert len(full) == 9 and all(c["steps_run"] == cap for c in full)            # "every run all 480 steps"
+    # the cells the change cannot touch are identical: every LP probe, every Full run that had not stopped early
+    assert "in the first, every LP probe and every Full run that had not stopped early" in README
+    assert all(cmp["change"][i]["LP"]["diffs"] == [0, 0, 0] for i in cmp["rows"])
+    ran_out = {(c["init"], c["seed"]) for c in BUNDLED["cells"]
+               if (c["setting"], c["protocol"]) == ("frame2recon", "full") and c["steps_run"] == cap}
+    kept = [d for i in cmp["rows"] for s, d in zip(cmp["seeds"], cmp["change"][i]["full"]["diffs"]) if (i, s) in ran_out]
+    assert len(kept) == 3 and kept == [0, 0, 0]
+    gap = {i: row["full"]["variant"] - row["LP"]["variant"] for i, row in cmp["rows"].items()}
+    words = "; ".join(f"{R.INIT_LABELS[i].split(' (')[0].replace(' pseudo-labels', '').replace('Random init.', 'random')} "
+                      f"{row['full']['variant']:.1f} (was {row['full']['base']:.1f}, {interval(cmp['change'][i]['full'])})"
+                      for i, row in cmp["rows"].items())
+    assert f"Full becomes {words} mIoU" in README
+    dense = [c for c in BUNDLED["cells"] if (c["setting"], c["init"], c["protocol"]) == ("frame2recon", "dense_teacher", "full")]
+    assert all(c["steps_run"] == cap for c in dense)                               # "had already run all 480 steps"
+    dense_gap = R.cell_mean(BUNDLED, "frame2recon", "dense_teacher", "full") - R.cell_mean(BUNDLED, "frame2recon", "dense_teacher", "LP")
+    assert f"(Full − LP {dense_gap:+.1f})" in README
+    assert gap["random"] >= 10 and all(g < 10 for i, g in gap.items() if i != "random") and dense_gap < 10
+    mask = [c for c in BUNDLED["cells"] if (c["setting"], c["init"], c["protocol"]) == ("frame2recon", "maskclip", "full")]
+    assert all(c["steps_run"] < cap for c in mask) and cmp["change"]["maskclip"]["full"]["low"] > 0
+    assert f"cost MaskCLIP's row {interval(cmp['change']['maskclip']['full'])}" in README
+    rising, runs = R.still_improving({"cells": full})
+    assert f"{rising} of these {runs} runs peak at their last evaluation" in README and rising > runs / 2
+
+
+def test_readme_pretraining_ablation_is_its_file():
+    cmp = R.variant_comparison(BUNDLED, R.load_efficient(ABLATIONS / "pretrain500_voxel.json"), "frame2voxel")
+    assert set(cmp["rows"]) == set(R.INITS)
+    assert "in the second, random initialisation's cells" in README
+    assert cmp["change"]["random"]["LP"]["diffs"] == cmp["change"]["random"]["0.01"]["diffs"] == [0, 0, 0]
+    label = {"maskclip": "MaskCLIP", "dense_teacher": "dense teacher", "openess": "OpenESS"}
+    for protocol, name in (("LP", "At LP"), ("0.01", "At 1 %")):
+        words = "; ".join(f"{label[i]} {cmp['rows'][i][protocol]['variant']:.1f} (was {cmp['rows'][i][protocol]['base']:.1f}, "
+                          f"{interval(cmp['change'][i][protocol])})" for i in label)
+        assert f"{name}: {words}." in README
+    lead = cmp["openess_minus_random"]
+    assert (f"becomes {interval(lead['LP']['variant'])} at LP (was {interval(lead['LP']['base'])}) and "
+            f"{interval(lead['0.01']['variant'])} at 1 % (was {interval(lead['0.01']['base'])})") in README
+    # "most of the 1 % shortfall", "the interval holds the +5 target"
+    gained = lead["0.01"]["variant"]["mean"] - lead["0.01"]["base"]["mean"]
+    assert gained > (5 - lead["0.01"]["base"]["mean"]) / 2
+    assert lead["0.01"]["variant"]["low"] < 5 < lead["0.01"]["variant"]["high"]
+    # "OpenESS leads MaskCLIP's at LP and at 1 %, the dense teacher's gains the most and stays ahead at both"
+    for p in ("LP", "0.01"):
+        rows = {i: cmp["rows"][i][p]["variant"] for i in label}
+        assert rows["maskclip"] < rows["openess"] < rows["dense_teacher"], (p, rows)
+        assert max(label, key=lambda i: cmp["change"][i][p]["mean"]) == "dense_teacher"

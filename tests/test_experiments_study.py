@@ -383,6 +383,11 @@ def test_readme_limits_paragraph_is_the_bundled_files():
     hours = r["timings_s"]["runs_s"] / 3600
     assert f"its runs took {hours:.1f} CPU-hours, about {hours / 2:.1f} hours on two cores" in readme
     assert r["timings_s"]["wall_s"] > 3600
+    steps = sum(c["steps_run"] for c in fine_tuned)
+    ft_hours = sum(c["seconds"] for c in fine_tuned) / 3600
+    assert (f"its {len(fine_tuned)} fine-tuning cells made {steps:,} optimiser steps and took {ft_hours:.1f} of "
+            "those hours") in readme
+    assert ft_hours > 2        # "cannot fit 60 minutes on two cores" (2 CPU-hours): fine-tuning alone took more
 
 
 def test_sentence_numbers_come_from_the_file(study):

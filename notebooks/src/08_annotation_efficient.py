@@ -322,6 +322,68 @@ for c in official_claims:
     print(P.claim_sentence(c))
 
 # %% [markdown]
+# ### Two shortfalls, two ablations
+#
+# Two of the misses have a cause that one option of the study controls, and the kit bundles a study
+# for each (`data/annotation_efficient/`), on the bundled study's teachers, data and seeds.
+# `P.variant_comparison` pairs its cells with the bundled study's seed by seed. The cells a change
+# cannot touch come out identical, which checks that the pairing is exact: without early stopping,
+# every LP probe and every Full run that had not stopped early; with a longer pre-training, random
+# initialisation's cells.
+#
+# * **Early stopping, on reconstructions.** On frame2recon, Full stays below LP + 10 for the
+#   pre-trained initialisations, and some of their Full runs stopped early, at a dip of a noisy
+#   hold-out curve. Run without early stopping (`--patience 1000`), MaskCLIP's row, whose three runs
+#   had all stopped early, gains with its whole interval above zero. Yet Full − LP stays below 10
+#   for every pre-trained initialisation (black lines: LP + 10), so early stopping is not the whole
+#   story: the linear probe on reconstructions is strong, and the official Full schedule ends while
+#   most of these runs still improve.
+# * **Pre-training length, on voxel grids.** Pre-training for the annotation-free run's 500 steps
+#   instead of 60 lifts OpenESS at LP and at 1 % (both intervals above zero) and widens its lead over
+#   random at 1 %. The dense teacher's pseudo-labels (T2E alone) gain more at LP, so OpenESS still
+#   does not lead them there.
+
+# %%
+ablations = openess_lite.DATA_DIR.parent / "annotation_efficient"
+no_stop_study = P.load_efficient(ablations / "recon_full_no_early_stop.json")
+no_stop = P.variant_comparison(study, no_stop_study, "frame2recon")
+longer = P.variant_comparison(study, P.load_efficient(ablations / "pretrain500_voxel.json"), SETTING)
+fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+P.plot_variant(no_stop, "full", axes[0], ("early stopping (bundled)", "no early stopping"),
+               floor={i: row["LP"]["base"] + 10 for i, row in no_stop["rows"].items()})
+for ax, protocol in zip(axes[1:], ("LP", "0.01")):
+    P.plot_variant(longer, protocol, ax, ("60 pre-training steps (bundled)", "500 steps"))
+plt.show()
+
+# %%
+full_cap = study["schedules"]["full"]["max_steps"]
+ran_out = {(c["init"], c["seed"]) for c in study["cells"]       # bundled Full runs that did not stop early
+           if (c["setting"], c["protocol"]) == ("frame2recon", "full") and c["steps_run"] == full_cap}
+for init, by_protocol in no_stop["change"].items():
+    assert by_protocol["LP"]["diffs"] == [0, 0, 0]
+    assert all(d == 0 for s, d in zip(no_stop["seeds"], by_protocol["full"]["diffs"]) if (init, s) in ran_out)
+assert all(d["diffs"] == [0, 0, 0] for d in longer["change"]["random"].values())
+maskclip_full = [c for c in study["cells"] if (c["setting"], c["init"], c["protocol"]) == ("frame2recon", "maskclip", "full")]
+assert len(maskclip_full) == 3 and all(c["steps_run"] < full_cap for c in maskclip_full)   # all three stopped early
+assert no_stop["change"]["maskclip"]["full"]["low"] > 0
+recon_gap = {i: row["full"]["variant"] - row["LP"]["variant"] for i, row in no_stop["rows"].items()}
+# the dense teacher's Full runs all ran their whole schedule in the bundled study: the same runs
+assert all(c["steps_run"] == full_cap for c in study["cells"]
+           if (c["setting"], c["init"], c["protocol"]) == ("frame2recon", "dense_teacher", "full"))
+recon_gap["dense_teacher"] = (P.cell_mean(study, "frame2recon", "dense_teacher", "full")
+                              - P.cell_mean(study, "frame2recon", "dense_teacher", "LP"))
+assert all(gap < 10 for i, gap in recon_gap.items() if i != "random"), recon_gap
+rising, runs = P.still_improving({"cells": [c for c in no_stop_study["cells"] if c["protocol"] == "full"]})
+assert rising > runs / 2
+assert longer["change"]["openess"]["LP"]["low"] > 0 and longer["change"]["openess"]["0.01"]["low"] > 0
+lead = longer["openess_minus_random"]["0.01"]
+assert lead["variant"]["mean"] > lead["base"]["mean"]
+assert longer["change"]["dense_teacher"]["LP"]["mean"] > longer["change"]["openess"]["LP"]["mean"]
+assert longer["rows"]["openess"]["LP"]["variant"] < longer["rows"]["dense_teacher"]["LP"]["variant"]
+print("Full - LP on frame2recon without early stopping:", {i: round(g, 1) for i, g in recon_gap.items()})
+print("OpenESS - random at 1 %:", {k: f"{v['mean']:+.1f} [{v['low']:+.1f}, {v['high']:+.1f}]" for k, v in lead.items()})
+
+# %% [markdown]
 # ### Why the kit's numbers differ from the paper's
 #
 # The side tables are not comparable in absolute terms, and the gaps need not match either:
