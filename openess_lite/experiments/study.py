@@ -180,11 +180,11 @@ def study_wall_s(records, schedules) -> float | None:
     runs = _timed_runs(records, schedules)
     if not runs or any("started_at" not in r or "ended_at" not in r for r in runs):
         return None
-    busy, (start, end) = 0.0, (None, None)
-    for s, e in sorted((r["started_at"], r["ended_at"]) for r in runs):
-        if end is None or s > end:          # a gap: close the interval so far
-            busy += 0.0 if end is None else end - start
-            start, end = s, e
+    intervals = sorted((r["started_at"], r["ended_at"]) for r in runs)
+    busy, (start, end) = 0.0, intervals[0]
+    for s, e in intervals[1:]:
+        if s > end:                 # a gap (a break, or a process starting): close the busy stretch so far
+            busy, (start, end) = busy + end - start, (s, e)
         else:
             end = max(end, e)
     return float(busy + end - start)
