@@ -254,6 +254,7 @@ plt.show()
 
 # %%
 display(Markdown(P.table4_markdown(study)))
+display(Markdown(P.per_class_markdown(study, SETTING, "0.01")))    # the paper's appendix table, at 1 % labels
 display(Markdown(P.superpixel_markdown(study)))
 display(Markdown("**Fine-tuning schedules** (chosen on the training split's hold-out)\n\n" +
                  P.schedules_markdown(study)))
