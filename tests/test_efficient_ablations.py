@@ -106,6 +106,8 @@ def test_readme_early_stopping_ablation_is_its_file():
     assert f"cost MaskCLIP's row {interval(cmp['change']['maskclip']['full'])}" in README
     rising, runs = R.still_improving({"cells": full})
     assert f"{rising} of these {runs} runs peak at their last evaluation" in README and rising > runs / 2
+    patience = BUNDLED["config"]["table3"]["patience"]
+    assert f"The study's patience ({patience} evaluations) is fixed" in README and patience == 3
 
 
 def test_readme_pretraining_ablation_is_its_file():

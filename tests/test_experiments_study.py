@@ -366,7 +366,9 @@ def test_readme_limits_paragraph_is_the_bundled_files():
             f"curve, before their {cap} steps: they score {min(stopped):.1f} to {max(stopped):.1f} mIoU, the "
             f"{len(went_on)} that ran all {cap} steps {min(went_on):.1f} to {max(went_on):.1f}") in readme
     assert max(stopped) < min(went_on)                                   # the two groups do not overlap
-    # 1 %: real on voxel and recon, under +5 everywhere
+    # 1 %: 2 labelled samples; the gain real on voxel and recon, under +5 everywhere
+    assert {c["labelled"] for c in fine_tuned if c["protocol"] == "0.01"} == {2}
+    assert "**1 % labels** (2 labelled samples)" in readme
     gain = {s: r["differences"][s]["0.01"]["openess - random"] for s in r["summary"]}
     assert all(gain[s]["low"] > 0 for s in ("frame2voxel", "frame2recon")) and all(g["mean"] < 5 for g in gain.values())
     assert (f"short of the +5 target: {gain['frame2voxel']['mean']:+.1f} and {gain['frame2recon']['mean']:+.1f} "
