@@ -39,7 +39,9 @@
 # 4. the bundled study (`data/synthetic/efficient_results.json`, seeds and paired intervals) in the
 #    paper's layouts, its Tables 3 and 4, the per-class tables and the superpixel study, with the
 #    paper's numbers beside; every claim in the text is worded from that file and asserted by the
-#    lower bound of its interval.
+#    lower bound of its interval;
+# 5. how the fine-tuning length, early stopping and the pre-training length move those numbers: each
+#    measured by a second study that changes one option, paired seed by seed with the bundled one.
 
 # %%
 # %matplotlib inline
