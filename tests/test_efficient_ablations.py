@@ -9,9 +9,10 @@ from openess_lite.experiments import report as R
 
 
 def cells(setting, rows):
-    """Fake cells: ``rows`` maps (init, protocol) to per-seed test mIoU, seeds 0, 1, 2."""
-    return {"cells": [{"setting": setting, "init": i, "protocol": p, "seed": s, "miou": m}
-                      for (i, p), scores in rows.items() for s, m in enumerate(scores)]}
+    """A fake study summarised the kit's way: ``rows`` maps (init, protocol) to per-seed test mIoU,
+    seeds 0, 1, ..."""
+    return R.summarise([{"setting": setting, "init": i, "protocol": p, "seed": s, "miou": m, "acc": 50.0, "iou": [m]}
+                        for (i, p), scores in rows.items() for s, m in enumerate(scores)], {}, {}, class_names=["a"])
 
 
 def test_variant_comparison_pairs_the_seeds_of_both_studies():
@@ -43,8 +44,6 @@ def test_variant_comparison_refuses_unpaired_seeds_and_missing_cells():
 
 def test_plot_variant_draws_both_studies_means_and_the_target():
     """The bars are the two studies' means, in the initialisations' order; the floor is drawn per init."""
-    import matplotlib
-    matplotlib.use("Agg")
     base = cells("frame2recon", {("random", "full"): [30, 31, 32], ("openess", "full"): [40, 41, 42]})
     variant = cells("frame2recon", {("random", "full"): [33, 35, 34], ("openess", "full"): [41, 43, 45]})
     cmp = R.variant_comparison(base, variant, "frame2recon")

@@ -57,7 +57,7 @@ from .probe import fit_linear_head, linear_probe, random_model, sample_pixel_fea
 from .report import (ABLATION_INITS, INITS, cell_mean, check_targets, claim_sentence, efficient_sentence, gain_claims,
                      load_efficient,
                      merge_studies, per_class_markdown, plot_budgets, plot_variant, schedule_comparison, schedule_sentence,
-                     schedules_markdown, seed_scores, still_improving, summarise, variant_comparison,
+                     schedules_markdown, still_improving, summarise, variant_comparison,
                      superpixel_markdown, table3_markdown, table4_markdown, write_efficient)
 from .study import PARTS, SUPERPIXEL_COUNTS, EfficientConfig, run_efficient, study_cells
 
@@ -66,7 +66,7 @@ __all__ = ["BUDGETS", "INITS", "ABLATION_INITS", "PARTS", "SUPERPIXEL_COUNTS", "
            "model_from_checkpoint", "checkpoint_from_model", "openess_model", "finetune", "official_steps",
            "OFFICIAL_EPOCHS", "OFFICIAL_LR", "EfficientConfig", "run_efficient", "study_cells", "summarise",
            "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
-           "superpixel_markdown", "schedules_markdown", "schedule_comparison", "schedule_sentence", "still_improving", "seed_scores",
+           "superpixel_markdown", "schedules_markdown", "schedule_comparison", "schedule_sentence", "still_improving",
            "variant_comparison",
            "plot_budgets", "plot_variant", "write_efficient", "merge_studies",
            "load_efficient", "efficient_sentence", "gain_claims", "claim_sentence", "PAPER_TABLE2", "PAPER_TABLE3", "PAPER_TABLE4",

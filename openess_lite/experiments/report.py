@@ -674,42 +674,36 @@ def schedule_sentence(cmp: dict) -> str:
             f"evaluation (was {r_s} of {n_s}); the hold-out chose learning rates {lrs}.")
 
 
-def seed_scores(result: dict, setting: str, init: str, protocol: str) -> dict:
-    """``{seed: test mIoU}`` of one row's cells in a study file."""
-    return {c["seed"]: c["miou"] for c in result["cells"]
-            if (c["setting"], c["init"], c["protocol"]) == (setting, init, protocol)}
-
-
 def variant_comparison(base: dict, variant: dict, setting: str) -> dict:
     """What one change of the study's options (a longer pre-training, no early stopping) did, on the
-    cells a ``variant`` study shares with the ``base`` study, seed by seed.
+    rows a ``variant`` study shares with the ``base`` study, seed by seed.
 
-    Both studies must use the same seeds, so seed ``s`` of a row shares its data order (and, where the
-    change leaves it alone, its pre-training) in both. Returns ``{"setting", "seeds", "rows":
-    {init: {protocol: {"base", "variant"}}}`` (means over the seeds) ``, "change": {init: {protocol:
-    interval}}`` (variant − base, paired by seed, :func:`~openess_lite.evaluate.paired_difference_interval`)
-    ``, "openess_minus_random": {protocol: {"base", "variant"}}`` (each study's paired interval, where
-    both rows are in the variant)``}``."""
-    rows = sorted({(c["init"], c["protocol"]) for c in variant["cells"] if c["setting"] == setting},
-                  key=lambda ip: (INITS.index(ip[0]) if ip[0] in INITS else len(INITS), _protocol_order(ip[1])))
+    Both studies must hold the same seeds in each row, so seed ``s`` of a row shares its data order
+    (and, where the change leaves it alone, its pre-training) in both. Returns ``{"setting", "seeds",
+    "rows": {init: {protocol: {"base", "variant"}}}`` (means over the seeds) ``, "change": {init:
+    {protocol: interval}}`` (variant − base, paired by seed,
+    :func:`~openess_lite.evaluate.paired_difference_interval`) ``, "openess_minus_random": {protocol:
+    {"base", "variant"}}`` (each study's stored ``differences``, where the variant has both rows)``}``."""
+    rows = (variant.get("summary") or {}).get(setting, {})
     if not rows:
         raise ValueError(f"the variant study has no {setting} cells")
-    scores = {k: {ip: seed_scores(r, setting, *ip) for ip in rows} for k, r in (("base", base), ("variant", variant))}
-    seeds = sorted(scores["variant"][rows[0]])
-    for k in scores:
-        for ip, by_seed in scores[k].items():
-            if sorted(by_seed) != seeds:
-                raise ValueError(f"{k} study's {setting} {ip[0]} {ip[1]} has seeds {sorted(by_seed)}, not {seeds}")
+    seeds = next(iter(next(iter(rows.values())).values()))["seeds"]
     out = {"setting": setting, "seeds": seeds, "rows": {}, "change": {}, "openess_minus_random": {}}
-    for init, protocol in rows:
-        b, v = ([scores[k][init, protocol][s] for s in seeds] for k in ("base", "variant"))
-        out["rows"].setdefault(init, {})[protocol] = {"base": float(np.mean(b)), "variant": float(np.mean(v))}
-        out["change"].setdefault(init, {})[protocol] = paired_difference_interval(v, b)
-    for protocol in {p for _, p in rows}:
-        if ("openess", protocol) in rows and ("random", protocol) in rows:
+    for init in sorted(rows, key=lambda i: INITS.index(i) if i in INITS else len(INITS)):
+        for protocol in sorted(rows[init], key=_protocol_order):
+            own = ((base["summary"].get(setting) or {}).get(init) or {}).get(protocol)
+            new = rows[init][protocol]
+            for name, row in (("base", own), ("variant", new)):
+                if row is None or row["seeds"] != seeds:
+                    raise ValueError(f"{name} study's {setting} {init} {protocol} has seeds "
+                                     f"{None if row is None else row['seeds']}, not {seeds}")
+            out["rows"].setdefault(init, {})[protocol] = {"base": own["miou_mean"], "variant": new["miou_mean"]}
+            out["change"].setdefault(init, {})[protocol] = paired_difference_interval(
+                new["miou_seeds"], own["miou_seeds"], CONFIDENCE)
+    for protocol, diffs in variant.get("differences", {}).get(setting, {}).items():
+        if "openess - random" in diffs:
             out["openess_minus_random"][protocol] = {
-                k: paired_difference_interval([scores[k]["openess", protocol][s] for s in seeds],
-                                              [scores[k]["random", protocol][s] for s in seeds]) for k in scores}
+                "base": base["differences"][setting][protocol]["openess - random"], "variant": diffs["openess - random"]}
     return out
 
 
@@ -738,7 +732,7 @@ def _target_words(key: str, t: dict) -> str:
     return f"{key.replace('_', ' ')}: {nums}"
 
 
-__all__ = ["rounded", "still_improving", "schedule_comparison", "schedule_sentence", "seed_scores", "variant_comparison", "plot_variant", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
+__all__ = ["rounded", "still_improving", "schedule_comparison", "schedule_sentence", "variant_comparison", "plot_variant", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
            "summarise", "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
            "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets", "write_efficient",
            "merge_studies", "load_efficient", "from_legacy", "gain_claims", "claim_sentence", "efficient_sentence"]
