@@ -280,6 +280,7 @@ def test_cli_study_without_budgets_and_without_early_stopping(monkeypatch):
     with pytest.raises(ValueError, match="patience"):
         S.EfficientConfig(patience=0)
 
+
 def test_pack_refuses_an_empty_store(tmp_path):
     with pytest.raises(FileNotFoundError, match="nothing to pack"):
         S.pack_cells(tmp_path, tmp_path / "pack.json")
@@ -358,6 +359,10 @@ def test_readme_limits_paragraph_is_the_bundled_files():
     assert [i for i in R.INITS if full_minus_lp["frame2recon", i] >= 10] == ["random"]
     assert all(full_minus_lp["frame2voxel", i] >= 10 for i in R.INITS)
     assert "on frame2recon for random only" in readme
+    pretrained_lp = {s: [R.cell_mean(r, s, i, "LP") for i in R.INITS if i != "random"] for s in ("frame2voxel", "frame2recon")}
+    assert (f"LP means {min(pretrained_lp['frame2recon']):.1f} to {max(pretrained_lp['frame2recon']):.1f}, against "
+            f"{min(pretrained_lp['frame2voxel']):.1f} to {max(pretrained_lp['frame2voxel']):.1f} on voxel grids") in readme
+    assert min(pretrained_lp["frame2recon"]) > max(pretrained_lp["frame2voxel"])     # "already strong"
     cap = r["schedules"]["full"]["max_steps"]
     recon_full = [c for c in fine_tuned if c["setting"] == "frame2recon" and c["protocol"] == "full"]
     stopped = [c["miou"] for c in recon_full if c["steps_run"] < cap]
@@ -382,6 +387,10 @@ def test_readme_limits_paragraph_is_the_bundled_files():
             f"mIoU, against OpenESS's {lp:.1f} at LP") in readme
     assert f"would need OpenESS above {needed:.1f}, beyond what any initialisation reaches with labels" in readme
     assert max(means) - min(means) < 2 and abs(lp - max(means)) < 2 and max(means) < needed   # "hardly moves"
+    free_steps = json.loads((ROOT / "data" / "annotation_free" / "run.json").read_text())["steps"]
+    assert (r["config"]["table3"]["pretrain_steps"], free_steps) == (60, 500)
+    assert "The study pre-trains 60 steps against the annotation-free run's 500." in readme
+    assert "every initialisation pre-trained for 60 steps, the annotation-free run's networks for 500" in readme
     hours = r["timings_s"]["runs_s"] / 3600
     assert f"its runs took {hours:.1f} CPU-hours, about {hours / 2:.1f} hours on two cores" in readme
     assert r["timings_s"]["wall_s"] > 3600
@@ -406,6 +415,7 @@ def test_sentence_states_wall_time_and_cpu_hours_from_the_timings(study):
     text = P.efficient_sentence(result)
     assert text.endswith("It took 90 min of wall time in all (`timings_s`). Its runs took 2.5 CPU-hours.")
 
+
 def test_notebook_08_quotes_no_number_of_its_own():
     """Notebook 08's text words its results from the bundled file at run time: no result figure
     (a decimal number) is typed into its markdown cells."""
@@ -420,7 +430,7 @@ def test_wall_time_is_how_long_some_run_was_going():
     """Two processes splitting a study overlap in time, and a study resumed in a later session has a
     break: the wall time is the union of the runs' intervals, neither the sum of their seconds nor first
     start to last end. Hand-worked: cells 0-10 s and 4-12 s, selection run 1-3 s, then a break and a
-    cell 1000-1005 s: 12 + 5 = 17 s. The CPU seconds add every run once: 10 + 8 + 2 + 5 = 25."""
+    cell 1100-1105 s: 12 + 5 = 17 s. The CPU seconds add every run once: 10 + 8 + 2 + 5 = 25."""
     cells = [{"started_at": 100.0, "ended_at": 110.0, "seconds": 10.0},
              {"started_at": 104.0, "ended_at": 112.0, "seconds": 8.0},
              {"started_at": 1100.0, "ended_at": 1105.0, "seconds": 5.0}]

@@ -115,6 +115,7 @@ def test_readme_states_the_earlier_studys_schedule():
     assert squash("grid at `--epoch-scale 0.4` (at most 100 steps per budget, 192 for Full)") in \
         squash((ROOT / "README.md").read_text())
 
+
 @pytest.mark.parametrize("path", [SHORT_FILE, LONG_FILE], ids=["scale0.4", "scale1"])
 def test_bundled_studies_keep_their_learning_rates(path):
     """Every schedule-selection run stores the learning rate its key names, and the grid starts at the

@@ -199,8 +199,9 @@ print(f"live, one seed: OpenESS pre-training - random init. under linear probing
 # pre-training checkpoint), on the budget's labelled samples only, with cross-entropy through the
 # same linear head. How long? The official configs fine-tune at lr 1e-5 for a number of epochs
 # that grows as the budget shrinks (1 %: 1,000 epochs, 20 %: 50, full: 20), so that every budget
-# sees a similar number of optimiser steps: `P.official_steps` is that rule, and the kit runs a
-# fraction of it (`epoch_scale`). When to stop is chosen on a **hold-out taken from the training
+# sees a similar number of optimiser steps: `P.official_steps` is that rule. The live run below takes
+# only a few steps; the bundled study (section 4) runs the whole of it (`epoch_scale` in its config,
+# a fraction of the rule when it is below one). When to stop is chosen on a **hold-out taken from the training
 # split** (its last sequences), never on the test split: `P.finetune(..., holdout=...)` evaluates
 # it every few steps, stops when it no longer improves, and keeps the best weights.
 
@@ -297,13 +298,12 @@ print(P.efficient_sentence(study))
 # shrank is the spread between seeds (each interval is narrower than at the shorter length), not the gap.
 
 # %%
-official = study
 earlier = P.load_efficient(openess_lite.DATA_DIR.parent / "annotation_efficient" / "efficient_scale04.json")
-length = P.schedule_comparison(earlier, official)
+length = P.schedule_comparison(earlier, study)
 assert length["epoch_scale"]["long"] == 1 > length["epoch_scale"]["short"]     # the official length, and a shorter
 fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
 shorter = f"epoch_scale {length['epoch_scale']['short']:g}"
-for ax, (name, result) in zip(axes, ((shorter, earlier), ("official length (bundled study)", official))):
+for ax, (name, result) in zip(axes, ((shorter, earlier), ("official length (bundled study)", study))):
     P.plot_budgets(result, SETTING, ax)
     ax.set_title(f"{SETTING}, {name}", fontsize=9)
 plt.show()
@@ -314,7 +314,7 @@ BUDGETS_1_TO_20 = ("0.01", "0.05", "0.1", "0.2")
 assert all(v["long"] >= 10 for v in length["full_minus_lp"].values()), length["full_minus_lp"]
 (rising_long, runs_long), (rising_short, runs_short) = length["still_improving"]["long"], length["still_improving"]["short"]
 assert runs_long == runs_short and rising_long < rising_short
-official_claims = P.gain_claims(official, SETTING, protocols=BUDGETS_1_TO_20)
+official_claims = P.gain_claims(study, SETTING, protocols=BUDGETS_1_TO_20)
 over_random = [c for c in official_claims if c["comparison"] == "openess - random"]
 assert len(over_random) == len(BUDGETS_1_TO_20) and all(c["low"] > 0 for c in over_random), over_random
 assert all(c["mean"] < 5 for c in over_random)
@@ -360,6 +360,8 @@ plt.show()
 
 # %%
 full_cap = study["schedules"]["full"]["max_steps"]
+bundled_gap = {i: P.cell_mean(study, "frame2recon", i, "full") - P.cell_mean(study, "frame2recon", i, "LP") for i in P.INITS}
+assert all(gap < 10 for i, gap in bundled_gap.items() if i != "random"), bundled_gap   # Full < LP + 10 in the bundled study
 ran_out = {(c["init"], c["seed"]) for c in study["cells"]       # bundled Full runs that did not stop early
            if (c["setting"], c["protocol"]) == ("frame2recon", "full") and c["steps_run"] == full_cap}
 for init, by_protocol in no_stop["change"].items():
