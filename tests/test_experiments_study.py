@@ -279,6 +279,11 @@ def test_cli_study_without_budgets_and_without_early_stopping(monkeypatch):
     assert S._identity(cfg, {}, "synthetic") != S._identity(replace(cfg, patience=3), {}, "synthetic")
     with pytest.raises(ValueError, match="patience"):
         S.EfficientConfig(patience=0)
+    default = S.EfficientConfig()
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert (default.patience, default.eval_every) == (3, 20)
+    assert (f"(after `--patience` evaluations, {default.eval_every} steps apart, without improvement; default "
+            f"{default.patience})") in readme and "(`--budgets` alone leaves LP and Full only)" in readme
 
 
 def test_pack_refuses_an_empty_store(tmp_path):
