@@ -1,5 +1,6 @@
 """The bundled-teacher training pieces: captions that never lie, the multi-positive loss, resumable training."""
 import importlib
+import json
 
 import numpy as np
 import pytest
@@ -117,6 +118,24 @@ def test_train_resume_export_and_load(bank, tmp_path, monkeypatch):
     assert all(v.dtype == torch.float16 for v in sd.values() if v.is_floating_point())
     model, _, _ = clip.load("openess-synthetic-vit")
     assert torch.allclose(model.visual.proj, state["model"]["visual.proj"].half().float())
+    assert T.teacher_meta("openess-synthetic-vit", dest)["open_clip_config"] == CT.teacher_config("openess-synthetic-vit")
+
+
+def test_weights_of_another_tower_size_name_the_config_they_need(tmp_path):
+    """A kit export whose open_clip config differs from configs/NAME.json (a 64-px tower against the
+    48-px config) is refused with both configs named. Without the check it would load: open_clip
+    interpolates the position embeddings to the configured grid, a silently different model."""
+    name = "openess-synthetic-vit"
+    cfg64 = CT.teacher_config(name)
+    cfg64["vision_cfg"]["image_size"] = 64
+    model, _ = CT.build_teacher(name)
+    sd = model.state_dict()
+    width = sd["visual.positional_embedding"].shape[1]
+    sd["visual.positional_embedding"] = torch.zeros((64 // 8) ** 2 + 1, width)  # 8 x 8 patches + the class token
+    path = tmp_path / "teacher_vit.pt"
+    torch.save({"state_dict": sd, "openess_teacher": json.dumps({"open_clip_config": cfg64})}, path)
+    with pytest.raises(ValueError, match=r'trained with the open_clip config .*"image_size": 64.* says .*"image_size": 48'):
+        clip.load(name, pretrained=path)
 
 
 def test_a_truncated_checkpoint_is_set_aside_and_the_run_starts_afresh(bank, tmp_path):

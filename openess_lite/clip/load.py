@@ -14,6 +14,7 @@ Where a weight comes from, in the kit's order (DESIGN.md):
 """
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -23,7 +24,7 @@ import torch.nn.functional as F
 
 from .. import DATA_DIR
 from .prompts import MASKCLIP_TEMPLATES, check_templates, normalize_vocabulary
-from .teacher import BUNDLED_TEACHERS, register_configs
+from .teacher import BUNDLED_TEACHERS, CONFIG_DIR, register_configs, teacher_config
 
 BUNDLED_TEACHER_NAMES = tuple(BUNDLED_TEACHERS)
 
@@ -43,6 +44,26 @@ def _offline_hint(name: str, tag: str, err: Exception) -> str:
             f"and copy the downloaded file (see ~/.cache/clip or ~/.cache/huggingface/hub) here, then call "
             f"clip.load('{name}', pretrained='/path/to/that/file'). "
             f"Offline, the bundled teachers {BUNDLED_TEACHER_NAMES} always load.")
+
+
+def check_teacher_config(name: str, path: Path) -> None:
+    """Refuse a teacher file trained with another open_clip config than ``configs/<name>.json``.
+
+    Why a check of our own: open_clip resizes mismatched position embeddings on load (it interpolates
+    them to the configured grid), so 64-px weights loaded under the 48-px config would *load*, as a
+    silently different model. Files without the kit's metadata (older exports, other checkpoints)
+    are not checked.
+    """
+    try:
+        meta = json.loads(torch.load(path, map_location="cpu", weights_only=True)["openess_teacher"])
+    except Exception:  # not a kit export
+        return
+    trained, configured = meta.get("open_clip_config"), teacher_config(name)
+    if trained and trained != configured:
+        raise ValueError(
+            f"{path} was trained with the open_clip config {json.dumps(trained)}, but "
+            f"{CONFIG_DIR / (name + '.json')} says {json.dumps(configured)}: write the file's config "
+            f"there (a teacher's weights and its config change together) or load weights of that config")
 
 
 def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "cpu", *, tag: str | None = None):
@@ -76,7 +97,8 @@ def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "
     RuntimeError
         An open_clip tag could not be downloaded (offline): the message says how to get it.
     ValueError
-        Unknown model name.
+        Unknown model name, or a bundled teacher's file trained with another open_clip config than
+        ``configs/<name>.json`` (:func:`check_teacher_config`).
     """
     register_configs()
     if not isinstance(name, str) or not name:
@@ -98,6 +120,8 @@ def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "
         if looks_like_path and not p.is_file():
             raise FileNotFoundError(f"checkpoint file {str(p)!r} for model {name!r} does not exist")
         pretrained = str(p) if p.is_file() else str(pretrained)
+    if name in BUNDLED_TEACHERS and pretrained is not None and Path(pretrained).is_file():
+        check_teacher_config(name, Path(pretrained))
     # OpenAI's weights were trained with QuickGELU; open_clip's tag table says so, its plain configs do not.
     if tag is None and pretrained and not Path(pretrained).is_file():
         tag = pretrained

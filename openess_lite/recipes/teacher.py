@@ -317,9 +317,12 @@ def export_teacher(ckpt_path, name: str, dest=None, run_facts: dict | None = Non
     dest = Path(dest) if dest else DATA_DIR / BUNDLED_TEACHERS[name]["file"]
     dest.parent.mkdir(parents=True, exist_ok=True)
     cpu_s = ck.get("cpu_s")
+    # the open_clip config travels with the weights: a file trained at another tower size (say 64 px
+    # against configs/'s 48) then says which config it needs instead of failing on a shape
     meta = {"name": name, "steps": ck["step"], "train_minutes": round(ck["elapsed_s"] / 60, 1),
             "cpu_minutes": None if cpu_s is None else round(cpu_s / 60, 1),
-            "config": ck["config"], "history": ck["history"], **(run_facts or {})}
+            "config": ck["config"], "open_clip_config": teacher_config(name), "history": ck["history"],
+            **(run_facts or {})}
     _save_atomic({"state_dict": sd, "openess_teacher": json.dumps(meta)}, dest)
     return dest
 
@@ -487,12 +490,13 @@ def write_card(results: dict, path=None, notes: str = "", candidates: dict | Non
         cpu = f"{tr['cpu_minutes']} CPU-min" if tr.get("cpu_minutes") is not None else "CPU time not recorded"
         lines += [f"## `{name}`: {BUNDLED_TEACHERS[name]['about']}", "",
                   f"* file `data/synthetic/{BUNDLED_TEACHERS[name]['file']}` ({tr['file_mb']:.1f} MB, fp16)",
-                  f"* open_clip config: `{json.dumps(teacher_config(name))}`",
+                  f"* open_clip config: `{json.dumps(meta.get('open_clip_config') or teacher_config(name))}`",
                   f"* training: {tr['steps']} steps of batch {tr['batch_size']} "
                   f"({tr['steps'] * tr['batch_size']:,} crop-caption pairs), {tr['train_minutes']} min of training "
                   f"loop ({cpu}; wall clock of the whole command {tr.get('wall_minutes') or '-'} min), "
                   f"{cfg['threads']} thread; meanwhile: {tr.get('meanwhile') or 'not recorded'}; AdamW lr {cfg['lr']} "
-                  f"(warm-up {cfg['warmup_steps']} steps, cosine over the time budget), weight decay "
+                  f"(warm-up {cfg['warmup_steps']} steps, cosine over the "
+                  f"{'step budget' if cfg.get('steps') else 'time budget'}), weight decay "
                   f"{cfg['weight_decay']}, seed {cfg['seed']}",
                   f"* data: {cfg['scenes']} scenes of `world.TEACHER_SEEDS` x {cfg['frames_per_scene']} frames "
                   f"(112 x 160), {tr['heldout_frames']} held out; square crops of {cfg['min_size']}-"
