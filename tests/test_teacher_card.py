@@ -75,15 +75,41 @@ def test_target_checks_follow_the_numbers(card):
     assert checks["dense teacher >= 2.5x the location prior"] == (d >= 2.5 * dense["location_prior"]["miou"])
 
 
+def _best(c):
+    return max(c["heldout_miou"].values())
+
+
 def test_bundled_teachers_are_the_held_out_best_candidates():
     """Of the recipes tried whose weights exist, the bundled weights have the best held-out mIoU
-    (a run whose weights were lost before bundling stays in the file, marked, and cannot be chosen)."""
+    (a run whose weights were lost before bundling stays in the file, marked, and cannot be chosen),
+    except a pending one: kept beside the bundle, better on held-out frames, waiting for the
+    regeneration of everything that depends on the teachers."""
     cands = json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]
     assert not any(c["bundled"] and not c.get("weights_kept", True) for c in cands)
+    assert not any(c["bundled"] and c.get("pending") for c in cands)
     for name in BUNDLED_TEACHERS:
         mine = [c for c in cands if c["teacher"] == name and c.get("weights_kept", True)]
-        best = max(mine, key=lambda c: max(c["heldout_miou"].values()))
-        assert best["bundled"] and sum(c["bundled"] for c in mine) == 1
+        settled = [c for c in mine if not c.get("pending")]
+        bundled = max(settled, key=_best)
+        assert bundled["bundled"] and sum(c["bundled"] for c in mine) == 1
+        pending = [c for c in mine if c.get("pending")]
+        assert len(pending) <= 1 and all(_best(c) > _best(bundled) for c in pending)
+
+
+def test_pending_candidates_are_on_disk_with_their_config_and_card():
+    """A pending candidate's directory holds its weights (a kit export naming its open_clip config and
+    step count), that config as configs/ would hold it, and a card whose held-out column is the
+    candidates file's (measured on the same frames, never on test)."""
+    cands = json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]
+    for c in (c for c in cands if c.get("pending")):
+        where = PACKAGE_DIR.parent / c["pending"]
+        meta = T.teacher_meta(c["teacher"], where / BUNDLED_TEACHERS[c["teacher"]]["file"])
+        assert json.loads((where / "configs" / f"{c['teacher']}.json").read_text()) == meta["open_clip_config"]
+        assert f"{meta['steps']} steps" in c["training"]
+        card = json.loads((where / T.CARD_RESULTS_FILE).read_text())[c["teacher"]]
+        assert card["heldout_miou"] == pytest.approx(c["heldout_miou"], abs=0.01)
+        assert card["chosen_readout"] == max(card["heldout_miou"], key=card["heldout_miou"].get)
+        assert (where / "README.md").is_file()
 
 
 def test_bundled_candidate_scores_match_the_card(card):

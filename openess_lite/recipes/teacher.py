@@ -463,13 +463,16 @@ def readme_summary(results: dict) -> str:
 def candidates_section(candidates: dict) -> list[str]:
     """Markdown lines: every candidate weight tried for each teacher, its recipe and its best held-out
     readout, from ``teacher_candidates.json`` (which candidate is bundled is the held-out arg-max of
-    those whose weights were kept; ``"weights_kept": false`` marks a run scored but lost before bundling)."""
+    those whose weights were kept; ``"weights_kept": false`` marks a run scored but lost before bundling;
+    ``"pending": DIR`` marks weights kept in ``DIR`` that beat the bundled ones on held-out frames and wait
+    for everything that depends on the teachers to be regenerated on them, see ``DIR/README.md``)."""
     lines = ["## Recipes tried (held-out teacher frames, mIoU %, best readout of each)", "",
              candidates["about"], "", "| candidate | teacher | bundled | best held-out readout | mIoU | recipe | training |",
              "|---|---|---|---|---|---|---|"]
     for c in candidates["candidates"]:
         best = max(c["heldout_miou"], key=c["heldout_miou"].get)
-        bundled = "yes" if c["bundled"] else "no" if c.get("weights_kept", True) else "no (weights lost)"
+        bundled = ("yes" if c["bundled"] else f"no (pending in `{c['pending']}`)" if c.get("pending")
+                   else "no" if c.get("weights_kept", True) else "no (weights lost)")
         lines.append(f"| {c['label']} | {c['teacher']} | {bundled} | {best} | "
                      f"{c['heldout_miou'][best]:.1f} | {c['recipe']} | {c['training']} |")
     return lines + [""]
