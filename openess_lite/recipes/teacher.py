@@ -317,8 +317,8 @@ def export_teacher(ckpt_path, name: str, dest=None, run_facts: dict | None = Non
     dest = Path(dest) if dest else DATA_DIR / BUNDLED_TEACHERS[name]["file"]
     dest.parent.mkdir(parents=True, exist_ok=True)
     cpu_s = ck.get("cpu_s")
-    # the open_clip config travels with the weights: a file trained at another tower size (say 64 px
-    # against configs/'s 48) then says which config it needs instead of failing on a shape
+    # the open_clip config travels with the weights, so clip.load can refuse a file trained at another
+    # tower size (say 64 px against configs/'s 48); open_clip itself would interpolate and load it
     meta = {"name": name, "steps": ck["step"], "train_minutes": round(ck["elapsed_s"] / 60, 1),
             "cpu_minutes": None if cpu_s is None else round(cpu_s / 60, 1),
             "config": ck["config"], "open_clip_config": teacher_config(name), "history": ck["history"],
