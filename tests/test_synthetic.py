@@ -5,6 +5,7 @@ import h5py
 import numpy as np
 import pytest
 
+from openess_lite import DATA_DIR
 from openess_lite.datasets import synthetic as DS
 from openess_lite.datasets.labels import DSEC11_NAMES
 from openess_lite.datasets.samples import SampleFile
@@ -323,3 +324,13 @@ def test_box_splatting_matches_a_painters_loop():
                     depth[r, c], mat[r, c] = z, int(m)
     np.testing.assert_array_equal(fast["mat"], mat)
     np.testing.assert_array_equal(fast["depth"], depth)
+
+
+def test_bundled_data_stays_under_its_60_mib_budget():
+    """data/synthetic/ holds only what the kit loads, in at most 60 MiB as disk usage counts it: every
+    file rounded up to whole 4 KiB blocks (what `du` reports), so many small files cannot slip past a
+    byte count. Records that the kit does not load (teacher candidates, studies) live elsewhere in data/."""
+    block = 4096
+    files = [p for p in DATA_DIR.rglob("*") if p.is_file()]
+    used = sum(-(-p.stat().st_size // block) * block for p in files) + block  # + the directory itself
+    assert used <= 60 * 2**20, f"data/synthetic/ uses {used / 2**10:.0f} KiB, over 61440 KiB (60 MiB)"

@@ -85,7 +85,7 @@ def test_bundled_teachers_are_the_held_out_best_candidates():
     (a run whose weights were lost before bundling stays in the file, marked, and cannot be chosen),
     except a pending one: kept beside the bundle, better on held-out frames, waiting for the
     regeneration of everything that depends on the teachers."""
-    cands = json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]
+    cands = json.loads(T.CANDIDATES_PATH.read_text())["candidates"]
     assert not any(c["bundled"] and not c.get("weights_kept", True) for c in cands)
     assert not any(c["bundled"] and c.get("pending") for c in cands)
     for name in BUNDLED_TEACHERS:
@@ -101,7 +101,7 @@ def test_pending_candidates_are_on_disk_with_their_config_and_card():
     """A pending candidate's directory holds its weights (a kit export naming its open_clip config and
     step count), that config as configs/ would hold it, and a card whose held-out column is the
     candidates file's (measured on the same frames, never on test)."""
-    cands = json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]
+    cands = json.loads(T.CANDIDATES_PATH.read_text())["candidates"]
     for c in (c for c in cands if c.get("pending")):
         where = PACKAGE_DIR.parent / c["pending"]
         meta = T.teacher_meta(c["teacher"], where / BUNDLED_TEACHERS[c["teacher"]]["file"])
@@ -115,7 +115,7 @@ def test_pending_candidates_are_on_disk_with_their_config_and_card():
 
 def test_bundled_candidate_scores_match_the_card(card):
     """The candidates file and the card measure the bundled weights on the same held-out frames."""
-    cands = json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]
+    cands = json.loads(T.CANDIDATES_PATH.read_text())["candidates"]
     for c in cands:
         if c["bundled"]:
             for ro, v in card[c["teacher"]]["heldout_miou"].items():
@@ -131,7 +131,7 @@ def test_pseudo_labels_use_the_chosen_readout(card):
 def test_card_notes_quote_the_candidates_file():
     """The hand-written notes compare run 4 with the bundled dense teacher: both figures are the
     candidates file's best held-out readouts."""
-    cands = {c["label"]: c for c in json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]}
+    cands = {c["label"]: c for c in json.loads(T.CANDIDATES_PATH.read_text())["candidates"]}
     best = {k: max(cands[k]["heldout_miou"].values()) for k in ("dense64-run4-110min", "dense48-bundled")}
     notes = (DATA_DIR / T.CARD_FILE).read_text().split("## Notes\n", 1)[1]
     assert f"`tokens-win32` {best['dense64-run4-110min']:.1f} against {best['dense48-bundled']:.1f}" in notes
@@ -141,7 +141,7 @@ def test_card_notes_quote_the_candidates_file():
 def test_card_notes_quote_the_pending_teachers_from_the_files():
     """The notes' paragraph on the pending 64-px towers: held-out figures from the candidates file, the
     step-count series from its rows, the thin-class IoU from the pending card (test split)."""
-    cands = {c["label"]: c for c in json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]}
+    cands = {c["label"]: c for c in json.loads(T.CANDIDATES_PATH.read_text())["candidates"]}
     notes = _squash((DATA_DIR / T.CARD_FILE).read_text().split("## Notes\n", 1)[1])
     for new, old, readout in (("dense64-5500steps", "dense48-bundled", "tokens-win32"),
                               ("vit64-5500steps", "vit48-bundled", "maskclip-win32")):
@@ -176,7 +176,7 @@ def pending_cpu(cands, name):
 def test_readme_quotes_the_pending_teachers_from_the_files():
     """README's 'Pending' sentence: the held-out figures from the candidates file, and which targets the
     pending card meets (all missed but MaskCLIP's >= 2x naive; MaskCLIP above the prior by less than 5)."""
-    cands = {c["label"]: c for c in json.loads((DATA_DIR / T.CANDIDATES_FILE).read_text())["candidates"]}
+    cands = {c["label"]: c for c in json.loads(T.CANDIDATES_PATH.read_text())["candidates"]}
     b = {k: _best(cands[k]) for k in ("dense64-5500steps", "dense48-bundled", "vit64-5500steps", "vit48-bundled")}
     readme = _squash(README.read_text())
     assert (f"dense {b['dense64-5500steps']:.1f} against {b['dense48-bundled']:.1f}, CLS-pooled "

@@ -348,6 +348,9 @@ def evaluate_teacher(name: str, test: FrameBank, train_labels: np.ndarray, model
 
 CARD_FILE, CARD_RESULTS_FILE = "TEACHER_CARD.md", "teacher_card.json"
 CANDIDATES_FILE = "teacher_candidates.json"  # other recipes tried, scored on the held-out frames
+CANDIDATES_PATH = DATA_DIR.parent / "teacher_candidates" / CANDIDATES_FILE
+"""Where the record of every teacher recipe tried lives: beside the pending weights, outside
+``data/synthetic/`` (which holds only what the kit loads, under its 60 MiB budget)."""
 THIN = ("person", "pole", "traffic-sign")  # the classes the targets single out
 
 
@@ -517,8 +520,8 @@ def write_card(results: dict, path=None, notes: str = "", candidates: dict | Non
               "the best mIoU on the held-out teacher frames (column 2); the kit's pseudo-labels use it.", "",
               card_tables(results), "", "## Targets (issue 12), measured on test with the chosen readouts", ""]
     lines += [f"* {'met' if ok else 'NOT met'}: {t} (measured {m})" for t, ok, m in target_checks(results)]
-    if candidates is None and (DATA_DIR / CANDIDATES_FILE).exists():
-        candidates = json.loads((DATA_DIR / CANDIDATES_FILE).read_text())
+    if candidates is None and CANDIDATES_PATH.exists():
+        candidates = json.loads(CANDIDATES_PATH.read_text())
     if candidates:
         lines += [""] + candidates_section(candidates)
     lines += ["", f"README quotes: {readme_summary(results)}", "",
@@ -570,5 +573,5 @@ def main(args) -> int:
 
 __all__ = ["positives", "multi_positive_clip_loss", "class_text_embeddings", "evaluate_readouts", "image_level_auc",
            "TeacherTrainConfig", "train_teacher", "export_teacher", "evaluate_teacher", "card_tables",
-           "CARD_READOUTS", "CARD_FILE", "CARD_RESULTS_FILE", "CANDIDATES_FILE", "candidates_section", "teacher_meta", "heldout_frames", "split_heldout",
+           "CARD_READOUTS", "CARD_FILE", "CARD_RESULTS_FILE", "CANDIDATES_FILE", "CANDIDATES_PATH", "candidates_section", "teacher_meta", "heldout_frames", "split_heldout",
            "teacher_bank", "card_results", "target_checks", "readme_summary", "write_card", "configure_parser", "main"]
