@@ -23,6 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from .. import DATA_DIR
+from ..safe_io import CorruptFileError, load_torch_file
 from .prompts import MASKCLIP_TEMPLATES, check_templates, normalize_vocabulary
 from .teacher import BUNDLED_TEACHERS, CONFIG_DIR, register_configs, teacher_config
 
@@ -46,6 +47,15 @@ def _offline_hint(name: str, tag: str, err: Exception) -> str:
             f"Offline, the bundled teachers {BUNDLED_TEACHER_NAMES} always load.")
 
 
+def teacher_file_meta(path) -> dict:
+    """The training record a kit teacher export stores beside its weights (steps, minutes, configs,
+    history; :func:`openess_lite.recipes.teacher.export_teacher` writes it), ``{}`` for another checkpoint."""
+    record = load_torch_file(path, "teacher weights", "restore the bundled file (git checkout data/synthetic/) "
+                             "or export it again with `openess train-teacher --export`", weights_only=True)
+    meta = record.get("openess_teacher") if isinstance(record, dict) else None
+    return json.loads(meta) if meta else {}
+
+
 def check_teacher_config(name: str, path: Path) -> None:
     """Refuse a teacher file trained with another open_clip config than ``configs/<name>.json``.
 
@@ -55,8 +65,8 @@ def check_teacher_config(name: str, path: Path) -> None:
     are not checked.
     """
     try:
-        meta = json.loads(torch.load(path, map_location="cpu", weights_only=True)["openess_teacher"])
-    except Exception:  # not a kit export
+        meta = teacher_file_meta(path)
+    except CorruptFileError:  # not a torch file (say .safetensors): open_clip reads it or says why
         return
     trained, configured = meta.get("open_clip_config"), teacher_config(name)
     if trained and trained != configured:

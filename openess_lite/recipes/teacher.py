@@ -49,7 +49,7 @@ from torchvision.ops import roi_align
 
 from .. import CACHE_DIR, DATA_DIR
 from ..clip import dense as D
-from ..clip.load import bundled_weight_path, load, text_embeddings
+from ..clip.load import bundled_weight_path, load, teacher_file_meta, text_embeddings
 from ..clip.prompts import DSEC11_VOCABULARY, MASKCLIP_TEMPLATES
 from ..clip.teacher import BUNDLED_TEACHERS, READOUTS, build_teacher, crop_size, teacher_config
 from ..datasets.labels import DSEC11_NAMES
@@ -390,9 +390,10 @@ CARD_READOUTS = {
 def teacher_meta(name: str, path=None) -> dict:
     """Training facts stored beside the bundled weights (steps, minutes, config, history)."""
     path = path or bundled_weight_path(name)
-    record = load_torch_file(path, "teacher weights", "restore the bundled file (git checkout data/synthetic/) "
-                             "or export it again with `openess train-teacher --export`")
-    return json.loads(record["openess_teacher"])
+    meta = teacher_file_meta(path)
+    if not meta:
+        raise ValueError(f"{path} holds no training record: not a file `openess train-teacher --export` wrote")
+    return meta
 
 
 def heldout_frames(meta: dict) -> FrameBank:
