@@ -110,7 +110,10 @@ def test_pending_candidates_are_on_disk_with_their_config_and_card():
         card = json.loads((where / T.CARD_RESULTS_FILE).read_text())[c["teacher"]]
         assert card["heldout_miou"] == pytest.approx(c["heldout_miou"], abs=0.01)
         assert card["chosen_readout"] == max(card["heldout_miou"], key=card["heldout_miou"].get)
-        assert (where / "README.md").is_file()
+        held = card["heldout_miou"]
+        if c["teacher"] == "openess-synthetic-dense":  # its README's readout ablation quotes the two held-out scores
+            readme = _squash((where / "README.md").read_text())
+            assert f"held-out {held['maskclip-win32']:.1f} against {held['tokens-win32']:.1f}" in readme
 
 
 def test_bundled_candidate_scores_match_the_card(card):
