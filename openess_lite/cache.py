@@ -88,7 +88,7 @@ features (``'dense'``, ``'vit'``)."""
 _LEGACY_FRAME_TEACHERS = {"dense_teacher": "dense", "maskclip": "vit"}  # names runs recorded before
 
 TEACHER_CARD_JSON = "teacher_card.json"
-FALLBACK_READOUTS = {"openess-synthetic-vit": "maskclip-win32", "openess-synthetic-dense": "maskclip-win32"}
+FALLBACK_READOUTS = {"openess-synthetic-vit": "maskclip-win32", "openess-synthetic-dense": "tokens-win32"}
 """The readouts that won on the 48 held-out teacher frames, as ``TEACHER_CARD.md``'s notes record
 them; used until ``data/synthetic/teacher_card.json`` records the choice itself."""
 

@@ -5,7 +5,7 @@ import torch
 import torch.nn.functional as F
 
 from openess_lite.clip import dense as D
-from openess_lite.clip.teacher import build_teacher
+from openess_lite.clip.teacher import build_teacher, crop_size
 
 
 @pytest.fixture(scope="module")
@@ -80,19 +80,21 @@ def test_pos_embed_interpolation():
 def test_tokens_readout_of_avg_pooled_vit_averages_to_image_embedding(tiny_dense):
     # For an average-pooled ViT the image embedding IS the mean of the projected patch tokens:
     # this is why its patch tokens can be read out directly.
-    x = torch.rand(2, 3, 48, 48)
+    size = crop_size("openess-synthetic-dense")                 # the tower's input: its own patch grid
+    x = torch.rand(2, 3, size, size)
     with torch.no_grad():
         f = D.dense_features(tiny_dense, x, mode="tokens")
         img = tiny_dense.encode_image(D.normalize_images(tiny_dense, x))
-    assert f.shape == (2, 128, 6, 6)
+    assert f.shape == (2, 128, size // 8, size // 8)
     assert torch.allclose(f.mean(dim=(2, 3)), img, atol=1e-4)
 
 
 def test_sliding_window_over_the_whole_image_equals_one_pass(tiny_dense):
-    x = torch.rand(1, 3, 48, 48)
-    whole = D.upsample_to(D.dense_features(tiny_dense, x, mode="tokens"), (48, 48))
-    slid = D.dense_features(tiny_dense, x, mode="tokens", window=48, stride=48)
-    assert slid.shape == (1, 128, 48, 48)
+    size = crop_size("openess-synthetic-dense")                 # one window the tower's own size
+    x = torch.rand(1, 3, size, size)
+    whole = D.upsample_to(D.dense_features(tiny_dense, x, mode="tokens"), (size, size))
+    slid = D.dense_features(tiny_dense, x, mode="tokens", window=size, stride=size)
+    assert slid.shape == (1, 128, size, size)
     assert torch.allclose(whole, slid, atol=1e-4)
     many = D.dense_features(tiny_dense, torch.rand(2, 3, 40, 56), mode="maskclip", window=24, stride=8)
     assert many.shape == (2, 128, 40, 56) and torch.isfinite(many).all()

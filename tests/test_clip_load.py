@@ -12,6 +12,7 @@ import torch
 
 from openess_lite import clip
 L = importlib.import_module("openess_lite.clip.load")  # the module (clip.load is the function)
+from openess_lite.clip import teacher as CT
 from openess_lite.clip.teacher import BUNDLED_TEACHERS, build_teacher
 
 
@@ -32,7 +33,8 @@ def test_local_checkpoint_path(tiny_ckpt):
     model, preprocess, tok = clip.load("openess-synthetic-dense", pretrained=path)
     assert torch.allclose(model.visual.proj, ref.visual.proj.half().float())
     assert not model.training
-    assert tok(["a photo of a car."]).shape == (1, 24)
+    context = CT.teacher_config("openess-synthetic-dense")["text_cfg"]["context_length"]
+    assert tok(["a photo of a car."]).shape == (1, context)
     assert callable(preprocess)
 
 

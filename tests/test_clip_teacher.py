@@ -122,19 +122,23 @@ def test_train_resume_export_and_load(bank, tmp_path, monkeypatch):
 
 
 def test_weights_of_another_tower_size_name_the_config_they_need(tmp_path):
-    """A kit export whose open_clip config differs from configs/NAME.json (a 64-px tower against the
-    48-px config) is refused with both configs named. Without the check it would load: open_clip
-    interpolates the position embeddings to the configured grid, a silently different model."""
+    """A kit export whose open_clip config differs from configs/NAME.json (a tower of another input size
+    than the configured one, 48 against 64 px or the reverse) is refused with both configs named. Without
+    the check it would load: open_clip interpolates the position embeddings to the configured grid, a
+    silently different model."""
     name = "openess-synthetic-vit"
-    cfg64 = CT.teacher_config(name)
-    cfg64["vision_cfg"]["image_size"] = 64
+    configured = CT.teacher_config(name)["vision_cfg"]["image_size"]
+    other_size = 48 if configured == 64 else 64
+    other = CT.teacher_config(name)
+    other["vision_cfg"]["image_size"] = other_size
     model, _ = CT.build_teacher(name)
     sd = model.state_dict()
     width = sd["visual.positional_embedding"].shape[1]
-    sd["visual.positional_embedding"] = torch.zeros((64 // 8) ** 2 + 1, width)  # 8 x 8 patches + the class token
+    sd["visual.positional_embedding"] = torch.zeros((other_size // 8) ** 2 + 1, width)  # patches + the class token
     path = tmp_path / "teacher_vit.pt"
-    torch.save({"state_dict": sd, "openess_teacher": json.dumps({"open_clip_config": cfg64})}, path)
-    with pytest.raises(ValueError, match=r'trained with the open_clip config .*"image_size": 64.* says .*"image_size": 48'):
+    torch.save({"state_dict": sd, "openess_teacher": json.dumps({"open_clip_config": other})}, path)
+    with pytest.raises(ValueError, match=rf'trained with the open_clip config .*"image_size": {other_size}.* '
+                                         rf'says .*"image_size": {configured}'):
         clip.load(name, pretrained=path)
 
 

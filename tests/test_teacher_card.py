@@ -141,13 +141,14 @@ def test_card_notes_quote_the_candidates_file():
     assert cands["dense64-run4-110min"]["heldout_miou"]["tokens-win32"] == best["dense64-run4-110min"]
 
 
-def test_card_notes_quote_the_pending_teachers_from_the_files():
-    """The notes' paragraph on the pending 64-px towers: held-out figures from the candidates file, the
-    step-count series from its rows, the thin-class IoU from the pending card (test split)."""
+def test_card_notes_quote_the_64px_teachers_from_the_files():
+    """The notes' paragraph on the bundled 64-px towers: held-out figures from the candidates file, the
+    step-count series from its rows, the thin-class IoU and the targets met from the card (test split)."""
     cands = {c["label"]: c for c in json.loads(T.CANDIDATES_PATH.read_text())["candidates"]}
     notes = _squash((DATA_DIR / T.CARD_FILE).read_text().split("## Notes\n", 1)[1])
     for new, old, readout in (("dense64-5500steps", "dense48-bundled", "tokens-win32"),
                               ("vit64-5500steps", "vit48-bundled", "maskclip-win32")):
+        assert cands[new]["bundled"] and not cands[old]["bundled"]
         assert max(cands[new]["heldout_miou"], key=cands[new]["heldout_miou"].get) == readout
         assert f"`{readout}` {_best(cands[new]):.1f} against {_best(cands[old]):.1f}" in notes
     series = [(c, int(re.search(r"(\d+) steps", cands[c]["training"]).group(1)))
@@ -155,41 +156,37 @@ def test_card_notes_quote_the_pending_teachers_from_the_files():
     quoted = ", ".join(f"{_best(cands[c]):.1f} at {n:,} steps" if i == 0 else f"{_best(cands[c]):.1f} at {n:,}"
                        for i, (c, n) in enumerate(series))
     assert quoted in notes
-    pending = json.loads((PACKAGE_DIR.parent / cands["dense64-5500steps"]["pending"] / T.CARD_RESULTS_FILE)
-                         .read_text())["openess-synthetic-dense"]
-    iou = pending["readouts"][pending["chosen_readout"]]["iou"]
+    card = json.loads(RESULTS.read_text())
+    dense = card["openess-synthetic-dense"]
+    iou = dense["readouts"][dense["chosen_readout"]]["iou"]
     person, pole = (iou[DSEC11_NAMES.index(k)] for k in ("person", "pole"))
     assert f"person / pole to {person:.1f} / {pole:.1f} % IoU on test, still under 10" in notes
     assert max(person, pole) < 10
-    cpu = {k: pending_cpu(cands, k) for k in ("openess-synthetic-dense", "openess-synthetic-vit")}
+    met = [t for t, ok, _ in T.target_checks(card) if ok]
+    assert met == ["dense teacher traffic-sign >= 10 % IoU", "MaskCLIP >= 2x the naive patch readout (tokens-whole)"]
+    words = {5: "Five", 7: "seven"}
+    assert f"{words[len(T.target_checks(card)) - len(met)]} of the {words[len(T.target_checks(card))]} targets are not met" in notes
+    vit = card["openess-synthetic-vit"]
+    assert vit["location_prior"]["miou"] < vit["readouts"][vit["chosen_readout"]]["miou"] < vit["location_prior"]["miou"] + 5
+    cpu = {k: bundled_cpu(k) for k in ("openess-synthetic-dense", "openess-synthetic-vit")}
     lo, hi = sorted(round(v) for v in cpu.values())
     assert f"{lo} to {hi} CPU-min of training loop each" in notes
     per_2h = round(5500 / cpu["openess-synthetic-dense"] * 120, -2)
     assert f"2 CPU-hours buy about {per_2h:,.0f} steps" in notes
 
 
-def pending_cpu(cands, name):
-    """CPU minutes of a pending teacher's training loop, from its weights' own record."""
-    c = next(c for c in cands.values() if c.get("pending") and c["teacher"] == name)
-    meta = T.teacher_meta(name, PACKAGE_DIR.parent / c["pending"] / BUNDLED_TEACHERS[name]["file"])
+def bundled_cpu(name):
+    """CPU minutes of a bundled teacher's training loop, from its weights' own record."""
+    meta = T.teacher_meta(name, DATA_DIR / BUNDLED_TEACHERS[name]["file"])
     assert meta["steps"] == 5500
     return meta["cpu_minutes"]
 
 
-def test_readme_quotes_the_pending_teachers_from_the_files():
-    """README's 'Pending' sentence: the held-out figures from the candidates file, and which targets the
-    pending card meets (all missed but MaskCLIP's >= 2x naive; MaskCLIP above the prior by less than 5)."""
+def test_readme_quotes_the_candidates_behind_the_bundled_teachers():
+    """README's sentence on what the 64-px retraining bought: the held-out figures of the bundled rows and
+    of the 48-px rows they replaced, from the candidates file."""
     cands = {c["label"]: c for c in json.loads(T.CANDIDATES_PATH.read_text())["candidates"]}
     b = {k: _best(cands[k]) for k in ("dense64-5500steps", "dense48-bundled", "vit64-5500steps", "vit48-bundled")}
     readme = _squash(README.read_text())
     assert (f"dense {b['dense64-5500steps']:.1f} against {b['dense48-bundled']:.1f}, CLS-pooled "
             f"{b['vit64-5500steps']:.1f} against {b['vit48-bundled']:.1f}") in readme
-    where = cands["dense64-5500steps"]["pending"]
-    assert f"`{where}/`" in readme
-    pending = json.loads((PACKAGE_DIR.parent / where / T.CARD_RESULTS_FILE).read_text())
-    met = {t: ok for t, ok, _ in T.target_checks(pending)}
-    assert [t for t, ok in met.items() if ok] == ["dense teacher traffic-sign >= 10 % IoU",
-                                                  "MaskCLIP >= 2x the naive patch readout (tokens-whole)"]
-    vit = pending["openess-synthetic-vit"]
-    v, prior = vit["readouts"][vit["chosen_readout"]]["miou"], vit["location_prior"]["miou"]
-    assert prior < v < prior + 5

@@ -257,8 +257,9 @@ plt.tight_layout(); plt.show()
 
 # %% [markdown]
 # *whole*: the 112 × 160 frame in one pass (a 14 × 20 patch grid, positional embeddings resized
-# bicubically from the 6 × 6 grid the towers were trained on); *win48*: 48-pixel sliding windows every
-# 12 pixels, each at the towers' training size, averaged where they overlap.
+# bicubically from the 8 × 8 grid the towers were trained on, 64-pixel crops); *win48*: 48-pixel
+# sliding windows every 12 pixels, each resized to the towers' 64-pixel input, averaged where they
+# overlap.
 #
 # What the numbers say. The few frames above are a sample; the model card
 # (`data/synthetic/TEACHER_CARD.md`, every figure in `teacher_card.json`) has them on all 80 test
@@ -279,16 +280,17 @@ print(f"dense tower, chosen readout {dense_card['chosen_readout']}: {dense_best:
       f"= {dense_best / card_prior:.1f}x the location prior ({card_prior:.1f})")
 # 1. On the full frame MaskCLIP's value path more than doubles the naive readout: the effect the paper relies on.
 assert maskclip_whole >= 2 * naive_whole
-# 2. The dense-friendly tower, read directly, is more than twice the location prior and far above
+# 2. MaskCLIP at the chosen readout beats the location prior, so it reads the image and not only where
+#    classes usually are; by less than the kit's target of prior + 5 (the card says what limits it).
+assert card_prior < maskclip_best < card_prior + 5
+# 3. The dense-friendly tower, read directly, is more than twice the location prior and about twice
 #    MaskCLIP: why OpenESS takes its pseudo-labels from a dense-friendly CLIP (FC-CLIP), not MaskCLIP.
-assert dense_best > 2 * card_prior and dense_best > 2 * maskclip_best
-# 3. On this tiny 4-layer tower even MaskCLIP's best readout stays below the location prior (the
-#    kit's target, prior + 5, is not met yet; the card says what was tried).
-assert maskclip_best < card_prior
+#    It stays under the target of 2.5x the prior.
+assert 2 * card_prior < dense_best < 2.5 * card_prior and dense_best > 2 * maskclip_best
 
 # %% [markdown]
-# This tiny 4-layer tower is kinder to the naive readout than a real CLIP when it is read at its own
-# training scale (48-pixel windows: compare the card's `tokens-win48` and `maskclip-win48` rows); on
+# This tiny 4-layer tower is kinder to the naive readout than a real CLIP when it is read near its own
+# training scale (64-pixel windows: compare the card's `tokens-win64` and `maskclip-win64` rows); on
 # the whole frame, a grid it never saw, the naive readout collapses.
 #
 # ### Exercise: write the MaskCLIP value path
