@@ -57,8 +57,8 @@ def test_plot_variant_draws_both_studies_means_and_the_target():
 # --- the two bundled ablations, against the README ----------------------------------------------------
 
 ROOT = Path(__file__).resolve().parents[1]
-ABLATIONS = ROOT / "data" / "annotation_efficient"
-BUNDLED = R.load_efficient(openess_lite.DATA_DIR / "efficient_results.json")
+ABLATIONS = R.BUNDLE_DIR
+BUNDLED = R.load_efficient(R.BUNDLED_STUDY)
 README = " ".join((ROOT / "README.md").read_text().split())
 
 

@@ -18,6 +18,7 @@ from openess_lite import reproduce as R
 from openess_lite.datasets.samples import SampleFile
 from openess_lite.datasets.splits import resolve_splits
 from openess_lite.experiments import study as S
+from openess_lite.experiments.report import BUNDLED_STUDY
 from openess_lite.safe_io import file_sha256
 
 from test_e2vid_frame2recon import e2vid, e2vid_by_hand  # noqa: F401  (fixture)
@@ -26,7 +27,7 @@ from test_real_teachers import patch_registry, teacher_dir, tiny_registry  # noq
 torch.set_num_threads(1)
 ARCH = {"frame2voxel": dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2}),
         "frame2recon": dict(feat_dim=8, network_kwargs={"widths": (4, 8, 8)})}
-BUNDLED = openess_lite.DATA_DIR / "efficient_results.json"
+BUNDLED = BUNDLED_STUDY
 
 
 def tiny_config(setting="frame2voxel"):

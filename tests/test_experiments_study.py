@@ -25,7 +25,7 @@ from openess_lite.superpixels import slic
 
 ARCH = dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2})
 ROOT = Path(__file__).resolve().parents[1]
-BUNDLED = openess_lite.DATA_DIR / "efficient_results.json"
+BUNDLED = R.BUNDLED_STUDY
 
 
 @pytest.fixture(scope="module")

@@ -5,14 +5,13 @@ import json
 
 import pytest
 
-from openess_lite import DATA_DIR
 from openess_lite.experiments import report as R
 from openess_lite.experiments.study import OFFICIAL_LR
 
 from bench_modules import ROOT, squash
 
-SHORT_FILE = ROOT / "data" / "annotation_efficient" / "efficient_scale04.json"     # the earlier, shorter study
-LONG_FILE = DATA_DIR / "efficient_results.json"                                      # the bundled one
+SHORT_FILE = R.BUNDLE_DIR / "efficient_scale04.json"     # the earlier, shorter study
+LONG_FILE = R.BUNDLED_STUDY                              # the bundled one
 
 
 def fake_study(scale, means, curves, lrs, diff=None):

@@ -36,7 +36,7 @@
 # 2. linear probing, run live: a random network against OpenESS pre-training;
 # 3. one fine-tuning run under a budget, live, with the schedule's length from the official configs
 #    and early stopping on a hold-out taken from the *training* split;
-# 4. the bundled study (`data/synthetic/efficient_results.json`, seeds and paired intervals) in the
+# 4. the bundled study (`data/annotation_efficient/efficient_results.json`, seeds and paired intervals) in the
 #    paper's layouts, its Tables 3 and 4, the per-class tables and the superpixel study, with the
 #    paper's numbers beside; every claim in the text is worded from that file and asserted by the
 #    lower bound of its interval;
@@ -235,7 +235,7 @@ for m in ft.values():
 # (`P.load_efficient`), the paper's numbers beside the kit's.
 
 # %%
-study = P.load_efficient(openess_lite.DATA_DIR / "efficient_results.json")
+study = P.load_efficient(P.BUNDLED_STUDY)
 SETTING = study["config"]["table3"]["settings"][0]
 seeds = study["config"]["table3"]["seeds"]
 print(f"bundled study: {len(study['cells'])} cells, seeds {seeds}, main setting {SETTING}")
@@ -298,7 +298,7 @@ print(P.efficient_sentence(study))
 # shrank is the spread between seeds (each interval is narrower than at the shorter length), not the gap.
 
 # %%
-earlier = P.load_efficient(openess_lite.DATA_DIR.parent / "annotation_efficient" / "efficient_scale04.json")
+earlier = P.load_efficient(P.BUNDLED_STUDY.parent / "efficient_scale04.json")
 length = P.schedule_comparison(earlier, study)
 assert length["epoch_scale"]["long"] == 1 > length["epoch_scale"]["short"]     # the official length, and a shorter
 fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)

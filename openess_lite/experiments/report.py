@@ -18,6 +18,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from .. import DATA_DIR
 from ..evaluate import fmt_cell, json_safe, paired_difference_interval
 from .paper_tables import PAPER_PER_CLASS_EFFICIENT, PAPER_TABLE3, PAPER_TABLE4
 
@@ -486,6 +487,13 @@ def load_efficient(path) -> dict:
     return result if "cells" in result else from_legacy(result)
 
 
+BUNDLE_DIR = DATA_DIR.parent / "annotation_efficient"
+"""Where the bundled annotation-efficient study and its ablations are kept (``data/annotation_efficient/``):
+records the kit quotes but never loads to run, so they stay out of ``data/synthetic/``'s 60-MiB budget."""
+BUNDLED_STUDY = BUNDLE_DIR / "efficient_results.json"
+"""The bundled study (3 seeds, ``--epoch-scale 1.0``) that README.md and notebook 08 quote."""
+
+
 LEGACY_ROWS = {"Random init.": "random", "F2E only": "f2e_only", "T2E only": "dense_teacher", "F2E + T2E": "openess"}
 
 
@@ -735,4 +743,4 @@ def _target_words(key: str, t: dict) -> str:
 __all__ = ["rounded", "still_improving", "schedule_comparison", "schedule_sentence", "variant_comparison", "plot_variant", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
            "summarise", "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
            "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets", "write_efficient",
-           "merge_studies", "load_efficient", "from_legacy", "gain_claims", "claim_sentence", "efficient_sentence"]
+           "merge_studies", "load_efficient", "from_legacy", "BUNDLE_DIR", "BUNDLED_STUDY", "gain_claims", "claim_sentence", "efficient_sentence"]
