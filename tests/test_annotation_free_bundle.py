@@ -73,3 +73,15 @@ def test_readme_quotes_the_bundled_timings_verbatim():
     t = run["timings_s"]                                     # the sentence's one-seed figure, by hand
     one_seed = t["cache_s"] + t["encode_s"] + sum(t[f"{m}_seed{run['seeds'][0]}_s"] for m in run["methods"])
     assert f"is {one_seed / 60:.1f} min." in sentence
+
+
+def test_readme_says_how_the_one_seed_run_stands_against_its_target():
+    """README: the one-seed run misses the 15-minute target by about a minute, the teacher cache its largest
+    part; both from run.json."""
+    run = json.loads((BUNDLE / "run.json").read_text())
+    t = run["timings_s"]
+    seed0 = [t[f"{m}_seed{run['seeds'][0]}_s"] for m in run["methods"]]
+    one_seed_min = (t["cache_s"] + t["encode_s"] + sum(seed0)) / 60
+    assert 15 < one_seed_min < 16.5                                   # "misses ... by about a minute"
+    assert t["cache_s"] > sum(seed0)                                  # "the largest part of it"
+    assert "misses the 15-minute target there, by about a minute" in " ".join(README.read_text().split())
