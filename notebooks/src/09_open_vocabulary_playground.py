@@ -196,26 +196,33 @@ for p, v in contrast.items():
     print(f"{p!r:>10} on {prompts[p]} pixels: contrast per sample {np.round(v, 3)}, mean {np.nanmean(v):+.3f}")
 
 # %% [markdown]
-# What we measured with the bundled model (a short `openess reproduce --quick` run; its zero-shot
-# car IoU is 0, see `data/synthetic/openess_voxel.md`):
+# What we measured with the bundled model (the seed-0 OpenESS of the bundled annotation-free run,
+# 500 steps; its per-class zero-shot IoU is in `data/synthetic/openess_voxel.md`, car far below road):
 #
-# * "road" is found clearly: on every sample its similarity is well above average on road pixels
-#   (about +0.3). Large, textured "stuff" classes are what a short distillation learns first.
-# * The car-like prompts are weak: "vehicle" is slightly higher on cars (about +0.08), "car" and
-#   "truck" hardly at all. Cars are small in these scenes, and this model never learned them
-#   zero-shot; a longer distillation is the thing to try.
-# * **Adjectives are the hard case** for this event network: a monochrome event camera (the DAVIS
-#   and Prophesee sensors of DSEC and DDD17, and the kit's simulator) reports brightness
-#   *changes*, not colour, so a red and a blue car of the same brightness give the same events.
-#   Colour event cameras exist (a colour filter array over the pixels, e.g. the Color-DAVIS346),
-#   but they are rare and none of the paper's datasets uses one; from such a sensor a network
-#   *could* learn colour words.
+# * "road" is found clearly: on every sample its contrast is above 0.1, and on average it is more than
+#   three times that of every car-like prompt. Large, textured "stuff" classes are what a short
+#   distillation learns first.
+# * "car" and "truck" are higher on the cars of every sample, but weakly: cars are small in these
+#   scenes. "truck", a word no label of this world uses, behaves the same way.
+# * **Adjectives are the hard case** for this event network: "red car" does no better than "car". A
+#   monochrome event camera (the DAVIS and Prophesee sensors of DSEC and DDD17, and the kit's
+#   simulator) reports brightness *changes*, not colour, so a red and a blue car of the same brightness
+#   give the same events. Colour event cameras exist (a colour filter array over the pixels, e.g. the
+#   Color-DAVIS346), but they are rare and none of the paper's datasets uses one; from such a sensor a
+#   network *could* learn colour words.
 #
-# The cell below checks the first point (the others are printed above, not claimed).
+# The cell below checks each of these statements on the bundled model.
 
 # %%
 if BUNDLED:
-    assert all(c > 0.1 for c in contrast["road"]), contrast["road"]   # "road" lights up the road, every sample
+    mean = {p: float(np.nanmean(v)) for p, v in contrast.items()}
+    car_like = ("car", "truck", "vehicle", "red car")
+    per_class = pre["info"]["metrics"]["iou"]
+    assert per_class[DSEC11_NAMES.index("car")] < 0.5 * per_class[DSEC11_NAMES.index("road")]
+    assert all(c > 0.1 for c in contrast["road"]), contrast["road"]       # "road" lights up the road, every sample
+    assert all(mean["road"] > 3 * mean[p] for p in car_like), mean
+    assert all(c > 0 for c in contrast["car"] + contrast["truck"]), contrast
+    assert mean["red car"] <= mean["car"], mean                           # the adjective adds nothing
 else:
     print("tiny fallback model: no claim about what it learned (run `openess reproduce --export` first)")
 
