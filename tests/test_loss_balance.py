@@ -155,9 +155,9 @@ def test_bundled_alpha1_reproduces_the_annotation_free_run(bundled):
     test = bundled["summary"]["test"]
     assert test["alpha1_minus_bundled_max_abs"] == pytest.approx(
         max(abs(a - b) for a, b in zip(test["alpha1"], test["bundled_openess_alpha1"])))
-    # not bitwise: the bundled run and this study ran on different machines, whose math kernels round
-    # differently; that moved a 500-step run by under a fifth of a point; the seeds' own spread is about 0.3, and a
-    # different teacher (issue 12's run 4) moved OpenESS by about 1 point
+    # not asserted bitwise: on one machine it is (the bundled pair ran on the same one), but another machine's
+    # math kernels round differently, which moved a 500-step run by under a fifth of a point in an earlier
+    # pair; the seeds' own spread is about 0.3, and a different teacher moves OpenESS by about 1 point
     assert test["alpha1_minus_bundled_max_abs"] < 0.5
 
 
