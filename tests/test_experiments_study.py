@@ -380,8 +380,10 @@ def test_readme_limits_paragraph_is_the_bundled_files():
     assert {c["labelled"] for c in fine_tuned if c["protocol"] == "0.01"} == {2}
     assert "**1 % labels** (2 labelled samples)" in readme
     gain = {s: r["differences"][s]["0.01"]["openess - random"] for s in r["summary"]}
-    assert all(gain[s]["low"] > 0 for s in ("frame2voxel", "frame2recon")) and all(g["mean"] < 5 for g in gain.values())
-    assert (f"short of the +5 target: {gain['frame2voxel']['mean']:+.1f} and {gain['frame2recon']['mean']:+.1f} "
+    assert gain["frame2voxel"]["low"] > 0 and gain["frame2recon"]["low"] <= 0 <= gain["frame2recon"]["high"]
+    assert all(g["mean"] < 5 for g in gain.values())
+    assert "real on frame2voxel (its interval lies above 0), not shown on frame2recon (its interval contains 0)" in readme
+    assert (f"short of the +5 target on both: {gain['frame2voxel']['mean']:+.1f} and {gain['frame2recon']['mean']:+.1f} "
             f"mIoU; on spikes {gain['frame2spike']['mean']:+.1f}") in readme
     spikes = r["summary"]["frame2spike"]
     means = [spikes[i][p]["miou_mean"] for i in spikes for p in ("0.05", "0.1", "0.2")]
