@@ -77,32 +77,41 @@ def test_ablations_are_the_bundled_study_with_one_option_changed():
             assert cfg[key] == changed.get(key, base[key]), (name, key)
 
 
+def init_name(init: str) -> str:
+    """The README's short name of an initialisation: random, MaskCLIP, dense teacher, OpenESS."""
+    return {"random": "random", "maskclip": "MaskCLIP", "dense_teacher": "dense teacher", "openess": "OpenESS"}[init]
+
+
 def test_readme_early_stopping_ablation_is_its_file():
     study = R.load_efficient(ABLATIONS / "recon_full_no_early_stop.json")
     cmp = R.variant_comparison(BUNDLED, study, "frame2recon")
+    assert list(cmp["rows"]) == list(R.INITS)                                      # all four initialisations
     cap = BUNDLED["schedules"]["full"]["max_steps"]
     full = [c for c in study["cells"] if c["protocol"] == "full"]
-    assert len(full) == 9 and all(c["steps_run"] == cap for c in full)            # "every run all 480 steps"
+    assert len(full) == 12 and all(c["steps_run"] == cap for c in full)           # "every run all 480 steps"
     # the cells the change cannot touch are identical: every LP probe, every Full run that had not stopped early
     assert "in the first, every LP probe and every Full run that had not stopped early" in README
     assert all(cmp["change"][i]["LP"]["diffs"] == [0, 0, 0] for i in cmp["rows"])
-    ran_out = {(c["init"], c["seed"]) for c in BUNDLED["cells"]
-               if (c["setting"], c["protocol"]) == ("frame2recon", "full") and c["steps_run"] == cap}
+    bundled_full = [c for c in BUNDLED["cells"] if (c["setting"], c["protocol"]) == ("frame2recon", "full")]
+    ran_out = {(c["init"], c["seed"]) for c in bundled_full if c["steps_run"] == cap}
     kept = [d for i in cmp["rows"] for s, d in zip(cmp["seeds"], cmp["change"][i]["full"]["diffs"]) if (i, s) in ran_out]
-    assert len(kept) == 3 and kept == [0, 0, 0]
-    gap = {i: row["full"]["variant"] - row["LP"]["variant"] for i, row in cmp["rows"].items()}
-    words = "; ".join(f"{R.INIT_LABELS[i].split(' (')[0].replace(' pseudo-labels', '').replace('Random init.', 'random')} "
-                      f"{row['full']['variant']:.1f} (was {row['full']['base']:.1f}, {interval(cmp['change'][i]['full'])})"
-                      for i, row in cmp["rows"].items())
+    assert len(kept) == len(ran_out) > 0 and all(d == 0 for d in kept)
+    words = "; ".join(f"{init_name(i)} {row['full']['variant']:.1f} (was {row['full']['base']:.1f}, "
+                      f"{interval(cmp['change'][i]['full'])})" for i, row in cmp["rows"].items())
     assert f"Full becomes {words} mIoU" in README
-    dense = [c for c in BUNDLED["cells"] if (c["setting"], c["init"], c["protocol"]) == ("frame2recon", "dense_teacher", "full")]
-    assert all(c["steps_run"] == cap for c in dense)                               # "had already run all 480 steps"
-    dense_gap = R.cell_mean(BUNDLED, "frame2recon", "dense_teacher", "full") - R.cell_mean(BUNDLED, "frame2recon", "dense_teacher", "LP")
-    assert f"(Full − LP {dense_gap:+.1f})" in README
-    assert gap["random"] >= 10 and all(g < 10 for i, g in gap.items() if i != "random") and dense_gap < 10
-    mask = [c for c in BUNDLED["cells"] if (c["setting"], c["init"], c["protocol"]) == ("frame2recon", "maskclip", "full")]
-    assert all(c["steps_run"] < cap for c in mask) and cmp["change"]["maskclip"]["full"]["low"] > 0
-    assert f"cost MaskCLIP's row {interval(cmp['change']['maskclip']['full'])}" in README
+    gap = {i: row["full"]["variant"] - row["LP"]["variant"] for i, row in cmp["rows"].items()}
+    assert "Full − LP is then " + ", ".join(f"{init_name(i)} {g:+.1f}" for i, g in gap.items()) in README
+    assert gap["random"] >= 10 and all(g < 10 for i, g in gap.items() if i != "random")
+    # "cost the rows whose three runs had all stopped early": their change lies above 0 ...
+    all_stopped = [i for i in R.INITS if all(c["steps_run"] < cap for c in bundled_full if c["init"] == i)]
+    assert all_stopped == ["random", "maskclip"]
+    assert all(cmp["change"][i]["full"]["low"] > 0 for i in all_stopped)
+    cost = " and ".join(f"{init_name(i)}'s {interval(cmp['change'][i]['full'])}" for i in all_stopped)
+    assert f"early stopping at a dip of the hold-out curve cost {cost}" in README
+    # ... and the intervals of the rows that kept a run contain 0
+    assert all(cmp["change"][i]["full"]["low"] < 0 for i in R.INITS if i not in all_stopped)
+    means = [row["full"]["variant"] for row in cmp["rows"].values()]
+    assert max(means) - min(means) < 1 and "the four initialisations end within 1 mIoU of each other" in README
     rising, runs = R.still_improving({"cells": full})
     assert f"{rising} of these {runs} runs peak at their last evaluation" in README and rising > runs / 2
     patience = BUNDLED["config"]["table3"]["patience"]
@@ -126,8 +135,16 @@ def test_readme_pretraining_ablation_is_its_file():
     gained = lead["0.01"]["variant"]["mean"] - lead["0.01"]["base"]["mean"]
     assert gained > (5 - lead["0.01"]["base"]["mean"]) / 2
     assert lead["0.01"]["variant"]["low"] < 5 < lead["0.01"]["variant"]["high"]
-    # "OpenESS leads MaskCLIP's at LP and at 1 %, the dense teacher's gains the most and stays ahead at both"
-    for p in ("LP", "0.01"):
-        rows = {i: cmp["rows"][i][p]["variant"] for i in label}
-        assert rows["maskclip"] < rows["openess"] < rows["dense_teacher"], (p, rows)
-        assert max(label, key=lambda i: cmp["change"][i][p]["mean"]) == "dense_teacher"
+    # "At LP OpenESS leads MaskCLIP's, but the dense teacher's gains the most and stays ahead"
+    rows = {i: cmp["rows"][i]["LP"]["variant"] for i in label}
+    assert rows["maskclip"] < rows["openess"] < rows["dense_teacher"], rows
+    assert max(label, key=lambda i: cmp["change"][i]["LP"]["mean"]) == "dense_teacher"
+    # "At 1 % the three end within 0.3 mIoU of each other, and OpenESS's differences from each
+    # pseudo-label initialisation have intervals containing 0" (the variant's own paired intervals)
+    at_1 = [cmp["rows"][i]["0.01"]["variant"] for i in label]
+    assert max(at_1) - min(at_1) < 0.3
+    assert "At 1 % the three pre-trained initialisations end within 0.3 mIoU of each other" in README
+    variant_diffs = R.load_efficient(ABLATIONS / "pretrain500_voxel.json")["differences"]["frame2voxel"]["0.01"]
+    for other in ("maskclip", "dense_teacher"):
+        d = variant_diffs[f"openess - {other}"]
+        assert d["low"] < 0 < d["high"], (other, d)
