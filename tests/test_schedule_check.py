@@ -10,7 +10,7 @@ from openess_lite.experiments.study import OFFICIAL_LR
 
 from bench_modules import ROOT, squash
 
-SHORT_FILE = R.BUNDLE_DIR / "efficient_scale04.json"     # the earlier, shorter study
+SHORT_FILE = R.BUNDLE_DIR / "efficient_scale04.json"     # the same grid at epoch_scale 0.4
 LONG_FILE = R.BUNDLED_STUDY                              # the bundled one
 
 
@@ -93,25 +93,33 @@ def test_bundled_longer_study_holds_what_the_readme_says_of_it():
     assert squash(f"{len(table3_voxel)} cells and {len(selection)} schedule-selection runs") in readme
     n = stopping_counts(long)
     assert n["0.01"][1:] == n["0.05"][1:] == (0, 0)          # README: every 1 % and 5 % run stops early
-    assert n["0.1"][2] == 0                                   # ... no 10 % run is still improving
     assert squash(f"at 10 % {n['0.1'][1]} of {n['0.1'][0]} runs and at 20 % {n['0.2'][1]} of {n['0.2'][0]} "
                   f"use all {max_steps['0.1']} steps") in readme
-    assert squash(f"{n['0.2'][2]} of the 20 % runs and {n['full'][2]} of the Full runs peak at their last "
-                  f"evaluation") in readme
+    assert squash(f"{n['0.1'][2]} of the 10 % runs, {n['0.2'][2]} of the 20 % runs and {n['full'][2]} of the "
+                  f"Full runs peak at their last evaluation") in readme
     assert squash(f"{n['full'][1]} of the {n['full'][0]} Full runs use all {max_steps['full']} steps") in readme
     d = cmp["openess_minus_random"]
     assert all(d[p]["long"]["low"] > 0 for p in budgets)
+    assert all(d[p]["long"]["high"] - d[p]["long"]["low"] < d[p]["short"]["high"] - d[p]["short"]["low"]
+               for p in budgets)                              # "each is narrower than at the shorter length"
     assert d["full"]["long"]["low"] < 0 < d["full"]["long"]["high"]
 
 
-def test_readme_states_the_earlier_studys_schedule():
-    """README: the 0.4 file is the same grid at ``--epoch-scale 0.4``, at most 100 steps per budget and
-    192 for Full; both from its own schedules."""
+def test_readme_states_the_shorter_studys_schedule():
+    """README: the 0.4 file is Table 3's frame2voxel half of the same study at ``--epoch-scale 0.4``, at
+    most 100 steps per budget and 192 for Full (from its own schedules), from the bundled study's
+    pre-training checkpoints."""
     short = R.load_efficient(SHORT_FILE)
+    assert list(short["config"]) == ["table3"] and {c["setting"] for c in short["cells"]} == {"frame2voxel"}
+    assert len(short["cells"]) == 72 and "--checkpoints results/efficient/checkpoints" in short["config"]["table3"]["command"]
+    long_cfg = R.load_efficient(LONG_FILE)["config"]["table3"]
+    for key in ("seeds", "pretrain_steps", "lr_grid", "patience", "eval_every", "probe_steps", "teachers"):
+        assert short["config"]["table3"][key] == long_cfg[key], key
     steps = {p: s["max_steps"] for p, s in short["schedules"].items()}
     assert all(c["epoch_scale"] == 0.4 for c in short["config"].values())
     assert max(v for p, v in steps.items() if p != "full") == 100 and steps["full"] == 192
-    assert squash("grid at `--epoch-scale 0.4` (at most 100 steps per budget, 192 for Full)") in \
+    assert squash("frame2voxel half of the same study at `--epoch-scale 0.4` (at most 100 steps per budget, "
+                  "192 for Full)") in \
         squash((ROOT / "README.md").read_text())
 
 

@@ -286,11 +286,11 @@ print(P.efficient_sentence(study))
 # ### How long to fine-tune: the official length against a shorter one
 #
 # The bundled study fine-tunes for the official configs' epochs (`epoch_scale` in its `config`).
-# An earlier run of the same grid for a fraction of them, kept as
-# `data/annotation_efficient/efficient_scale04.json`, shows what a shorter schedule costs. Table 3's
-# frame2voxel half (the four initialisations, LP to Full, the same three seeds, the learning rates
-# chosen on the training hold-out at each length) is compared. Left: the shorter run; right: the
-# bundled study.
+# Table 3's frame2voxel half of the same study, rerun for a fraction of them from the same
+# pre-training checkpoints and kept as `data/annotation_efficient/efficient_scale04.json`, shows what
+# a shorter schedule costs: the four initialisations, LP to Full, the same three seeds, the learning
+# rates chosen on the training hold-out at each length. Left: the shorter run; right: the bundled
+# study.
 # Three things change, and the cell after the plot asserts each: full supervision ends at least 10
 # points above linear probing for every initialisation; fewer runs are still improving at the end;
 # and OpenESS's gain over random at every budget from 1 % to 20 % has its whole 95 % interval above
@@ -298,12 +298,12 @@ print(P.efficient_sentence(study))
 # shrank is the spread between seeds (each interval is narrower than at the shorter length), not the gap.
 
 # %%
-earlier = P.load_efficient(P.BUNDLED_STUDY.parent / "efficient_scale04.json")
-length = P.schedule_comparison(earlier, study)
+short_run = P.load_efficient(P.BUNDLED_STUDY.parent / "efficient_scale04.json")
+length = P.schedule_comparison(short_run, study)
 assert length["epoch_scale"]["long"] == 1 > length["epoch_scale"]["short"]     # the official length, and a shorter
 fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
 shorter = f"epoch_scale {length['epoch_scale']['short']:g}"
-for ax, (name, result) in zip(axes, ((shorter, earlier), ("official length (bundled study)", study))):
+for ax, (name, result) in zip(axes, ((shorter, short_run), ("official length (bundled study)", study))):
     P.plot_budgets(result, SETTING, ax)
     ax.set_title(f"{SETTING}, {name}", fontsize=9)
 plt.show()
@@ -335,16 +335,18 @@ for c in official_claims:
 # initialisation's cells.
 #
 # * **Early stopping, on reconstructions.** On frame2recon, Full stays below LP + 10 for the
-#   pre-trained initialisations, and some of their Full runs stopped early, at a dip of a noisy
-#   hold-out curve. Run without early stopping (`--patience 1000`), MaskCLIP's row, whose three runs
-#   had all stopped early, gains with its whole interval above zero. Yet Full − LP stays below 10
-#   for every pre-trained initialisation (black lines: LP + 10), so early stopping is not the whole
-#   story: the linear probe on reconstructions is strong, and the official Full schedule ends while
-#   most of these runs still improve.
+#   pre-trained initialisations, and most of their Full runs stopped early, at a dip of a noisy
+#   hold-out curve. Run without early stopping (`--patience 1000`), the rows whose three runs had
+#   all stopped early (random's and MaskCLIP's) gain with their whole interval above zero, and the
+#   four initialisations end within 1 mIoU of each other. Yet Full − LP stays below 10 for every
+#   pre-trained initialisation (black lines: LP + 10), so early stopping is not the whole story: the
+#   linear probe on reconstructions is strong, and the official Full schedule ends while most of
+#   these runs still improve.
 # * **Pre-training length, on voxel grids.** Pre-training for the annotation-free run's 500 steps
 #   instead of 60 lifts OpenESS at LP and at 1 % (both intervals above zero) and widens its lead over
 #   random at 1 %. The dense teacher's pseudo-labels (T2E alone) gain more at LP, so OpenESS still
-#   does not lead them there.
+#   does not lead them there; at 1 % the three pre-trained initialisations end within a third of a
+#   mIoU point of each other.
 
 # %%
 ablations = openess_lite.DATA_DIR.parent / "annotation_efficient"
@@ -362,21 +364,19 @@ plt.show()
 full_cap = study["schedules"]["full"]["max_steps"]
 bundled_gap = {i: P.cell_mean(study, "frame2recon", i, "full") - P.cell_mean(study, "frame2recon", i, "LP") for i in P.INITS}
 assert all(gap < 10 for i, gap in bundled_gap.items() if i != "random"), bundled_gap   # Full < LP + 10 in the bundled study
-ran_out = {(c["init"], c["seed"]) for c in study["cells"]       # bundled Full runs that did not stop early
-           if (c["setting"], c["protocol"]) == ("frame2recon", "full") and c["steps_run"] == full_cap}
+bundled_full = [c for c in study["cells"] if (c["setting"], c["protocol"]) == ("frame2recon", "full")]
+ran_out = {(c["init"], c["seed"]) for c in bundled_full if c["steps_run"] == full_cap}   # did not stop early
+assert 0 < len(ran_out) < len(bundled_full) / 2                                         # most stopped early
 for init, by_protocol in no_stop["change"].items():
     assert by_protocol["LP"]["diffs"] == [0, 0, 0]
     assert all(d == 0 for s, d in zip(no_stop["seeds"], by_protocol["full"]["diffs"]) if (init, s) in ran_out)
 assert all(d["diffs"] == [0, 0, 0] for d in longer["change"]["random"].values())
-maskclip_full = [c for c in study["cells"] if (c["setting"], c["init"], c["protocol"]) == ("frame2recon", "maskclip", "full")]
-assert len(maskclip_full) == 3 and all(c["steps_run"] < full_cap for c in maskclip_full)   # all three stopped early
-assert no_stop["change"]["maskclip"]["full"]["low"] > 0
+all_stopped = [i for i in P.INITS if not any(init == i for init, _ in ran_out)]
+assert all_stopped == ["random", "maskclip"]
+assert all(no_stop["change"][i]["full"]["low"] > 0 for i in all_stopped)
+recon_full = [row["full"]["variant"] for row in no_stop["rows"].values()]
+assert len(recon_full) == len(P.INITS) and max(recon_full) - min(recon_full) < 1        # within 1 mIoU
 recon_gap = {i: row["full"]["variant"] - row["LP"]["variant"] for i, row in no_stop["rows"].items()}
-# the dense teacher's Full runs all ran their whole schedule in the bundled study: the same runs
-assert all(c["steps_run"] == full_cap for c in study["cells"]
-           if (c["setting"], c["init"], c["protocol"]) == ("frame2recon", "dense_teacher", "full"))
-recon_gap["dense_teacher"] = (P.cell_mean(study, "frame2recon", "dense_teacher", "full")
-                              - P.cell_mean(study, "frame2recon", "dense_teacher", "LP"))
 assert all(gap < 10 for i, gap in recon_gap.items() if i != "random"), recon_gap
 rising, runs = P.still_improving({"cells": [c for c in no_stop_study["cells"] if c["protocol"] == "full"]})
 assert rising > runs / 2
@@ -385,6 +385,8 @@ lead = longer["openess_minus_random"]["0.01"]
 assert lead["variant"]["mean"] > lead["base"]["mean"]
 assert longer["change"]["dense_teacher"]["LP"]["mean"] > longer["change"]["openess"]["LP"]["mean"]
 assert longer["rows"]["openess"]["LP"]["variant"] < longer["rows"]["dense_teacher"]["LP"]["variant"]
+at_1 = [longer["rows"][i]["0.01"]["variant"] for i in ("maskclip", "dense_teacher", "openess")]
+assert max(at_1) - min(at_1) < 0.3
 print("Full - LP on frame2recon without early stopping:", {i: round(g, 1) for i, g in recon_gap.items()})
 print("OpenESS - random at 1 %:", {k: f"{v['mean']:+.1f} [{v['low']:+.1f}, {v['high']:+.1f}]" for k, v in lead.items()})
 
