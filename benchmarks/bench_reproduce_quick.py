@@ -50,7 +50,9 @@ def main(argv=None) -> int:
         run = json.loads((Path(tmp) / "results" / "run.json").read_text())
     results = {"command": "openess reproduce --quick (fresh OPENESS_CACHE_DIR)", "wall_s": wall,
                "target_s": TARGET_S, "timings_s": run["timings_s"], "conditions": args.conditions,
-               "cpu_count": os.cpu_count()}
+               "cpu_count": os.cpu_count(),
+               # which teachers the timing is of (tests/test_bundle_teachers.py checks they are the bundled ones)
+               "teachers": run["teachers"], "cache_params": run["cache_params"]}
     if args.out:
         args.out.write_text(json.dumps(results, indent=2) + "\n")
     print(readme_sentence(results))

@@ -7,6 +7,7 @@ These tests recompute those from the files in data/synthetic/ and openess_lite/c
 replacing a teacher without regenerating what depends on it fails here, naming the stale file.
 """
 import json
+from pathlib import Path
 
 import pytest
 
@@ -47,3 +48,9 @@ def test_the_efficient_study_and_its_ablations_distilled_the_bundled_teachers(bu
     study = json.loads((R.BUNDLE_DIR / name).read_text())
     for part, cfg in study["config"].items():
         assert cfg["teachers"] == bundled_ids, f"{name} ({part}) is stale: rerun it on the bundled teachers"
+
+
+def test_the_quick_benchmark_timed_the_bundled_teachers(bundled_ids):
+    """README quotes ``benchmarks/quick_results.json``; its cache build depends on the teachers' size."""
+    timing = json.loads((Path(__file__).resolve().parents[1] / "benchmarks" / "quick_results.json").read_text())
+    assert _run_teachers(timing) == bundled_ids, "benchmarks/quick_results.json is stale: rerun it alone"
