@@ -53,7 +53,9 @@ from openess_lite.experiments.annotation_free import TEACHER_ROWS
 from openess_lite.models import load_model
 from openess_lite.viz import prediction_gallery
 
-torch.set_num_threads(1)
+# torch's default threads (every core): on a fresh clone the first build of the test split's teacher
+# cache is most of this notebook's time, and it runs faster on more cores (the cache comes out bitwise
+# the same)
 SMALL = os.environ.get("OPENESS_CI_SMALL") == "1"
 NAMES = list(class_names("synthetic"))
 t_notebook = time.time()
@@ -66,8 +68,8 @@ t_notebook = time.time()
 # it (`openess_voxel.md`) records the command and the test metrics it reached. The teacher cache of
 # the test split gives the frames' pseudo-labels and the class text embeddings. It is the kit's own
 # cache (`cache/`, keyed by the teachers, readouts and frame teacher the model was trained with): the
-# first notebook or `openess reproduce` run that needs it builds it (about a minute: the teachers'
-# sliding-window readouts), every later one reuses it.
+# first notebook or `openess reproduce` run that needs it builds it (about a minute on two cores: the
+# teachers' sliding-window readouts), every later one reuses it.
 
 # %%
 model, info = load_model(DATA_DIR / "openess_voxel.pt")
