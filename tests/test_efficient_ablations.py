@@ -70,7 +70,8 @@ def test_ablations_are_the_bundled_study_with_one_option_changed():
     """Same teachers, data, seeds and fine-tuning length as the bundled study; only the named option differs."""
     base = BUNDLED["config"]["table3"]
     for name, changed in (("recon_full_no_early_stop.json", {"patience": 1000, "lr_grid": [0.001]}),
-                          ("pretrain500_voxel.json", {"pretrain_steps": 500})):
+                          ("pretrain500_voxel.json", {"pretrain_steps": 500}),
+                          ("voxel_no_early_stop.json", {"patience": 1000, "lr_grid": [0.001]})):
         cfg = R.load_efficient(ABLATIONS / name)["config"]["table3"]
         assert cfg["teachers"] == base["teachers"] and cfg["data"] == base["data"], name
         for key in ("seeds", "epoch_scale", "probe_steps", "eval_every", "patience", "pretrain_steps", "lr_grid"):
@@ -148,3 +149,37 @@ def test_readme_pretraining_ablation_is_its_file():
     for other in ("maskclip", "dense_teacher"):
         d = variant_diffs[f"openess - {other}"]
         assert d["low"] < 0 < d["high"], (other, d)
+
+
+def test_readme_voxel_early_stopping_ablation_is_its_file():
+    """The third ablation: frame2voxel's Table 3 half in the official form (no early stopping), at the
+    learning rate the bundled study's hold-out chose for every budget."""
+    study = R.load_efficient(ABLATIONS / "voxel_no_early_stop.json")
+    assert all(s["lr"] == 0.001 for s in BUNDLED["schedules"].values())          # the pinned rate is the chosen one
+    cmp = R.variant_comparison(BUNDLED, study, "frame2voxel")
+    assert list(cmp["rows"]) == list(R.INITS)
+    caps = {p: s["max_steps"] for p, s in BUNDLED["schedules"].items()}
+    tuned = [c for c in study["cells"] if c["protocol"] != "LP"]
+    assert len(tuned) == 60 and all(c["steps_run"] == caps[c["protocol"]] for c in tuned)   # every run its whole schedule
+    protocols = [p for p in cmp["change"]["random"] if p != "LP"]
+    assert protocols == ["0.01", "0.05", "0.1", "0.2", "full"]
+    # the cells the change cannot touch: every LP probe and every bundled run that used its whole schedule
+    assert "in the third, every LP probe and every run that had used its whole schedule" in README
+    assert all(cmp["change"][i]["LP"]["diffs"] == [0, 0, 0] for i in cmp["rows"])
+    ran_out = {(c["init"], c["protocol"], c["seed"]) for c in BUNDLED["cells"]
+               if c["setting"] == "frame2voxel" and c["protocol"] != "LP" and c["steps_run"] == caps[c["protocol"]]}
+    paired = {(i, p, s): d for i in cmp["rows"] for p in protocols
+              for s, d in zip(cmp["seeds"], cmp["change"][i][p]["diffs"])}
+    assert ran_out and all(paired[k] == 0 for k in ran_out if k[0] in cmp["rows"])
+    identical = sum(d == 0 for d in paired.values())
+    assert f"{identical} of its {len(paired)} fine-tuning runs come out identical" in README and len(paired) == 60
+    changes = [cmp["change"][i][p] for i in cmp["rows"] for p in protocols]
+    largest = max(abs(c["mean"]) for c in changes)
+    assert f"no initialisation's mean moves by more than {largest:.1f} mIoU at any budget" in README
+    assert f"within {largest:.1f} mIoU, what the official form gives" in README
+    assert all(c["low"] <= 0 <= c["high"] for c in changes)                       # "every change's interval contains 0"
+    lead = cmp["openess_minus_random"]
+    words = "; ".join(f"{R.column_label(p)} {interval(lead[p]['variant'])} (was {interval(lead[p]['base'])})"
+                      for p in protocols)
+    assert f"OpenESS − random is {words}." in README
+    assert lead["0.01"]["variant"]["mean"] < 5                                      # "not what keeps the 1 % gain under +5"

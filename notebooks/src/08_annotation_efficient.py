@@ -391,6 +391,34 @@ print("Full - LP on frame2recon without early stopping:", {i: round(g, 1) for i,
 print("OpenESS - random at 1 %:", {k: f"{v['mean']:+.1f} [{v['low']:+.1f}, {v['high']:+.1f}]" for k, v in lead.items()})
 
 # %% [markdown]
+# ### Is early stopping the kit's or the paper's?
+#
+# The kit's. The official configs train every epoch of their schedule; the study stops a run
+# after three hold-out evaluations without improvement, to save CPU time. A third bundled study,
+# `voxel_no_early_stop.json`, reruns the frame2voxel half of Table 3 in the official form
+# (`--patience 1000`: every run its whole schedule, still keeping its best hold-out weights, at
+# the learning rate the hold-out chose). Most runs come out identical, because their best hold-out
+# weights came before the point where they stopped. No mean moves by as much as half a mIoU
+# point, every change's interval contains zero, and OpenESS's gain over random is what it was.
+# So on voxel grids the early stopping does not shape Table 3; on reconstructions (the first
+# ablation above) it did, for the rows whose runs all stopped at a dip.
+
+# %%
+official_form = P.variant_comparison(study, P.load_efficient(ablations / "voxel_no_early_stop.json"), SETTING)
+tuned = [p for p in official_form["change"]["random"] if p != "LP"]
+changes = {(i, p): official_form["change"][i][p] for i in official_form["rows"] for p in tuned}
+paired = [d for c in changes.values() for d in c["diffs"]]
+assert sum(d == 0 for d in paired) > len(paired) / 2                  # most runs identical
+assert max(abs(c["mean"]) for c in changes.values()) < 0.5            # no mean moves by half a point
+assert all(c["low"] <= 0 <= c["high"] for c in changes.values())      # every interval contains zero
+for p in tuned:
+    lead = official_form["openess_minus_random"][p]
+    assert abs(lead["variant"]["mean"] - lead["base"]["mean"]) < 0.5, (p, lead)
+    print(f"OpenESS - random at {P.column_label(p)}: {lead['variant']['mean']:+.1f} "
+          f"[{lead['variant']['low']:+.1f}, {lead['variant']['high']:+.1f}] without early stopping, "
+          f"{lead['base']['mean']:+.1f} with it")
+
+# %% [markdown]
 # ### Why the kit's numbers differ from the paper's
 #
 # The side tables are not comparable in absolute terms, and the gaps need not match either:

@@ -54,7 +54,8 @@ from .finetune import (OFFICIAL_EPOCHS, OFFICIAL_LR, checkpoint_from_model, fine
                        official_steps, openess_model, pretrain)
 from .paper_tables import PAPER_PER_CLASS_EFFICIENT, PAPER_TABLE2, PAPER_TABLE3, PAPER_TABLE4
 from .probe import fit_linear_head, linear_probe, random_model, sample_pixel_features, set_classifier
-from .report import (ABLATION_INITS, BUNDLED_STUDY, INITS, cell_mean, check_targets, claim_sentence, efficient_sentence, gain_claims,
+from .report import (ABLATION_INITS, BUNDLED_STUDY, INITS, cell_mean, check_targets, claim_sentence, column_label,
+                     efficient_sentence, gain_claims,
                      load_efficient,
                      merge_studies, per_class_markdown, plot_budgets, plot_variant, schedule_comparison, schedule_sentence,
                      schedules_markdown, still_improving, summarise, variant_comparison,
@@ -67,7 +68,7 @@ __all__ = ["BUDGETS", "INITS", "ABLATION_INITS", "PARTS", "SUPERPIXEL_COUNTS", "
            "OFFICIAL_EPOCHS", "OFFICIAL_LR", "EfficientConfig", "run_efficient", "study_cells", "summarise",
            "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
            "superpixel_markdown", "schedules_markdown", "schedule_comparison", "schedule_sentence", "still_improving",
-           "variant_comparison",
+           "variant_comparison", "column_label",
            "plot_budgets", "plot_variant", "write_efficient", "merge_studies",
            "load_efficient", "efficient_sentence", "gain_claims", "claim_sentence", "PAPER_TABLE2", "PAPER_TABLE3", "PAPER_TABLE4",
            "PAPER_PER_CLASS_EFFICIENT", "BUNDLED_STUDY", "method_configs", "run_annotation_free"]
