@@ -42,7 +42,7 @@ def test_the_bundled_event_network_distilled_the_bundled_teachers(bundled_ids):
     assert _run_teachers(record["run"]) == bundled_ids, "openess_voxel.pt is stale: re-export it with the run"
 
 
-@pytest.mark.parametrize("name", ["efficient_results.json", "recon_full_no_early_stop.json", "pretrain500_voxel.json",
+@pytest.mark.parametrize("name", ["efficient_results.json", "recon_no_early_stop.json", "pretrain500_voxel.json",
                                   "efficient_scale04.json", "voxel_no_early_stop.json"])
 def test_the_efficient_study_and_its_ablations_distilled_the_bundled_teachers(bundled_ids, name):
     study = json.loads((R.BUNDLE_DIR / name).read_text())

@@ -69,7 +69,7 @@ def interval(d):
 def test_ablations_are_the_bundled_study_with_one_option_changed():
     """Same teachers, data, seeds and fine-tuning length as the bundled study; only the named option differs."""
     base = BUNDLED["config"]["table3"]
-    for name, changed in (("recon_full_no_early_stop.json", {"patience": 1000, "lr_grid": [0.001]}),
+    for name, changed in (("recon_no_early_stop.json", {"patience": 1000, "lr_grid": [0.001]}),
                           ("pretrain500_voxel.json", {"pretrain_steps": 500}),
                           ("voxel_no_early_stop.json", {"patience": 1000, "lr_grid": [0.001]})):
         cfg = R.load_efficient(ABLATIONS / name)["config"]["table3"]
@@ -84,14 +84,14 @@ def init_name(init: str) -> str:
 
 
 def test_readme_early_stopping_ablation_is_its_file():
-    study = R.load_efficient(ABLATIONS / "recon_full_no_early_stop.json")
+    study = R.load_efficient(ABLATIONS / "recon_no_early_stop.json")
     cmp = R.variant_comparison(BUNDLED, study, "frame2recon")
     assert list(cmp["rows"]) == list(R.INITS)                                      # all four initialisations
     cap = BUNDLED["schedules"]["full"]["max_steps"]
     full = [c for c in study["cells"] if c["protocol"] == "full"]
     assert len(full) == 12 and all(c["steps_run"] == cap for c in full)           # "every run all 480 steps"
     # the cells the change cannot touch are identical: every LP probe, every Full run that had not stopped early
-    assert "in the first, every LP probe and every Full run that had not stopped early" in README
+    assert "in the first and the third, every LP probe and every run that had used its whole schedule" in README
     assert all(cmp["change"][i]["LP"]["diffs"] == [0, 0, 0] for i in cmp["rows"])
     bundled_full = [c for c in BUNDLED["cells"] if (c["setting"], c["protocol"]) == ("frame2recon", "full")]
     ran_out = {(c["init"], c["seed"]) for c in bundled_full if c["steps_run"] == cap}
@@ -151,35 +151,48 @@ def test_readme_pretraining_ablation_is_its_file():
         assert d["low"] < 0 < d["high"], (other, d)
 
 
-def test_readme_voxel_early_stopping_ablation_is_its_file():
-    """The third ablation: frame2voxel's Table 3 half in the official form (no early stopping), at the
-    learning rate the bundled study's hold-out chose for every budget."""
-    study = R.load_efficient(ABLATIONS / "voxel_no_early_stop.json")
+def official_form(name: str, setting: str, protocols) -> dict:
+    """An ablation without early stopping (``--patience 1000``) against the bundled study, on
+    ``protocols``: every run its whole schedule at the learning rate the bundled hold-out chose, the
+    cells that cannot change identical; returns the README's figures."""
+    study = R.load_efficient(ABLATIONS / name)
     assert all(s["lr"] == 0.001 for s in BUNDLED["schedules"].values())          # the pinned rate is the chosen one
-    cmp = R.variant_comparison(BUNDLED, study, "frame2voxel")
+    cmp = R.variant_comparison(BUNDLED, study, setting)
     assert list(cmp["rows"]) == list(R.INITS)
     caps = {p: s["max_steps"] for p, s in BUNDLED["schedules"].items()}
     tuned = [c for c in study["cells"] if c["protocol"] != "LP"]
-    assert len(tuned) == 60 and all(c["steps_run"] == caps[c["protocol"]] for c in tuned)   # every run its whole schedule
-    protocols = [p for p in cmp["change"]["random"] if p != "LP"]
-    assert protocols == ["0.01", "0.05", "0.1", "0.2", "full"]
-    # the cells the change cannot touch: every LP probe and every bundled run that used its whole schedule
-    assert "in the third, every LP probe and every run that had used its whole schedule" in README
+    assert all(c["steps_run"] == caps[c["protocol"]] for c in tuned)              # every run its whole schedule
     assert all(cmp["change"][i]["LP"]["diffs"] == [0, 0, 0] for i in cmp["rows"])
-    ran_out = {(c["init"], c["protocol"], c["seed"]) for c in BUNDLED["cells"]
-               if c["setting"] == "frame2voxel" and c["protocol"] != "LP" and c["steps_run"] == caps[c["protocol"]]}
+    ran_out = {(c["init"], c["protocol"], c["seed"]) for c in BUNDLED["cells"] if c["setting"] == setting
+               and c["protocol"] in protocols and c["steps_run"] == caps[c["protocol"]] and c["init"] in R.INITS}
     paired = {(i, p, s): d for i in cmp["rows"] for p in protocols
               for s, d in zip(cmp["seeds"], cmp["change"][i][p]["diffs"])}
-    assert ran_out and all(paired[k] == 0 for k in ran_out if k[0] in cmp["rows"])
-    identical = sum(d == 0 for d in paired.values())
-    assert f"{identical} of its {len(paired)} fine-tuning runs come out identical" in README and len(paired) == 60
+    assert all(paired[k] == 0 for k in ran_out)                                  # the cells it cannot touch
     changes = [cmp["change"][i][p] for i in cmp["rows"] for p in protocols]
-    largest = max(abs(c["mean"]) for c in changes)
-    assert f"no initialisation's mean moves by more than {largest:.1f} mIoU at any budget" in README
-    assert f"within {largest:.1f} mIoU, what the official form gives" in README
-    assert all(c["low"] <= 0 <= c["high"] for c in changes)                       # "every change's interval contains 0"
     lead = cmp["openess_minus_random"]
-    words = "; ".join(f"{R.column_label(p)} {interval(lead[p]['variant'])} (was {interval(lead[p]['base'])})"
-                      for p in protocols)
-    assert f"OpenESS − random is {words}." in README
-    assert lead["0.01"]["variant"]["mean"] < 5                                      # "not what keeps the 1 % gain under +5"
+    return {"runs": len(paired), "identical": sum(d == 0 for d in paired.values()),
+            "largest": max(abs(c["mean"]) for c in changes),
+            "all_contain_0": all(c["low"] <= 0 <= c["high"] for c in changes), "lead": lead,
+            "lead_words": "; ".join(f"{R.column_label(p)} {interval(lead[p]['variant'])} (was {interval(lead[p]['base'])})"
+                                    for p in protocols)}
+
+
+def test_readme_recon_budgets_without_early_stopping_are_its_file():
+    """The first ablation at 1 % to 20 %: early stopping changed little there."""
+    f = official_form("recon_no_early_stop.json", "frame2recon", ["0.01", "0.05", "0.1", "0.2"])
+    assert f"{f['identical']} of the {f['runs']} runs come out identical" in README and f["runs"] == 48
+    assert f"no initialisation's mean moves by more than {f['largest']:.1f} mIoU at any budget" in README
+    assert f["all_contain_0"] and f"every change's interval contains 0, and OpenESS − random is {f['lead_words']}." in README
+    assert f["lead"]["0.01"]["variant"]["low"] < 0                               # the 1 % gain still not shown
+
+
+def test_readme_voxel_early_stopping_ablation_is_its_file():
+    """The third ablation: frame2voxel's Table 3 half in the official form (no early stopping)."""
+    f = official_form("voxel_no_early_stop.json", "frame2voxel", ["0.01", "0.05", "0.1", "0.2", "full"])
+    assert "in the first and the third, every LP probe and every run that had used its whole schedule" in README
+    assert f"{f['identical']} of its {f['runs']} fine-tuning runs come out identical" in README and f["runs"] == 60
+    assert f"no initialisation's mean moves by more than {f['largest']:.1f} mIoU at any budget" in README
+    assert f"within {f['largest']:.1f} mIoU, what the official form gives" in README
+    assert f["all_contain_0"]                                                    # "every change's interval contains 0"
+    assert f"OpenESS − random is {f['lead_words']}." in README
+    assert f["lead"]["0.01"]["variant"]["mean"] < 5                              # "not what keeps the 1 % gain under +5"

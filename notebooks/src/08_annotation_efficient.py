@@ -350,7 +350,7 @@ for c in official_claims:
 
 # %%
 ablations = openess_lite.DATA_DIR.parent / "annotation_efficient"
-no_stop_study = P.load_efficient(ablations / "recon_full_no_early_stop.json")
+no_stop_study = P.load_efficient(ablations / "recon_no_early_stop.json")
 no_stop = P.variant_comparison(study, no_stop_study, "frame2recon")
 longer = P.variant_comparison(study, P.load_efficient(ablations / "pretrain500_voxel.json"), SETTING)
 fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
@@ -400,8 +400,10 @@ print("OpenESS - random at 1 %:", {k: f"{v['mean']:+.1f} [{v['low']:+.1f}, {v['h
 # the learning rate the hold-out chose). Most runs come out identical, because their best hold-out
 # weights came before the point where they stopped. No mean moves by as much as half a mIoU
 # point, every change's interval contains zero, and OpenESS's gain over random is what it was.
-# So on voxel grids the early stopping does not shape Table 3; on reconstructions (the first
-# ablation above) it did, for the rows whose runs all stopped at a dip.
+# So on voxel grids the early stopping does not shape Table 3. The first ablation above ran
+# reconstructions the same way at every budget: there it mattered at Full only, for the rows whose
+# runs had all stopped at a dip. At 1 % to 20 % most of its runs come out identical too, no mean
+# moves by a whole point, and every interval contains zero (the cell asserts both halves).
 
 # %%
 official_form = P.variant_comparison(study, P.load_efficient(ablations / "voxel_no_early_stop.json"), SETTING)
@@ -411,6 +413,9 @@ paired = [d for c in changes.values() for d in c["diffs"]]
 assert sum(d == 0 for d in paired) > len(paired) / 2                  # most runs identical
 assert max(abs(c["mean"]) for c in changes.values()) < 0.5            # no mean moves by half a point
 assert all(c["low"] <= 0 <= c["high"] for c in changes.values())      # every interval contains zero
+recon_budgets = [no_stop["change"][i][p] for i in no_stop["rows"] for p in ("0.01", "0.05", "0.1", "0.2")]
+assert sum(d == 0 for c in recon_budgets for d in c["diffs"]) > len(recon_budgets) * 3 / 2
+assert max(abs(c["mean"]) for c in recon_budgets) < 1 and all(c["low"] <= 0 <= c["high"] for c in recon_budgets)
 for p in tuned:
     lead = official_form["openess_minus_random"][p]
     assert abs(lead["variant"]["mean"] - lead["base"]["mean"]) < 0.5, (p, lead)
