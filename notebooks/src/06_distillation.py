@@ -46,7 +46,8 @@ from openess_lite import train as T
 from openess_lite.datasets.labels import colorize, class_names
 from openess_lite.datasets.synthetic import split_path
 
-torch.set_num_threads(1)          # the CI machine is small and shared
+# torch's default threads (every core): building this notebook's teacher cache is most of its time,
+# and it runs faster on more cores
 SMALL = os.environ.get("OPENESS_CI_SMALL") == "1"
 N_TRAIN = 16 if SMALL else 32     # samples of the bundled train split used here
 STEPS = 15 if SMALL else 30       # optimiser steps of the live run
