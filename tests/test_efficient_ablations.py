@@ -83,20 +83,43 @@ def init_name(init: str) -> str:
     return {"random": "random", "maskclip": "MaskCLIP", "dense_teacher": "dense teacher", "openess": "OpenESS"}[init]
 
 
-def test_readme_early_stopping_ablation_is_its_file():
-    study = R.load_efficient(ABLATIONS / "recon_no_early_stop.json")
-    cmp = R.variant_comparison(BUNDLED, study, "frame2recon")
-    assert list(cmp["rows"]) == list(R.INITS)                                      # all four initialisations
-    cap = BUNDLED["schedules"]["full"]["max_steps"]
-    full = [c for c in study["cells"] if c["protocol"] == "full"]
-    assert len(full) == 12 and all(c["steps_run"] == cap for c in full)           # "every run all 480 steps"
-    # the cells the change cannot touch are identical: every LP probe, every Full run that had not stopped early
-    assert "in the first and the third, every LP probe and every run that had used its whole schedule" in README
+def official_form(name: str, setting: str, protocols) -> dict:
+    """An ablation without early stopping (``--patience 1000``) against the bundled study, on
+    ``protocols``: every run its whole schedule at the learning rate the bundled hold-out chose, the
+    cells that cannot change identical (every LP probe, every bundled run that used its whole schedule);
+    returns the comparison and the README's figures."""
+    study = R.load_efficient(ABLATIONS / name)
+    assert all(s["lr"] == 0.001 for s in BUNDLED["schedules"].values())          # the pinned rate is the chosen one
+    cmp = R.variant_comparison(BUNDLED, study, setting)
+    assert list(cmp["rows"]) == list(R.INITS)
+    caps = {p: s["max_steps"] for p, s in BUNDLED["schedules"].items()}
+    tuned = [c for c in study["cells"] if c["protocol"] != "LP"]
+    assert all(c["steps_run"] == caps[c["protocol"]] for c in tuned)              # every run its whole schedule
     assert all(cmp["change"][i]["LP"]["diffs"] == [0, 0, 0] for i in cmp["rows"])
+    ran_out = {(c["init"], c["protocol"], c["seed"]) for c in BUNDLED["cells"] if c["setting"] == setting
+               and c["protocol"] in protocols and c["steps_run"] == caps[c["protocol"]] and c["init"] in R.INITS}
+    paired = {(i, p, s): d for i in cmp["rows"] for p in protocols
+              for s, d in zip(cmp["seeds"], cmp["change"][i][p]["diffs"])}
+    assert all(paired[k] == 0 for k in ran_out)                                  # the cells it cannot touch
+    changes = [cmp["change"][i][p] for i in cmp["rows"] for p in protocols]
+    lead = cmp["openess_minus_random"]
+    return {"cmp": cmp, "ran_out": len(ran_out), "runs": len(paired), "identical": sum(d == 0 for d in paired.values()),
+            "largest": max(abs(c["mean"]) for c in changes),
+            "all_contain_0": all(c["low"] <= 0 <= c["high"] for c in changes), "lead": lead,
+            "lead_words": "; ".join(f"{R.column_label(p)} {interval(lead[p]['variant'])} (was {interval(lead[p]['base'])})"
+                                    for p in protocols)}
+
+
+def test_readme_early_stopping_ablation_is_its_file():
+    """The first ablation at Full: what early stopping cost there."""
+    f = official_form("recon_no_early_stop.json", "frame2recon", ["full"])     # all four inits, every run 480 steps
+    cmp = f["cmp"]
+    cap = BUNDLED["schedules"]["full"]["max_steps"]
+    study = R.load_efficient(ABLATIONS / "recon_no_early_stop.json")
+    full = [c for c in study["cells"] if c["protocol"] == "full"]
+    assert len(full) == 12 and f["ran_out"] > 0                                    # some bundled Full runs kept
+    assert "in the first and the third, every LP probe and every run that had used its whole schedule" in README
     bundled_full = [c for c in BUNDLED["cells"] if (c["setting"], c["protocol"]) == ("frame2recon", "full")]
-    ran_out = {(c["init"], c["seed"]) for c in bundled_full if c["steps_run"] == cap}
-    kept = [d for i in cmp["rows"] for s, d in zip(cmp["seeds"], cmp["change"][i]["full"]["diffs"]) if (i, s) in ran_out]
-    assert len(kept) == len(ran_out) > 0 and all(d == 0 for d in kept)
     words = "; ".join(f"{init_name(i)} {row['full']['variant']:.1f} (was {row['full']['base']:.1f}, "
                       f"{interval(cmp['change'][i]['full'])})" for i, row in cmp["rows"].items())
     assert f"Full becomes {words} mIoU" in README
@@ -110,7 +133,8 @@ def test_readme_early_stopping_ablation_is_its_file():
     cost = " and ".join(f"{init_name(i)}'s {interval(cmp['change'][i]['full'])}" for i in all_stopped)
     assert f"early stopping at a dip of the hold-out curve cost {cost}" in README
     # ... and the intervals of the rows that kept a run contain 0
-    assert all(cmp["change"][i]["full"]["low"] < 0 for i in R.INITS if i not in all_stopped)
+    assert all(cmp["change"][i]["full"]["low"] < 0 < cmp["change"][i]["full"]["high"]
+               for i in R.INITS if i not in all_stopped)
     means = [row["full"]["variant"] for row in cmp["rows"].values()]
     assert max(means) - min(means) < 1 and "the four initialisations end within 1 mIoU of each other" in README
     rising, runs = R.still_improving({"cells": full})
@@ -124,7 +148,7 @@ def test_readme_pretraining_ablation_is_its_file():
     assert set(cmp["rows"]) == set(R.INITS)
     assert "in the second, random initialisation's cells" in README
     assert cmp["change"]["random"]["LP"]["diffs"] == cmp["change"]["random"]["0.01"]["diffs"] == [0, 0, 0]
-    label = {"maskclip": "MaskCLIP", "dense_teacher": "dense teacher", "openess": "OpenESS"}
+    label = {i: init_name(i) for i in ("maskclip", "dense_teacher", "openess")}
     for protocol, name in (("LP", "At LP"), ("0.01", "At 1 %")):
         words = "; ".join(f"{label[i]} {cmp['rows'][i][protocol]['variant']:.1f} (was {cmp['rows'][i][protocol]['base']:.1f}, "
                           f"{interval(cmp['change'][i][protocol])})" for i in label)
@@ -149,32 +173,6 @@ def test_readme_pretraining_ablation_is_its_file():
     for other in ("maskclip", "dense_teacher"):
         d = variant_diffs[f"openess - {other}"]
         assert d["low"] < 0 < d["high"], (other, d)
-
-
-def official_form(name: str, setting: str, protocols) -> dict:
-    """An ablation without early stopping (``--patience 1000``) against the bundled study, on
-    ``protocols``: every run its whole schedule at the learning rate the bundled hold-out chose, the
-    cells that cannot change identical; returns the README's figures."""
-    study = R.load_efficient(ABLATIONS / name)
-    assert all(s["lr"] == 0.001 for s in BUNDLED["schedules"].values())          # the pinned rate is the chosen one
-    cmp = R.variant_comparison(BUNDLED, study, setting)
-    assert list(cmp["rows"]) == list(R.INITS)
-    caps = {p: s["max_steps"] for p, s in BUNDLED["schedules"].items()}
-    tuned = [c for c in study["cells"] if c["protocol"] != "LP"]
-    assert all(c["steps_run"] == caps[c["protocol"]] for c in tuned)              # every run its whole schedule
-    assert all(cmp["change"][i]["LP"]["diffs"] == [0, 0, 0] for i in cmp["rows"])
-    ran_out = {(c["init"], c["protocol"], c["seed"]) for c in BUNDLED["cells"] if c["setting"] == setting
-               and c["protocol"] in protocols and c["steps_run"] == caps[c["protocol"]] and c["init"] in R.INITS}
-    paired = {(i, p, s): d for i in cmp["rows"] for p in protocols
-              for s, d in zip(cmp["seeds"], cmp["change"][i][p]["diffs"])}
-    assert all(paired[k] == 0 for k in ran_out)                                  # the cells it cannot touch
-    changes = [cmp["change"][i][p] for i in cmp["rows"] for p in protocols]
-    lead = cmp["openess_minus_random"]
-    return {"runs": len(paired), "identical": sum(d == 0 for d in paired.values()),
-            "largest": max(abs(c["mean"]) for c in changes),
-            "all_contain_0": all(c["low"] <= 0 <= c["high"] for c in changes), "lead": lead,
-            "lead_words": "; ".join(f"{R.column_label(p)} {interval(lead[p]['variant'])} (was {interval(lead[p]['base'])})"
-                                    for p in protocols)}
 
 
 def test_readme_recon_budgets_without_early_stopping_are_its_file():

@@ -68,8 +68,8 @@ t_notebook = time.time()
 # it (`openess_voxel.md`) records the command and the test metrics it reached. The teacher cache of
 # the test split gives the frames' pseudo-labels and the class text embeddings. It is the kit's own
 # cache (`cache/`, keyed by the teachers, readouts and frame teacher the model was trained with): the
-# first notebook or `openess reproduce` run that needs it builds it (about a minute on two cores: the
-# teachers' sliding-window readouts), every later one reuses it.
+# first notebook or `openess reproduce` run that needs it builds it (the teachers' sliding-window
+# readouts make that the slowest step of this notebook), every later one reuses it.
 
 # %%
 model, info = load_model(DATA_DIR / "openess_voxel.pt")

@@ -349,7 +349,7 @@ for c in official_claims:
 #   mIoU point of each other.
 
 # %%
-ablations = openess_lite.DATA_DIR.parent / "annotation_efficient"
+ablations = P.BUNDLED_STUDY.parent          # data/annotation_efficient/: the study and its ablations
 no_stop_study = P.load_efficient(ablations / "recon_no_early_stop.json")
 no_stop = P.variant_comparison(study, no_stop_study, "frame2recon")
 longer = P.variant_comparison(study, P.load_efficient(ablations / "pretrain500_voxel.json"), SETTING)
@@ -414,8 +414,10 @@ assert sum(d == 0 for d in paired) > len(paired) / 2                  # most run
 assert max(abs(c["mean"]) for c in changes.values()) < 0.5            # no mean moves by half a point
 assert all(c["low"] <= 0 <= c["high"] for c in changes.values())      # every interval contains zero
 recon_budgets = [no_stop["change"][i][p] for i in no_stop["rows"] for p in ("0.01", "0.05", "0.1", "0.2")]
-assert sum(d == 0 for c in recon_budgets for d in c["diffs"]) > len(recon_budgets) * 3 / 2
-assert max(abs(c["mean"]) for c in recon_budgets) < 1 and all(c["low"] <= 0 <= c["high"] for c in recon_budgets)
+recon_paired = [d for c in recon_budgets for d in c["diffs"]]
+assert sum(d == 0 for d in recon_paired) > len(recon_paired) / 2      # most runs identical
+assert max(abs(c["mean"]) for c in recon_budgets) < 1                 # no mean moves by a whole point
+assert all(c["low"] <= 0 <= c["high"] for c in recon_budgets)         # every interval contains zero
 for p in tuned:
     lead = official_form["openess_minus_random"][p]
     assert abs(lead["variant"]["mean"] - lead["base"]["mean"]) < 0.5, (p, lead)
