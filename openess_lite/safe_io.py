@@ -13,6 +13,7 @@ outside it, its name and a hash of its bytes.
 """
 from __future__ import annotations
 
+import contextlib
 import gzip
 import hashlib
 import io
@@ -98,6 +99,42 @@ def open_h5(path, what: str, remedy: str) -> h5py.File:
         return h5py.File(path, "r")
     except OSError as err:
         raise CorruptFileError(f"{what} {path} is truncated or not a readable HDF5 file ({err}); {remedy}") from err
+
+
+def partial_path(path, suffix: str = "") -> Path:
+    """The temporary name :func:`atomic_save` writes to: ``<name>.<pid>.partial<suffix>`` beside ``path``.
+
+    The process id makes it unique per process, so two processes saving the same file at once
+    (two shards of a study, two ranks of a distributed run) never write into one temporary file.
+    ``suffix`` is for writers that insist on an extension (``np.savez`` appends ``.npz`` otherwise).
+    """
+    path = Path(path)
+    return path.with_name(f"{path.name}.{os.getpid()}.partial{suffix}")
+
+
+@contextlib.contextmanager
+def atomic_save(path, suffix: str = ""):
+    """Write ``path`` whole or not at all: the one atomic writer of the kit.
+
+    Yields the temporary path (:func:`partial_path`); write the file there. When the block ends
+    normally the file is renamed onto ``path`` with ``os.replace`` (atomic on one file system), so
+    a reader sees the old file or the new one, never half of one. When the block raises (an error,
+    Ctrl-C) the temporary file is removed and ``path`` is left as it was. Parent folders are made.
+
+    Example
+    -------
+    >>> with atomic_save("results/summary.json") as tmp:      # doctest: +SKIP
+    ...     tmp.write_text(json.dumps(summary))
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = partial_path(path, suffix)
+    try:
+        yield tmp
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, path)
 
 
 def set_aside(path) -> Path:

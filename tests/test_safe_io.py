@@ -107,3 +107,23 @@ def test_load_or_set_aside(tmp_path):
     with pytest.raises(TypeError):
         load_or_set_aside(tmp_path / "other.pt", lambda p: load(p)["step"], "run")
     assert (tmp_path / "other.pt").exists()
+
+
+def test_atomic_save_renames_whole_or_leaves_the_old_file(tmp_path):
+    from openess_lite.safe_io import atomic_save, partial_path
+    target = tmp_path / "out" / "x.json"
+    with atomic_save(target) as tmp:
+        assert tmp == partial_path(target) and str(os.getpid()) in tmp.name   # pid-unique temporary name
+        tmp.write_text("first")
+        assert not target.exists()                                            # nothing under the real name yet
+    assert target.read_text() == "first"
+    with pytest.raises(RuntimeError):
+        with atomic_save(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("interrupted")
+    assert target.read_text() == "first"                                      # the old file survives
+    assert sorted(p.name for p in target.parent.iterdir()) == ["x.json"]      # and no temporary file is left
+    with atomic_save(tmp_path / "a.npz", suffix=".npz") as tmp:
+        assert tmp.name.endswith(".partial.npz")
+        np.savez(tmp, a=np.arange(3))
+    assert np.load(tmp_path / "a.npz")["a"].tolist() == [0, 1, 2]
