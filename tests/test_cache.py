@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from openess_lite import cache as C
+from openess_lite import frozen_teachers as FT
 from openess_lite.models.frame_encoder import build_frame_encoder
 from openess_lite.superpixels import slic
 
@@ -25,8 +26,8 @@ def split(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def teachers():
-    clip_teachers = {role: C.standin_teacher(name, (H, W)) for role, name in C.TEACHER_ROLES.items()}
-    return {**clip_teachers, "frame_ssl": C.FrozenFrameTeacher(build_frame_encoder(TINY_FRAME_ENCODER, 0))}
+    clip_teachers = {role: FT.standin_teacher(name, (H, W)) for role, name in FT.TEACHER_ROLES.items()}
+    return {**clip_teachers, "frame_ssl": FT.FrozenFrameTeacher(build_frame_encoder(TINY_FRAME_ENCODER, 0))}
 
 
 PARAMS = C.CacheParams(n_superpixels=8)
@@ -81,7 +82,7 @@ def test_changed_parameter_invalidates(split, teachers, tmp_path):
 
 def test_changed_teacher_weights_invalidate(split, teachers, tmp_path):
     path = C.build_cache(split, tmp_path / "c.h5", PARAMS, teachers=teachers, progress=False)
-    other = C.standin_teacher(C.TEACHER_ROLES["dense_teacher"], (H, W), seed=123)
+    other = FT.standin_teacher(FT.TEACHER_ROLES["dense_teacher"], (H, W), seed=123)
     assert other.weights_hash != teachers["dense_teacher"].weights_hash
     changed = {**teachers, "dense_teacher": other}
     prov = C.provenance(split, PARAMS, changed)

@@ -9,6 +9,7 @@ import torch
 
 from openess_lite import DATA_DIR
 from openess_lite import cache as C
+from openess_lite import frozen_teachers as FT
 from openess_lite import clip
 from openess_lite.clip.teacher import READOUTS
 from openess_lite.models import frame_encoder as FE
@@ -30,28 +31,28 @@ def teachers():
 def test_fallback_readout_is_the_bundled_cards_held_out_choice(name, tmp_path):
     """Without teacher_card.json the cache falls back to the readout the bundled card chose."""
     expected = json.loads((DATA_DIR / "teacher_card.json").read_text())[name]["chosen_readout"]
-    assert C.chosen_readout(name, card_json=tmp_path / "absent.json") == expected
+    assert FT.chosen_readout(name, card_json=tmp_path / "absent.json") == expected
     assert expected in READOUTS
 
 
 def test_chosen_readout_reads_teacher_card_json(tmp_path):
     path = tmp_path / "teacher_card.json"
     path.write_text(json.dumps({"openess-synthetic-dense": {"chosen_readout": "tokens-win48", "miou": 1.0}}))
-    assert C.chosen_readout("openess-synthetic-dense", card_json=path) == "tokens-win48"
-    assert C.chosen_readout("dense_teacher", card_json=path) == "tokens-win48"          # a cache role works too
-    assert C.chosen_readout("openess-synthetic-vit", card_json=path) == C.FALLBACK_READOUTS["openess-synthetic-vit"]
+    assert FT.chosen_readout("openess-synthetic-dense", card_json=path) == "tokens-win48"
+    assert FT.chosen_readout("dense_teacher", card_json=path) == "tokens-win48"          # a cache role works too
+    assert FT.chosen_readout("openess-synthetic-vit", card_json=path) == FT.FALLBACK_READOUTS["openess-synthetic-vit"]
     path.write_text(json.dumps({"openess-synthetic-dense": {"chosen_readout": "nonsense"}}))
     with pytest.raises(ValueError, match="nonsense"):
-        C.chosen_readout("openess-synthetic-dense", card_json=path)
+        FT.chosen_readout("openess-synthetic-dense", card_json=path)
     with pytest.raises(ValueError, match="no chosen readout"):
-        C.chosen_readout("some-other-clip", card_json=path)
+        FT.chosen_readout("some-other-clip", card_json=path)
 
 
 def test_cache_params_record_the_readout_itself_and_the_frame_teacher():
     p = C.CacheParams()
     assert p.frame_teacher == "ssl" and p.frame_role == "frame_ssl"
-    assert p.dense_readout == C.chosen_readout("openess-synthetic-dense")
-    assert p.maskclip_readout == C.chosen_readout("openess-synthetic-vit")
+    assert p.dense_readout == FT.chosen_readout("openess-synthetic-dense")
+    assert p.maskclip_readout == FT.chosen_readout("openess-synthetic-vit")
     assert C.CacheParams(**json.loads(json.dumps(asdict(p)))) == p   # run.json round trip
     assert C.CacheParams(frame_teacher="dense_teacher").frame_teacher == "dense"                 # legacy names
     assert C.CacheParams(frame_teacher="maskclip", dense_readout="default").frame_role == "maskclip"
@@ -88,11 +89,11 @@ def test_readout_is_part_of_the_key(split, teachers, tmp_path):
 
 def test_load_teacher_by_readout_name_matches_the_card_evaluation():
     # the chosen readout through the cache's teacher == the teacher card's two calls, written out
-    if not C.teachers_available():
+    if not FT.teachers_available():
         pytest.skip("bundled CLIP teachers not present")
     g = torch.Generator().manual_seed(0)
     images = torch.rand(1, 3, 40, 56, generator=g)
-    t = C.load_teacher("dense_teacher", image_size=(40, 56), readout="tokens-win32")
+    t = FT.load_teacher("dense_teacher", image_size=(40, 56), readout="tokens-win32")
     model, _, _ = clip.load("openess-synthetic-dense")
     fkw, lkw = READOUTS["tokens-win32"]
     feats = clip.dense_features(model, images, **fkw)
@@ -105,19 +106,19 @@ def test_load_teacher_by_readout_name_matches_the_card_evaluation():
 
 def test_missing_frame_teacher_names_the_command_or_warns_for_a_standin(tmp_path, monkeypatch):
     with pytest.raises(FileNotFoundError, match="openess train-frame-teacher --export"):
-        C.load_frame_teacher_role(tmp_path / "none.pt")
+        FT.load_frame_teacher_role(tmp_path / "none.pt")
     monkeypatch.setattr(FE, "DATA_DIR", tmp_path)                 # no bundled file there
     with pytest.raises(FileNotFoundError, match="openess train-frame-teacher --export"):
-        C.load_frame_teacher_role(allow_standin=False)
+        FT.load_frame_teacher_role(allow_standin=False)
     with pytest.warns(UserWarning, match="STAND-IN"):
-        standin = C.load_frame_teacher_role()
+        standin = FT.load_frame_teacher_role()
     assert standin.standin and standin.dense_features(torch.rand(1, 3, 16, 20)).shape == (1, 128, 4, 5)
 
 
 def test_bundled_frame_teacher_loads_when_present():
-    if not C.frame_teacher_available():
+    if not FT.frame_teacher_available():
         pytest.skip("data/synthetic/frame_teacher_ssl.pt not bundled yet (openess train-frame-teacher --export)")
     with warnings.catch_warnings():
         warnings.simplefilter("error")                           # no stand-in warning
-        t = C.load_frame_teacher_role()
+        t = FT.load_frame_teacher_role()
     assert not t.standin and t.dense_features(torch.rand(1, 3, 112, 160)).shape[-2:] == (28, 40)

@@ -13,6 +13,7 @@ import torch
 
 import openess_lite
 from openess_lite import cache as C
+from openess_lite import frozen_teachers as FT
 from openess_lite import cli
 from openess_lite import reproduce as R
 from openess_lite.datasets.samples import SampleFile
@@ -83,7 +84,7 @@ def test_a_study_with_a_teacher_dir_distils_the_real_teachers_under_its_own_name
     config = r["config"]["table3"]
     # the config records each role's file by name and hash, and no path of this machine
     for role, path in files.items():
-        spec = C.REAL_TEACHERS[role]
+        spec = FT.REAL_TEACHERS[role]
         entry = config["teacher_dir"][role]
         assert (entry["kind"], entry["file"], entry["sha256"]) == ("real", path.name, file_sha256(path))
         assert (entry["model"], entry["tag"], entry["readout"]) == (spec.model, spec.tag, spec.readout)

@@ -6,7 +6,7 @@ checked against the README's table and against the real architectures on PyTorch
 the wiring (file names, loading through open_clip, each role's readout, input size, provenance, cache
 file) runs on tiny open_clip models of the same two kinds, random weights saved as the state-dict
 files ``open_clip.create_model_and_transforms(name, pretrained=FILE)`` loads, put in place of the
-real names in ``cache.REAL_TEACHERS``. The readouts are compared with independent computations on
+real names in ``frozen_teachers.REAL_TEACHERS``. The readouts are compared with independent computations on
 the same weights: MaskCLIP on the resized frame for the ViT, FC-CLIP's own way of running the head
 (each location as a 1x1 input) for the ConvNeXt.
 """
@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from safetensors.torch import save_file
 
 from openess_lite import cache as C
+from openess_lite import frozen_teachers as FT
 from openess_lite import clip
 from openess_lite.clip import dense as D
 from openess_lite.datasets.samples import SampleFile
@@ -55,7 +56,7 @@ def teacher_dir(tmp_path_factory):
         for seed, (role, (name, _, suffix)) in enumerate(TINY.items()):
             torch.manual_seed(seed)
             models[role] = open_clip.create_model(name).eval()
-            files[role] = d / C.REAL_TEACHERS[role].filename(suffix)
+            files[role] = d / FT.REAL_TEACHERS[role].filename(suffix)
             if suffix == ".safetensors":
                 save_file(models[role].state_dict(), str(files[role]))
             else:
@@ -66,7 +67,7 @@ def teacher_dir(tmp_path_factory):
 def patch_registry(mp):
     """``REAL_TEACHERS`` with the tiny architectures in place of the real names (tags and readouts kept)."""
     for role, (name, _, _) in TINY.items():
-        mp.setitem(C.REAL_TEACHERS, role, replace(C.REAL_TEACHERS[role], model=name))
+        mp.setitem(FT.REAL_TEACHERS, role, replace(FT.REAL_TEACHERS[role], model=name))
 
 
 @pytest.fixture
@@ -84,12 +85,12 @@ def test_registry_is_the_readme_table_and_the_real_architectures():
         r"^\| (MaskCLIP|FC-CLIP)[^|]*\| `([^`]+)` \| `([^`]+)` \|", readme, flags=re.M)}
     assert rows == {"MaskCLIP": ("ViT-B-16", "openai"),
                     "FC-CLIP": ("convnext_large_d_320", "laion2b_s29b_b131k_ft_soup")}
-    assert (C.REAL_TEACHERS["maskclip"].model, C.REAL_TEACHERS["maskclip"].tag) == rows["MaskCLIP"]
-    assert (C.REAL_TEACHERS["dense_teacher"].model, C.REAL_TEACHERS["dense_teacher"].tag) == rows["FC-CLIP"]
+    assert (FT.REAL_TEACHERS["maskclip"].model, FT.REAL_TEACHERS["maskclip"].tag) == rows["MaskCLIP"]
+    assert (FT.REAL_TEACHERS["dense_teacher"].model, FT.REAL_TEACHERS["dense_teacher"].tag) == rows["FC-CLIP"]
     # each tag is one open_clip knows, and each role's readout needs the tower its backbone has
     expected = {"maskclip": ("vit", D.is_vit, 224, 16), "dense_teacher": ("convnext", D.is_timm_convnet, 320, 32)}
     for role, (tower, is_tower, size, multiple) in expected.items():
-        spec = C.REAL_TEACHERS[role]
+        spec = FT.REAL_TEACHERS[role]
         assert open_clip.get_pretrained_cfg(spec.model, spec.tag), spec
         assert C.REAL_READOUTS[spec.readout][1] == tower
         with torch.device("meta"):
@@ -114,7 +115,7 @@ def test_openai_tag_on_a_local_file_builds_quickgelu(monkeypatch, tmp_path):
     for tag in ("openai", None):
         with pytest.raises(RuntimeError, match="stop here"):
             clip.load("ViT-B-16", pretrained=weights, tag=tag)
-    spec = C.REAL_TEACHERS["dense_teacher"]
+    spec = FT.REAL_TEACHERS["dense_teacher"]
     with pytest.raises(RuntimeError, match="stop here"):
         clip.load(spec.model, pretrained=weights, tag=spec.tag)
     assert seen == [("ViT-B-16", True), ("ViT-B-16", False), (spec.model, False)]
@@ -134,16 +135,16 @@ def test_short_side_size_by_hand():
 
 def test_teacher_dir_names_one_file_per_role(tmp_path):
     with pytest.raises(FileNotFoundError, match="not a folder"):
-        C.teacher_dir_files(tmp_path / "absent")
+        FT.teacher_dir_files(tmp_path / "absent")
     with pytest.raises(FileNotFoundError, match="ViT-B-16.openai.safetensors"):
-        C.teacher_dir_files(tmp_path)
+        FT.teacher_dir_files(tmp_path)
     (tmp_path / "ViT-B-16.openai.bin").write_bytes(b"")
     (tmp_path / "openess-synthetic-dense.pt").write_bytes(b"")
-    assert C.teacher_dir_files(tmp_path) == {"maskclip": ("real", tmp_path / "ViT-B-16.openai.bin"),
+    assert FT.teacher_dir_files(tmp_path) == {"maskclip": ("real", tmp_path / "ViT-B-16.openai.bin"),
                                              "dense_teacher": ("bundled", tmp_path / "openess-synthetic-dense.pt")}
     (tmp_path / "convnext_large_d_320.laion2b_s29b_b131k_ft_soup.safetensors").write_bytes(b"")
     with pytest.raises(ValueError, match="2 weights files for the 'dense_teacher' role"):
-        C.teacher_dir_files(tmp_path)
+        FT.teacher_dir_files(tmp_path)
 
 
 def test_fetch_names_each_download_as_the_teacher_dir_expects(monkeypatch, tmp_path):
@@ -153,12 +154,12 @@ def test_fetch_names_each_download_as_the_teacher_dir_expects(monkeypatch, tmp_p
         path.parent.mkdir()
         path.write_bytes(repo.encode())
     monkeypatch.setattr(open_clip.pretrained, "download_pretrained", lambda cfg: str(hub[cfg["hf_hub"]]))
-    written = {role: C.fetch_real_teacher(role, tmp_path / "teachers") for role in C.REAL_TEACHERS}
+    written = {role: FT.fetch_real_teacher(role, tmp_path / "teachers") for role in FT.REAL_TEACHERS}
     assert {r: p.name for r, p in written.items()} == {
         "maskclip": "ViT-B-16.openai.safetensors",
         "dense_teacher": "convnext_large_d_320.laion2b_s29b_b131k_ft_soup.bin"}
     assert written["maskclip"].read_bytes() == b"timm/vit_base_patch16_clip_224.openai/"
-    assert C.teacher_dir_files(tmp_path / "teachers") == {r: ("real", p) for r, p in written.items()}
+    assert FT.teacher_dir_files(tmp_path / "teachers") == {r: ("real", p) for r, p in written.items()}
     assert not list((tmp_path / "teachers").glob("*.partial"))
 
 
@@ -168,7 +169,7 @@ def test_fetch_names_each_download_as_the_teacher_dir_expects(monkeypatch, tmp_p
 def test_each_role_loads_its_backbone_and_reads_it_out_its_own_way(tiny_registry):
     files, models = tiny_registry["files"], tiny_registry["models"]
     params = C.CacheParams(n_superpixels=8, dataset="dsec11")
-    teachers = C.load_teacher_dir(tiny_registry["dir"], params)
+    teachers = FT.load_teacher_dir(tiny_registry["dir"], params)
     images = torch.rand(2, 3, 32, 48)                           # a toy frame: resized to the towers' sizes
 
     vit, convnext = teachers["maskclip"], teachers["dense_teacher"]
@@ -205,7 +206,7 @@ def test_each_role_loads_its_backbone_and_reads_it_out_its_own_way(tiny_registry
     assert torch.equal(vit.pseudo_labels(vit.dense_features(images), text, (32, 48)), ref_pl)
     # what the provenance records
     for role, teacher in teachers.items():
-        spec = C.REAL_TEACHERS[role]
+        spec = FT.REAL_TEACHERS[role]
         assert teacher.readout == spec.readout and not teacher.standin
         assert teacher.source == {"model": spec.model, "tag": spec.tag, "file": files[role].name,
                                   "sha256": file_sha256(files[role]), "readout": spec.readout,
@@ -214,17 +215,17 @@ def test_each_role_loads_its_backbone_and_reads_it_out_its_own_way(tiny_registry
 
 def test_a_backbone_wired_to_the_wrong_role_is_refused(monkeypatch, teacher_dir):
     patch_registry(monkeypatch)
-    monkeypatch.setitem(C.REAL_TEACHERS, "maskclip", replace(C.REAL_TEACHERS["maskclip"], model=TINY["dense_teacher"][0]))
+    monkeypatch.setitem(FT.REAL_TEACHERS, "maskclip", replace(FT.REAL_TEACHERS["maskclip"], model=TINY["dense_teacher"][0]))
     with pytest.raises(ValueError, match="not a vit tower"):
-        C.load_real_teacher("maskclip", teacher_dir["files"]["dense_teacher"])
+        FT.load_real_teacher("maskclip", teacher_dir["files"]["dense_teacher"])
 
 
 def test_params_record_a_real_teachers_readout(tiny_registry):
     params = C.CacheParams()
-    teachers = C.load_teacher_dir(tiny_registry["dir"], params)
+    teachers = FT.load_teacher_dir(tiny_registry["dir"], params)
     real = C.with_teacher_readouts(params, teachers)
     assert (real.maskclip_readout, real.dense_readout) == ("maskclip-resized", "convnext-head-resized")
-    bundled = {"maskclip": C.standin_teacher("a"), "dense_teacher": C.standin_teacher("b")}
+    bundled = {"maskclip": FT.standin_teacher("a"), "dense_teacher": FT.standin_teacher("b")}
     assert C.with_teacher_readouts(params, bundled) == params
     assert C.real_teacher_tag(bundled) is None and C.real_teacher_tag(teachers).startswith("real-")
     with pytest.raises(ValueError, match="real backbone's readout"):
@@ -238,7 +239,7 @@ def test_reproduce_with_a_teacher_dir_of_real_backbones(tiny_registry, toy_split
     out, run = reproduce_on_toy_splits(toy_splits, tmp_path, monkeypatch, "--teacher-dir", str(tiny_registry["dir"]))
     files = tiny_registry["files"]
     for role in ("maskclip", "dense_teacher"):
-        spec = C.REAL_TEACHERS[role]
+        spec = FT.REAL_TEACHERS[role]
         entry = run["teachers"][role]
         assert (entry["model"], entry["tag"], entry["readout"]) == (spec.model, spec.tag, spec.readout)
         assert entry["sha256"] == file_sha256(files[role]) and entry["file"] == files[role].name
@@ -250,7 +251,7 @@ def test_reproduce_with_a_teacher_dir_of_real_backbones(tiny_registry, toy_split
     prov = C.read_provenance(caches[0])
     with SampleFile(toy_splits["train"]) as sf:
         size = (sf.height, sf.width)
-    bundled = {r: C.load_teacher(r, image_size=size, readout=C.CacheParams().readout(r)) for r in C.TEACHER_ROLES}
+    bundled = {r: FT.load_teacher(r, image_size=size, readout=C.CacheParams().readout(r)) for r in FT.TEACHER_ROLES}
     bundled_prov = C.provenance(toy_splits["train"], C.CacheParams(n_superpixels=8, dataset="dsec11"),
                                 C.with_frame_teacher(bundled, C.CacheParams()))
     assert C.provenance_key(prov) != C.provenance_key(bundled_prov)

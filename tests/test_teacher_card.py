@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from openess_lite import DATA_DIR, PACKAGE_DIR
-from openess_lite import cache as C
+from openess_lite import frozen_teachers as FT
 from openess_lite.clip.teacher import BUNDLED_TEACHERS
 from openess_lite.datasets.labels import DSEC11_NAMES
 from openess_lite.recipes import teacher as T
@@ -128,7 +128,7 @@ def test_bundled_candidate_scores_match_the_card(card):
 def test_pseudo_labels_use_the_chosen_readout(card):
     """The teacher cache (what distillation's pseudo-labels come from) reads the card's choice."""
     for name, r in card.items():
-        assert C.chosen_readout(name) == r["chosen_readout"]
+        assert FT.chosen_readout(name) == r["chosen_readout"]
 
 
 def test_card_notes_quote_the_candidates_file():

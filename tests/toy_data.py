@@ -9,9 +9,9 @@ import warnings
 
 import numpy as np
 
-from openess_lite import cache as C
 from openess_lite import cli
 from openess_lite import events as E
+from openess_lite import frozen_teachers as FT
 from openess_lite.models.frame_encoder import build_frame_encoder
 from openess_lite.datasets.samples import SampleWriter
 
@@ -50,8 +50,8 @@ TINY_FRAME_ENCODER = dict(widths=(8, 8, 16, 16), blocks=(1, 1, 1, 1), feat_dim=1
 
 def toy_teachers(height=H, width=W, seed=0):
     """Stand-ins for every teacher role: the two tiny random CLIP towers and a tiny frame encoder."""
-    teachers = {role: C.standin_teacher(name, (height, width)) for role, name in C.TEACHER_ROLES.items()}
-    teachers["frame_ssl"] = C.FrozenFrameTeacher(build_frame_encoder(TINY_FRAME_ENCODER, seed))
+    teachers = {role: FT.standin_teacher(name, (height, width)) for role, name in FT.TEACHER_ROLES.items()}
+    teachers["frame_ssl"] = FT.FrozenFrameTeacher(build_frame_encoder(TINY_FRAME_ENCODER, seed))
     return teachers
 
 

@@ -81,7 +81,8 @@
 
 # %%
 from openess_lite import cache as C
-from openess_lite.cache import FRAME_TEACHERS, TEACHER_ROLES
+from openess_lite.cache import FRAME_TEACHERS
+from openess_lite.frozen_teachers import TEACHER_ROLES
 
 # the kit column of the table, read from the library
 print("CLIP teachers by cache role:", TEACHER_ROLES)
@@ -219,7 +220,7 @@ plt.show()
 # | frames → superpixels; superevents | `superpixels.py` |
 # | encoding → event network; projection heads; E2VID, ReconNet, LIF; `load_model` | `models/` |
 # | F2E and T2E | `losses.py` |
-# | teacher outputs computed once per split | `cache.py` |
+# | teacher outputs computed once per split; the frozen teachers as the cache sees them | `cache.py`, `frozen_teachers.py` |
 # | distillation and its annotation-free baselines | `train.py` |
 # | the experiments: annotation-free run, label budgets, linear probing, ablations | `experiments/` |
 # | how the bundled weights were trained (teachers, ReconNet), run by command | `recipes/` |
@@ -242,7 +243,7 @@ import openess_lite
 from openess_lite.assignments import default_notebook_dir
 
 in_table = ["events.py", "simulate.py", "synthetic", "datasets", "encodings", "clip",
-            "superpixels.py", "models", "losses.py", "cache.py", "train.py", "experiments",
+            "superpixels.py", "models", "losses.py", "cache.py", "frozen_teachers.py", "train.py", "experiments",
             "recipes", "evaluate.py", "reproduce.py", "viz.py", "widgets.py", "cli.py", "assignments.py",
             "grade.py"]
 missing = [name for name in in_table if not (openess_lite.PACKAGE_DIR / name).exists()]

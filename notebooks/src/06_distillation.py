@@ -41,6 +41,7 @@ import torch
 from skimage.segmentation import mark_boundaries
 
 from openess_lite import cache as C
+from openess_lite import frozen_teachers as FT
 from openess_lite import losses as L
 from openess_lite import train as T
 from openess_lite.datasets.labels import colorize, class_names
@@ -53,7 +54,7 @@ N_TRAIN = 16 if SMALL else 32     # samples of the bundled train split used here
 STEPS = 15 if SMALL else 30       # optimiser steps of the live run
 WORK = Path(tempfile.mkdtemp(prefix="openess06_"))
 t_notebook = time.time()
-print("bundled teachers present:", C.teachers_available())
+print("bundled teachers present:", FT.teachers_available())
 
 # %% [markdown]
 # ## 1 · The teacher cache

@@ -73,7 +73,7 @@ BUNDLED = pre["source"] == "bundled"
 # embeddings of zero-shot segmentation.
 
 # %%
-from openess_lite.cache import TEACHER_ROLES
+from openess_lite.frozen_teachers import TEACHER_ROLES
 
 teacher = TEACHER_ROLES[pre["config"].text_role]
 encoder = WG.PromptEncoder(teacher)

@@ -15,6 +15,7 @@ from pathlib import Path
 import torch
 
 from .. import cache as C
+from .. import frozen_teachers as FT
 from ..datasets.splits import budget_mask, sequence_indices, split_size
 from ..datasets.synthetic import split_path
 from ..models import load_model
@@ -102,7 +103,7 @@ def openess_model(path=None, *, setting: str = "frame2voxel", fallback_sequences
     idx = sequence_indices(train_path, fallback_sequences)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        teachers = {r: C.load_teacher(r, image_size=split_size(train_path)) for r in C.TEACHER_ROLES}
+        teachers = {r: FT.load_teacher(r, image_size=split_size(train_path)) for r in FT.TEACHER_ROLES}
         cache = C.build_cache(train_path, work / "quick_cache.h5", teachers=teachers, indices=idx, progress=progress)
     data = load_distill_data(train_path, cache, setting, progress=progress)
     teacher_tag = "-".join(t.weights_hash[:6] for _, t in sorted(teachers.items()))  # new teachers: new run

@@ -51,6 +51,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .. import cache as C
+from .. import frozen_teachers as FT
 from ..datasets.samples import SampleFile
 from ..datasets.splits import budget_mask, holdout_by_sequence, resolve_splits, sequence_indices, split_size
 from ..evaluate import json_safe
@@ -531,10 +532,10 @@ def _short_hash(obj) -> str:
 
 def teacher_dir_record(teacher_dir, teachers: dict) -> dict:
     """What a teacher dir gave each CLIP role, as the study's config records it: ``{role: {'kind', 'file',
-    'sha256', ...}}`` (``kind``: ``'real'`` or ``'bundled'``, :func:`openess_lite.cache.teacher_dir_files`;
+    'sha256', ...}}`` (``kind``: ``'real'`` or ``'bundled'``, :func:`openess_lite.frozen_teachers.teacher_dir_files`;
     a real backbone's model, tag and readout too). File names and hashes only, never a path of this machine."""
     record = {}
-    for role, (kind, path) in C.teacher_dir_files(teacher_dir).items():
+    for role, (kind, path) in FT.teacher_dir_files(teacher_dir).items():
         source = getattr(teachers[role], "source", None) or {}     # a real backbone's file, tag, sha256
         record[role] = {**source, "kind": kind, "file": path.name,
                         "sha256": source.get("sha256") or file_sha256(path)}
