@@ -18,6 +18,7 @@ from openess_lite import cli
 from openess_lite import reproduce as R
 from openess_lite.datasets.samples import SampleFile
 from openess_lite.datasets.splits import resolve_splits
+from openess_lite.experiments import cells as CS
 from openess_lite.experiments import study as S
 from openess_lite.experiments.report import BUNDLED_STUDY
 from openess_lite.safe_io import file_sha256
@@ -69,7 +70,7 @@ def test_default_identity_is_the_bundled_studys():
     assert S._identity(cfg, teacher_ids, "synthetic") == config["identity"]
     assert S._identity(cfg, teacher_ids, "synthetic", None) == config["identity"]
     assert {c["identity"] for c in bundled["cells"]} == {config["identity"]}
-    keys = {S.cell_key(*c) for c in S.study_cells(cfg)}
+    keys = {CS.cell_key(*c) for c in S.study_cells(cfg)}
     assert {c["key"] for c in bundled["cells"]} <= keys
 
 
@@ -103,7 +104,7 @@ def test_a_study_with_a_teacher_dir_distils_the_real_teachers_under_its_own_name
     _, _, bundled_ids = S.study_teachers(train_path, class_set)
     bundled_identity = S._identity(cfg, bundled_ids, str(toy_splits["train"]))
     assert config["identity"] != bundled_identity
-    bundled_store = S.CellStore(out / "cells", bundled_identity)
+    bundled_store = CS.CellStore(out / "cells", bundled_identity)
     assert all(bundled_store.get(c["key"]) is None for c in r["cells"])
     # and its pre-training checkpoints are named after the real teachers
     ckpts = list((out / "checkpoints").glob("*.pt"))

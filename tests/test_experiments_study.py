@@ -19,6 +19,7 @@ from openess_lite import cache as C
 from openess_lite import evaluate as ev
 from openess_lite import experiments as P
 from openess_lite.experiments import report as R
+from openess_lite.experiments import cells as CS
 from openess_lite.experiments import study as S
 from openess_lite.datasets.samples import SampleFile
 from openess_lite.superpixels import slic
@@ -233,8 +234,8 @@ def test_study_resumes_on_a_new_machine_from_its_results_file(study, toy, tmp_pa
                                 progress=False, log=lambda *a: None, cache_dir=study["caches"],
                                 resume_from=[study["out"] / "efficient.json"])
     assert again["summary"] == study["result"]["summary"]
-    other = S.CellStore(tmp_path / "other", "another-identity")
-    assert S.import_cells([study["out"] / "efficient.json"], other, log=lambda *a: None) == 0
+    other = CS.CellStore(tmp_path / "other", "another-identity")
+    assert CS.import_cells([study["out"] / "efficient.json"], other, log=lambda *a: None) == 0
     assert not list((tmp_path / "other").glob("*.json"))
 
 
@@ -248,8 +249,8 @@ def test_a_pack_of_the_cell_store_resumes_a_study_midway(study, toy, tmp_path, m
         if f.name != missing:
             (store / "cells" / f.name).write_text(f.read_text())
     pack = tmp_path / "committed" / "pack.json"
-    assert S.pack_cells(store, pack) == len(list((study["out"] / "cells").glob("*.json"))) - 1
-    assert json.loads(pack.read_text())["format"] == S.PACK_FORMAT
+    assert CS.pack_cells(store, pack) == len(list((study["out"] / "cells").glob("*.json"))) - 1
+    assert json.loads(pack.read_text())["format"] == CS.PACK_FORMAT
     parser = argparse.ArgumentParser()
     S.configure_parser(parser)
     by_cli = tmp_path / "by_cli.json"
@@ -288,7 +289,7 @@ def test_cli_study_without_budgets_and_without_early_stopping(monkeypatch):
 
 def test_pack_refuses_an_empty_store(tmp_path):
     with pytest.raises(FileNotFoundError, match="nothing to pack"):
-        S.pack_cells(tmp_path, tmp_path / "pack.json")
+        CS.pack_cells(tmp_path, tmp_path / "pack.json")
 
 
 def test_merge_keeps_each_parts_config(study, tmp_path):
@@ -443,10 +444,10 @@ def test_wall_time_is_how_long_some_run_was_going():
              {"started_at": 1100.0, "ended_at": 1105.0, "seconds": 5.0}]
     chosen = {"started_at": 101.0, "ended_at": 103.0, "seconds": 2.0}
     schedules = {"0.01": {"grid": {"1e-05": {"random": chosen}}}}
-    assert S.study_wall_s(cells, schedules) == pytest.approx(17.0)
-    assert S.study_wall_s(cells + [dict(chosen)], schedules) == pytest.approx(17.0)   # a cell copied from it
-    assert S.study_run_s(cells + [dict(chosen)], schedules) == pytest.approx(25.0)     # counted once
-    assert S.study_wall_s(cells + [{"seconds": 1.0}], schedules) is None      # a cell without clocks
+    assert CS.study_wall_s(cells, schedules) == pytest.approx(17.0)
+    assert CS.study_wall_s(cells + [dict(chosen)], schedules) == pytest.approx(17.0)   # a cell copied from it
+    assert CS.study_run_s(cells + [dict(chosen)], schedules) == pytest.approx(25.0)     # counted once
+    assert CS.study_wall_s(cells + [{"seconds": 1.0}], schedules) is None      # a cell without clocks
 
 
 def test_wall_time_matches_a_slow_second_by_second_count():
@@ -458,7 +459,7 @@ def test_wall_time_matches_a_slow_second_by_second_count():
         runs = [{"started_at": float(a), "ended_at": float(a + d), "seconds": float(d)}
                 for a, d in zip(starts, rng.integers(1, 40, size=8))]
         busy = sum(any(r["started_at"] <= t < r["ended_at"] for r in runs) for t in range(300))
-        assert S.study_wall_s(runs, {}) == pytest.approx(busy)
+        assert CS.study_wall_s(runs, {}) == pytest.approx(busy)
 
 
 def test_from_end_splits_a_study_between_two_processes(study, toy, tmp_path):
@@ -472,7 +473,7 @@ def test_from_end_splits_a_study_between_two_processes(study, toy, tmp_path):
                             log=lambda *a: None, cache_dir=study["caches"], from_end=True)
     recs = [json.loads(p.read_text()) for p in (out / "cells").glob("*.json") if not p.name.startswith("select")]
     measured = sorted(recs, key=lambda rec: rec["started_at"])
-    order = [S.cell_key(*c) for c in S.study_cells(cfg)]
+    order = [CS.cell_key(*c) for c in S.study_cells(cfg)]
     ran = [rec["key"] for rec in measured if rec["protocol"] == "LP"]     # fine-tuned seed-0 cells come from selection
     assert ran == sorted(ran, key=order.index, reverse=True)
     assert r["timings_s"]["wall_s"] > 0

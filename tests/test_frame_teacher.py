@@ -15,7 +15,10 @@ from openess_lite.datasets.samples import SampleWriter
 from openess_lite.evaluate import segmentation_metrics
 from openess_lite.models.frame_encoder import (FORMAT, FrameEncoder, FrameEncoderConfig, build_frame_encoder,
                                                load_frame_teacher)
+from openess_lite.recipes import frame_bank as FB
 from openess_lite.recipes import frame_teacher as FT
+from openess_lite.recipes import frame_teacher_card as FC
+from openess_lite.recipes import moco as MC
 from openess_lite.safe_io import CorruptFileError
 from openess_lite.synthetic import world
 
@@ -79,11 +82,11 @@ def test_moco_infonce_equals_slow_loop():
         pos = math.exp(sum(float(q[i, d] * k[i, d]) for d in range(7)) / tau)
         negs = sum(math.exp(sum(float(q[i, d] * queue[j, d]) for d in range(7)) / tau) for j in range(11))
         total += -math.log(pos / (pos + negs))
-    assert FT.moco_infonce(q, k, queue, tau).item() == pytest.approx(total / 5, rel=1e-5)
+    assert MC.moco_infonce(q, k, queue, tau).item() == pytest.approx(total / 5, rel=1e-5)
 
 
 def test_queue_is_a_ring_buffer():
-    moco = FT.MoCo(build_frame_encoder(TINY_ENCODER), 8, 4, queue_size=5)
+    moco = MC.MoCo(build_frame_encoder(TINY_ENCODER), 8, 4, queue_size=5)
     a, b = torch.full((3, 4), 1.0), torch.full((3, 4), 2.0)
     moco.enqueue(a)
     moco.enqueue(b)
@@ -93,7 +96,7 @@ def test_queue_is_a_ring_buffer():
 
 
 def test_momentum_update_is_an_ema():
-    moco = FT.MoCo(build_frame_encoder(TINY_ENCODER), 8, 4, queue_size=5)
+    moco = MC.MoCo(build_frame_encoder(TINY_ENCODER), 8, 4, queue_size=5)
     with torch.no_grad():
         for p in moco.encoder_q.parameters():
             p.add_(1.0)
@@ -105,9 +108,9 @@ def test_momentum_update_is_an_ema():
 
 def test_lr_schedule_warms_up_then_decays_to_zero():
     cfg = tiny_config("/tmp/unused", warmup_steps=10)
-    assert FT.lr_factor(cfg, 0, 0.0) == pytest.approx(0.1)
-    assert FT.lr_factor(cfg, 50, 0.5) == pytest.approx(0.5)
-    assert FT.lr_factor(cfg, 99, 1.0) == pytest.approx(0.0, abs=1e-12)
+    assert FT.budget_lr_factor(cfg, 0, 0.0) == pytest.approx(0.1)
+    assert FT.budget_lr_factor(cfg, 50, 0.5) == pytest.approx(0.5)
+    assert FT.budget_lr_factor(cfg, 99, 1.0) == pytest.approx(0.0, abs=1e-12)
 
 
 # --------------------------------------------------------------------------- augmentations
@@ -115,7 +118,7 @@ def test_lr_schedule_warms_up_then_decays_to_zero():
 def test_crop_of_a_pixel_box_at_its_own_size_copies_pixels_and_flip_mirrors():
     x = torch.rand(2, 3, 20, 30)
     box = np.array([[5, 3, 12, 12], [0, 0, 12, 12]], np.float32)
-    out = FT.crop_resize_flip(x, box, np.array([False, True]), 12)
+    out = MC.crop_resize_flip(x, box, np.array([False, True]), 12)
     assert torch.allclose(out[0], x[0, :, 3:15, 5:17], atol=1e-5)
     assert torch.allclose(out[1], x[1, :, 0:12, 0:12].flip(-1), atol=1e-5)
 
@@ -125,19 +128,19 @@ def test_neutral_jitter_and_blur_of_a_constant_image_change_nothing():
     ones = np.ones(3, np.float32)
     p = {"jitter": np.ones(3, bool), "brightness": ones, "contrast": ones, "saturation": ones,
          "hue": np.zeros(3, np.float32)}
-    assert torch.allclose(FT.colour_jitter(x, p), x, atol=1e-5)
+    assert torch.allclose(MC.colour_jitter(x, p), x, atol=1e-5)
     c = torch.full((2, 3, 16, 16), 0.3)
-    assert torch.allclose(FT.gaussian_blur(c, np.array([0.5, 1.0]), np.array([True, True])), c, atol=1e-6)
+    assert torch.allclose(MC.gaussian_blur(c, np.array([0.5, 1.0]), np.array([True, True])), c, atol=1e-6)
 
 
 def test_view_parameters_follow_random_resized_crop():
-    aug = FT.AugmentConfig()
-    p = FT.sample_view_params(np.random.default_rng(0), 500, 112, 160, aug)
+    aug = MC.AugmentConfig()
+    p = MC.sample_view_params(np.random.default_rng(0), 500, 112, 160, aug)
     x0, y0, w, h = p["box"].T
     assert (x0 >= 0).all() and (y0 >= 0).all() and (x0 + w <= 160).all() and (y0 + h <= 112).all()
     area = w * h / (112 * 160)
     assert area.min() >= aug.scale[0] * 0.9 and area.max() <= 1.0
-    views = FT.make_views(torch.from_numpy(toy_frames(4, 112, 160)), FT.sample_view_params(
+    views = MC.make_views(torch.from_numpy(toy_frames(4, 112, 160)), MC.sample_view_params(
         np.random.default_rng(1), 4, 112, 160, aug), aug)
     assert views.shape == (4, 3, aug.crop, aug.crop) and views.min() >= 0 and views.max() <= 1
 
@@ -165,24 +168,24 @@ class _FakeWorld:
 
 
 def test_rgb_bank_renders_no_maps_and_refuses_test_seeds():
-    bank = FT.render_rgb_bank([1_000_000, 1_000_001], [0.25, 0.75], height=8, width=10, world=_FakeWorld)
+    bank = FB.render_rgb_bank([1_000_000, 1_000_001], [0.25, 0.75], height=8, width=10, world=_FakeWorld)
     assert bank.shape == (4, 8, 10, 3) and bank.dtype == np.uint8
     with pytest.raises(ValueError, match="test split"):
-        FT.render_rgb_bank([5, world.TEST_SEEDS[3]], [0.5], world=_FakeWorld)
+        FB.render_rgb_bank([5, world.TEST_SEEDS[3]], [0.5], world=_FakeWorld)
 
 
 def test_frames_from_sample_file_reads_train_frames_and_refuses_test_files(tmp_path):
     path = make_toy_split(tmp_path / "train.h5", n=4)
-    frames = FT.frames_from_sample_file(path)
+    frames = FB.frames_from_sample_file(path)
     with h5py.File(path) as f:
         assert np.array_equal(frames, f["frames"][:])
     with pytest.raises(ValueError, match="test"):
-        FT.frames_from_sample_file(make_toy_split(tmp_path / "test.h5", n=4))
+        FB.frames_from_sample_file(make_toy_split(tmp_path / "test.h5", n=4))
     with SampleWriter(tmp_path / "other.h5", height=8, width=8, dataset="synthetic", class_set="dsec11",
                       scene_seeds=[world.TEST_SEEDS[0]]):
         pass
     with pytest.raises(ValueError, match="test"):
-        FT.frames_from_sample_file(tmp_path / "other.h5")
+        FB.frames_from_sample_file(tmp_path / "other.h5")
 
 
 def test_training_takes_rgb_only_and_opens_no_file(tmp_path, monkeypatch):
@@ -275,9 +278,9 @@ def test_load_frame_teacher_explains_a_missing_or_foreign_file(tmp_path):
 
 def test_sample_at_pixels_equals_the_upsampled_map():
     feats = torch.rand(2, 5, 7, 9)
-    up = FT.upsample_to_pixels(feats, 27, 35, 4)
+    up = FC.upsample_to_pixels(feats, 27, 35, 4)
     rows, cols = torch.randint(0, 27, (2, 40)), torch.randint(0, 35, (2, 40))
-    got = FT.sample_at_pixels(feats, rows, cols, 4)
+    got = FC.sample_at_pixels(feats, rows, cols, 4)
     want = up[torch.arange(2)[:, None], :, rows, cols]
     assert torch.allclose(got, want, atol=1e-5)
 
@@ -308,14 +311,14 @@ def _blocky_split(n, seed):
 def test_probe_of_one_hot_features_matches_their_argmax_and_of_constant_features_is_the_majority_class():
     trf, trl, tr_oh = _blocky_split(6, 0)
     tef, tel, te_oh = _blocky_split(4, 1)
-    m = FT.linear_probe(_OracleEncoder({**tr_oh, **te_oh}), trf, trl, tef, tel, pixels_per_frame=256, epochs=300)
+    m = FC.probe_frame_features(_OracleEncoder({**tr_oh, **te_oh}), trf, trl, tef, tel, pixels_per_frame=256, epochs=300)
     # the best any classifier of the upsampled one-hot features can do: its argmax (block corners mix)
-    ideal = FT.upsample_to_pixels(torch.stack([te_oh[int(f[0, 0, 0])] for f in tef]), 24, 32, 4).argmax(1)
+    ideal = FC.upsample_to_pixels(torch.stack([te_oh[int(f[0, 0, 0])] for f in tef]), 24, 32, 4).argmax(1)
     ideal_acc = segmentation_metrics(ideal.numpy(), tel, 11)["acc"]
     # (cross-entropy's optimum is not accuracy's at the mixed pixels: allow 2 points)
     assert ideal_acc > 80 and m["acc"] >= ideal_acc - 2.0
     zeros = {k: torch.zeros_like(v) for k, v in {**tr_oh, **te_oh}.items()}
-    m0 = FT.linear_probe(_OracleEncoder(zeros), trf, trl, tef, tel, pixels_per_frame=256, epochs=300)
+    m0 = FC.probe_frame_features(_OracleEncoder(zeros), trf, trl, tef, tel, pixels_per_frame=256, epochs=300)
     majority = np.bincount(trl.ravel()).argmax()
     assert m0["miou"] == pytest.approx(segmentation_metrics(np.full_like(tel, majority), tel, 11)["miou"])
 
@@ -351,7 +354,7 @@ def _check_card_against(card_text, res):
     for label, key in (("MoCo v2 (this teacher)", "ssl"), ("random init", "random-init")):
         assert rows[label] == (round(res["probe"][key]["miou"], 1), round(res["probe"][key]["acc"], 1))
     assert f"{res['meta']['cpu_minutes']} CPU minutes" in card_text
-    assert f"`{FT.card_command(res['meta']['command'])}`" in card_text
+    assert f"`{FC.card_command(res['meta']['command'])}`" in card_text
     command = next(line for line in card_text.splitlines() if line.startswith("* command: "))
     assert not [w for w in command.split() if w.strip("`'\"").startswith("/")], command   # no machine path
     for h in res["meta"]["history"]:
@@ -364,23 +367,23 @@ def test_card_command_replaces_this_machines_paths():
                 "--export --meanwhile 'a helper'\"'\"'s tests' --card-path=/elsewhere/CARD.md --bank train-split")
     expected = ("openess train-frame-teacher --cpu-minutes 12 --out-dir <dir> --dest <dir>/sub/t.pt "
                 "--export --meanwhile 'a helper'\"'\"'s tests' --card-path=<path>/CARD.md --bank train-split")
-    assert FT.card_command(recorded) == expected
-    assert FT.card_command(expected) == expected                        # a template stays as it is
-    assert FT.card_command("openess train-frame-teacher --out-dir=/a/b --steps 2") == \
+    assert FC.card_command(recorded) == expected
+    assert FC.card_command(expected) == expected                        # a template stays as it is
+    assert FC.card_command("openess train-frame-teacher --out-dir=/a/b --steps 2") == \
         "openess train-frame-teacher --out-dir=<dir> --steps 2"
-    assert FT.card_command("openess train-frame-teacher --meanwhile '<b> x'") == \
+    assert FC.card_command("openess train-frame-teacher --meanwhile '<b> x'") == \
         "openess train-frame-teacher --meanwhile '<b> x'"
 
 
 def test_card_quotes_exactly_its_results_file(tmp_path):
     res = _fake_results()
-    card = FT.write_card(res, tmp_path / "FRAME_TEACHER_CARD.md")
-    stored = json.loads((tmp_path / FT.CARD_RESULTS_FILE).read_text())
+    card = FC.write_card(res, tmp_path / "FRAME_TEACHER_CARD.md")
+    stored = json.loads((tmp_path / FC.CARD_RESULTS_FILE).read_text())
     _check_card_against(card.read_text(), stored)
 
 
 def test_bundled_card_matches_its_results_file():
-    card, res = DATA_DIR / FT.CARD_FILE, DATA_DIR / FT.CARD_RESULTS_FILE
+    card, res = DATA_DIR / FC.CARD_FILE, DATA_DIR / FC.CARD_RESULTS_FILE
     if not card.exists():
         pytest.skip("the frame teacher card is not bundled yet (openess train-frame-teacher --card)")
     res = json.loads(res.read_text())
@@ -395,7 +398,7 @@ def test_batch_infonce_equals_slow_loop_and_heldout_measure_is_recorded(tmp_path
     tau = 0.5
     want = np.mean([-math.log(math.exp(float(q[i] @ k[i]) / tau) /
                               sum(math.exp(float(q[i] @ k[j]) / tau) for j in range(4))) for i in range(4)])
-    assert FT.batch_infonce(q, k, tau).item() == pytest.approx(want, rel=1e-5)
+    assert MC.batch_infonce(q, k, tau).item() == pytest.approx(want, rel=1e-5)
     ckpt = FT.train_frame_teacher(tiny_config(tmp_path, steps=3, val_every=2), toy_frames(), log=lambda s: None)
     ck = torch.load(ckpt, weights_only=False)
     assert [h["step"] for h in ck["history"] if "heldout_infonce" in h] == [0, 2, 3]

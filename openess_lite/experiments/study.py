@@ -18,7 +18,7 @@ hold-out taken from the training split (the last sequences, ``holdout_fraction``
 from ``lr_grid`` (which starts at the official 1e-5), by the mean hold-out mIoU of the random and
 OpenESS initialisations at the first seed; every run then stops early on the same hold-out and is
 scored on test with its best hold-out weights. The chosen schedules are recorded
-(``schedules`` in ``efficient.json``). Every cell's result is written to ``OUT/cells/`` as soon as it
+(``schedules`` in ``efficient.json``). Every cell's result is written to ``OUT/cells/`` (:mod:`~.cells`) as soon as it
 is measured, so an interrupted study resumes at the next cell.
 
 The real-data options are ``openess reproduce``'s: ``teacher_dir`` (``--teacher-dir``) takes the
@@ -30,9 +30,10 @@ the study's identity and of its checkpoints' names (a teacher dir's, of its teac
 a study on other teachers or inputs never reuses the cells, pre-trainings or cache of one made with the
 bundled teachers and ReconNet.
 
-Why one file of ~690 lines: the cells, the schedule selection and the driver share one
-:class:`_Study` (splits, teachers, inputs, folders, devices) and are read in the order a study runs them;
-the pieces that stand alone already live beside it (``finetune``, ``probe``, ``report``).
+Why one file of 677 lines: the configuration, the study's inputs (teachers, reconstructions,
+superpixels), the schedule selection and the driver share one :class:`_Study` (splits, teachers, inputs,
+folders, devices) and are read in the order a study runs them; the pieces that stand alone live beside
+it (``cells``: the cell store, its keys and packs; ``finetune``, ``probe``, ``budgets``, ``report``).
 """
 from __future__ import annotations
 
@@ -61,6 +62,7 @@ from ..superpixels import sam_superpixels, slic
 from ..train import SampleEncoder, add_device_args, check_amp, device_kwargs, load_distill_data, resolve_device
 from .annotation_free import teacher_set
 from .budgets import BUDGETS, labelled_data
+from .cells import CellStore, cell_key, import_cells, pack_cells, selection_key, study_run_s, study_wall_s
 from .finetune import OFFICIAL_LR, finetune, model_from_checkpoint, official_steps, pretrain
 from .probe import linear_probe, random_model
 from .report import (ABLATION_INITS, INITS, efficient_sentence, load_efficient, merge_studies, rounded, summarise,
@@ -157,53 +159,6 @@ class EfficientConfig:
     def protocols(self) -> tuple:
         """Table 3's columns: LP, the budgets, full."""
         return ("LP",) + tuple(f"{f:g}" for f in self.budgets) + (("full",) if self.full else ())
-
-
-def _timed_runs(records, schedules) -> list:
-    """Every fine-tuning run of a study once: its cells and its schedule-selection runs (a cell copied
-    from the selection run at the chosen learning rate shares that run's clock and is counted once)."""
-    runs = list(records) + [r for s in schedules.values() for by_init in s["grid"].values() for r in by_init.values()]
-    seen, distinct = set(), []
-    for r in runs:
-        clock = (r.get("started_at"), r.get("ended_at"))
-        if clock == (None, None) or clock not in seen:
-            seen.add(clock)
-            distinct.append(r)
-    return distinct
-
-
-def study_wall_s(records, schedules) -> float | None:
-    """Wall time of the study by its runs' own clocks: how long at least one run was going, in
-    seconds (the union of the runs' [start, end] intervals). Right however the study was run: two
-    processes on the same OUT overlap and count once, and the breaks of a study resumed over several
-    sessions do not count. A pre-training happens inside the first run that needs it, so it is
-    included. None for runs recorded before the clocks were stored."""
-    runs = _timed_runs(records, schedules)
-    if not runs or any("started_at" not in r or "ended_at" not in r for r in runs):
-        return None
-    intervals = sorted((r["started_at"], r["ended_at"]) for r in runs)
-    busy, (start, end) = 0.0, intervals[0]
-    for s, e in intervals[1:]:
-        if s > end:                 # a gap (a break, or a process starting): close the busy stretch so far
-            busy, (start, end) = busy + end - start, (s, e)
-        else:
-            end = max(end, e)
-    return float(busy + end - start)
-
-
-def study_run_s(records, schedules) -> float:
-    """Seconds of every run summed (cells and selection runs, each once): the study's CPU time in
-    core-seconds when each process runs on one thread."""
-    return float(sum(r.get("seconds", 0.0) for r in _timed_runs(records, schedules)))
-
-
-def cell_key(setting: str, init: str, protocol: str, seed: int) -> str:
-    return f"{setting}/{init}/{protocol}/s{seed}"
-
-
-def selection_key(setting: str, init: str, protocol: str, lr: float, seed: int) -> str:
-    """The key of one schedule-selection run (a fine-tuning at one learning rate of the grid)."""
-    return f"select/{setting}/{init}/{protocol}/lr{lr:g}/s{seed}"
 
 
 def study_cells(cfg: EfficientConfig) -> list:
@@ -398,83 +353,6 @@ def _identity(cfg: EfficientConfig, teacher_ids: dict, data: str, e2vid: dict | 
         what["e2vid"] = {"file": e2vid["file"], "sha256": e2vid["sha256"]}
     blob = json.dumps(json_safe(what), sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
-
-
-class CellStore:
-    """One JSON file per measured cell under ``OUT/cells/`` (written atomically): what makes the
-    study resumable. A file whose ``identity`` differs (other sizes or teachers) is ignored."""
-
-    def __init__(self, folder, identity: str):
-        self.folder, self.identity = Path(folder), identity
-        self.folder.mkdir(parents=True, exist_ok=True)
-
-    def path(self, key: str) -> Path:
-        return self.folder / (key.replace("/", "__") + ".json")
-
-    def get(self, key: str):
-        p = self.path(key)
-        if not p.exists():
-            return None
-        rec = json.loads(p.read_text())
-        return rec if rec.get("identity") == self.identity else None
-
-    def put(self, key: str, record: dict) -> dict:
-        rec = json_safe({**record, "key": key, "identity": self.identity})
-        tmp = self.path(key).with_suffix(".partial")
-        tmp.write_text(json.dumps(rec, indent=1))
-        tmp.replace(self.path(key))
-        return rec
-
-
-def import_cells(paths, store: CellStore, log=print) -> int:
-    """Put the cells and schedule-selection runs of earlier results files (``efficient.json``, a
-    bundled or committed copy) into ``store`` where their identity is the store's and the store
-    lacks them; returns how many it added.
-
-    This carries a study across machines: a session that ends mid-study commits its
-    ``efficient.json`` and the next one resumes from it. Checkpoints are not carried, so a pre-training
-    that a missing cell needs is trained again (seeded: the same run, up to the CPU's rounding). A
-    rounded file (:func:`~.report.rounded`) gives its cells rounded to its digits.
-    """
-    added = foreign = 0
-    for path in paths:
-        result = json.loads(Path(path).read_text())
-        records = list(result.get("cells") or [])
-        for schedule in (result.get("schedules") or {}).values():
-            for per_init in (schedule.get("grid") or {}).values():
-                records += list(per_init.values())
-        for rec in records:
-            if rec.get("identity") != store.identity or "key" not in rec:
-                foreign += 1        # other teachers, sizes or lengths: never reused
-            elif store.get(rec["key"]) is None:
-                store.put(rec["key"], {k: v for k, v in rec.items() if k not in ("key", "identity")})
-                added += 1
-    log(f"imported {added} cells from {len(paths)} file(s); {foreign} of another study's identity ignored")
-    return added
-
-
-PACK_FORMAT = "openess-lite cell pack 1"
-
-
-def pack_cells(out_dir, path) -> int:
-    """Write every cell stored under ``out_dir/cells/`` (schedule-selection runs included, unrounded)
-    into one JSON file ``path`` and return how many: what a session commits when it must stop
-    mid-study. ``--resume-from path`` (:func:`import_cells`) takes them back in another clone.
-
-    Each record keeps its ``identity``, so a pack may hold several studies' cells and a resumed
-    study takes only its own. Raises FileNotFoundError if ``out_dir`` holds no cells."""
-    files = sorted((Path(out_dir) / "cells").glob("*.json"))
-    if not files:
-        raise FileNotFoundError(f"no stored cells under {Path(out_dir) / 'cells'}: nothing to pack")
-    records = [json.loads(f.read_text()) for f in files]
-    pack = {"format": PACK_FORMAT, "identities": sorted({r.get("identity", "?") for r in records}),
-            "cells": records}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".partial")
-    tmp.write_text(json.dumps(pack, indent=0) + "\n")
-    tmp.replace(path)
-    return len(records)
 
 
 def select_schedules(study: _Study, store: CellStore, fractions, progress_bar=None, from_end: bool = False) -> dict:
@@ -794,6 +672,6 @@ def main(args) -> int:
     return 0
 
 
-__all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "cell_key", "selection_key", "study_cells",
-           "superpixel_init", "superpixel_maps", "CellStore", "import_cells", "pack_cells", "PACK_FORMAT", "study_teachers", "teacher_dir_record",
-           "study_reconstruction", "select_schedules", "study_wall_s", "study_run_s", "run_efficient", "configure_parser", "main"]
+__all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "study_cells",
+           "superpixel_init", "superpixel_maps", "study_teachers", "teacher_dir_record",
+           "study_reconstruction", "select_schedules", "run_efficient", "configure_parser", "main"]

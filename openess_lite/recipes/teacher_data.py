@@ -6,20 +6,20 @@ human captioner would look at the crop (see :mod:`openess_lite.recipes.teacher`)
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from torchvision.ops import roi_align
-from tqdm import tqdm
 
 from ..clip.prompts import DSEC11_VOCABULARY, MASKCLIP_TEMPLATES
 from ..datasets.labels import DSEC11_NAMES
 from ..datasets.samples import SampleFile
 from ..datasets.synthetic import location_prior as prior
+from ..safe_io import atomic_save
 from ..synthetic import world as synthetic_world
+from .frame_bank import render_frames
 
 NUM_CLASSES = len(DSEC11_NAMES)
 # Classes that are small in driving scenes: crops are centred on them more often and a caption
@@ -56,16 +56,14 @@ class FrameBank:
 
 
 def render_frame_bank(seeds, fractions, height: int = 112, width: int = 160, world=None) -> FrameBank:
-    """Render ``len(seeds) * len(fractions)`` frames: scene ``seed`` at ``t = fraction * duration_s``."""
+    """Render ``len(seeds) * len(fractions)`` frames: scene ``seed`` at ``t = fraction * duration_s``, with the
+    label and attribute maps the captions are written from (:func:`~openess_lite.recipes.frame_bank.render_frames`)."""
     world = world or synthetic_world
     rgb, lab, col, sub = [], [], [], []
-    for seed in tqdm(list(seeds), desc="rendering teacher frames"):
-        scene = world.make_scene(int(seed), height=height, width=width)
-        for fr in fractions:
-            r = scene.render(float(fr) * scene.duration_s)
-            rgb.append(r["rgb"]); lab.append(r["labels"])
-            col.append(r.get("colour", np.full((height, width), 255, np.uint8)))
-            sub.append(r.get("subtype", np.full((height, width), 255, np.uint8)))
+    for r in render_frames(seeds, fractions, height, width, world, desc="rendering teacher frames"):
+        rgb.append(r["rgb"]); lab.append(r["labels"])
+        col.append(r.get("colour", np.full((height, width), 255, np.uint8)))
+        sub.append(r.get("subtype", np.full((height, width), 255, np.uint8)))
     return FrameBank(np.stack(rgb), np.stack(lab), np.stack(col), np.stack(sub),
                      tuple(world.COLOUR_NAMES), tuple(world.SUBTYPE_NAMES))
 
@@ -78,11 +76,9 @@ def load_or_render_bank(cache: Path, seeds, fractions, world=None, **kw) -> Fram
         return FrameBank(z["rgb"], z["labels"], z["colour"], z["subtype"],
                          tuple(z["colour_names"]), tuple(z["subtype_names"]))
     bank = render_frame_bank(seeds, fractions, world=world, **kw)
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cache.with_name(cache.name + ".partial.npz")
-    np.savez(tmp, rgb=bank.rgb, labels=bank.labels, colour=bank.colour, subtype=bank.subtype,
-             colour_names=np.array(bank.colour_names), subtype_names=np.array(bank.subtype_names))
-    os.replace(tmp, cache)
+    with atomic_save(cache, suffix=".npz") as tmp:     # np.savez appends .npz to any other name
+        np.savez(tmp, rgb=bank.rgb, labels=bank.labels, colour=bank.colour, subtype=bank.subtype,
+                 colour_names=np.array(bank.colour_names), subtype_names=np.array(bank.subtype_names))
     return bank
 
 
