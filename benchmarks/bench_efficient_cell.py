@@ -37,7 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from openess_lite.datasets.splits import budget_mask, holdout_by_sequence
-from openess_lite.datasets.synthetic import split_path
+from openess_lite.datasets.synthetic_split import split_path
 from openess_lite.evaluate import ConfusionMatrix
 from openess_lite.experiments import labelled_data, official_steps
 from openess_lite.experiments.finetune import finetune, model_from_checkpoint

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from openess_lite import DATA_DIR
-from openess_lite.datasets.synthetic import split_path
+from openess_lite.datasets.synthetic_split import split_path
 from openess_lite.experiments import annotation_free as AF
 from openess_lite.experiments import report as R
 from openess_lite.experiments.study import study_teachers

@@ -9,7 +9,7 @@ from openess_lite import events as E
 from openess_lite.encodings import recon as R
 from openess_lite.models import e2vid as E2V
 from openess_lite.models import recon_net as RN
-from openess_lite.recipes import recon as RR
+from openess_lite.recipes import recon_net as RR
 
 
 def sequential_leaky(ev, height, width, contrast, cutoff_hz, t_end):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from openess_lite import DATA_DIR
-from openess_lite.datasets import synthetic as DS
+from openess_lite.datasets import synthetic_split as DS
 from openess_lite.datasets.labels import DSEC11_NAMES
 from openess_lite.datasets.samples import SampleFile
 from openess_lite.simulate import EventSimulator

@@ -137,7 +137,7 @@ import numpy as np
 from openess_lite import events as E
 from openess_lite.datasets.labels import DSEC11_NAMES, IGNORE_INDEX, colorize
 from openess_lite.datasets.samples import SampleFile
-from openess_lite.datasets.synthetic import split_path
+from openess_lite.datasets.synthetic_split import split_path
 
 test_split = SampleFile(split_path("test"))
 sample = test_split[0]

@@ -45,7 +45,7 @@ import torch
 
 from openess_lite import events as E
 from openess_lite.datasets.samples import SampleFile
-from openess_lite.datasets.synthetic import split_path
+from openess_lite.datasets.synthetic_split import split_path
 from openess_lite.encodings import recon as R
 from openess_lite.encodings import spikes as S
 from openess_lite.encodings import voxel as V

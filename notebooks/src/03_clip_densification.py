@@ -60,7 +60,7 @@ from openess_lite.clip import dense as D
 from openess_lite.clip import teacher as CT
 from openess_lite.datasets.labels import DSEC11_NAMES, colorize
 from openess_lite.datasets.samples import SampleFile
-from openess_lite.datasets.synthetic import split_path
+from openess_lite.datasets.synthetic_split import split_path
 from openess_lite.evaluate import segmentation_metrics
 from openess_lite.recipes import teacher as TR
 from openess_lite.recipes import teacher_data as TD

@@ -45,7 +45,7 @@ from openess_lite import frozen_teachers as FT
 from openess_lite import losses as L
 from openess_lite import train as T
 from openess_lite.datasets.labels import colorize, class_names
-from openess_lite.datasets.synthetic import split_path
+from openess_lite.datasets.synthetic_split import split_path
 
 # torch's default threads (every core): building this notebook's teacher cache is most of its time,
 # and it runs faster on more cores

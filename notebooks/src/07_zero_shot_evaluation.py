@@ -48,7 +48,7 @@ from openess_lite import cache as C
 from openess_lite import evaluate as ev
 from openess_lite import train as T
 from openess_lite.datasets.labels import class_names
-from openess_lite.datasets.synthetic import split_path
+from openess_lite.datasets.synthetic_split import split_path
 from openess_lite.experiments.annotation_free import TEACHER_ROWS
 from openess_lite.models import load_model
 from openess_lite.viz import prediction_gallery

@@ -57,7 +57,7 @@ import openess_lite
 from openess_lite import experiments as P
 from openess_lite import viz
 from openess_lite.datasets.splits import holdout_by_sequence, sequence_indices
-from openess_lite.datasets.synthetic import split_path
+from openess_lite.datasets.synthetic_split import split_path
 
 torch.set_num_threads(2)
 SMALL = os.environ.get("OPENESS_CI_SMALL") == "1"

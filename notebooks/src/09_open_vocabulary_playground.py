@@ -52,7 +52,7 @@ from openess_lite import experiments as P
 from openess_lite import viz
 from openess_lite import widgets as WG
 from openess_lite.datasets.labels import DSEC11_NAMES
-from openess_lite.datasets.synthetic import split_path
+from openess_lite.datasets.synthetic_split import split_path
 from openess_lite.evaluate import predict_zero_shot, zero_shot_logits
 
 torch.set_num_threads(2)

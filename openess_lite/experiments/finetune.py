@@ -17,7 +17,7 @@ import torch
 from .. import cache as C
 from .. import frozen_teachers as FT
 from ..datasets.splits import budget_mask, sequence_indices, split_size
-from ..datasets.synthetic import split_path
+from ..datasets.synthetic_split import split_path
 from ..models import load_model
 from ..train import (TrainConfig, build_model, config_from_dict, evaluate_model, load_checkpoint,
                      load_distill_data, save_checkpoint, train)

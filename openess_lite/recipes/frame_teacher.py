@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from .. import CACHE_DIR
-from ..datasets.synthetic import split_path
+from ..datasets.synthetic_split import split_path
 from ..models.frame_encoder import FRAME_TEACHER_FILE, FrameEncoderConfig, build_frame_encoder, save_frame_teacher
 from ..safe_io import atomic_save, load_or_set_aside, load_torch_file
 from .frame_bank import frames_from_sample_file, load_or_render_rgb_bank

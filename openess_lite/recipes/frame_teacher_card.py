@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from .. import DATA_DIR
 from ..datasets.labels import DSEC11_NAMES
 from ..datasets.samples import SampleFile
-from ..datasets.synthetic import split_path
+from ..datasets.synthetic_split import split_path
 from ..evaluate import fit_linear_head, segmentation_metrics
 from ..models.frame_encoder import FRAME_TEACHER_FILE, FrameEncoder, build_frame_encoder, load_frame_teacher
 

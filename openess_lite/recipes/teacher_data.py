@@ -16,7 +16,7 @@ from torchvision.ops import roi_align
 from ..clip.prompts import DSEC11_VOCABULARY, MASKCLIP_TEMPLATES
 from ..datasets.labels import DSEC11_NAMES
 from ..datasets.samples import SampleFile
-from ..datasets.synthetic import location_prior as prior
+from ..datasets.synthetic_split import location_prior as prior
 from ..safe_io import atomic_save
 from ..synthetic import world as synthetic_world
 from .frame_bank import render_frames
@@ -251,7 +251,7 @@ def make_caption_batch(rng, bank: FrameBank, writer: CaptionWriter, rare_pixels,
 
 
 def location_prior(train_labels: np.ndarray) -> np.ndarray:
-    """The majority class at each pixel over ``(N, H, W)`` label maps (see datasets.synthetic)."""
+    """The majority class at each pixel over ``(N, H, W)`` label maps (see datasets.synthetic_split)."""
     return prior(train_labels, NUM_CLASSES)
 
 

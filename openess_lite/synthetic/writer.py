@@ -31,7 +31,7 @@ from tqdm.auto import tqdm
 from .. import events as E
 from ..datasets.labels import DSEC11_NAMES
 from ..datasets.samples import SampleFile, SampleWriter
-from ..datasets.synthetic import location_prior_report
+from ..datasets.synthetic_split import location_prior_report
 from ..simulate import EventSimulator
 from .world import (CANONICAL_HEIGHT, CANONICAL_WIDTH, COLOUR_NAMES, SUBTYPE_NAMES, TEST_SEEDS,
                     TRAIN_SEEDS, make_scene)
