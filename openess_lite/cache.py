@@ -60,7 +60,8 @@ from .datasets.labels import class_names as dataset_class_names
 from .datasets.samples import SampleFile
 from .frozen_teachers import (TEACHER_ROLES, chosen_readout, load_frame_teacher_role, load_teacher,
                               load_teacher_dir)
-from .frozen_teachers import standin_teacher, state_dict_hash  # noqa: F401  MERGE-ALIAS: remove after merge (widgets.py imports them from here)
+# MERGE-ALIAS: remove after merge (widgets.py imports these two from here)
+from .frozen_teachers import standin_teacher, state_dict_hash  # noqa: F401
 from .safe_io import CorruptFileError, atomic_save
 from .superpixels import slic
 
@@ -159,7 +160,8 @@ def real_teacher_tag(teachers: dict) -> str | None:
 
 def with_teacher_readouts(params: CacheParams, teachers: dict) -> CacheParams:
     """``params`` with the readout of every teacher that brings its own (a real backbone's
-    :data:`~openess_lite.frozen_teachers.REAL_TEACHERS` readout replaces the bundled card's choice, which does not apply to it).
+    :data:`~openess_lite.frozen_teachers.REAL_TEACHERS` readout replaces the bundled card's choice,
+    which does not apply to it).
 
     Raises ValueError when ``params`` names a real backbone's readout for a teacher that is not one."""
     own = {}
