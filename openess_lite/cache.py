@@ -60,8 +60,9 @@ from .datasets.labels import class_names as dataset_class_names
 from .datasets.samples import SampleFile
 from .frozen_teachers import (TEACHER_ROLES, chosen_readout, load_frame_teacher_role, load_teacher,
                               load_teacher_dir)
-# MERGE-ALIAS: remove after merge (widgets.py imports these two from here)
-from .frozen_teachers import standin_teacher, state_dict_hash  # noqa: F401
+# MERGE-ALIAS: remove after merge (widgets.py imports the first two from here; README.md's fetch command,
+# reproduce.py's message and README's prose name the other two as cache's)
+from .frozen_teachers import REAL_TEACHERS, fetch_real_teacher, standin_teacher, state_dict_hash  # noqa: F401
 from .safe_io import CorruptFileError, atomic_save
 from .superpixels import slic
 
