@@ -50,14 +50,12 @@ randomly initialised encoder of the same architecture.
 """
 from __future__ import annotations
 
-import argparse
 import copy
 import json
 import math
 import os
 import re
 import shlex
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -788,43 +786,3 @@ def write_card(res: dict, card_path=None, json_path=None) -> Path:
     json_path.write_text(json.dumps(res, indent=1) + "\n")
     card_path.write_text(card_markdown(res))
     return card_path
-
-
-# --------------------------------------------------------------------------- command line
-
-def configure_parser(p: argparse.ArgumentParser) -> None:
-    d = FrameTeacherConfig
-    p.add_argument("--cpu-minutes", type=float, default=d.cpu_minutes,
-                   help="CPU time of the training loop (the cosine schedule follows it); ignored with --steps")
-    p.add_argument("--steps", type=int, default=0, help="train a fixed number of steps instead")
-    p.add_argument("--bank", choices=("teacher-seeds", "train-split"), default=d.bank,
-                   help="frames to train on: rendered from world.TEACHER_SEEDS, or the train split's frames")
-    p.add_argument("--scenes", type=int, default=d.scenes)
-    p.add_argument("--frames-per-scene", type=int, default=d.frames_per_scene)
-    p.add_argument("--batch-size", type=int, default=d.batch_size)
-    p.add_argument("--lr", type=float, default=d.lr)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out-dir", default=d.out_dir, help="checkpoints and the bank cache (resumed if present)")
-    p.add_argument("--meanwhile", default="", help="what else runs on the machine (written to the card)")
-    p.add_argument("--export", action="store_true", help="write the fp16 teacher at the end")
-    p.add_argument("--dest", default=None, help=f"where --export writes (default data/synthetic/{FRAME_TEACHER_FILE})")
-    p.add_argument("--card", action="store_true",
-                   help=f"do not train: probe the teacher (--dest or the bundled one) and write {CARD_FILE}")
-    p.add_argument("--card-path", default=None, help=f"where --card writes (default data/synthetic/{CARD_FILE})")
-
-
-def main(args) -> int:
-    torch.set_num_threads(args.threads)
-    if args.card:
-        res = measure_card(args.dest, seed=args.seed, log=lambda s: print(s, flush=True))
-        print("wrote", write_card(res, args.card_path))
-        return 0
-    cfg = FrameTeacherConfig(cpu_minutes=args.cpu_minutes, steps=args.steps, bank=args.bank, scenes=args.scenes,
-                             frames_per_scene=args.frames_per_scene, batch_size=args.batch_size, lr=args.lr,
-                             threads=args.threads, seed=args.seed, out_dir=args.out_dir, meanwhile=args.meanwhile)
-    ckpt = train_frame_teacher(cfg, build_bank(cfg), log=lambda s: print(s, flush=True))
-    if args.export:
-        command = shlex.join(["openess", "train-frame-teacher", *sys.argv[2:]])
-        print("wrote", export_frame_teacher(ckpt, args.dest, command=command))
-    return 0

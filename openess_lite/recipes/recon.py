@@ -14,9 +14,8 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from ..datasets.samples import SampleFile
-from ..datasets.synthetic import split_path
 from ..encodings.recon import DEFAULT_STEPS, recon_input
-from ..models.recon_net import RECON_NET_PATH, ReconNet, evaluate_reconstructions, save_recon_net
+from ..models.recon_net import RECON_NET_PATH, ReconNet, save_recon_net
 from ..safe_io import load_or_set_aside, load_torch_file
 
 
@@ -119,36 +118,4 @@ def train_recon_net(train_path, out_path=RECON_NET_PATH, *, minutes: float = 14.
     return model.eval()
 
 
-# ============================================================================ the `openess train-recon` command
-
-
-def configure_parser(parser) -> None:
-    parser.add_argument("--train", default=None, help="training sample file (default: the bundled synthetic train split)")
-    parser.add_argument("--test", default=None, help="test split to evaluate on afterwards (default: bundled test split)")
-    parser.add_argument("--out", default=str(RECON_NET_PATH), help="where to write the fp16 weights")
-    parser.add_argument("--minutes", type=float, default=14.0,
-                        help="CPU-time budget of the process in minutes (checked once per epoch)")
-    parser.add_argument("--epochs", type=int, default=10, help="number of epochs (the learning rate follows a cosine over them)")
-    parser.add_argument("--batch-size", type=int, default=8)
-    parser.add_argument("--crop", type=int, default=None, help="train on square crops of this size (default: whole frames)")
-    parser.add_argument("--lr", type=float, default=3e-3)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
-    parser.add_argument("--checkpoint", default=None, help="resumable training state (default: <out>.ckpt)")
-    parser.add_argument("--no-resume", action="store_true", help="ignore an existing checkpoint")
-
-
-def main(args) -> int:
-    torch.set_num_threads(args.threads)
-    train = args.train or split_path("train")
-    model = train_recon_net(train, args.out, minutes=args.minutes, max_epochs=args.epochs, batch_size=args.batch_size,
-                            crop=args.crop, lr=args.lr, seed=args.seed, resume=not args.no_resume,
-                            checkpoint_path=args.checkpoint)
-    test = args.test or split_path("test")
-    if Path(test).exists():
-        for method, m in evaluate_reconstructions(test, model=model).items():
-            print(f"{method:<11} MSE {m['mse']:.4f}  SSIM {m['ssim']:.3f}  (n={m['n']})")
-    return 0
-
-
-__all__ = ["train_recon_net", "configure_parser", "main"]
+__all__ = ["train_recon_net"]

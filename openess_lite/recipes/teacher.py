@@ -32,7 +32,6 @@ minutes and resumes from the last one.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -534,45 +533,7 @@ def write_card(results: dict, path=None, notes: str = "", candidates: dict | Non
     return path
 
 
-# --------------------------------------------------------------------------- command line
-
-def configure_parser(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--teacher", choices=sorted(BUNDLED_TEACHERS), default="openess-synthetic-dense")
-    p.add_argument("--minutes", type=float, default=TeacherTrainConfig.minutes,
-                   help="wall-clock training time (the schedule follows it); ignored with --steps")
-    p.add_argument("--steps", type=int, default=0, help="train a fixed number of steps instead")
-    p.add_argument("--batch-size", type=int, default=TeacherTrainConfig.batch_size)
-    p.add_argument("--lr", type=float, default=TeacherTrainConfig.lr)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out-dir", default=TeacherTrainConfig.out_dir, help="checkpoints (resumed if present)")
-    p.add_argument("--bank-cache", default=TeacherTrainConfig.bank_cache, help="rendered frames cache (.npz)")
-    p.add_argument("--export", action="store_true", help="write fp16 weights to data/synthetic/ at the end")
-    p.add_argument("--meanwhile", default="", help="what else ran on the machine (recorded in the model card)")
-    p.add_argument("--card", action="store_true",
-                   help="do not train: choose each bundled teacher's readout on its held-out frames, measure it "
-                        "on test.h5 and write teacher_card.json and TEACHER_CARD.md")
-
-
-def main(args) -> int:
-    if args.card:
-        torch.set_num_threads(args.threads)
-        card = DATA_DIR / CARD_FILE
-        old = card.read_text() if card.exists() else ""
-        notes = old.split("## Notes\n", 1)[1] if "## Notes\n" in old else ""  # hand-written notes are kept
-        print("wrote", write_card(card_results(), card, notes=notes))
-        return 0
-    cfg = TeacherTrainConfig(name=args.teacher, minutes=args.minutes, steps=args.steps, batch_size=args.batch_size,
-                      lr=args.lr, threads=args.threads, seed=args.seed, out_dir=args.out_dir,
-                      bank_cache=args.bank_cache)
-    ckpt = train_teacher(cfg, log=lambda s: print(s, flush=True))
-    if args.export:
-        facts = {"meanwhile": args.meanwhile} if args.meanwhile else {}
-        print("wrote", export_teacher(ckpt, args.teacher, run_facts=facts))
-    return 0
-
-
 __all__ = ["positives", "multi_positive_clip_loss", "class_text_embeddings", "evaluate_readouts", "image_level_auc",
            "TeacherTrainConfig", "train_teacher", "export_teacher", "evaluate_teacher", "card_tables",
            "CARD_READOUTS", "CARD_FILE", "CARD_RESULTS_FILE", "CANDIDATES_FILE", "CANDIDATES_PATH", "candidates_section", "teacher_meta", "heldout_frames", "split_heldout",
-           "teacher_bank", "card_results", "target_checks", "readme_summary", "write_card", "configure_parser", "main"]
+           "teacher_bank", "card_results", "target_checks", "readme_summary", "write_card"]
