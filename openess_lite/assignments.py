@@ -540,27 +540,6 @@ Total: {manifest['total_points']:g} points, {manifest['manual_points']:g} of the
 """
 
 
-def configure_parser(parser) -> None:
-    parser.add_argument("--out", required=True, type=Path,
-                        help="folder for student/, solutions/ and manifest.json")
-    parser.add_argument("--notebooks", type=Path, default=None,
-                        help="folder of source notebooks (default: the kit's notebooks/)")
-    parser.add_argument("--only", nargs="+", default=None, metavar="NOTEBOOK",
-                        help="convert only these notebooks (stems like 03_voxel)")
-
-
-def main(args) -> int:
-    manifest = write_assignments(args.out, args.notebooks, args.only)
-    for entry in manifest["notebooks"]:
-        names = ", ".join(e["name"] for e in entry["exercises"])
-        print(f"{entry['notebook']:<32} {len(entry['exercises'])} exercise(s), "
-              f"{entry['points']:g} point(s): {names}")
-    print(f"wrote {len(manifest['notebooks'])} student notebook(s) to {args.out / 'student'}, "
-          f"the solution set to {args.out / 'solutions'}, and {args.out / 'manifest.json'} "
-          f"({manifest['total_points']:g} points in all)")
-    return 0
-
-
 __all__ = ["Exercise", "find_exercises", "exercise_name", "test_name", "answer_name", "replace_regions",
            "forbid", "ForbiddenCallError", "assert_close",
            "student_version", "solution_version", "notebooks_with_exercises", "write_assignments",

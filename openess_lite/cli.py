@@ -1,8 +1,9 @@
-"""The ``openess`` command: wires sub-commands to library functions, nothing more.
+"""The ``openess`` command: wires sub-commands to the command layer, nothing more.
 
-Each sub-command lives in the module that does the work, as two functions:
-``configure_parser(parser)`` adds its options and ``main(args)`` runs it. Only the module of
-the command you type is imported, so ``openess --help`` is instant.
+Each sub-command is one module of :mod:`openess_lite.commands` (see :data:`COMMANDS`), with two
+functions: ``configure_parser(parser)`` adds its options and ``main(args)`` calls the library
+function that does the work. Only the module of the command you type is imported, so
+``openess --help`` is instant.
 
 Ctrl-C during a command prints one line, not a traceback: where it stopped (the kit's innermost
 function and the progress bar that was running), what was kept, and the exact command that resumes;
@@ -22,20 +23,26 @@ COMMANDS = {
     "reproduce": ("openess_lite.reproduce", "the main job: build the split and cache, train, evaluate, write results/"),
     "train": ("openess_lite.train", "train one method on a sample file (streaming; --device, --preset paper; "
                                     "also under torchrun)"),
-    "synth": ("openess_lite.synthetic.writer", "generate a synthetic split (the bundled one, or larger)"),
-    "train-teacher": ("openess_lite.recipes.teacher", "train a bundled synthetic CLIP teacher"),
-    "train-frame-teacher": ("openess_lite.recipes.frame_teacher", "train the self-supervised (MoCo v2) frame teacher of F2E"),
-    "train-recon": ("openess_lite.recipes.recon", "train the small event-to-intensity reconstruction network"),
-    "dsec-subsample": ("openess_lite.datasets.subsample", "make a CPU-sized sample file from DSEC-Semantic"),
-    "ddd17-subsample": ("openess_lite.datasets.subsample_ddd17", "make a CPU-sized sample file from DDD17-Seg"),
-    "assignments": ("openess_lite.assignments", "write student and solution versions of the notebooks"),
-    "grade": ("openess_lite.grade", "grade a submitted assignment notebook"),
+    "efficient-study": ("openess_lite.commands.efficient_study",
+                        "the annotation-efficient study with every option (Tables 3 and 4, superpixels; "
+                        "reproduce --protocol efficient runs its defaults)"),
+    "synth": ("openess_lite.commands.synth", "generate a synthetic split (the bundled one, or larger)"),
+    "train-teacher": ("openess_lite.commands.train_teacher", "train a bundled synthetic CLIP teacher"),
+    "train-frame-teacher": ("openess_lite.commands.train_frame_teacher",
+                            "train the self-supervised (MoCo v2) frame teacher of F2E"),
+    "train-recon": ("openess_lite.commands.train_recon", "train the small event-to-intensity reconstruction network"),
+    "dsec-subsample": ("openess_lite.commands.dsec_subsample", "make a CPU-sized sample file from DSEC-Semantic"),
+    "ddd17-subsample": ("openess_lite.commands.ddd17_subsample", "make a CPU-sized sample file from DDD17-Seg"),
+    "assignments": ("openess_lite.commands.assignments", "write student and solution versions of the notebooks"),
+    "grade": ("openess_lite.commands.grade", "grade a submitted assignment notebook"),
 }
 
 
 # command -> what an interrupted run keeps (and so what rerunning the same command does)
 KEPT_ON_INTERRUPT = {
     "reproduce": "finished caches and the training checkpoints under --out are kept; the same command resumes from them",
+    "efficient-study": "the cells measured so far (--out/cells/) and the pre-training checkpoints are kept; "
+                       "the same command resumes from them",
     "train-teacher": "checkpoints under --out-dir are kept; the same command resumes from the last one",
     "train-frame-teacher": "checkpoints under --out-dir are kept; the same command resumes from the last one",
     "train-recon": "its checkpoint is kept; the same command resumes from it",

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -420,53 +419,6 @@ def _score(e: A.Exercise, nb, runs: dict[int, CellRun], exercise_cells: dict[str
         count = f"{len(earlier)} cells" if len(earlier) > 1 else "a cell"
         hint = f" ({count} before it failed, first cell {earlier[0]}: {runs[earlier[0]].describe()})"
     return ExerciseResult(e.name, e.points, 0, f"test cell: {test_run.describe()}{hint}")
-
-
-# --------------------------------------------------------------------------- the command
-def configure_parser(parser) -> None:
-    parser.add_argument("submissions", nargs="+", type=Path, metavar="SUBMISSION.ipynb",
-                        help="filled-in student notebook(s); they are only read")
-    parser.add_argument("--solution", type=Path, default=None,
-                        help="the solution notebook (default: looked up in --solutions)")
-    parser.add_argument("--solutions", type=Path, default=None,
-                        help="folder of solution notebooks, e.g. DIR/solutions from `openess assignments` "
-                             "(default: the kit's notebooks/)")
-    parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S,
-                        help=f"time limit per cell, seconds (default {DEFAULT_TIMEOUT_S})")
-    parser.add_argument("--cwd", type=Path, default=None,
-                        help="kernel working directory (default: the solution notebook's folder)")
-    parser.add_argument("--json", type=Path, default=None,
-                        help="also write every report to this JSON file")
-    parser.add_argument("--executed", type=Path, default=None,
-                        help="folder to write each graded notebook, with its outputs, into")
-
-
-def main(args) -> int:
-    """Grade every submission; one that cannot be graded is reported and the rest go on.
-
-    Returns 0 when every submission was graded (whatever the scores), 1 otherwise.
-    """
-    reports, failed = [], 0
-    for submission in args.submissions:
-        executed = None
-        if args.executed is not None:
-            args.executed.mkdir(parents=True, exist_ok=True)
-            executed = args.executed / f"{submission.stem}.graded.ipynb"
-        try:
-            report = grade_notebook(submission, args.solution, solution_dir=args.solutions,
-                                    timeout_s=args.timeout, cwd=args.cwd, executed_out=executed)
-        except (FileNotFoundError, ValueError) as err:
-            print(f"cannot grade {submission}: {err}\n", file=sys.stderr)
-            reports.append({"submission": str(submission), "error": str(err)})
-            failed += 1
-            continue
-        print(report.table())
-        print()
-        sys.stdout.flush()
-        reports.append(report.to_dict())
-    if args.json is not None:
-        args.json.write_text(json.dumps(reports, indent=2) + "\n")
-    return 1 if failed else 0
 
 
 __all__ = ["grade_notebook", "GradeReport", "ExerciseResult", "find_solution", "restore_tests",

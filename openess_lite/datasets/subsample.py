@@ -1,4 +1,4 @@
-"""``openess dsec-subsample``: a CPU-sized sample file from a DSEC-Semantic download.
+"""A CPU-sized sample file from a DSEC-Semantic download (what ``openess dsec-subsample`` runs).
 
 For each sequence, ``--per-sequence N`` labelled timestamps are picked, evenly spread over the
 labels that have at least ``--events`` events before them (ESS drops the first labels of every
@@ -18,7 +18,6 @@ The machinery (parts, resume, merge, downscaling) is shared with ``openess ddd17
 """
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 from dataclasses import dataclass
@@ -209,27 +208,5 @@ def subsample_dsec(root, out, *, per_sequence: int = 8, scale: int = 1, num_even
                            work_dir=work_dir, keep_parts=keep_parts, progress=progress)
 
 
-def configure_parser(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--root", required=True, help="DSEC-Semantic root: <root>/<seq> or <root>/{train,test}/<seq>")
-    parser.add_argument("--out", required=True, help="output sample file (.h5)")
-    parser.add_argument("--per-sequence", type=int, default=8, help="labelled timestamps per sequence (default 8)")
-    parser.add_argument("--scale", type=int, default=1, help="integer downscale factor (default 1: 640x440)")
-    parser.add_argument("--events", type=int, default=100_000, help="events per sample (default 100000, as ESS)")
-    parser.add_argument("--split", choices=("train", "test", "all"), default="all")
-    parser.add_argument("--sequences", nargs="+", help="only these official sequence names")
-    parser.add_argument("--classes", type=int, choices=(11, 19), default=11)
-    parser.add_argument("--work-dir", help="where per-sequence parts go (default <out>.parts)")
-    parser.add_argument("--keep-parts", action="store_true", help="keep the per-sequence parts after merging")
-
-
-def main(args) -> int:
-    out = subsample_dsec(args.root, args.out, per_sequence=args.per_sequence, scale=args.scale,
-                         num_events=args.events, split=args.split, sequences=args.sequences,
-                         num_classes=args.classes, work_dir=args.work_dir, keep_parts=args.keep_parts)
-    sf = SampleFile(out)
-    print(f"wrote {out}: {len(sf)} samples of {sf.width}x{sf.height} from {len(sf.attrs['sequence_names'])} sequences")
-    return 0
-
-
 __all__ = ["evenly_spaced", "downscale_events", "downscale_frame", "downscale_labels", "Unit",
-           "build_subsample", "subsample_dsec", "configure_parser", "main"]
+           "build_subsample", "subsample_dsec"]

@@ -1,4 +1,4 @@
-"""``openess ddd17-subsample``: a CPU-sized sample file from DDD17-Seg (ESS's processed format).
+"""A CPU-sized sample file from DDD17-Seg, ESS's processed format (what ``openess ddd17-subsample`` runs).
 
 Same machinery as ``openess dsec-subsample`` (per-recording part files, resume, atomic merge;
 see :mod:`.subsample`). Each sample lives on ESS's 352x200 grid: the last ``--events`` events
@@ -9,13 +9,11 @@ aligned without a homography. ``--scale S`` shrinks further by an integer factor
 """
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 
 from . import ddd17
-from .samples import SampleFile
 from .subsample import (Unit, _check_scale, build_subsample, downscale_events, downscale_frame,
                         downscale_labels, evenly_spaced)
 
@@ -57,25 +55,4 @@ def subsample_ddd17(root, out, *, per_sequence: int = 8, scale: int = 1, num_eve
                            keep_parts=keep_parts, progress=progress)
 
 
-def configure_parser(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--root", required=True, help="folder holding the DDD17-Seg dir* recordings")
-    parser.add_argument("--out", required=True, help="output sample file (.h5)")
-    parser.add_argument("--per-sequence", type=int, default=8, help="labelled frames per recording (default 8)")
-    parser.add_argument("--scale", type=int, default=1, help="integer downscale factor (default 1: 352x200)")
-    parser.add_argument("--events", type=int, default=32_000, help="events per sample (default 32000, one ESS chunk)")
-    parser.add_argument("--split", choices=("train", "valid", "test", "all"), default="all",
-                        help="ESS's split of the sorted dir* folders (default: all)")
-    parser.add_argument("--work-dir", help="where per-recording parts go (default <out>.parts)")
-    parser.add_argument("--keep-parts", action="store_true")
-
-
-def main(args) -> int:
-    out = subsample_ddd17(args.root, args.out, per_sequence=args.per_sequence, scale=args.scale,
-                          num_events=args.events, split=args.split, work_dir=args.work_dir,
-                          keep_parts=args.keep_parts)
-    sf = SampleFile(out)
-    print(f"wrote {out}: {len(sf)} samples of {sf.width}x{sf.height} from {len(sf.attrs['sequence_names'])} recordings")
-    return 0
-
-
-__all__ = ["subsample_ddd17", "ddd17_units", "configure_parser", "main"]
+__all__ = ["subsample_ddd17", "ddd17_units"]

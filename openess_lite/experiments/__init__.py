@@ -38,12 +38,13 @@ probing fits the model's own ``classifier`` head on frozen features.
 :mod:`.budgets`               the supervised protocols' data, the label budgets
 :mod:`.probe`                 linear probing on frozen features
 :mod:`.finetune`              pre-training runs, fine-tuning under a budget, the notebooks' model
-:mod:`.study`                 the whole annotation-efficient study and its command line
+:mod:`.study`                 the whole annotation-efficient study, cell by cell
 :mod:`.report`                tables (Tables 3 and 4 layouts), figures, merging, reading results
 ============================  ===============================================================
 
-Run ``python -m openess_lite.experiments --help`` (the same options as
-``openess reproduce --protocol efficient``). Results go to ``results/``:
+``openess efficient-study --help`` lists the study's options (``openess reproduce --protocol
+efficient`` runs it at its defaults; ``python -m openess_lite.experiments`` lists every experiment's
+command). Results go to ``results/``:
 ``table3_annotation_efficient.{md,json}``, ``table4_ablation.{md,json}``,
 ``superpixels.{md,json}``, ``efficient.json`` (everything, with configs and timings) and
 ``figures/miou_vs_budget.png``, ``figures/superpixels.png``.

@@ -36,12 +36,9 @@ the pieces that stand alone already live beside it (``finetune``, ``probe``, ``r
 """
 from __future__ import annotations
 
-import argparse
 import functools
 import hashlib
 import json
-import shlex
-import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -57,13 +54,12 @@ from ..evaluate import json_safe
 from ..models import SETTINGS
 from ..safe_io import file_sha256, portable_command, portable_record
 from ..superpixels import sam_superpixels, slic
-from ..train import SampleEncoder, add_device_args, check_amp, device_kwargs, load_distill_data, resolve_device
+from ..train import SampleEncoder, check_amp, load_distill_data, resolve_device
 from .annotation_free import teacher_set
 from .budgets import BUDGETS, labelled_data
 from .finetune import OFFICIAL_LR, finetune, model_from_checkpoint, official_steps, pretrain
 from .probe import linear_probe, random_model
-from .report import (ABLATION_INITS, INITS, efficient_sentence, load_efficient, merge_studies, rounded, summarise,
-                     write_efficient)
+from .report import ABLATION_INITS, INITS, rounded, summarise, write_efficient
 
 SUPERPIXEL_COUNTS = (25, 50, 100, 150, 200)
 DEFAULT_M = 100            # the teacher cache's SLIC count: the OpenESS run of Tables 3 and 4
@@ -709,90 +705,6 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     return result
 
 
-def configure_parser(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", default="synthetic", help="'synthetic' or a sample FILE")
-    parser.add_argument("--test", default=None, help="test sample file for --data FILE")
-    parser.add_argument("--out", default="results", help="output folder (default results/); reruns resume")
-    parser.add_argument("--quick", action="store_true", help="minutes: one setting, two seeds, tiny runs")
-    parser.add_argument("--settings", nargs="+", default=None, choices=SETTINGS,
-                        help="Table 4's event representations (the first: schedules and superpixels)")
-    parser.add_argument("--table3-settings", nargs="+", default=None, choices=SETTINGS)
-    parser.add_argument("--seeds", type=int, nargs="+", default=None)
-    parser.add_argument("--pretrain-steps", type=int, default=None)
-    parser.add_argument("--epoch-scale", type=float, default=None,
-                        help="fine-tuning length as a fraction of the official epochs")
-    parser.add_argument("--lr-grid", type=float, nargs="+", default=None)
-    parser.add_argument("--patience", type=int, default=None,
-                        help="fine-tuning stops after this many hold-out evaluations without improvement "
-                             "(default 3; more than a schedule's evaluations: no early stopping, the best "
-                             "hold-out weights are still kept)")
-    parser.add_argument("--probe-steps", type=int, default=None)
-    parser.add_argument("--superpixels", type=int, nargs="*", default=None, help="SLIC counts M of the study")
-    parser.add_argument("--train-sequences", type=int, default=None, help="use only the first sequences")
-    parser.add_argument("--test-sequences", type=int, default=None)
-    parser.add_argument("--sam-checkpoint", default=None, help="local SAM weights: adds a SAM row")
-    parser.add_argument("--budgets", type=float, nargs="*", default=None,
-                        help="label budgets (fractions); the flag alone: none (LP and Full only)")
-    parser.add_argument("--inits", nargs="+", default=None, choices=INITS, help="Table 3's initialisations")
-    parser.add_argument("--no-full", action="store_true", help="skip full supervision")
-    parser.add_argument("--parts", nargs="+", default=None, choices=PARTS)
-    parser.add_argument("--checkpoints", default=None, help="pre-training checkpoint folder (default OUT/checkpoints)")
-    parser.add_argument("--caches", default=None, help="teacher cache folder (default: the kit's cache/, shared with openess reproduce)")
-    parser.add_argument("--teacher-dir", default=None, metavar="DIR",
-                        help="teachers from DIR instead of the bundled ones, as openess reproduce --teacher-dir: the "
-                             "paper's real backbones by file name (ViT-B-16.openai.<suffix>, "
-                             "convnext_large_d_320.laion2b_s29b_b131k_ft_soup.<suffix>) or <bundled-name>.pt")
-    parser.add_argument("--e2vid-checkpoint", default=None, metavar="PATH",
-                        help="the frame2recon cells' inputs from this E2VID checkpoint (rpg_e2vid's format) instead "
-                             "of the kit's ReconNet; the study must have frame2recon among its settings")
-    parser.add_argument("--merge", nargs="+", default=None, metavar="EFFICIENT_JSON",
-                        help="only merge these runs' efficient.json into --out (tables and figures)")
-    parser.add_argument("--readme-sentence", default=None, metavar="EFFICIENT_JSON",
-                        help="only print the README's sentence for this results file")
-    parser.add_argument("--resume-from", nargs="+", default=None, metavar="EFFICIENT_JSON",
-                        help="first take the cells of these results files (e.g. a committed efficient.json of "
-                             "an interrupted study) whose identity matches; only the missing cells run")
-    parser.add_argument("--pack-cells", default=None, metavar="FILE",
-                        help="only write every cell stored under --out (selection runs included) into FILE, to "
-                             "commit a study that must stop midway; --resume-from FILE continues it elsewhere")
-    parser.add_argument("--from-end", action="store_true",
-                        help="work through the cells (the schedule selection's runs too) from the last one: a second "
-                             "process with the same options and --out splits the study with the first (each skips "
-                             "what the other has stored); whichever ends last writes the full tables")
-    parser.add_argument("--threads", type=int, default=None)
-    parser.add_argument("--no-progress", action="store_true")
-    add_device_args(parser)   # --device, --amp, --workers: every pre-training, probe and fine-tuning
-
-
-def main(args) -> int:
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    tup = lambda v: tuple(v) if v is not None else None  # noqa: E731
-    over = {k: v for k, v in dict(settings=tup(args.settings), table3_settings=tup(args.table3_settings),
-                                  seeds=tup(args.seeds), pretrain_steps=args.pretrain_steps,
-                                  epoch_scale=args.epoch_scale, lr_grid=tup(args.lr_grid), patience=args.patience,
-                                  probe_steps=args.probe_steps,
-                                  superpixel_counts=tup(args.superpixels), train_sequences=args.train_sequences,
-                                  test_sequences=args.test_sequences, sam_checkpoint=args.sam_checkpoint,
-                                  parts=tup(args.parts), budgets=tup(args.budgets), inits=tup(args.inits),
-                                  full=False if args.no_full else None).items() if v is not None}
-    if args.readme_sentence:
-        print(efficient_sentence(load_efficient(args.readme_sentence)))
-        return 0
-    if args.pack_cells:
-        print(f"packed {pack_cells(args.out, args.pack_cells)} cells of {args.out} into {args.pack_cells}")
-        return 0
-    if args.merge:
-        merge_studies(args.merge, args.out)
-        return 0
-    command = "python -m openess_lite.experiments " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    run_efficient(args.out, args.data, quick=args.quick, test=args.test, progress=not args.no_progress,
-                  checkpoint_dir=args.checkpoints, cache_dir=args.caches, command=command, from_end=args.from_end,
-                  resume_from=args.resume_from,
-                  teacher_dir=args.teacher_dir, e2vid_checkpoint=args.e2vid_checkpoint, **device_kwargs(args), **over)
-    return 0
-
-
 __all__ = ["SUPERPIXEL_COUNTS", "DEFAULT_M", "PARTS", "SELECTION_INITS", "EfficientConfig", "cell_key", "selection_key", "study_cells",
            "superpixel_init", "superpixel_maps", "CellStore", "import_cells", "pack_cells", "PACK_FORMAT", "study_teachers", "teacher_dir_record",
-           "study_reconstruction", "select_schedules", "study_wall_s", "study_run_s", "run_efficient", "configure_parser", "main"]
+           "study_reconstruction", "select_schedules", "study_wall_s", "study_run_s", "run_efficient"]
