@@ -1,5 +1,8 @@
 """The `openess` command dispatches to the module of each sub-command."""
+import ast
 import importlib
+import importlib.util
+from pathlib import Path
 
 import pytest
 import torch
@@ -39,3 +42,40 @@ def test_reproduce_protocol_efficient_runs_the_annotation_efficient_study(monkey
     assert calls == [(str(tmp_path), "synthetic", {"quick": True, "test": None, "progress": True,
                                                    "teacher_dir": None, "e2vid_checkpoint": None,
                                                    "device": torch.device("cpu"), "amp": False, "workers": 0})]
+
+
+# modules outside the command layer that still parse arguments, each with what it runs
+NOT_YET_IN_THE_COMMAND_LAYER = {
+    "openess_lite.train": "openess train",                 # MERGE: moves to commands/ with the train split
+    "openess_lite.reproduce": "openess reproduce",         # MERGE: likewise
+}
+
+
+def test_command_line_code_lives_in_the_command_layer():
+    """Every ``configure_parser`` is in ``openess_lite/commands/`` and every command module there
+    is wired into ``COMMANDS`` (``subsample`` holds options two of them share)."""
+    package = Path(cli.__file__).parent
+    outside = sorted(".".join(("openess_lite", *p.relative_to(package).with_suffix("").parts))
+                     for p in package.rglob("*.py") if p.parent.name != "commands"
+                     and any(isinstance(n, ast.FunctionDef) and n.name == "configure_parser"
+                             for n in ast.walk(ast.parse(p.read_text()))))
+    assert outside == sorted(NOT_YET_IN_THE_COMMAND_LAYER)
+    wired = {module for module, _ in cli.COMMANDS.values()}
+    commands = {f"openess_lite.commands.{p.stem}" for p in (package / "commands").glob("*.py")
+                if p.stem not in ("__init__", "subsample")}
+    assert commands <= wired
+
+
+def test_python_m_experiments_lists_the_commands_and_translates_an_old_one(capsys):
+    experiments_main = importlib.import_module("openess_lite.experiments.__main__")
+    assert experiments_main.main([]) == 0
+    out = capsys.readouterr().out
+    assert "openess reproduce --protocol efficient" in out and "openess efficient-study" in out
+    for command, _ in experiments_main.EXPERIMENT_COMMANDS:     # every command listed exists
+        words = command.split()
+        if words[0] == "openess":
+            assert words[1] in cli.COMMANDS
+        else:
+            assert importlib.util.find_spec(words[-1]) is not None
+    assert experiments_main.main(["--out", "results/efficient", "--from-end"]) == 2
+    assert "openess efficient-study --out results/efficient --from-end" in capsys.readouterr().err

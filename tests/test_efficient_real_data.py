@@ -15,6 +15,7 @@ import openess_lite
 from openess_lite import cache as C
 from openess_lite import cli
 from openess_lite import reproduce as R
+from openess_lite.commands import efficient_study as ES
 from openess_lite.datasets.samples import SampleFile
 from openess_lite.datasets.splits import resolve_splits
 from openess_lite.experiments import study as S
@@ -47,7 +48,7 @@ def run_tiny(toy_splits, out, cfg, **kw):
 
 def parse(args):
     parser = argparse.ArgumentParser()
-    S.configure_parser(parser)
+    ES.configure_parser(parser)
     return parser.parse_args(args)
 
 
@@ -169,7 +170,7 @@ def test_an_e2vid_checkpoint_needs_a_frame2recon_cell_and_an_e2vid_file(e2vid, t
     with pytest.raises(ValueError, match="runs no frame2recon cell"):
         run_tiny(toy_splits, out, tiny_config("frame2voxel"), e2vid_checkpoint=e2vid["path"])
     with pytest.raises(ValueError, match="runs no frame2recon cell"):          # --quick studies voxels only
-        S.main(parse(["--quick", "--data", str(toy_splits["train"]), "--out", str(out),
+        ES.main(parse(["--quick", "--data", str(toy_splits["train"]), "--out", str(out),
                       "--e2vid-checkpoint", str(e2vid["path"])]))
     with pytest.raises(FileNotFoundError, match="rpg_e2vid"):
         run_tiny(toy_splits, out, tiny_config("frame2recon"), e2vid_checkpoint=tmp_path / "absent.pth.tar")
@@ -182,10 +183,10 @@ def test_an_e2vid_checkpoint_needs_a_frame2recon_cell_and_an_e2vid_file(e2vid, t
 def test_reproduce_and_the_study_command_hand_both_options_to_the_study(monkeypatch, tmp_path):
     calls = []
     monkeypatch.setattr(R, "run_efficient", lambda out, data, **kw: calls.append(kw))
-    monkeypatch.setattr(S, "run_efficient", lambda out, data, **kw: calls.append(kw))
+    monkeypatch.setattr(ES, "run_efficient", lambda out, data, **kw: calls.append(kw))
     options = ["--teacher-dir", str(tmp_path / "teachers"), "--e2vid-checkpoint", str(tmp_path / "e2vid.pth.tar")]
     assert cli.main(["reproduce", "--protocol", "efficient", "--out", str(tmp_path), *options]) == 0
-    assert S.main(parse(["--out", str(tmp_path), *options])) == 0
+    assert ES.main(parse(["--out", str(tmp_path), *options])) == 0
     assert len(calls) == 2
     for kw in calls:
         assert (kw["teacher_dir"], kw["e2vid_checkpoint"]) == (str(tmp_path / "teachers"),

@@ -18,6 +18,7 @@ import openess_lite
 from openess_lite import cache as C
 from openess_lite import evaluate as ev
 from openess_lite import experiments as P
+from openess_lite.commands import efficient_study as ES
 from openess_lite.experiments import report as R
 from openess_lite.experiments import study as S
 from openess_lite.datasets.samples import SampleFile
@@ -251,9 +252,9 @@ def test_a_pack_of_the_cell_store_resumes_a_study_midway(study, toy, tmp_path, m
     assert S.pack_cells(store, pack) == len(list((study["out"] / "cells").glob("*.json"))) - 1
     assert json.loads(pack.read_text())["format"] == S.PACK_FORMAT
     parser = argparse.ArgumentParser()
-    S.configure_parser(parser)
+    ES.configure_parser(parser)
     by_cli = tmp_path / "by_cli.json"
-    assert S.main(parser.parse_args(["--out", str(store), "--pack-cells", str(by_cli)])) == 0
+    assert ES.main(parser.parse_args(["--out", str(store), "--pack-cells", str(by_cli)])) == 0
     assert json.loads(by_cli.read_text()) == json.loads(pack.read_text())
     measured = []
     real = S._Study.run_cell
@@ -270,10 +271,10 @@ def test_cli_study_without_budgets_and_without_early_stopping(monkeypatch):
     """``--budgets`` alone leaves only LP and Full (Table 3's ends), ``--patience`` reaches the config
     (and the cells' identity), and a patience below one evaluation is refused before anything runs."""
     parser = argparse.ArgumentParser()
-    S.configure_parser(parser)
+    ES.configure_parser(parser)
     seen = {}
-    monkeypatch.setattr(S, "run_efficient", lambda out, data, **kw: seen.update(kw))
-    assert S.main(parser.parse_args(["--budgets", "--patience", "1000", "--parts", "table3"])) == 0
+    monkeypatch.setattr(ES, "run_efficient", lambda out, data, **kw: seen.update(kw))
+    assert ES.main(parser.parse_args(["--budgets", "--patience", "1000", "--parts", "table3"])) == 0
     cfg = S.EfficientConfig(**{k: seen[k] for k in ("budgets", "patience", "parts")})
     assert cfg.protocols == ("LP", "full") and cfg.patience == 1000
     assert S._identity(cfg, {}, "synthetic") != S._identity(replace(cfg, patience=3), {}, "synthetic")

@@ -16,6 +16,7 @@ import torch
 from openess_lite import cli
 from openess_lite import reproduce as R
 from openess_lite import train as T
+from openess_lite.commands import efficient_study as ES
 from openess_lite.experiments import annotation_free as AF
 from openess_lite.experiments import study as S
 
@@ -48,7 +49,7 @@ def _parse(configure, argv):
 # --- the options: one definition, the same defaults --------------------------------------------
 
 
-@pytest.mark.parametrize("configure", [R.configure_parser, S.configure_parser, T.configure_parser])
+@pytest.mark.parametrize("configure", [R.configure_parser, ES.configure_parser, T.configure_parser])
 def test_every_command_takes_the_training_commands_device_options(configure):
     required = ["--data", "x.h5"] if configure is T.configure_parser else []
     default = T.device_kwargs(_parse(configure, required))
@@ -84,7 +85,7 @@ def test_an_unavailable_device_fails_clearly_before_any_work(toy_splits, tmp_pat
     with pytest.raises(ValueError, match=message):
         _reproduce(toy_splits, out, "--protocol", "efficient", *extra)
     with pytest.raises(ValueError, match=message):
-        S.main(_parse(S.configure_parser, ["--data", str(toy_splits["train"]), "--out", str(out), *extra]))
+        ES.main(_parse(ES.configure_parser, ["--data", str(toy_splits["train"]), "--out", str(out), *extra]))
     assert not out.exists()                      # refused before a cache, checkpoint or result was written
 
 
@@ -150,8 +151,8 @@ def test_efficient_study_forwards_device_to_pretraining_probe_and_finetuning(toy
 def test_reproduce_and_the_study_command_hand_the_options_to_the_study(monkeypatch, tmp_path, toy_splits):
     calls = []
     monkeypatch.setattr(R, "run_efficient", lambda out, data, **kw: calls.append(kw))
-    monkeypatch.setattr(S, "run_efficient", lambda out, data, **kw: calls.append(kw))
+    monkeypatch.setattr(ES, "run_efficient", lambda out, data, **kw: calls.append(kw))
     assert cli.main(["reproduce", "--protocol", "efficient", "--out", str(tmp_path), "--workers", "2"]) == 0
-    assert S.main(_parse(S.configure_parser, ["--out", str(tmp_path), "--workers", "2"])) == 0
+    assert ES.main(_parse(ES.configure_parser, ["--out", str(tmp_path), "--workers", "2"])) == 0
     for kw in calls:
         assert (kw["device"], kw["amp"], kw["workers"]) == (torch.device("cpu"), False, 2)
