@@ -14,6 +14,7 @@ outside it, its name and a hash of its bytes.
 from __future__ import annotations
 
 import contextlib
+import glob
 import gzip
 import hashlib
 import io
@@ -110,6 +111,16 @@ def partial_path(path, suffix: str = "") -> Path:
     """
     path = Path(path)
     return path.with_name(f"{path.name}.{os.getpid()}.partial{suffix}")
+
+
+def leftover_partials(path) -> list[Path]:
+    """The temporary files an interrupted :func:`atomic_save` of ``path`` left beside it (any process), sorted.
+
+    A write stopped by an error or Ctrl-C removes its own; a process that was killed cannot, and
+    its file says that the write never finished.
+    """
+    path = Path(path)
+    return sorted(path.parent.glob(f"{glob.escape(path.name)}.*.partial*"))
 
 
 @contextlib.contextmanager
@@ -232,5 +243,5 @@ def portable_command(command: str | None, base=None) -> str | None:
     return shlex.join(words)
 
 
-__all__ = ["CorruptFileError", "load_torch_file", "open_h5", "set_aside", "load_or_set_aside", "file_sha256", "portable_path",
-           "portable_record", "portable_command"]
+__all__ = ["CorruptFileError", "load_torch_file", "open_h5", "partial_path", "atomic_save", "leftover_partials",
+           "set_aside", "load_or_set_aside", "file_sha256", "portable_path", "portable_record", "portable_command"]

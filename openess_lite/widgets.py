@@ -34,7 +34,7 @@ from .datasets.samples import SampleFile
 from .train import encode_split
 from .viz import label_picture, show_similarity
 
-PRESETS = {
+PROMPT_PRESETS = {
     "adjective": ("red car", "white car", "yellow car", "blue car"),
     "fine-grained": ("car", "truck", "van", "bus", "tree", "stop sign", "street lamp", "person"),
     "coarse": ("vehicle", "driveable", "walkable", "manmade", "nature", "flat"),
@@ -222,7 +222,7 @@ class Playground:
     """The widget UI; ``widget`` is the ipywidgets box, ``last`` the latest :func:`playground_view`
     result. Displaying the object displays the widget."""
 
-    def __init__(self, model, samples, encoder, presets=PRESETS, prompt: str = "car", dataset: str = "dsec11"):
+    def __init__(self, model, samples, encoder, presets=PROMPT_PRESETS, prompt: str = "car", dataset: str = "dsec11"):
         if not samples:
             raise ValueError("the playground needs at least one sample")
         self.model, self.samples, self.encoder, self.dataset = model, list(samples), encoder, dataset
@@ -261,10 +261,10 @@ class Playground:
         display(self.widget)
 
 
-def make_playground(model, samples, encoder, presets=PRESETS, prompt: str = "car", dataset: str = "dsec11") -> Playground:
+def make_playground(model, samples, encoder, presets=PROMPT_PRESETS, prompt: str = "car", dataset: str = "dsec11") -> Playground:
     """Build the playground UI (sample picker, preset prompts, free prompt box, the view)."""
     return Playground(model, samples, encoder, presets, prompt, dataset)
 
 
-__all__ = ["PRESETS", "PromptEncoder", "check_prompt", "event_text_features", "similarity_map", "mask_contrast",
+__all__ = ["PROMPT_PRESETS", "PromptEncoder", "check_prompt", "event_text_features", "similarity_map", "mask_contrast",
            "playground_view", "load_samples", "Playground", "make_playground"]

@@ -62,8 +62,11 @@ def test_interrupted_write_leaves_no_finished_file(tmp_path):
         with SampleWriter(path, height=H, width=W, dataset="test", class_set="dsec11") as w:
             w.add(*_random_sample(rng, 4, 100), 100)
             raise RuntimeError("interrupted")
-    assert not path.exists() and not (tmp_path / "s.h5.partial").exists()
+    assert not path.exists() and not list(tmp_path.glob("s.h5*.partial*"))
     with pytest.raises(FileNotFoundError, match="does not exist"):
+        SampleFile(path)
+    (tmp_path / "s.h5.4242.partial").write_bytes(b"cut")      # what a killed writer (pid 4242) leaves
+    with pytest.raises(FileNotFoundError, match=r"unfinished s\.h5\.4242\.partial exists: the write was interrupted"):
         SampleFile(path)
 
 

@@ -103,7 +103,7 @@ def test_interrupted_run_resumes_without_redoing_finished_sequences(root, tmp_pa
     with pytest.raises(KeyboardInterrupt):
         S.subsample_dsec(root, out, per_sequence=2, num_events=N_EVENTS, scale=4, progress=False)
     parts = tmp_path / "sub.h5.parts"
-    assert not out.exists() and not out.with_name("sub.h5.partial").exists()  # no half-written output
+    assert not out.exists() and not list(tmp_path.glob("sub.h5*.partial*"))  # no half-written output
     assert (parts / "zurich_city_13_a.h5").exists()
     assert not list(parts.glob("*.partial")) and not (parts / "zurich_city_14_c.h5").exists()
 

@@ -33,6 +33,7 @@ from PIL import Image
 
 from .. import events as E
 from ..encodings import voxel_grid
+from ..safe_io import open_h5
 from .align import align_frame, event_to_frame_homography, load_calibration
 from .labels import IGNORE_INDEX  # noqa: F401  (re-exported for convenience: 255 = ignore)
 
@@ -135,17 +136,9 @@ def read_dataset(dset: h5py.Dataset, selection=()) -> np.ndarray:
                          "(a truncated or damaged file? download it again)") from err
 
 
-def open_h5(path) -> h5py.File:
-    """Open an HDF5 file for reading; missing and truncated files get a clear error."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist")
-    try:
-        return h5py.File(path, "r")
-    except OSError as err:
-        raise ValueError(f"{path} ({path.stat().st_size} bytes) cannot be opened as HDF5: {err}. "
-                         "A download that stopped early leaves a truncated file: compare its size "
-                         "with the archive's and download it again") from err
+DOWNLOAD_REMEDY = ("download it again (a download that stopped early leaves a truncated file: compare its size "
+                   "with the archive's)")
+"""What to do about a DSEC file that is missing or cannot be read (:func:`openess_lite.safe_io.open_h5`)."""
 
 
 class EventsH5:
@@ -167,7 +160,7 @@ class EventsH5:
 
     def __init__(self, path):
         self.path = Path(path)
-        self.f = open_h5(self.path)
+        self.f = open_h5(self.path, "DSEC events file", DOWNLOAD_REMEDY)
         try:
             self._open()
         except Exception:
@@ -274,7 +267,7 @@ def ms_to_idx_rule(t_us: np.ndarray) -> np.ndarray:
 
 def read_rectify_map(path) -> np.ndarray:
     """``rectify_map.h5`` -> float32 (480, 640, 2): ``map[y, x] = (x_rect, y_rect)``."""
-    with open_h5(path) as f:
+    with open_h5(path, "DSEC rectification map", DOWNLOAD_REMEDY) as f:
         if "rectify_map" not in f:
             raise ValueError(f"{path} has no dataset 'rectify_map' (it has {list(f)})")
         rmap = read_dataset(f["rectify_map"]).astype(np.float32)
@@ -558,4 +551,4 @@ class DSECSequence:
 __all__ = ["HEIGHT", "WIDTH", "LABEL_HEIGHT", "SPLITS", "ESS_EVENTS_PER_SAMPLE", "split_of", "sequences",
            "find_sequence_dir", "EventsH5", "ms_to_idx_rule", "read_rectify_map", "rectify_events",
            "crop_rows", "find_labels", "LabelSet", "read_label", "read_timestamps", "find_images",
-           "read_png", "DSECSequence", "read_dataset", "open_h5"]
+           "read_png", "DSECSequence", "read_dataset", "DOWNLOAD_REMEDY"]

@@ -20,12 +20,12 @@ its label map. Layout (``H x W`` is the event-camera resolution of the file)::
     /colour    (N, H, W) uint8     object colour-attribute id, 255 = none (attr colour_names)
     /subtype   (N, H, W) uint8     object sub-type id, 255 = none (attr subtype_names)
 
-Files are written to ``<name>.partial`` and renamed when complete, so an interrupted write
-never leaves a file that looks finished.
+Files are written under a temporary name and renamed when complete
+(:func:`openess_lite.safe_io.atomic_save`), so an interrupted write never leaves a file that
+looks finished.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import h5py
@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from .. import events as E
-from ..safe_io import CorruptFileError, open_h5
+from ..safe_io import CorruptFileError, atomic_save, leftover_partials, open_h5
 from .labels import IGNORE_INDEX
 
 FORMAT = "openess-lite-samples/1"
@@ -52,17 +52,17 @@ class SampleWriter:
                           class_set="dsec11", sequence_names=["seq0"]) as w:
             w.add(events, frame, labels, timestamp_us, sequence=0)
 
-    If the block raises, the partial file is deleted and nothing is renamed.
+    If the block raises, the temporary file is deleted and nothing is renamed.
     """
 
     def __init__(self, path, *, height: int, width: int, dataset: str, class_set: str,
                  sequence_names=(), **attrs):
         self.path = Path(path)
-        self.tmp = self.path.with_name(self.path.name + ".partial")
         self.height, self.width = int(height), int(width)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.tmp.exists():
-            self.tmp.unlink()
+        # the kit's atomic writer, held open while samples are added: close() ends it (the file is
+        # renamed onto its name), abort() ends it with the error (the temporary file is removed)
+        self._saving = atomic_save(self.path)
+        self.tmp = self._saving.__enter__()
         self.f = h5py.File(self.tmp, "w")
         f = self.f
         f.attrs.update(format=FORMAT, dataset=dataset, class_set=class_set, height=self.height,
@@ -131,15 +131,16 @@ class SampleWriter:
             if name in f and f[name].shape[0] != self.n:
                 raise ValueError(f"optional field {name!r} was given for only some samples")
         f.close()
-        os.replace(self.tmp, self.path)
+        self._saving.__exit__(None, None, None)
         return self.path
 
-    def abort(self) -> None:
+    def abort(self, error: BaseException | None = None) -> None:
+        """Close and delete the temporary file (after ``error``, the exception that stopped the writing)."""
+        error = error if error is not None else RuntimeError(f"writing {self.path} was abandoned")
         try:
             self.f.close()
         finally:
-            if self.tmp.exists():
-                self.tmp.unlink()
+            self._saving.__exit__(type(error), error, error.__traceback__)
 
     def __enter__(self):
         return self
@@ -148,7 +149,7 @@ class SampleWriter:
         if exc_type is None:
             self.close()
         else:
-            self.abort()
+            self.abort(exc)
         return False
 
 
@@ -159,15 +160,16 @@ SAMPLE_FILE_REMEDY = ("re-create it with the command that wrote it (`openess syn
 def check_sample_file(path) -> None:
     """Raise an error naming what is wrong if ``path`` is not a complete sample file.
 
-    ``FileNotFoundError`` if it is missing (naming an interrupted ``.partial`` beside it);
+    ``FileNotFoundError`` if it is missing (naming an interrupted write's temporary file beside it);
     :class:`~openess_lite.safe_io.CorruptFileError` (a ``ValueError``) if it is truncated or not
     HDF5; ``ValueError`` if it is another format, lacks a dataset, or its datasets disagree on the
     number of samples or events (a file cut short while it was written).
     """
     path = Path(path)
     if not path.exists():
-        partial = path.with_name(path.name + ".partial")
-        hint = f" (an unfinished {partial.name} exists: the write was interrupted; rerun it)" if partial.exists() else ""
+        partials = leftover_partials(path)
+        hint = (f" (an unfinished {partials[0].name} exists: the write was interrupted; rerun it)"
+                if partials else "")
         raise FileNotFoundError(f"sample file {path} does not exist{hint}")
     with open_h5(path, "sample file", SAMPLE_FILE_REMEDY) as f:
         if f.attrs.get("format") != FORMAT:
