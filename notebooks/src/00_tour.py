@@ -226,7 +226,7 @@ plt.show()
 # | confusion matrix, mIoU, accuracy, zero-shot prediction by text | `evaluate.py` |
 # | the main job end to end (`openess reproduce`) | `reproduce.py` |
 # | plots and the prompt playground | `viz.py`, `widgets.py` |
-# | the `openess` command; assignments and their autograder | `cli.py`, `assignments.py`, `grade.py` |
+# | the `openess` command and its sub-commands; assignments and their autograder | `cli.py`, `commands/`, `assignments.py`, `grade.py` |
 #
 # The cell below reads the package and the notebooks themselves, so this map cannot silently go
 # stale: it checks that every module of the table exists, and prints each module's own one-line
@@ -243,8 +243,8 @@ from openess_lite.assignments import default_notebook_dir
 
 in_table = ["events.py", "simulate.py", "synthetic", "datasets", "encodings", "clip",
             "superpixels.py", "models", "losses.py", "cache.py", "train.py", "experiments",
-            "recipes", "evaluate.py", "reproduce.py", "viz.py", "widgets.py", "cli.py", "assignments.py",
-            "grade.py"]
+            "recipes", "evaluate.py", "reproduce.py", "viz.py", "widgets.py", "cli.py", "commands",
+            "assignments.py", "grade.py"]
 missing = [name for name in in_table if not (openess_lite.PACKAGE_DIR / name).exists()]
 assert not missing, f"the table names modules that do not exist: {missing}"
 

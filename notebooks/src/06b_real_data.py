@@ -370,7 +370,7 @@ plt.tight_layout(); plt.show()
 # frames averaged over $S\times S$ blocks, labels by the block's centre pixel), in **one** HDF5 file
 # with the same layout as the synthetic split. Every notebook and command that takes the synthetic
 # split therefore takes a subsample too. It shows progress, keeps finished sequences in
-# `FILE.parts/` so an interrupted run resumes where it stopped, and writes `FILE.partial` before
+# `FILE.parts/` so an interrupted run resumes where it stopped, and writes `FILE.<pid>.partial` before
 # renaming, so a half-written file never looks finished. `openess ddd17-subsample` does the same for
 # DDD17-Seg. Here, the function the command calls:
 

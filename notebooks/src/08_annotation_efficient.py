@@ -228,7 +228,7 @@ for m in ft.values():
 # %% [markdown]
 # ## 4 · The bundled study, in the paper's layouts
 #
-# `python -m openess_lite.experiments` runs every cell of the study: each initialisation under LP,
+# `openess efficient-study` runs every cell of the study: each initialisation under LP,
 # every budget and full supervision (Table 3, voxel and reconstruction inputs), the F2E / T2E
 # ablation for the three event representations (Table 4), and the superpixel study, each for
 # several seeds. The kit bundles its measured run; the tables below are drawn from that file
@@ -447,7 +447,7 @@ for p in tuned:
 #
 # ## What to try next
 #
-# * Run a small study yourself: `python -m openess_lite.experiments --quick --out results/quick`
+# * Run a small study yourself: `openess efficient-study --quick --out results/quick`
 #   (minutes); an interrupted run resumes at the next cell.
 # * Probe a network distilled with F2E only (`method="f2e_only"` in `train.TrainConfig`): which
 #   classes does the text-free objective separate, and which need T2E?
