@@ -4,8 +4,10 @@
   convolutions run faster on one thread anyway.
 * ``toy_splits``: the toy train / test files of :mod:`toy_data` (8 and 4 samples), written once
   per session and shared by the protocol, reproduce and widget tests.
-* Every notebook cell that nbval collects is marked ``notebooks``, so ``pytest -m "not notebooks"``
-  runs the unit tests alone; plain ``pytest`` runs everything.
+* Every notebook cell that nbval collects is marked ``notebooks``; the tests that drive a real
+  client (JupyterLab in a browser, nbgrader, SAM) mark themselves ``clients`` (``pytestmark``), so
+  ``pytest -m "not notebooks and not clients"`` runs the unit tests alone; plain ``pytest`` runs
+  everything.
 """
 import pytest
 import torch

@@ -34,6 +34,8 @@ from pathlib import Path
 import nbformat
 import pytest
 
+pytestmark = pytest.mark.clients   # drives a real client: pytest -m "not clients" leaves it out
+
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOK = REPO / "notebooks" / "09_open_vocabulary_playground.ipynb"
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

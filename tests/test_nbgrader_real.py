@@ -31,6 +31,8 @@ from pathlib import Path
 import nbformat
 import pytest
 
+pytestmark = pytest.mark.clients   # drives a real client: pytest -m "not clients" leaves it out
+
 pytest.importorskip("nbgrader", reason="nbgrader is not installed (pip install openess-lite[instructor])")
 
 REPO = Path(__file__).resolve().parents[1]

@@ -28,6 +28,8 @@ import torch
 from openess_lite.losses import f2e_loss
 from openess_lite.superpixels import sam_superpixels
 
+pytestmark = pytest.mark.clients   # drives a real client: pytest -m "not clients" leaves it out
+
 segment_anything = pytest.importorskip(
     "segment_anything", reason="segment_anything is not installed (pip install openess-lite[sam])")
 
