@@ -1,6 +1,6 @@
 """DSEC-Semantic: read events, rectify them, find labels and frames, build an ESS-style sample.
 
-Why one file of ~560 lines: one dataset's on-disk format (events, rectification maps, the two
+Why one file of 554 lines: one dataset's on-disk format (events, rectification maps, the two
 label layouts, frames, calibration) read by one ``DSECSequence``; the parts are used only together.
 
 DSEC (Gehrig et al., RA-L 2021) records driving scenes with a stereo pair of 640x480 event
