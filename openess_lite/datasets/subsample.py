@@ -11,10 +11,10 @@ camera (:mod:`.align`); the label map. ``--scale S`` shrinks all three by an int
 
 Resuming: each sequence is written to its own part file in ``<out>.parts/`` (atomically, via
 :class:`SampleWriter`), and a rerun skips sequences whose part is complete and was made with the
-same settings. The parts are merged into ``--out`` at the end (again via a ``.partial`` file and
-a rename), so an interrupted run never leaves a half-written output behind.
+same settings. The parts are merged into ``--out`` at the end (again through a temporary file
+renamed when complete), so an interrupted run never leaves a half-written output behind.
 
-The machinery (parts, resume, merge, downscaling) is shared with ``openess ddd17-subsample``.
+The machinery (parts, resume, merge, downscaling) is shared with DDD17-Seg (:mod:`.subsample_ddd17`).
 """
 from __future__ import annotations
 
