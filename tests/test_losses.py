@@ -1,4 +1,6 @@
-"""F2E / T2E losses and projection heads: vectorised code against slow loops, plus behaviour."""
+"""F2E / T2E losses and projection heads: the vectorised forms against the library's slow references
+(``losses.*_reference``, themselves checked on a hand-worked example here), plus behaviour."""
+import inspect
 import math
 
 import pytest
@@ -7,80 +9,8 @@ import torch.nn.functional as F
 
 from openess_lite import losses as L
 from openess_lite.models.heads import ProjectionHead, f2e_heads, text_head
+from openess_lite.train import TrainConfig
 
-
-
-# --------------------------------------------------------------------------------------------
-# slow, obviously-correct references (python loops, float64)
-# --------------------------------------------------------------------------------------------
-def slow_f2e(event_feats, frame_feats, superpixels, tau=0.07, event_mask=None):
-    """Per-superpixel loop: pool with boolean masks, then InfoNCE row by row."""
-    ev, fr = [], []
-    for b in range(event_feats.shape[0]):
-        for k in superpixels[b].unique().tolist():
-            if k < 0:
-                continue
-            m = superpixels[b] == k
-            if event_mask is not None and not event_mask[b][m].any():
-                continue
-            ev.append(event_feats[b][:, m].double().mean(dim=1))
-            fr.append(frame_feats[b][:, m].double().mean(dim=1))
-    if len(ev) < 2:
-        return 0.0
-    ev = [e / e.norm() for e in ev]
-    fr = [f / f.norm() for f in fr]
-    total = 0.0
-    for k in range(len(ev)):
-        sims = [float(ev[k] @ fr[j]) / tau for j in range(len(fr))]
-        total += -(sims[k] - math.log(sum(math.exp(s) for s in sims)))
-    return total / len(ev)
-
-
-def _unit_pixels_and_texts(event_feats, text, labels, ignore):
-    """Labelled pixels as unit rows (float64), their labels, and unit text embeddings."""
-    D = event_feats.shape[1]
-    feats = event_feats.double().permute(0, 2, 3, 1).reshape(-1, D)
-    y = labels.reshape(-1)
-    keep = y != ignore
-    feats, y = feats[keep], y[keep]
-    feats = feats / feats.norm(dim=1, keepdim=True)
-    return feats, y, text.double() / text.double().norm(dim=1, keepdim=True)
-
-
-def slow_t2e_paper(event_feats, text, labels, tau=0.07, ignore=255, positives="sum"):
-    """Per-class loop over the paper's equation."""
-    feats, y, t = _unit_pixels_and_texts(event_feats, text, labels, ignore)
-    losses = []
-    for q in sorted(set(y.tolist())):
-        s = (feats @ t[q]) / tau
-        pos = [v for v, c in zip(s.tolist(), y.tolist()) if c == q]
-        den = sum(math.exp(v) for v in s.tolist())
-        if positives == "sum":
-            losses.append(-math.log(sum(math.exp(v) for v in pos) / den))
-        else:
-            losses.append(-sum(math.log(math.exp(v) / den) for v in pos) / len(pos))
-    return sum(losses) / len(losses)
-
-
-def slow_t2e_official(event_feats, text, labels, tau=0.07, ignore=255, smooth=1.0):
-    """Per-pixel cross-entropy and per-class Dice, written out."""
-    C = text.shape[0]
-    feats, y, t = _unit_pixels_and_texts(event_feats, text, labels, ignore)
-    logits = feats @ t.T / tau
-    ce, probs = 0.0, []
-    for i in range(len(y)):
-        row = logits[i].tolist()
-        lse = math.log(sum(math.exp(v) for v in row))
-        ce += lse - row[int(y[i])]
-        probs.append([math.exp(v - lse) for v in row])
-    ce /= len(y)
-    dice = 0.0
-    for c in range(C):
-        inter = sum(p[c] for p, yy in zip(probs, y.tolist()) if yy == c)
-        psum = sum(p[c] for p in probs)
-        ysum = sum(1 for yy in y.tolist() if yy == c)
-        dice += (2 * inter + smooth) / (psum + ysum + smooth)
-    return ce + 1 - dice / C
 
 
 def make_batch(B=2, D=8, H=12, W=10, M=6, seed=0):
@@ -97,6 +27,45 @@ def blocky_superpixels(B, H, W, bh=4, bw=5):
     c = torch.arange(W) // bw
     ids = r[:, None] * ((W + bw - 1) // bw) + c[None, :]
     return ids.expand(B, H, W).clone()
+
+
+# --------------------------------------------------------------------------------------------
+# the references, by hand
+# --------------------------------------------------------------------------------------------
+def test_references_and_fast_forms_on_a_hand_worked_example():
+    """Two pixels (superpixels 0 and 1) on the two text embeddings, tau = 1: s = identity."""
+    feats = torch.eye(2).reshape(1, 2, 1, 2)               # pixel 0 = (1, 0), pixel 1 = (0, 1)
+    text, labels, sp = torch.eye(2), torch.tensor([[[0, 1]]]), torch.tensor([[[0, 1]]])
+    e = math.e
+    softmax_term = math.log(e + 1) - 1                     # -log(e / (e + 1)), every anchor or class
+    dice = (2 * e / (e + 1) + 1) / 3                       # both classes: p = e/(e+1) on the one pixel
+    want = {"f2e all": softmax_term, "f2e negatives": -1.0, "paper all": softmax_term,
+            "paper negatives": -1.0, "official": softmax_term + 1 - dice}
+    got_ref = {"f2e all": L.f2e_loss_reference(feats, feats, sp, tau=1.0),
+               "f2e negatives": L.f2e_loss_reference(feats, feats, sp, tau=1.0, denominator="negatives"),
+               "paper all": L.t2e_paper_reference(feats, text, labels, tau=1.0),
+               "paper negatives": L.t2e_paper_reference(feats, text, labels, tau=1.0, denominator="negatives"),
+               "official": L.t2e_official_reference(feats, text, labels, tau=1.0)}
+    got_fast = {"f2e all": L.f2e_loss(feats, feats, sp, tau=1.0),
+                "f2e negatives": L.f2e_loss(feats, feats, sp, tau=1.0, denominator="negatives"),
+                "paper all": L.t2e_paper(feats, text, labels, tau=1.0),
+                "paper negatives": L.t2e_paper(feats, text, labels, tau=1.0, denominator="negatives"),
+                "official": L.t2e_official(feats, text, labels, tau=1.0)}
+    for name, value in want.items():
+        assert got_ref[name] == pytest.approx(value, rel=1e-12), name
+        assert got_fast[name].item() == pytest.approx(value, rel=1e-6), name
+
+
+def test_t2e_dispatcher_defaults_to_the_official_form_as_training():
+    ev, text, labels = make_t2e(seed=2)
+    official = L.t2e_official(ev, text, labels)
+    assert torch.equal(L.t2e_loss(ev, text, labels), official)
+    assert torch.equal(L.t2e_loss_from_logits(L.pixel_class_logits(ev, text, 0.07), labels), official)
+    assert torch.equal(L.t2e_loss(ev, text, labels, variant="paper"), L.t2e_paper(ev, text, labels))
+    trained = TrainConfig().t2e_variant                   # every default agrees with training's
+    for fn in (L.t2e_loss, L.t2e_loss_from_logits, L.OpenESSLoss.__init__):
+        params = inspect.signature(fn).parameters
+        assert params["variant" if "variant" in params else "t2e_variant"].default == trained, fn
 
 
 # --------------------------------------------------------------------------------------------
@@ -140,7 +109,7 @@ def test_mean_pool_with_mask_and_empty_ids():
 def test_f2e_equals_slow_loop(seed):
     ev, fr, sp = make_batch(seed=seed)
     fast = L.f2e_loss(ev, fr, sp, tau=0.07)
-    assert fast.item() == pytest.approx(slow_f2e(ev, fr, sp, 0.07), rel=1e-4)
+    assert fast.item() == pytest.approx(L.f2e_loss_reference(ev, fr, sp, 0.07), rel=1e-4)
 
 
 def test_f2e_with_event_mask_equals_slow_loop_and_masks_eventless_superpixels():
@@ -152,7 +121,7 @@ def test_f2e_with_event_mask_equals_slow_loop_and_masks_eventless_superpixels():
     mask[1, 6:, :3] = True                                   # tile 2 of sample 1
     fast, details = L.f2e_loss(ev, fr, sp, event_mask=mask, return_details=True)
     assert details["kept_ids"].tolist() == [0, 3, 6]         # global ids: sample 1 starts at 4
-    assert fast.item() == pytest.approx(slow_f2e(ev, fr, sp, 0.07, event_mask=mask), rel=1e-4)
+    assert fast.item() == pytest.approx(L.f2e_loss_reference(ev, fr, sp, 0.07, event_mask=mask), rel=1e-4)
     # masking == removing the event-less superpixels by hand
     sp_cut = sp.clone()
     sp_cut[0][(sp[0] == 1) | (sp[0] == 2)] = -1
@@ -232,8 +201,9 @@ def test_t2e_paper_equals_per_class_loop(seed):
     ev, text, labels = make_t2e(seed=seed)
     for tau in (0.07, 0.5):
         for positives in ("sum", "each"):
-            fast = L.t2e_loss(ev, text, labels, tau=tau, positives=positives)
-            assert fast.item() == pytest.approx(slow_t2e_paper(ev, text, labels, tau, positives=positives), rel=1e-4)
+            fast = L.t2e_loss(ev, text, labels, tau=tau, variant="paper", positives=positives)
+            assert fast.item() == pytest.approx(L.t2e_paper_reference(ev, text, labels, tau, positives=positives),
+                                                rel=1e-4)
 
 
 def test_t2e_each_positive_counts_but_sum_is_satisfied_by_one():
@@ -245,8 +215,8 @@ def test_t2e_each_positive_counts_but_sum_is_satisfied_by_one():
     feats[0, :, 0, 1:3] = torch.tensor([0, 0, 1.0, 0])[:, None]  # two class-0 pixels far from text 0
     feats[0, :, 0, 3:] = torch.tensor([0, 1.0, 0, 0])[:, None]   # three class-1 pixels, perfect
     labels = torch.tensor([[[0, 0, 0, 1, 1, 1]]])
-    l_sum = L.t2e_loss(feats, text, labels, positives="sum").item()
-    l_each = L.t2e_loss(feats, text, labels, positives="each").item()
+    l_sum = L.t2e_loss(feats, text, labels, variant="paper", positives="sum").item()
+    l_each = L.t2e_loss(feats, text, labels, variant="paper", positives="each").item()
     assert l_sum < 0.01            # the single good pixel satisfies class 0 almost entirely
     assert l_each > 3.0            # the two bad pixels cost 1/tau each: (2 / 3) * 14.3 / 2 classes
 
@@ -255,7 +225,7 @@ def test_t2e_each_positive_counts_but_sum_is_satisfied_by_one():
 def test_t2e_official_equals_per_pixel_loop(seed):
     ev, text, labels = make_t2e(seed=seed)
     fast = L.t2e_loss(ev, text, labels, tau=0.1, variant="official")
-    assert fast.item() == pytest.approx(slow_t2e_official(ev, text, labels, 0.1), rel=1e-4)
+    assert fast.item() == pytest.approx(L.t2e_official_reference(ev, text, labels, 0.1), rel=1e-4)
 
 
 @pytest.mark.parametrize("variant", ["paper", "official"])
@@ -283,7 +253,7 @@ def test_t2e_event_mask_acts_like_ignore():
 
 def test_t2e_all_ignored_is_zero():
     ev, text, labels = make_t2e()
-    assert L.t2e_loss(ev, text, torch.full_like(labels, 255)).item() == 0.0
+    assert L.t2e_loss(ev, text, torch.full_like(labels, 255), variant="paper").item() == 0.0
 
 
 @pytest.mark.parametrize("variant", ["paper", "official"])
@@ -340,7 +310,7 @@ def test_gradients_reach_both_projection_heads_and_not_the_frozen_teacher():
     sp = blocky_superpixels(B, H, W, 4, 4)
     labels = torch.randint(0, C, (B, H, W))
     feats = backbone(voxels)
-    out = L.OpenESSLoss(alpha=0.5)(ev_head(feats), fr_head(frame_teacher(images)), sp,
+    out = L.OpenESSLoss(alpha=0.5, t2e_variant="paper")(ev_head(feats), fr_head(frame_teacher(images)), sp,
                                     txt_head(feats), text, labels)
     torch.testing.assert_close(out["loss"], out["f2e"] + 0.5 * out["t2e"])
     out["loss"].backward()
