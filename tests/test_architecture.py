@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "openess_lite"
 LAYERS = {
     "": 0, "events": 0, "safe_io": 0, "_simulate_numba": 0,
     "simulate": 1, "encodings": 1, "datasets": 1, "synthetic": 1,
-    "clip": 2, "superpixels": 2, "models": 2, "losses": 2,
+    "clip": 2, "superpixels": 2, "models": 2, "losses": 2, "_loss_checks": 2,
     "cache": 3, "train": 3, "evaluate": 3,
     "experiments": 4, "recipes": 4,
     "viz": 5, "widgets": 5, "cli": 5, "commands": 5, "reproduce": 5, "assignments": 5, "grade": 5,

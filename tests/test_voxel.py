@@ -1,4 +1,5 @@
-"""Voxel grid tests: every implementation against a plain Python loop over events."""
+"""Voxel grid tests: every implementation against ``voxel_grid_reference`` (the equation as a plain
+Python loop over events), and the reference itself against hand-worked grids."""
 import numpy as np
 import pytest
 import torch
@@ -8,17 +9,6 @@ from openess_lite.encodings import voxel as V
 from openess_lite.encodings import VoxelEncoder, ess_voxel_chunks, voxel_grid
 
 BACKENDS = ["numpy"] + (["numba"] if V.numba_available() else [])
-
-
-def reference_voxel(ev, num_bins, height, width):
-    """The paper's equation written out literally: V(x,y,b) = Σ p_i max(0, 1 - |b - t*_i|)."""
-    out = np.zeros((num_bins, height, width), np.float64)
-    t0, span = int(ev["t"][0]), int(ev["t"][-1]) - int(ev["t"][0])
-    for x, y, t, p in zip(ev["x"], ev["y"], ev["t"], ev["p"]):
-        tstar = (num_bins - 1) * (int(t) - t0) / span if span > 0 else 0.0
-        for b in range(num_bins):
-            out[b, y, x] += int(p) * max(0.0, 1.0 - abs(b - tstar))
-    return out
 
 
 def random_events(n, height=12, width=17, span_us=10_000, seed=0):
@@ -33,7 +23,7 @@ def test_random_events_match_reference(backend, num_bins):
     ev = random_events(800, seed=num_bins)
     got = voxel_grid(ev, num_bins, 12, 17, backend=backend)
     assert got.dtype == torch.float32 and got.shape == (num_bins, 12, 17)
-    np.testing.assert_allclose(got.numpy(), reference_voxel(ev, num_bins, 12, 17), atol=1e-5)
+    np.testing.assert_allclose(got.numpy(), V.voxel_grid_reference(ev, num_bins, 12, 17), atol=1e-5)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -46,18 +36,25 @@ def test_edge_cases_match_reference(backend):
     }
     for name, ev in cases.items():
         got = voxel_grid(ev, 5, 4, 8, backend=backend).numpy()
-        np.testing.assert_allclose(got, reference_voxel(ev, 5, 4, 8), atol=1e-6, err_msg=name)
+        np.testing.assert_allclose(got, V.voxel_grid_reference(ev, 5, 4, 8), atol=1e-6, err_msg=name)
 
 
 def test_hand_worked_example():
     # t* = 4 * [0, 0.375, 1] = [0, 1.5, 4]: event 2 splits half/half between bins 1 and 2.
     ev = E.make_events([0, 1, 2], [0, 0, 0], [0, 375, 1000], [1, -1, 1])
-    g = voxel_grid(ev, 5, 1, 3).numpy()[:, 0, :]
     expected = np.zeros((5, 3))
     expected[0, 0] = 1
     expected[1, 1] = expected[2, 1] = -0.5
     expected[4, 2] = 1
-    np.testing.assert_allclose(g, expected, atol=1e-7)
+    np.testing.assert_allclose(voxel_grid(ev, 5, 1, 3).numpy()[:, 0, :], expected, atol=1e-7)
+    np.testing.assert_array_equal(V.voxel_grid_reference(ev, 5, 1, 3)[:, 0, :], expected)   # the reference too
+
+
+def test_normalize_reference_hand_worked():
+    # non-zero cells 1, -1, 3: mean 1, Bessel std sqrt((0 + 4 + 4) / 2) = 2
+    grid = torch.tensor([[[1.0, 0.0], [-1.0, 3.0]]])
+    np.testing.assert_allclose(V.normalize_nonzero_reference(grid), [[[0.0, 0.0], [-1.0, 1.0]]])
+    np.testing.assert_allclose(V.normalize_nonzero_reference(torch.tensor([[[0.0, 4.0]]])), [[[0.0, 0.0]]])
 
 
 def test_zero_span_puts_everything_in_bin_zero_without_nan():
@@ -86,7 +83,7 @@ def test_numba_and_numpy_paths_agree():
 
 def test_fallback_when_numba_is_absent(monkeypatch):
     ev = random_events(300, seed=7)
-    expected = reference_voxel(ev, 5, 12, 17)
+    expected = V.voxel_grid_reference(ev, 5, 12, 17)
     monkeypatch.setattr(V, "_NUMBA_KERNEL", False)   # what the module records when the import fails
     assert not V.numba_available()
     np.testing.assert_allclose(voxel_grid(ev, 5, 12, 17).numpy(), expected, atol=1e-5)
@@ -104,19 +101,6 @@ def test_normalize_standardises_nonzero_cells_only():
     assert abs(float(g[nz].std()) - 1) < 1e-4
 
 
-def reference_standardise(grid):
-    """The non-zero cells' (v - mean) / std in float64 numpy, std with Bessel's correction (or
-    only the mean removed when std is 0 or undefined): the slow reference for both backends."""
-    g = grid.numpy().astype(np.float64)
-    nz = g != 0
-    if nz.sum() == 0:
-        return g
-    v = g[nz]
-    std = v.std(ddof=1) if v.size > 1 else 0.0
-    g[nz] = (v - v.mean()) / std if std > 0 else v - v.mean()
-    return g
-
-
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 @pytest.mark.parametrize("case", ["random", "single", "equal", "empty"])
 def test_normalize_backends_match_float64_reference(backend, case):
@@ -126,7 +110,7 @@ def test_normalize_backends_match_float64_reference(backend, case):
            "single": lambda: voxel_grid(E.make_events([1], [1], [5], [1]), 3, 2, 2),
            "equal": lambda: voxel_grid(E.make_events([0, 1], [0, 0], [5, 5], [1, 1]), 3, 2, 2),
            "empty": lambda: torch.zeros(2, 3, 4)}[case]()
-    expected = reference_standardise(raw)
+    expected = V.normalize_nonzero_reference(raw)
     out = V.normalize_nonzero(raw.clone(), backend=backend)
     np.testing.assert_allclose(out.numpy(), expected, rtol=1e-5, atol=1e-6)
     assert (out[raw == 0] == 0).all()                         # empty cells stay empty
@@ -195,7 +179,7 @@ def test_ess_chunks_are_separate_grids():
     assert out.shape == (4, 5, 12, 17)
     last = ev[-800:]
     for k in range(4):
-        np.testing.assert_allclose(out[k].numpy(), reference_voxel(last[200 * k:200 * (k + 1)], 5, 12, 17), atol=1e-5)
+        np.testing.assert_allclose(out[k].numpy(), V.voxel_grid_reference(last[200 * k:200 * (k + 1)], 5, 12, 17), atol=1e-5)
     flat = ess_voxel_chunks(ev, 4, 200, 5, 12, 17)
     assert flat.shape == (20, 12, 17) and torch.equal(flat[5:10], out[1])
 
@@ -204,8 +188,8 @@ def test_ess_chunks_short_window_leaves_oldest_chunks_empty():
     ev = random_events(250, seed=6)
     out = ess_voxel_chunks(ev, 4, 100, 5, 12, 17, stack="chunks")
     assert out[0].abs().sum() == 0                               # no events that old
-    np.testing.assert_allclose(out[1].numpy(), reference_voxel(ev[:50], 5, 12, 17), atol=1e-5)
-    np.testing.assert_allclose(out[3].numpy(), reference_voxel(ev[150:], 5, 12, 17), atol=1e-5)
+    np.testing.assert_allclose(out[1].numpy(), V.voxel_grid_reference(ev[:50], 5, 12, 17), atol=1e-5)
+    np.testing.assert_allclose(out[3].numpy(), V.voxel_grid_reference(ev[150:], 5, 12, 17), atol=1e-5)
     with pytest.raises(ValueError, match="stack must be"):
         ess_voxel_chunks(ev, 4, 100, 5, 12, 17, stack="time")
 
@@ -217,7 +201,7 @@ def test_voxel_encoder_in_dataset(tmp_path):
     with SampleWriter(tmp_path / "s.h5", height=12, width=17, dataset="test", class_set="dsec11") as w:
         w.add(ev, np.zeros((12, 17, 3), np.uint8), np.zeros((12, 17), np.uint8), int(ev["t"][-1]) + 1)
     item = EventSegDataset(tmp_path / "s.h5", encode=VoxelEncoder(num_bins=5))[0]
-    np.testing.assert_allclose(item["input"].numpy(), reference_voxel(ev, 5, 12, 17), atol=1e-5)
+    np.testing.assert_allclose(item["input"].numpy(), V.voxel_grid_reference(ev, 5, 12, 17), atol=1e-5)
     ess = VoxelEncoder(num_bins=3, num_chunks=2, events_per_chunk=100)
     assert ess(ev, 12, 17).shape == (6, 12, 17) and ess.channels == 6
     assert VoxelEncoder(empty_ok=True)(E.empty(0), 12, 17).abs().sum() == 0

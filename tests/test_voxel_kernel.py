@@ -1,4 +1,4 @@
-"""The chunked voxel kernel (issue 15): windows longer than one chunk, events on bin centres, and
+"""The chunked voxel kernel: windows longer than one chunk, events on bin centres, and
 invalid events found in a later chunk, each backend against a slow loop over the paper's equation."""
 from fractions import Fraction
 
@@ -26,6 +26,13 @@ def exact_voxel(ev, num_bins, height, width):
         if frac:
             out[lower + 1, y, x] += int(p) * float(frac)
     return out
+
+
+def test_the_library_reference_matches_the_exact_equation():
+    ev = random_events(600, 6, 7, 997, seed=5)           # a span with no common factor with B - 1
+    for num_bins in (1, 3, 5):
+        np.testing.assert_allclose(V.voxel_grid_reference(ev, num_bins, 6, 7), exact_voxel(ev, num_bins, 6, 7),
+                                   atol=1e-12)
 
 
 def random_events(n, height, width, span_us, seed):

@@ -169,7 +169,9 @@ same_time = E.make_events([0, 1, 1], [0, 0, 1], [7, 7, 7], [1, -1, 1])
 one = E.make_events([1], [1], [5], [-1])
 cases = [(same_time, B, 2, 2), (one, 3, 2, 2)] + [(ev, bins, H, W) for bins in (1, 2, 9)]
 expected = [V.voxel_grid(*case).numpy() for case in cases]          # the library's answers, computed first
-with forbid("openess_lite.encodings.voxel_grid"):                   # then the answer runs without it
+with forbid("openess_lite.encodings.voxel_grid", "openess_lite.encodings.voxel.voxel_grid",
+            "openess_lite.encodings.voxel_grid_reference",
+            "openess_lite.encodings.voxel.voxel_grid_reference"):    # then the answer runs without them
     for case, ref in zip(cases, expected):
         assert_close(my_voxel_grid(*case), ref, atol=1e-4, what=f"your voxel grid with {case[1]} bins")
 ### END HIDDEN TESTS

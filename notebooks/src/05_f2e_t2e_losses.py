@@ -140,7 +140,8 @@ frame_up = F.interpolate(frame_feats, size=(H, W), mode="bilinear", align_corner
 # Write the equation above. Use `losses.superpixel_mean_pool` (the exercise of notebook 04) for
 # the pooling. Drop superpixel ids that own no pixel, L2-normalise, build the $M \times M$
 # logits and return the mean negative log-softmax of the diagonal. (No event mask here.) The
-# graded tests switch `losses.f2e_loss` and `OpenESSLoss` off while they run your function.
+# graded tests switch `losses.f2e_loss`, its slow reference and `OpenESSLoss` off while they run
+# your function.
 
 # %%
 # EXERCISE: F2E InfoNCE
@@ -170,7 +171,8 @@ assert f2e_infonce(aligned, frame_up, superpixels) < mine       # aligned featur
 from openess_lite.assignments import forbid
 gappy = superpixels * 2                                           # empty ids must be dropped
 x = event_feats.clone().requires_grad_(True)
-with forbid("openess_lite.losses.f2e_loss", "openess_lite.losses.OpenESSLoss.forward"):
+with forbid("openess_lite.losses.f2e_loss", "openess_lite.losses.f2e_loss_reference",
+            "openess_lite.losses.OpenESSLoss.forward"):
     mine = f2e_infonce(event_feats, frame_up, superpixels)
     hot = f2e_infonce(event_feats, frame_up, superpixels, tau=0.5)
     gaps = f2e_infonce(event_feats, frame_up, gappy)
@@ -222,11 +224,11 @@ assert torch.allclose(losses.f2e_loss(event_feats, frame_feats, cut), masked, at
 #   \qquad (\texttt{variant='paper', denominator='negatives'}).$$
 #
 # Put the positives back into the denominator, $\sum_i \exp(s_{iq})$ over every valid pixel, and
-# it becomes a softmax over pixels, the InfoNCE-style reading (`variant='paper',
-# denominator='all'`, the function's default; in this notebook "softmax" names it). Either way
-# each *text embedding* picks its pixels. **The official
-# code** instead trains a per-pixel classifier whose weights are the frozen text embeddings:
-# each *pixel* picks its class (a softmax over classes), cross-entropy plus Dice,
+# it becomes a softmax over pixels, the InfoNCE-style reading (`denominator='all'`, the default of
+# `losses.t2e_paper`; in this notebook "softmax" names it). Either way each *text embedding* picks
+# its pixels. **The official code** instead trains a per-pixel classifier whose weights are the
+# frozen text embeddings: each *pixel* picks its class (a softmax over classes), cross-entropy
+# plus Dice (`losses.t2e_official`, the form `losses.t2e_loss` computes by default, as training does),
 #
 # $$L_{T2E}^{official} = -\frac{1}{N}\sum_i \log\frac{\exp(s_{i\hat y_i})}{\sum_q \exp(s_{iq})}
 #   + \Big(1 - \frac{1}{C}\sum_q \frac{2\sum_i p_{iq} y_{iq} + 1}{\sum_i p_{iq} + \sum_i y_{iq} + 1}\Big),$$
@@ -242,7 +244,8 @@ assert torch.allclose(losses.f2e_loss(event_feats, frame_feats, cut), masked, at
 # embeddings into per-pixel logits $s_{iq}$ (normalise features and embeddings, take the dot
 # product at every pixel: an `einsum`, or a 1x1 convolution, which is what the official code
 # does), then return cross-entropy plus Dice over the pixels whose label is not 255. The graded
-# tests switch `losses.t2e_loss` and `losses.dice_loss` off while they run your function.
+# tests switch `losses.t2e_loss`, `losses.t2e_official` (and its slow reference) and
+# `losses.dice_loss` off while they run your function.
 
 # %%
 # EXERCISE: official T2E
@@ -267,7 +270,7 @@ def t2e_official(event_feats, text_embeddings, pseudo_labels, tau=0.07):
 # TEST: official T2E
 # POINTS: 3
 text_feats = torch.randn(B, D, H, W)                          # event features in the text space, untrained
-official = losses.t2e_loss(text_feats, text, labels, tau=0.07, variant="official")
+official = losses.t2e_loss(text_feats, text, labels, tau=0.07)     # the default form: official, as training
 mine = t2e_official(text_feats, text, labels)
 assert mine.ndim == 0, "return a scalar"
 assert_close(mine, official, atol=1e-4, what="your T2E loss")
@@ -277,21 +280,21 @@ holes = labels.clone()
 holes[:, ::3] = 255                                           # ignored pixels take no part
 big = 5.0 * text_feats                                       # lengths must not matter
 x = text_feats.clone().requires_grad_(True)
-with forbid("openess_lite.losses.t2e_loss", "openess_lite.losses.dice_loss",
-            "openess_lite.losses.OpenESSLoss.forward"):
+with forbid("openess_lite.losses.t2e_loss", "openess_lite.losses.t2e_official", "openess_lite.losses.dice_loss",
+            "openess_lite.losses.t2e_official_reference", "openess_lite.losses.OpenESSLoss.forward"):
     mine = t2e_official(text_feats, text, labels)
     hot = t2e_official(text_feats, 3.0 * text, holes, tau=0.5)
     scaled = t2e_official(big, text, labels)
     t2e_official(x, text, labels).backward()
 assert_close(mine, official, atol=1e-4, what="your T2E loss")
-assert_close(hot, losses.t2e_loss(text_feats, text, holes, tau=0.5, variant="official"), atol=1e-4,
+assert_close(hot, losses.t2e_loss(text_feats, text, holes, tau=0.5), atol=1e-4,
              what="tau = 0.5, with ignored pixels")
 assert_close(scaled, official, atol=1e-4, what="with features 5x longer")
 y = text_feats.clone().requires_grad_(True)
-losses.t2e_loss(y, text, labels, tau=0.07, variant="official").backward()
+losses.t2e_loss(y, text, labels, tau=0.07).backward()
 assert_close(x.grad, y.grad, atol=1e-5, what="the gradient of your loss")
 ### END HIDDEN TESTS
-print("your T2E matches losses.t2e_loss(variant='official')")
+print("your T2E matches losses.t2e_official, what losses.t2e_loss computes by default")
 
 # %% [markdown]
 # The paper's form, written out the same way: for each present class, log-sum-exp of its pixels'
@@ -331,8 +334,9 @@ feats[0, 2, 0, 1:3] = 1.0               # two class-0 pixels orthogonal to it
 feats[0, 1, 0, 3:] = 1.0                # three class-1 pixels on text embedding 1
 tiny_labels = torch.tensor([[[0, 0, 0, 1, 1, 1]]])
 tiny_text = torch.eye(4)[:2]
-tiny = {mode: losses.t2e_loss(feats, tiny_text, tiny_labels, positives=mode).item() for mode in ("sum", "each")}
-tiny["official"] = losses.t2e_loss(feats, tiny_text, tiny_labels, variant="official").item()
+tiny = {mode: losses.t2e_loss(feats, tiny_text, tiny_labels, variant="paper", positives=mode).item()
+        for mode in ("sum", "each")}
+tiny["official"] = losses.t2e_loss(feats, tiny_text, tiny_labels).item()
 print({k: round(v, 4) for k, v in tiny.items()})
 assert tiny["sum"] < 0.01 < 1 < tiny["each"]     # the literal form does not see the two bad pixels
 
@@ -587,7 +591,7 @@ assert last["F2E + T2E (official)"]["cohesion"] > last["F2E only"]["cohesion"]  
 # Finally the module the training loop uses, $L = L_{F2E} + \alpha L_{T2E}$ in one call:
 
 # %%
-objective = losses.OpenESSLoss(alpha=0.5, t2e_variant="official")
+objective = losses.OpenESSLoss(alpha=0.5)                      # training's forms: InfoNCE, CE + Dice
 out = objective(event_feats, frame_feats, superpixels, text_feats, text, labels, event_mask=event_mask)
 print(objective, {k: round(v.item(), 3) for k, v in out.items()})
 assert torch.allclose(out["loss"], out["f2e"] + 0.5 * out["t2e"])

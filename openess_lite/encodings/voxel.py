@@ -11,13 +11,15 @@ it is to each (linear interpolation in time; coordinates are whole pixels, so th
 interpolation in space). An event exactly on a bin centre gives everything to that bin.
 ``ΔT = 0`` (every event at one instant) puts every event in bin 0.
 
-Three implementations share one arithmetic (``t* = (t - t0)·((B-1)/ΔT)`` in float64, the
-fraction rounded to float32, weights ``p·frac`` and ``p - p·frac``):
+:func:`voxel_grid_reference`, first below, is that equation as a plain Python loop over events
+and bins (float64, slow): the definition to read. :func:`voxel_grid` computes the same grid fast,
+with one of two implementations that share one arithmetic (``t* = (t - t0)·((B-1)/ΔT)`` in
+float64, the fraction rounded to float32, weights ``p·frac`` and ``p - p·frac``):
 
 * a numba kernel in ``_voxel_numba.py`` (the fast path, used when numba is installed);
 * a numpy version built on ``np.bincount`` (the fallback, same numbers to float32 rounding);
-* the slow reference, a plain Python loop over the equation as written (in
-  ``tests/test_voxel.py`` and the notebook's exercise), which the two are tested against.
+
+and the tests hold both to the reference.
 
 Also here: the ESS input layout (K chunks of N events, each its own B-bin grid) and
 :class:`VoxelEncoder`, the callable that ``EventSegDataset(path, encode=...)`` expects.
@@ -30,6 +32,40 @@ import torch
 from .. import events as E
 
 BACKENDS = ("auto", "numba", "numpy")
+
+
+def voxel_grid_reference(ev: np.ndarray, num_bins: int, height: int, width: int) -> np.ndarray:
+    """The paper's voxel equation written out literally: ``V(x, y, b) = Σ_i p_i max(0, 1 - |b - t*_i|)``.
+
+    Taught in notebook 02. One event at a time, every bin of its pixel gets its share of the
+    polarity, with ``t* = (B-1)(t - t0)/ΔT`` (``ΔT = 0``: every ``t*`` is 0). Float64 numpy
+    ``(num_bins, height, width)``; a Python loop, slow (:func:`voxel_grid` is the fast path, held
+    to this by the tests). ``ev``: a valid, non-empty event window, sorted by ``t``.
+    """
+    out = np.zeros((num_bins, height, width), np.float64)
+    t0, span = int(ev["t"][0]), int(ev["t"][-1]) - int(ev["t"][0])
+    for x, y, t, p in zip(ev["x"], ev["y"], ev["t"], ev["p"]):
+        tstar = (num_bins - 1) * (int(t) - t0) / span if span > 0 else 0.0
+        for b in range(num_bins):
+            out[b, y, x] += int(p) * max(0.0, 1.0 - abs(b - tstar))
+    return out
+
+
+def normalize_nonzero_reference(grid: torch.Tensor) -> np.ndarray:
+    """:func:`normalize_nonzero` in float64 numpy: the non-zero cells' ``(v - mean) / std``.
+
+    The std with Bessel's correction; only the mean is removed when the std is 0 or undefined
+    (fewer than two non-zero cells). Returns a new float64 array; ``grid`` is left as it is.
+    """
+    g = grid.numpy().astype(np.float64)
+    nz = g != 0
+    if nz.sum() == 0:
+        return g
+    v = g[nz]
+    std = v.std(ddof=1) if v.size > 1 else 0.0
+    g[nz] = (v - v.mean()) / std if std > 0 else v - v.mean()
+    return g
+
 
 _NUMBA_KERNEL = None  # compiled lazily on first use; False once we know numba is missing
 _NUMBA_NONZERO = None  # the numba gather / update of normalize_nonzero, loaded with the kernel
@@ -96,7 +132,10 @@ def time_coordinates(t: np.ndarray, num_bins: int) -> np.ndarray:
 
 def voxel_grid(ev: np.ndarray, num_bins: int, height: int, width: int, normalize: bool = False,
                *, backend: str = "auto") -> torch.Tensor:
-    """Accumulate an event window into a voxel grid (the paper's equation).
+    """Accumulate an event window into a voxel grid (the paper's equation), fast.
+
+    Taught in notebook 02. The same grid as :func:`voxel_grid_reference` (to float32 rounding),
+    from the numba kernel or the numpy fallback.
 
     Parameters
     ----------
@@ -291,5 +330,5 @@ class VoxelEncoder:
         return f"VoxelEncoder(num_bins={self.num_bins}, normalize={self.normalize}{chunks})"
 
 
-__all__ = ["voxel_grid", "normalize_nonzero", "time_coordinates", "ess_voxel_chunks", "VoxelEncoder",
+__all__ = ["voxel_grid_reference", "normalize_nonzero_reference", "voxel_grid", "normalize_nonzero", "time_coordinates", "ess_voxel_chunks", "VoxelEncoder",
            "numba_available", "BACKENDS"]
