@@ -30,7 +30,7 @@ enough (a few hundred Hz for the synthetic driving world) and the approximation 
 Colour frames are turned into luma with the Rec. 601 weights ``Y = 0.299 R + 0.587 G +
 0.114 B`` (OpenCV's ``cvtColor(..., COLOR_RGB2GRAY)``, which ESIM uses).
 
-Two ways in:
+Two ways in (and :func:`frames_to_events_reference`, the model as loops, first below):
 
 * :func:`frames_to_events` takes a whole clip ``(T, H, W)`` or ``(T, H, W, 3)`` at once;
 * :class:`EventSimulator` is fed frame after frame (``reset`` then ``step``), so a long drive
@@ -62,6 +62,44 @@ Without it, a step of exactly ``k·C`` built in floating point could land a hair
 k-th level and fire ``k - 1`` events. 1e-6 is far below any threshold (>= 0.01)."""
 
 _NO_EVENT_YET = np.iinfo(np.int64).min // 4  # "last emitted event" of a pixel that never fired
+
+
+def frames_to_events_reference(frames, timestamps_us, threshold_pos, threshold_neg, refractory_us: int = 0,
+                               eps: float = 1e-3) -> np.ndarray:
+    """The model of the module docstring, pixel by pixel and crossing by crossing, in plain Python.
+
+    ``threshold_pos``, ``threshold_neg`` are per-pixel threshold maps (H, W) (an
+    :class:`EventSimulator`'s ``threshold_pos.reshape(H, W)``); no noise events. Returns the event
+    array that :func:`frames_to_events` gives for the same thresholds. Slow: for reading and for the
+    tests, which hold both backends to it event for event.
+    """
+    L = log_intensity(np.asarray(frames), eps)
+    _, h, w = L.shape
+    ref = L[0].astype(np.float64)
+    last, out = {}, []
+    for i in range(1, len(L)):
+        t0, t1 = int(timestamps_us[i - 1]), int(timestamps_us[i])
+        step = []
+        for y in range(h):
+            for x in range(w):
+                l0, l1 = float(L[i - 1, y, x]), float(L[i, y, x])
+                if l1 == l0:
+                    continue
+                s = 1.0 if l1 > l0 else -1.0
+                c = float(threshold_pos[y, x] if s > 0 else threshold_neg[y, x])
+                r = float(ref[y, x])
+                k = 0
+                while s * (l1 - (r + s * ((k + 1) * c))) >= -LEVEL_TOL:     # level k + 1 reached
+                    k += 1
+                    frac = min(max((r + s * (k * c) - l0) / (l1 - l0), 0.0), 1.0)  # where the line meets it
+                    t = min(max(t0 + round(frac * (t1 - t0)), t0 + 1), t1)
+                    if (y, x) not in last or t - last[(y, x)] >= refractory_us:
+                        step.append((x, y, t, int(s)))
+                        last[(y, x)] = t
+                ref[y, x] = r + s * (k * c)                # the reference moves even for dropped events
+        step.sort(key=lambda e: e[2])                      # by time; Python's sort is stable
+        out.extend(step)
+    return E.make_events(*(np.array(col, np.int64) for col in zip(*out))) if out else E.empty()
 
 
 # --------------------------------------------------------------------------- input checks
@@ -424,7 +462,7 @@ def frames_to_events(frames, timestamps_us, contrast_threshold: float = 0.2, *,
                      refractory_us: int = 0, noise_rate_hz: float = 0.0, eps: float = 1e-3,
                      seed: int = 0, height: int | None = None, width: int | None = None,
                      backend: str = "auto") -> np.ndarray:
-    """Simulate the events of a whole clip (see the module docstring for the model).
+    """Simulate the events of a whole clip (see the module docstring for the model). Taught in notebook 01.
 
     Parameters
     ----------

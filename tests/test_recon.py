@@ -12,17 +12,6 @@ from openess_lite.models import recon_net as RN
 from openess_lite.recipes import recon as RR
 
 
-def sequential_leaky(ev, height, width, contrast, cutoff_hz, t_end):
-    """The filter stepped event by event: decay since the pixel's last update, then add C·p."""
-    alpha = 2 * math.pi * cutoff_hz * 1e-6
-    state = np.zeros((height, width))
-    last = np.zeros((height, width))
-    for x, y, t, p in zip(ev["x"], ev["y"], ev["t"], ev["p"]):
-        state[y, x] = state[y, x] * math.exp(-alpha * (t - last[y, x])) + contrast * p
-        last[y, x] = t
-    return state * np.exp(-alpha * (t_end - last))
-
-
 def random_events(n, height=10, width=14, seed=0):
     rng = np.random.default_rng(seed)
     return E.make_events(rng.integers(0, width, n), rng.integers(0, height, n),
@@ -33,7 +22,17 @@ def random_events(n, height=10, width=14, seed=0):
 def test_leaky_integration_closed_form_matches_stepping(cutoff_hz):
     ev = random_events(600)
     got = R.leaky_integration(ev, 10, 14, contrast=0.3, cutoff_hz=cutoff_hz, t_end_us=120_000)
-    np.testing.assert_allclose(got, sequential_leaky(ev, 10, 14, 0.3, cutoff_hz, 120_000), rtol=1e-5, atol=1e-6)
+    want = R.leaky_integration_reference(ev, 10, 14, contrast=0.3, cutoff_hz=cutoff_hz, t_end_us=120_000)
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+
+
+def test_leaky_integration_reference_by_hand():
+    # +C at t = 0, then -C at t = T (T = one time constant 1 / alpha): read at 2T, C (e^-2 - e^-1)
+    T = round(1e6 / (2 * math.pi * 5.0))
+    ev = E.make_events([0, 0], [0, 0], [0, T], [1, -1])
+    got = R.leaky_integration_reference(ev, 1, 1, contrast=0.2, cutoff_hz=5.0, t_end_us=2 * T)
+    alpha_t = 2 * math.pi * 5.0 * 1e-6 * T
+    assert got[0, 0] == pytest.approx(0.2 * (math.exp(-2 * alpha_t) - math.exp(-alpha_t)), rel=1e-12)
 
 
 def test_leaky_integration_without_leak_counts_steps():

@@ -1,4 +1,5 @@
-"""Tests of the ESIM-style simulator (openess_lite.simulate), by properties and by a slow twin."""
+"""Tests of the ESIM-style simulator (openess_lite.simulate), by properties and against its slow
+reference (``simulate.frames_to_events_reference``, itself checked on a hand-worked ramp)."""
 import numpy as np
 import pytest
 
@@ -207,43 +208,7 @@ def test_streaming_misuse_raises():
         S.EventSimulator(0, 5)
 
 
-# ----------------------------------------------------------------------------- a slow twin
-def slow_simulate(frames, ts, c_pos, c_neg, refractory_us=0, eps=EPS):
-    """Pixel by pixel, crossing by crossing, in plain Python: the model as the docs state it.
-
-    ``c_pos``, ``c_neg`` are per-pixel threshold maps (H, W). Returns a list of (x, y, t, p).
-    """
-    L = S.log_intensity(frames, eps)
-    _, h, w = L.shape
-    ref = L[0].astype(np.float64)
-    last = {}
-    out = []
-    for i in range(1, len(L)):
-        t0, t1 = int(ts[i - 1]), int(ts[i])
-        step = []
-        for y in range(h):
-            for x in range(w):
-                l0, l1 = float(L[i - 1, y, x]), float(L[i, y, x])
-                if l1 == l0:
-                    continue
-                s = 1.0 if l1 > l0 else -1.0
-                c = float(c_pos[y, x] if s > 0 else c_neg[y, x])
-                r = float(ref[y, x])
-                k = 0
-                while s * (l1 - (r + s * ((k + 1) * c))) >= -S.LEVEL_TOL:
-                    k += 1
-                    level = r + s * (k * c)
-                    frac = min(max((level - l0) / (l1 - l0), 0.0), 1.0)
-                    t = min(max(t0 + round(frac * (t1 - t0)), t0 + 1), t1)
-                    if (y, x) not in last or t - last[(y, x)] >= refractory_us:
-                        step.append((x, y, t, int(s)))
-                        last[(y, x)] = t
-                ref[y, x] = r + s * (k * c)
-        step.sort(key=lambda e: e[2])  # Python's sort is stable
-        out.extend(step)
-    return out
-
-
+# ----------------------------------------------------------------------------- the slow reference
 BACKENDS = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
     S.resolve_backend("auto") != "numba", reason="numba not installed"))]
 
@@ -261,11 +226,19 @@ def test_vectorised_equals_slow_reference(refractory_us, sigma, c_neg, dtype, ba
               refractory_us=refractory_us, seed=5)
     ev = S.frames_to_events(frames, ts, backend=backend, **kw)
     sim = S.EventSimulator(6, 7, **kw)
-    slow = slow_simulate(frames, ts, sim.threshold_pos.reshape(6, 7), sim.threshold_neg.reshape(6, 7),
-                         refractory_us)
+    slow = S.frames_to_events_reference(frames, ts, sim.threshold_pos.reshape(6, 7),
+                                        sim.threshold_neg.reshape(6, 7), refractory_us, EPS)
     assert len(slow) > 200
-    got = list(zip(ev["x"].tolist(), ev["y"].tolist(), ev["t"].tolist(), ev["p"].tolist()))
-    assert got == slow
+    np.testing.assert_array_equal(ev, slow)
+
+
+def test_reference_on_a_hand_worked_ramp():
+    # one pixel, log intensity -2.0 -> -1.5 -> -1.9 over 100 us steps, C = 0.2: ON crossings at
+    # levels -1.8, -1.6 (t = 40, 80); the reference -1.6 then falls past -1.8, 3/4 along (t = 175)
+    L = np.array([-2.0, -1.5, -1.9]).reshape(3, 1, 1)
+    c = np.full((1, 1), 0.2)
+    ev = S.frames_to_events_reference(frames_from_log(L), [0, 100, 200], c, c, eps=EPS)
+    assert ev["t"].tolist() == [40, 80, 175] and ev["p"].tolist() == [1, 1, -1]
 
 
 @pytest.mark.skipif(S.resolve_backend("auto") != "numba", reason="numba not installed")

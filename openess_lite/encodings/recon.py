@@ -33,11 +33,28 @@ from .. import events as E
 from .voxel import ess_voxel_chunks
 
 # ============================================================================ (a) leaky integration
+def leaky_integration_reference(ev: np.ndarray, height: int, width: int, *, contrast: float = 0.2,
+                                cutoff_hz: float = 5.0, t_end_us: int | None = None) -> np.ndarray:
+    """The filter stepped event by event, in plain Python: decay since the pixel's last update, add ``C·p``.
+
+    Float64 ``(height, width)``; the same state as :func:`leaky_integration`'s closed form (held to
+    this by the tests). Slow, for reading; arguments as :func:`leaky_integration`.
+    """
+    alpha = 2 * math.pi * cutoff_hz * 1e-6                      # per microsecond
+    t_end = int(ev["t"][-1]) if t_end_us is None else int(t_end_us)
+    state, last = np.zeros((height, width)), np.zeros((height, width))
+    for x, y, t, p in zip(ev["x"], ev["y"], ev["t"], ev["p"]):
+        state[y, x] = state[y, x] * math.exp(-alpha * (t - last[y, x])) + contrast * p
+        last[y, x] = t
+    return state * np.exp(-alpha * (t_end - last))
 
 
 def leaky_integration(ev: np.ndarray, height: int, width: int, *, contrast: float = 0.2,
                       cutoff_hz: float = 5.0, t_end_us: int | None = None) -> np.ndarray:
-    """High-pass-filtered log intensity at ``t_end_us`` from events alone (no weights).
+    """High-pass-filtered log intensity at ``t_end_us`` from events alone (no weights). Taught in notebook 02.
+
+    The closed form of the module docstring, one weighted ``np.bincount`` per window (the same
+    state as stepping the filter, :func:`leaky_integration_reference`).
 
     Parameters
     ----------
