@@ -29,7 +29,10 @@ _FIELDS = ("x", "y", "t", "p")
 
 
 def empty(n: int = 0) -> np.ndarray:
-    """An event array of ``n`` zeroed events (``n = 0``: an empty window)."""
+    """An event array of ``n`` zeroed events (``n = 0``: an empty window).
+
+    Taught in notebook 01.
+    """
     return np.zeros(n, dtype=EVENT_DTYPE)
 
 
@@ -70,6 +73,8 @@ def _as_int_coords(name: str, a: np.ndarray) -> np.ndarray:
 def make_events(x, y, t, p, *, height: int | None = None, width: int | None = None,
                 sort: bool = False) -> np.ndarray:
     """Build a validated event array from four separate 1-D arrays.
+
+    Taught in notebook 01.
 
     Parameters
     ----------
@@ -129,6 +134,8 @@ def from_structured(arr: np.ndarray, *, height: int | None = None, width: int | 
 def validate(ev: np.ndarray, *, height: int | None = None, width: int | None = None) -> np.ndarray:
     """Check that ``ev`` is a well-formed event array and return it unchanged.
 
+    Taught in notebook 01.
+
     Raises ``ValueError`` naming the problem: wrong dtype or missing fields, timestamps not
     sorted, coordinates outside a ``height x width`` sensor, polarity not ±1.
     """
@@ -179,6 +186,8 @@ def _first_at_or_after(ev: np.ndarray, t_us: int, lo: int = 0) -> int:
 def slice_time(ev: np.ndarray, t0_us: int, t1_us: int, *, check_sorted: bool = True) -> np.ndarray:
     """Events with ``t0_us <= t < t1_us`` (half-open), found by binary search on sorted ``t``.
 
+    Taught in notebook 01.
+
     Returns a view; an empty array when nothing falls in the window.
 
     On unsorted timestamps a binary search silently returns a wrong window, so ``t`` is first
@@ -201,6 +210,8 @@ def slice_time(ev: np.ndarray, t0_us: int, t1_us: int, *, check_sorted: bool = T
 def slice_count(ev: np.ndarray, n: int, t_end_us: int, *, check_sorted: bool = True) -> np.ndarray:
     """The last ``n`` events strictly before ``t_end_us`` (fewer if fewer exist).
 
+    Taught in notebook 01.
+
     This is how ESS builds a DSEC sample: a fixed *number* of events, not a fixed duration,
     so a fast scene yields a short window and a slow one a long window. Unsorted timestamps raise
     ``ValueError``; ``check_sorted`` and its cost as in :func:`slice_time`.
@@ -216,6 +227,8 @@ def slice_count(ev: np.ndarray, n: int, t_end_us: int, *, check_sorted: bool = T
 def event_frame(ev: np.ndarray, height: int, width: int, *, signed: bool = True) -> np.ndarray:
     """Accumulate events into a 2-D image for display, shape (height, width), float32.
 
+    Taught in notebook 01.
+
     ``signed=True`` sums polarities (ON minus OFF per pixel); ``False`` counts events.
     """
     validate(ev, height=height, width=width)
@@ -227,6 +240,8 @@ def event_frame(ev: np.ndarray, height: int, width: int, *, signed: bool = True)
 
 def event_frame_rgb(ev: np.ndarray, height: int, width: int) -> np.ndarray:
     """An RGB picture of an event window: white background, ON events red, OFF events blue.
+
+    Taught in notebook 01.
 
     A pixel takes the colour of the polarity it fired more often (a tie shows OFF).
     Returns uint8, shape (height, width, 3): the usual way event papers draw events.
@@ -242,6 +257,8 @@ def event_frame_rgb(ev: np.ndarray, height: int, width: int) -> np.ndarray:
 def event_rate(ev: np.ndarray, bin_us: int, *, t0_us: int | None = None,
                t1_us: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Events per second in consecutive bins of ``bin_us`` µs.
+
+    Taught in notebook 01.
 
     Parameters
     ----------

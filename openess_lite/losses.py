@@ -351,6 +351,8 @@ def f2e_loss_reference(event_feats, frame_feats, superpixels, tau: float = 0.07,
                        denominator: str = "all") -> float:
     """:func:`f2e_loss` as a loop: pool each superpixel with a boolean mask, then Eq. 4 / InfoNCE row by row.
 
+    Taught in notebook 05.
+
     ``frame_feats`` must be at the event resolution already. Slow (a mask per superpixel); for
     checking, not training.
     """
@@ -385,7 +387,10 @@ def _unit_pixels_and_texts(event_feats, text, labels, ignore_index):
 
 def t2e_paper_reference(event_feats, text_embeddings, pseudo_labels, tau: float = 0.07, *,
                         denominator: str = "all", positives: str = "sum", ignore_index: int = IGNORE_INDEX) -> float:
-    """:func:`t2e_paper` as a loop over the classes present (Eq. 6 and its softmax reading)."""
+    """:func:`t2e_paper` as a loop over the classes present (Eq. 6 and its softmax reading).
+
+    Taught in notebook 05.
+    """
     x, y, t = _unit_pixels_and_texts(event_feats, text_embeddings, pseudo_labels, ignore_index)
     terms = []
     for q in sorted(set(y)):
@@ -404,7 +409,10 @@ def t2e_paper_reference(event_feats, text_embeddings, pseudo_labels, tau: float 
 
 def t2e_official_reference(event_feats, text_embeddings, pseudo_labels, tau: float = 0.07, *,
                            ignore_index: int = IGNORE_INDEX, smooth: float = 1.0) -> float:
-    """:func:`t2e_official` as loops: per-pixel cross-entropy, then per-class soft Dice."""
+    """:func:`t2e_official` as loops: per-pixel cross-entropy, then per-class soft Dice.
+
+    Taught in notebook 05.
+    """
     x, y, t = _unit_pixels_and_texts(event_feats, text_embeddings, pseudo_labels, ignore_index)
     if not y:
         return 0.0
@@ -459,6 +467,8 @@ def superpixel_pairs(event_feats: torch.Tensor, frame_feats: torch.Tensor, super
 def offset_superpixels(superpixels: torch.Tensor) -> tuple[torch.Tensor, int]:
     """Make superpixel ids unique across a batch by offsetting each sample's ids.
 
+    Taught in notebook 04.
+
     Sample ``b``'s ids are shifted by the number of ids used by samples ``0 .. b-1`` (each
     sample's ``max + 1``), so id ``k`` of sample 1 never collides with id ``k`` of sample 0.
     Negative ids mean "no superpixel" and stay ``-1``.
@@ -483,6 +493,8 @@ def offset_superpixels(superpixels: torch.Tensor) -> tuple[torch.Tensor, int]:
 def superpixel_mean_pool(features: torch.Tensor, superpixels: torch.Tensor,
                          mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Mean feature of every superpixel in a batch (a scatter mean with per-sample offsets).
+
+    Taught in notebook 04.
 
     Parameters
     ----------

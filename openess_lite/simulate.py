@@ -68,10 +68,8 @@ def frames_to_events_reference(frames, timestamps_us, threshold_pos, threshold_n
                                eps: float = 1e-3) -> np.ndarray:
     """The model of the module docstring, pixel by pixel and crossing by crossing, in plain Python.
 
-    ``threshold_pos``, ``threshold_neg`` are per-pixel threshold maps (H, W) (an
-    :class:`EventSimulator`'s ``threshold_pos.reshape(H, W)``); no noise events. Returns the event
-    array that :func:`frames_to_events` gives for the same thresholds. Slow: for reading and for the
-    tests, which hold both backends to it event for event.
+    ``threshold_pos``, ``threshold_neg``: per-pixel thresholds (H, W), e.g. a simulator's
+    ``threshold_pos.reshape(H, W)``; no noise. Slow; the tests hold both backends to it event for event.
     """
     L = log_intensity(np.asarray(frames), eps)
     _, h, w = L.shape
@@ -160,6 +158,8 @@ def _check_threshold(name: str, value: float) -> float:
 # --------------------------------------------------------------------------- the simulator
 class EventSimulator:
     """A streaming ESIM-style simulator for one ``height x width`` sensor.
+
+    Taught in notebook 01.
 
     Parameters
     ----------

@@ -98,6 +98,8 @@ def slic(image, n_segments: int | str = "dsec", *, compactness: float = DEFAULT_
          sigma: float = 1.0, max_num_iter: int = 10, enforce_connectivity: bool = True) -> np.ndarray:
     """SLIC superpixels of one frame, as a full-coverage id map with contiguous ids.
 
+    Taught in notebook 04.
+
     Parameters
     ----------
     image : ndarray (H, W, 3) uint8 or float in [0, 1], ndarray (H, W) (grayscale, e.g. DDD17),
@@ -139,6 +141,8 @@ def slic(image, n_segments: int | str = "dsec", *, compactness: float = DEFAULT_
 def slic_batch(images, n_segments: int | str = "dsec", **kwargs):
     """SLIC on a batch ``(B, 3, H, W)`` float tensor in [0, 1]; returns a ``(B, H, W)`` long tensor.
 
+    Taught in notebook 04.
+
     Each sample's ids start at 0 (the F2E loss adds per-sample offsets itself).
     """
     if not (hasattr(images, "ndim") and images.ndim == 4):
@@ -164,6 +168,8 @@ def _mask_array(mask) -> np.ndarray:
 
 def masks_to_ids(masks, shape: tuple[int, int] | None = None, *, min_area: int = 1) -> np.ndarray:
     """Turn a set of possibly overlapping binary masks into one full-coverage id map.
+
+    Taught in notebook 04.
 
     The rule (a pure function, so it is easy to test on hand-made masks):
 
@@ -209,6 +215,8 @@ def masks_to_ids(masks, shape: tuple[int, int] | None = None, *, min_area: int =
 def sam_superpixels(image, checkpoint, *, model_type: str = "vit_h", device: str = "cpu",
                     **generator_kwargs) -> np.ndarray:
     """Superpixels from Segment Anything's automatic masks, via :func:`masks_to_ids`.
+
+    Taught in notebook 04.
 
     Optional: needs the ``segment_anything`` package (``pip install segment_anything``) and a
     checkpoint you downloaded yourself (e.g. ``sam_vit_h_4b8939.pth``); nothing is fetched.
@@ -264,7 +272,10 @@ def event_superpixel_ids(events: np.ndarray, superpixels) -> np.ndarray:
 
 
 def superevent_counts(events: np.ndarray, superpixels) -> np.ndarray:
-    """Number of events in each superpixel, int64 (M,) with ``M = superpixels.max() + 1``."""
+    """Number of events in each superpixel, int64 (M,) with ``M = superpixels.max() + 1``.
+
+    Taught in notebook 04.
+    """
     sp = _as_label_map(superpixels)
     ids = event_superpixel_ids(events, sp)
     return np.bincount(ids, minlength=int(sp.max()) + 1)
@@ -272,6 +283,8 @@ def superevent_counts(events: np.ndarray, superpixels) -> np.ndarray:
 
 def superevents(events: np.ndarray, superpixels) -> list[np.ndarray]:
     """Split an event window into superevents: entry ``k`` holds the events inside superpixel ``k``.
+
+    Taught in notebook 04.
 
     Returns a list of ``M = superpixels.max() + 1`` event arrays (each still sorted by ``t``;
     empty where a superpixel saw no event).
@@ -296,6 +309,8 @@ def event_pixel_mask(encoded) -> np.ndarray:
 def pixel_superevents(encoded, superpixels) -> np.ndarray:
     """Event *pixels* per superpixel for an encoding (e.g. a voxel grid): int64 (M,) counts.
 
+    Taught in notebook 04.
+
     The counterpart of :func:`superevent_counts` once events are encoded: a superpixel whose
     count is 0 has no event support (the F2E loss masks it).
     """
@@ -310,7 +325,10 @@ def pixel_superevents(encoded, superpixels) -> np.ndarray:
 # statistics
 # --------------------------------------------------------------------------------------------
 def superpixel_sizes(superpixels) -> np.ndarray:
-    """Pixels per superpixel, int64 (M,) with ``M = superpixels.max() + 1``."""
+    """Pixels per superpixel, int64 (M,) with ``M = superpixels.max() + 1``.
+
+    Taught in notebook 04.
+    """
     sp = _as_label_map(superpixels)
     return np.bincount(sp.ravel(), minlength=int(sp.max()) + 1)
 
@@ -328,6 +346,8 @@ def _stack_sizes(label_maps, events=None) -> np.ndarray:
 def size_statistics(label_maps, events=None) -> dict:
     """Summary of superpixel sizes (pixels) or, with ``events``, superevent sizes (events).
 
+    Taught in notebook 04.
+
     ``label_maps`` is one (H, W) map or a sequence of them; ``events`` one window per map.
     Returns ``{'count', 'mean', 'median', 'min', 'max', 'empty'}`` where ``count`` is the
     number of regions and ``empty`` how many hold zero pixels / events.
@@ -338,7 +358,10 @@ def size_statistics(label_maps, events=None) -> dict:
 
 
 def size_histogram(label_maps, bins=20, events=None) -> tuple[np.ndarray, np.ndarray]:
-    """Histogram of superpixel sizes (or superevent sizes with ``events``): ``(counts, edges)``."""
+    """Histogram of superpixel sizes (or superevent sizes with ``events``): ``(counts, edges)``.
+
+    Taught in notebook 04.
+    """
     return np.histogram(_stack_sizes(label_maps, events), bins=bins)
 
 
@@ -346,7 +369,10 @@ def size_histogram(label_maps, bins=20, events=None) -> tuple[np.ndarray, np.nda
 # the self-conflict problem
 # --------------------------------------------------------------------------------------------
 def majority_labels(superpixels, labels, ignore_index: int = IGNORE_INDEX) -> np.ndarray:
-    """Most frequent (non-ignored) class of each superpixel, int64 (M,); ``-1`` if all ignored."""
+    """Most frequent (non-ignored) class of each superpixel, int64 (M,); ``-1`` if all ignored.
+
+    Taught in notebook 04.
+    """
     sp = _as_label_map(superpixels)
     lab = np.asarray(labels).astype(np.int64)
     if lab.shape != sp.shape:
@@ -363,6 +389,8 @@ def majority_labels(superpixels, labels, ignore_index: int = IGNORE_INDEX) -> np
 
 def self_conflict(superpixel_maps, label_maps, ignore_index: int = IGNORE_INDEX) -> dict:
     """How often F2E's InfoNCE treats two superpixels *of the same class* as negatives.
+
+    Taught in notebook 04.
 
     Every superpixel in a batch is the negative of every other one. When both carry the same
     (majority) class, the loss pushes apart features that should agree: the paper's

@@ -65,7 +65,10 @@ def _check_images(images) -> torch.Tensor:
 
 
 def normalize_images(model, images: torch.Tensor) -> torch.Tensor:
-    """Apply the model's CLIP mean/std normalisation to images in [0, 1] ``(B, 3, H, W)``."""
+    """Apply the model's CLIP mean/std normalisation to images in [0, 1] ``(B, 3, H, W)``.
+
+    Taught in notebook 03.
+    """
     vis = _visual(model)
     mean = torch.tensor(getattr(vis, "image_mean", None) or OPENAI_MEAN, dtype=images.dtype)
     std = torch.tensor(getattr(vis, "image_std", None) or OPENAI_STD, dtype=images.dtype)
@@ -110,7 +113,10 @@ def interpolate_pos_embed(pos_embed: torch.Tensor, old_grid, new_grid) -> torch.
 
 
 def vit_embed(visual, x: torch.Tensor):
-    """Patchify, add class token and (resized) positions, ``ln_pre``: ``(B, 1+h*w, C), (h, w)``."""
+    """Patchify, add class token and (resized) positions, ``ln_pre``: ``(B, 1+h*w, C), (h, w)``.
+
+    Taught in notebook 03.
+    """
     ph, pw = visual.conv1.kernel_size
     if x.shape[-2] % ph or x.shape[-1] % pw:
         raise ValueError(f"image size {tuple(x.shape[-2:])} must be a multiple of the patch size {(ph, pw)}")
@@ -125,6 +131,8 @@ def vit_embed(visual, x: torch.Tensor):
 
 def value_path(block, x: torch.Tensor, residual_mlp: bool = True) -> torch.Tensor:
     """MaskCLIP's replacement for one open_clip ``ResidualAttentionBlock``.
+
+    Taught in notebook 03.
 
     Parameters
     ----------
@@ -227,6 +235,8 @@ def dense_features(model, images: torch.Tensor, *, mode: str | None = None, norm
                    input_size=None, window=None, stride=None, window_input_size=None,
                    return_keys: bool = False, batch_size: int = 256):
     """Per-patch CLIP image features, in the joint image-text space.
+
+    Taught in notebook 03.
 
     Parameters
     ----------
@@ -378,6 +388,8 @@ def dense_logits(features: torch.Tensor, text_embeddings: torch.Tensor, *, tempe
                  key_smoothing: float | None = None) -> torch.Tensor:
     """Per-pixel class scores: cosine similarity of features and text embeddings (times 100).
 
+    Taught in notebook 03.
+
     Parameters
     ----------
     features : Tensor (B, D, h, w)
@@ -429,7 +441,10 @@ def upsample_to(scores: torch.Tensor, size) -> torch.Tensor:
 
 
 def pseudo_labels(scores: torch.Tensor, size=None) -> torch.Tensor:
-    """Arg-max class per pixel of ``(B, C, h, w)`` scores, upsampled to ``size``: ``(B, H, W)`` uint8."""
+    """Arg-max class per pixel of ``(B, C, h, w)`` scores, upsampled to ``size``: ``(B, H, W)`` uint8.
+
+    Taught in notebook 03.
+    """
     if size is not None:
         scores = upsample_to(scores, size)
     return scores.argmax(dim=1).to(torch.uint8)

@@ -79,6 +79,8 @@ def check_teacher_config(name: str, path: Path) -> None:
 def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "cpu", *, tag: str | None = None):
     """Load a CLIP model: ``(model, preprocess, tokenizer)``.
 
+    Taught in notebook 03.
+
     Parameters
     ----------
     name : str
@@ -151,6 +153,8 @@ def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "
 @torch.no_grad()
 def text_embeddings(model, tokenizer, vocabulary, templates=MASKCLIP_TEMPLATES, batch_size: int = 512):
     """Class embeddings from prompts: ``(C, D)`` float32, unit length.
+
+    Taught in notebook 03.
 
     For each class: every name of its vocabulary in every template, each sentence embedded and
     L2-normalised, the mean over all of them, normalised again (MaskCLIP / OpenESS).

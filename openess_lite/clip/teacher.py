@@ -39,7 +39,10 @@ def teacher_config(name: str) -> dict:
 
 def crop_size(name: str) -> int:
     """The tower's input size in pixels (``vision_cfg.image_size`` of the teacher's open_clip config):
-    the size training crops are resized to and sliding windows are read at."""
+    the size training crops are resized to and sliding windows are read at.
+
+    Taught in notebook 03.
+    """
     size = teacher_config(name)["vision_cfg"]["image_size"]
     return int(size if isinstance(size, int) else size[0])
 

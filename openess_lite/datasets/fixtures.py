@@ -191,6 +191,8 @@ def write_dsec_sequence(root, name: str = "zurich_city_13_a", *, layout: str = "
                         step_ms: int = 2, compression: str | None = "blosc", seed: int = 0) -> DSECFixture:
     """Write one DSEC-Semantic sequence under ``root`` in the official formats.
 
+    Taught in notebook 06b.
+
     Parameters
     ----------
     root : path
@@ -288,6 +290,8 @@ class DDD17Fixture:
 def write_ddd17_directory(root, name: str = "dir0", *, duration_ms: int = 300, frame_period_ms: int = 50,
                           first_label_ms: int = 100, step_ms: int = 2, seed: int = 1) -> DDD17Fixture:
     """Write one DDD17-Seg recording ``root/<name>`` in ESS's processed format.
+
+    Taught in notebook 06b.
 
     Frames every ``frame_period_ms`` (index rows), masks for the frames from ``first_label_ms`` on.
     """

@@ -94,7 +94,10 @@ def leaky_integration(ev: np.ndarray, height: int, width: int, *, contrast: floa
 
 
 def log_to_display(log_change: np.ndarray, percentile: float = 1.0) -> np.ndarray:
-    """Map a log-intensity estimate to a picture in [0, 1] (exp, then robust min-max)."""
+    """Map a log-intensity estimate to a picture in [0, 1] (exp, then robust min-max).
+
+    Taught in notebook 02.
+    """
     img = np.exp(np.asarray(log_change, np.float64))
     lo, hi = np.percentile(img, [percentile, 100 - percentile])
     return np.clip((img - lo) / max(hi - lo, 1e-12), 0, 1).astype(np.float32)
@@ -105,6 +108,8 @@ def log_to_display(log_change: np.ndarray, percentile: float = 1.0) -> np.ndarra
 
 def fit_gain_offset(pred: np.ndarray, target: np.ndarray) -> np.ndarray:
     """The affine map ``a·pred + b`` closest to ``target`` in least squares, clipped to [0, 1].
+
+    Taught in notebook 02.
 
     Methods that know intensity only up to gain and offset (the leaky integrator knows log
     *changes*) are scored after this fit; it can only help, so it is a generous comparison.
@@ -119,6 +124,8 @@ def fit_gain_offset(pred: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 def reconstruction_metrics(pred: np.ndarray, target: np.ndarray) -> dict:
     """MSE and SSIM of an intensity image against the truth, both (H, W) in [0, 1].
+
+    Taught in notebook 02.
 
     SSIM is ``skimage.metrics.structural_similarity`` with ``data_range=1``.
     """

@@ -15,6 +15,8 @@ def poisson_encode(x: torch.Tensor, num_steps: int, *, generator: torch.Generato
                    clamp: bool = True) -> torch.Tensor:
     """Rate-code ``x`` into ``num_steps`` spike frames: ``sign(x) · [rand <= |x|]`` per step.
 
+    Taught in notebook 02.
+
     Parameters
     ----------
     x : torch.Tensor, any shape, float
@@ -44,7 +46,10 @@ def poisson_encode(x: torch.Tensor, num_steps: int, *, generator: torch.Generato
 
 
 def spike_rates(spikes: torch.Tensor) -> torch.Tensor:
-    """Mean over the time axis (axis 0): the rate a spike train encodes, in spikes per step."""
+    """Mean over the time axis (axis 0): the rate a spike train encodes, in spikes per step.
+
+    Taught in notebook 02.
+    """
     return spikes.float().mean(0)
 
 

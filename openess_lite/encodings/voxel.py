@@ -90,7 +90,10 @@ def _numba_kernel():
 
 
 def numba_available() -> bool:
-    """True when the numba fast path can be used."""
+    """True when the numba fast path can be used.
+
+    Taught in notebook 02.
+    """
     return _numba_kernel() is not None
 
 
@@ -120,6 +123,8 @@ def _scatter_numpy(x, y, t, p, t0, span, num_bins, height, width):
 
 def time_coordinates(t: np.ndarray, num_bins: int) -> np.ndarray:
     """The paper's normalised timestamps ``t* = (B-1)(t - t0)/ΔT``, float64, shape (N,).
+
+    Taught in notebook 02.
 
     ``t0`` is the first timestamp and ``ΔT`` the window's span; ``ΔT = 0`` gives all zeros.
     """
@@ -192,6 +197,8 @@ def voxel_grid(ev: np.ndarray, num_bins: int, height: int, width: int, normalize
 def normalize_nonzero(grid: torch.Tensor, *, backend: str = "auto") -> torch.Tensor:
     """Standardise the non-zero cells of ``grid`` by their mean and std (in place, returned).
 
+    Taught in notebook 02.
+
     Zero cells (no event) stay zero, so "nothing happened" keeps one meaning. The std is the
     unbiased (Bessel) one, as ``torch.std``; when it is 0 or undefined (fewer than two non-zero
     cells) only the mean is subtracted.
@@ -251,6 +258,8 @@ def ess_voxel_chunks(ev: np.ndarray, num_chunks: int, events_per_chunk: int, num
                      stack: str = "channels", backend: str = "auto") -> torch.Tensor:
     """The ESS input layout: the last ``K x N`` events as K chunks, each its own voxel grid.
 
+    Taught in notebook 02.
+
     ESS (DSEC: K = 20, N = 100 000, B = 5) takes the last ``K*N`` events before the label,
     cuts them into K consecutive chunks of N events, and builds one B-bin grid per chunk,
     each with its own ``t0`` and ``ΔT``: a fast scene gives short chunks, a slow one long ones.
@@ -295,6 +304,8 @@ def ess_voxel_chunks(ev: np.ndarray, num_chunks: int, events_per_chunk: int, num
 
 class VoxelEncoder:
     """An ``encode(events, height, width) -> (C, H, W)`` callable for ``EventSegDataset``.
+
+    Taught in notebook 02.
 
     ``VoxelEncoder(num_bins=5)`` gives the paper's 5-bin grid of the whole window;
     ``VoxelEncoder(num_bins=5, num_chunks=K, events_per_chunk=N)`` gives the ESS layout

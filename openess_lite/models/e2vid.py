@@ -217,6 +217,8 @@ E2VID_HOWTO = ("E2VID weights are not bundled. Download E2VID_lightweight.pth.ta
 class E2VIDRecurrent(nn.Module):
     """The E2VID model, built from the config dict stored in its checkpoint under ``'model'``.
 
+    Taught in notebook 02.
+
     Parameter names match rpg_e2vid (``unetrecurrent.head.conv2d.weight`` ...), so the official
     ``state_dict`` loads as is. ``forward(voxel (N, B, H, W), prev_states) -> (image (N, 1, H, W)
     in [0, 1], states)``.
@@ -250,6 +252,8 @@ def save_e2vid_checkpoint(model: E2VIDRecurrent, path) -> Path:
 
 def load_e2vid(path, map_location="cpu", *, weights_only: bool = True) -> E2VIDRecurrent:
     """Load an E2VID checkpoint in the official format, in eval mode.
+
+    Taught in notebook 02.
 
     Raises
     ------
@@ -296,7 +300,10 @@ def load_e2vid(path, map_location="cpu", *, weights_only: bool = True) -> E2VIDR
 class E2VIDReconstructor:
     """Feeds successive voxel grids to an E2VID model, as rpg_e2vid's ImageReconstructor does:
     normalise the non-zero voxels, pad to a multiple of ``2 ** num_encoders``, keep the ConvLSTM
-    state between calls, crop the output back."""
+    state between calls, crop the output back.
+
+    Taught in notebook 02.
+    """
 
     def __init__(self, model: E2VIDRecurrent):
         self.model = model.eval()

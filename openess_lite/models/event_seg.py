@@ -251,6 +251,8 @@ def save_model(path, model: EventSegModel, *, half: bool = True, **record) -> Pa
 def load_model(path=None) -> tuple[EventSegModel, dict]:
     """``(model, record)`` from an exported model or a training checkpoint; float32, eval mode.
 
+    Taught in notebook 07.
+
     ``path`` defaults to the bundled ``data/synthetic/openess_voxel.pt``. ``record`` is the file's
     dict with ``record['model_config']`` as a :class:`ModelConfig`. Exported files written before
     the config was stored keep the same fields under ``'arch'`` (the bundled model is one): they

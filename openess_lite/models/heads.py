@@ -140,6 +140,8 @@ def f2e_heads(event_channels: int, frame_channels: int, dim: int = 256, *, frame
               hidden_channels: int | None = None) -> tuple[ProjectionHead, ProjectionHead]:
     """The pair of F2E heads: ``(event_head, frame_head)``, both into a shared ``dim``-d space.
 
+    Taught in notebook 05.
+
     The frame teacher stays frozen; only its head trains (as in the official code).
     """
     event_head = ProjectionHead(event_channels, dim, hidden_channels=hidden_channels)
@@ -148,7 +150,10 @@ def f2e_heads(event_channels: int, frame_channels: int, dim: int = 256, *, frame
 
 
 def text_head(event_channels: int, text_dim: int, hidden_channels: int | None = None) -> ProjectionHead:
-    """Head mapping event features into CLIP's text space (``text_dim`` = CLIP's embedding width)."""
+    """Head mapping event features into CLIP's text space (``text_dim`` = CLIP's embedding width).
+
+    Taught in notebook 05.
+    """
     return ProjectionHead(event_channels, text_dim, hidden_channels=hidden_channels)
 
 

@@ -32,12 +32,17 @@ class SurrogateSpike(torch.autograd.Function):
 
 
 def spike_fn(u: torch.Tensor, gamma: float = 0.3) -> torch.Tensor:
-    """``H(u)`` with the triangular surrogate gradient (see :class:`SurrogateSpike`)."""
+    """``H(u)`` with the triangular surrogate gradient (see :class:`SurrogateSpike`).
+
+    Taught in notebook 02.
+    """
     return SurrogateSpike.apply(u, gamma)
 
 
 class LIF(nn.Module):
     """A layer of leaky integrate-and-fire neurons (stateless module; the state is passed in).
+
+    Taught in notebook 02.
 
     Parameters
     ----------

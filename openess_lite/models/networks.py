@@ -13,6 +13,8 @@ SETTINGS = ("frame2voxel", "frame2recon", "frame2spike")
 def build_event_network(setting: str, in_channels: int, feat_dim: int = 64, **kwargs) -> nn.Module:
     """The event network of a paper setting.
 
+    Taught in notebook 05.
+
     Parameters
     ----------
     setting : {'frame2voxel', 'frame2recon', 'frame2spike'}

@@ -26,6 +26,8 @@ from .e2vid import ConvGRU
 class ReconNet(nn.Module):
     """A small recurrent reconstruction network, trained on the synthetic world.
 
+    Taught in notebook 02.
+
     A little UNet (full, 1/2, 1/4 and 1/8 resolution) with a ConvGRU memory at 1/4
     resolution. A sample's window is fed as ``num_steps`` chunks, oldest first (each a voxel
     grid); the memory carries what earlier chunks showed, and the image predicted after the
@@ -94,6 +96,8 @@ def save_recon_net(model: ReconNet, path, **meta) -> Path:
 def load_recon_net(path=None) -> ReconNet:
     """Load the bundled (or a given) ReconNet, float32, eval mode.
 
+    Taught in notebook 02.
+
     Raises ``FileNotFoundError`` naming the path and how to train one; ``ValueError`` when the
     file is not a ReconNet checkpoint.
     """
@@ -114,6 +118,8 @@ def load_recon_net(path=None) -> ReconNet:
 def reconstruct(model: ReconNet, ev: np.ndarray, height: int, width: int, num_steps: int | None = None) -> np.ndarray:
     """Run ReconNet on one event window: returns intensity (H, W) float32 in [0, 1].
 
+    Taught in notebook 02.
+
     ``num_steps`` defaults to the number of chunks the model was trained with."""
     x = recon_input(ev, height, width, num_steps or model.num_steps, model.num_bins)[None]
     return model(x)[0, 0].numpy()
@@ -122,6 +128,8 @@ def reconstruct(model: ReconNet, ev: np.ndarray, height: int, width: int, num_st
 def evaluate_reconstructions(path, *, model: ReconNet | None = None, num_steps: int | None = None,
                              contrast: float | None = None, cutoff_hz: float = 5.0, limit: int | None = None) -> dict:
     """MSE and SSIM against the true intensity over a synthetic split, per method (means).
+
+    Taught in notebook 02.
 
     Methods: ``leaky`` ((a) after :func:`fit_gain_offset` on exp of its log estimate),
     ``reconnet`` ((c), raw output), ``reconnet_fitted`` ((c) after the same fit as (a), the
