@@ -5,7 +5,7 @@ frame and event features pixel by pixel: calibrated frames are first cut into ``
 superpixels (SLIC, or SAM masks), and each superpixel's mean frame feature is the positive of
 the mean event feature over the same pixels. The events inside a superpixel are a
 *superevent*. The paper uses M = 100 on DSEC-Semantic and M = 25 on DDD17-Seg
-(:data:`PRESETS`).
+(:data:`SUPERPIXEL_PRESETS`).
 
 What lives here (numpy in, numpy out; no torch needed except to accept a tensor image):
 
@@ -31,8 +31,9 @@ from skimage.segmentation import slic as _skimage_slic
 from . import events as E
 from .datasets.labels import IGNORE_INDEX
 
-PRESETS = {"dsec": 100, "ddd17": 25}
+SUPERPIXEL_PRESETS = {"dsec": 100, "ddd17": 25}
 """Superpixel counts the paper uses per dataset (SLIC ``n_segments``)."""
+PRESETS = SUPERPIXEL_PRESETS  # MERGE-ALIAS: remove after merge (train.py imports superpixels.PRESETS)
 
 DEFAULT_COMPACTNESS = 10.0
 """SLIC's colour-vs-space trade-off on Lab images: 10 gives compact, edge-following regions
@@ -106,7 +107,7 @@ def slic(image, n_segments: int | str = "dsec", *, compactness: float = DEFAULT_
         or torch.Tensor (3, H, W) / (H, W) float in [0, 1]
         The frame aligned with the event camera.
     n_segments : int or str
-        Target number of superpixels M, or a key of :data:`PRESETS` (``'dsec'`` = 100,
+        Target number of superpixels M, or a key of :data:`SUPERPIXEL_PRESETS` (``'dsec'`` = 100,
         ``'ddd17'`` = 25). SLIC returns *about* M regions (often somewhat fewer).
     compactness : float
         Colour-vs-space weight; higher gives squarer regions.
@@ -121,10 +122,10 @@ def slic(image, n_segments: int | str = "dsec", *, compactness: float = DEFAULT_
         Superpixel id of every pixel, ids ``0 .. M'-1`` all used (M' = number of regions).
     """
     if isinstance(n_segments, str):
-        if n_segments not in PRESETS:
-            raise ValueError(f"unknown superpixel preset {n_segments!r}; expected one of {sorted(PRESETS)} "
+        if n_segments not in SUPERPIXEL_PRESETS:
+            raise ValueError(f"unknown superpixel preset {n_segments!r}; expected one of {sorted(SUPERPIXEL_PRESETS)} "
                              "or an integer count")
-        n_segments = PRESETS[n_segments]
+        n_segments = SUPERPIXEL_PRESETS[n_segments]
     if int(n_segments) != n_segments or n_segments < 1:
         raise ValueError(f"n_segments must be a positive integer, got {n_segments!r}")
     if compactness <= 0:
@@ -427,7 +428,7 @@ def self_conflict(superpixel_maps, label_maps, ignore_index: int = IGNORE_INDEX)
             "conflicts_per_anchor": same / n if n else 0.0}
 
 
-__all__ = ["PRESETS", "DEFAULT_COMPACTNESS", "slic", "slic_batch", "relabel_contiguous", "masks_to_ids",
+__all__ = ["SUPERPIXEL_PRESETS", "DEFAULT_COMPACTNESS", "slic", "slic_batch", "relabel_contiguous", "masks_to_ids",
            "sam_superpixels", "event_superpixel_ids", "superevent_counts", "superevents", "event_pixel_mask",
            "pixel_superevents", "superpixel_sizes", "size_statistics", "size_histogram", "majority_labels",
            "self_conflict"]

@@ -11,7 +11,7 @@ import pytest
 from openess_lite import events as E
 from openess_lite import train as T
 from openess_lite.datasets.samples import SampleWriter
-from openess_lite.superpixels import PRESETS
+from openess_lite.superpixels import SUPERPIXEL_PRESETS
 
 from bench_modules import load_bench_module
 
@@ -33,10 +33,10 @@ def test_paper_config_follows_the_dataset(tmp_path):
     assert cfg.network_kwargs == {"base": 32, "levels": 3, "num_residual": 2}   # E2VID: 32-64-128-256
     assert cfg.warmup_steps == 0 and cfg.min_lr_ratio == 0.0            # cosine from lr to 0
     assert T.lr_factor(cfg.steps // 2, cfg) == pytest.approx(0.5 * (1 + math.cos(math.pi * (cfg.steps // 2) / cfg.steps)))
-    assert T.paper_superpixels(dsec) == PRESETS["dsec"] == 100
+    assert T.paper_superpixels(dsec) == SUPERPIXEL_PRESETS["dsec"] == 100
     assert T.paper_config(dsec, batch_size=4).steps == math.ceil(30 * 20 / 4)
     ddd = blank_split(tmp_path / "ddd.h5", 200, 352, "ddd17")
-    assert T.paper_superpixels(ddd) == PRESETS["ddd17"] == 25
+    assert T.paper_superpixels(ddd) == SUPERPIXEL_PRESETS["ddd17"] == 25
     with pytest.warns(UserWarning, match="the paper trains dsec at 640x440"):
         T.paper_config(blank_split(tmp_path / "small.h5", 110, 160, "dsec11"))
     with pytest.raises(ValueError, match="neither"):

@@ -244,3 +244,7 @@ def test_train_recon_command(tmp_path, capsys):
     assert rc == 0 and out.exists() and (tmp_path / "c.ckpt").exists()
     printed = capsys.readouterr().out
     assert "reconnet" in printed and "SSIM" in printed
+
+
+def test_recon_net_parameter_count_as_its_docstring_says():
+    assert sum(p.numel() for p in RN.ReconNet().parameters()) == 77_025

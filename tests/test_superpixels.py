@@ -60,7 +60,7 @@ def test_slic_count_follows_n_segments_and_presets():
     img = rng.random((64, 96, 3))
     counts = [S.slic(img, m).max() + 1 for m in (25, 100, 200)]
     assert counts[0] < counts[1] < counts[2]
-    assert S.PRESETS == {"dsec": 100, "ddd17": 25}
+    assert S.SUPERPIXEL_PRESETS == {"dsec": 100, "ddd17": 25}
     assert np.array_equal(S.slic(img, "ddd17"), S.slic(img, 25))
 
 

@@ -103,7 +103,7 @@ print("regions per requested M:", regions)
 # superpixel its majority label: an upper bound for anything that predicts one class per region.
 # More superpixels are purer; fewer superpixels are bigger, so each carries more pixels (and, in
 # events, more signal) per contrastive pair. The paper settles on M = 100 for DSEC's 640 × 440
-# frames and M = 25 for DDD17's small 352 × 200 grayscale frames (`S.PRESETS`).
+# frames and M = 25 for DDD17's small 352 × 200 grayscale frames (`S.SUPERPIXEL_PRESETS`).
 
 # %%
 def achievable_accuracy(sp, labels):
@@ -112,10 +112,10 @@ def achievable_accuracy(sp, labels):
     return float((majority[sp] == labels)[valid].mean())
 
 asa = {m: achievable_accuracy(maps[m], labels) for m in COUNTS}
-print("ASA:", {m: round(a, 3) for m, a in asa.items()}, " presets:", S.PRESETS)
+print("ASA:", {m: round(a, 3) for m, a in asa.items()}, " presets:", S.SUPERPIXEL_PRESETS)
 assert asa[200] > asa[25]          # finer superpixels are purer
 assert asa[25] > 0.75              # yet even 25 regions follow most class boundaries
-assert S.PRESETS == {"dsec": 100, "ddd17": 25}
+assert S.SUPERPIXEL_PRESETS == {"dsec": 100, "ddd17": 25}
 
 # %% [markdown]
 # ## 2 · Superevents

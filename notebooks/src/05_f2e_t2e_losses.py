@@ -77,7 +77,7 @@ scenes = [make_scene(TEST_SEEDS[i]) for i in range(B)]
 views = [s.render(T_LABEL) for s in scenes]
 images = torch.from_numpy(np.stack([v["rgb"] for v in views])).permute(0, 3, 1, 2).float() / 255
 labels = torch.from_numpy(np.stack([v["labels"] for v in views])).long()     # pseudo-label proxy
-superpixels = S.slic_batch(images, S.PRESETS["dsec"])                        # (B, H, W), M = 100
+superpixels = S.slic_batch(images, S.SUPERPIXEL_PRESETS["dsec"])             # (B, H, W), M = 100
 H, W = labels.shape[-2:]
 
 ts_s = np.linspace(T_LABEL - 0.05, T_LABEL, 26)                              # 50 ms of events

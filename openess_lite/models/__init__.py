@@ -4,7 +4,7 @@
 setting        input                                   network
 =============  ======================================  ====================================
 frame2voxel    voxel grids ``(B, bins, H, W)``         :class:`VoxelUNet` (E2VID-like UNet)
-frame2recon    reconstructions ``(B, 1, H, W)``        :class:`ReconResNet` (ResNet + FPN)
+frame2recon    reconstructions ``(B, 1, H, W)``        :class:`ResNetSeg` (ResNet + FPN)
 frame2spike    spike trains ``(B, T, C, H, W)``        :class:`SpikingFCN` (LIF neurons)
 =============  ======================================  ====================================
 
@@ -18,8 +18,8 @@ into CLIP's text space. :mod:`.event_seg` composes network and heads into
 from .event_seg import BUNDLED_MODEL, EventSegModel, ModelConfig, load_model, save_model
 from .lif import LIF, spike_fn
 from .networks import SETTINGS, build_event_network
-from .recon_resnet import ReconResNet
+from .resnet_seg import ResNetSeg
 from .voxel_unet import VoxelUNet
 
-__all__ = ["SETTINGS", "build_event_network", "VoxelUNet", "ReconResNet", "ModelConfig", "EventSegModel",
+__all__ = ["SETTINGS", "build_event_network", "VoxelUNet", "ResNetSeg", "ModelConfig", "EventSegModel",
            "save_model", "load_model", "BUNDLED_MODEL", "LIF", "spike_fn"]

@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from .. import DATA_DIR
-from ..safe_io import load_torch_file
+from ..safe_io import atomic_save, load_torch_file
 from .heads import ProjectionHead, f2e_heads, pointwise_linear, text_head
 from .networks import build_event_network
 from .voxel_unet import half_map_to_input
@@ -242,9 +242,8 @@ def save_model(path, model: EventSegModel, *, half: bool = True, **record) -> Pa
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: (v.half() if half and v.is_floating_point() else v) for k, v in model.state_dict().items()}
-    tmp = path.with_name(path.name + ".partial")
-    torch.save({"format": EXPORT_FORMAT, "model_config": asdict(model.config), "state_dict": state, **record}, tmp)
-    tmp.replace(path)
+    with atomic_save(path) as tmp, open(tmp, "wb") as f:  # through a handle: the bytes never name the temporary file
+        torch.save({"format": EXPORT_FORMAT, "model_config": asdict(model.config), "state_dict": state, **record}, f)
     return path
 
 

@@ -21,7 +21,6 @@ outside knowledge.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -30,8 +29,8 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from .. import DATA_DIR
-from ..safe_io import load_torch_file
-from .recon_resnet import BasicBlock
+from ..safe_io import atomic_save, load_torch_file
+from .resnet_seg import BasicBlock
 from .voxel_unet import conv_bn_relu, pad_to_multiple
 
 FRAME_TEACHER_FILE = "frame_teacher_ssl.pt"
@@ -121,23 +120,18 @@ def build_frame_encoder(config: FrameEncoderConfig | dict | None = None, seed: i
     return FrameEncoder(config)
 
 
-def _save_atomic(obj, path: Path) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
 def save_frame_teacher(encoder: FrameEncoder, path=None, meta: dict | None = None) -> Path:
     """Write ``encoder`` as an fp16 state dict with its config (and ``meta``, e.g. training facts).
 
-    The write is atomic (``<name>.partial`` then rename). Default path:
+    The write is atomic (:func:`openess_lite.safe_io.atomic_save`). Default path:
     ``data/synthetic/frame_teacher_ssl.pt``.
     """
     path = Path(path) if path else DATA_DIR / FRAME_TEACHER_FILE
     path.parent.mkdir(parents=True, exist_ok=True)
     sd = {k: v.half() if v.is_floating_point() else v for k, v in encoder.state_dict().items()}
-    _save_atomic({"format": FORMAT, "config": asdict(encoder.config), "state_dict": sd,
-                  "meta": json.dumps(meta or {})}, path)
+    with atomic_save(path) as tmp, open(tmp, "wb") as f:  # through a handle: the bytes never name the temporary file
+        torch.save({"format": FORMAT, "config": asdict(encoder.config), "state_dict": sd,
+                    "meta": json.dumps(meta or {})}, f)
     return path
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import torch.nn as nn
 
-from .recon_resnet import ReconResNet
+from .resnet_seg import ResNetSeg
 from .spiking import SpikingFCN
 from .voxel_unet import VoxelUNet
 
@@ -29,7 +29,7 @@ def build_event_network(setting: str, in_channels: int, feat_dim: int = 64, **kw
     if setting == "frame2voxel":
         return VoxelUNet(in_channels, feat_dim, **kwargs)
     if setting == "frame2recon":
-        return ReconResNet(in_channels, feat_dim, **kwargs)
+        return ResNetSeg(in_channels, feat_dim, **kwargs)
     if setting == "frame2spike":
         return SpikingFCN(in_channels, feat_dim, **kwargs)
     raise ValueError(f"unknown setting {setting!r}; expected one of {SETTINGS}")

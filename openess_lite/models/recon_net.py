@@ -1,8 +1,9 @@
 """ReconNet: the kit's small recurrent event-to-intensity network (the frame2recon input).
 
-FireNet-like (conv, ConvGRU, residual block, sigmoid head; about 30k parameters); ``openess
-train-recon`` (:mod:`openess_lite.recipes.recon`) trains it on the synthetic world, where the true
-intensity is known. Its fp16 weights are bundled as ``data/synthetic/recon_net.pt`` (see
+A small recurrent UNet (full, 1/2, 1/4 and 1/8 resolution, a ConvGRU memory at 1/4, a sigmoid
+head; 77,025 parameters at the default ``channels=16``, as bundled); ``openess train-recon``
+(:mod:`openess_lite.recipes.recon`) trains it on the synthetic world, where the true intensity is
+known. Its fp16 weights are bundled as ``data/synthetic/recon_net.pt`` (see
 ``data/synthetic/recon_net.md``).
 """
 from __future__ import annotations

@@ -1,10 +1,11 @@
-"""frame2recon: a ResNet-style network over event reconstructions (E2VID-like intensity images).
+"""A ResNet segmentation backbone: frame2recon's event network, over event reconstructions.
 
-In the paper's frame2recon setting the events are first turned into intensity images (by E2VID)
-and an image-style backbone segments them. Ours is a small ResNet (BasicBlocks, stages at 1/2,
-1/4 and 1/8 resolution) with an FPN-like head: every stage is projected to ``width`` channels,
-upsampled to 1/2 resolution and summed, then a 1x1 layer gives ``feat_dim`` features that are
-bilinearly upsampled to the input resolution.
+In the paper's frame2recon setting the events are first turned into intensity images (by E2VID,
+or the kit's :class:`~openess_lite.models.recon_net.ReconNet`) and an image-style backbone
+segments them: this module is that backbone (not a reconstruction network). A small ResNet
+(BasicBlocks, stages at 1/2, 1/4 and 1/8 resolution) with an FPN-like head: every stage is
+projected to ``width`` channels, upsampled to 1/2 resolution and summed, then a 1x1 layer gives
+``feat_dim`` features that are bilinearly upsampled to the input resolution.
 
 Input ``(B, in_channels, H, W)`` (1 channel for a grey reconstruction); output
 ``(B, feat_dim, H, W)``.
@@ -32,7 +33,7 @@ class BasicBlock(nn.Module):
         return F.relu(self.short(x) + self.conv2(self.conv1(x)))
 
 
-class ReconResNet(nn.Module):
+class ResNetSeg(nn.Module):
     """Small ResNet + FPN-style head, dense features at input resolution.
 
     Parameters
