@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from openess_lite import clip
+from openess_lite.clip import convnext as CX
 from openess_lite.clip import dense as D
 
 torch.set_num_threads(1)
@@ -45,7 +46,7 @@ def test_real_fcclip_backbone_structure_and_shape_on_meta():
     with torch.device("meta"):
         model = open_clip.create_model("convnext_large_d_320", pretrained=None, device="meta")
     vis = model.visual
-    assert D.is_timm_convnet(model) and not D.is_vit(model) and not D.is_modified_resnet(model)
+    assert CX.is_timm_convnet(model) and not D.is_vit(model) and not D.is_modified_resnet(model)
     assert type(vis.trunk.head).__name__ == "NormMlpClassifierHead"
     assert isinstance(vis.trunk.head.pre_logits, torch.nn.Identity) and isinstance(vis.trunk.head.fc, torch.nn.Identity)
     assert list(dict(vis.head.named_children())) == ["mlp"]
@@ -56,8 +57,8 @@ def test_real_fcclip_backbone_structure_and_shape_on_meta():
     assert [type(m) for m in tiny.visual.head.modules()] == [type(m) for m in vis.head.modules()]
     with torch.no_grad():
         fmap = vis.trunk.forward_features(torch.empty(1, 3, 320, 320, device="meta"))
-        feats = D.convnext_head_per_location(vis, fmap)
-    assert D.convnext_stride(vis) == 32
+        feats = CX.convnext_head_per_location(vis, fmap)
+    assert CX.convnext_stride(vis) == 32
     assert tuple(feats.shape) == (1, 768, 10, 10)
 
 

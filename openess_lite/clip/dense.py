@@ -25,9 +25,9 @@ text embeddings pixel by pixel (pseudo-labels, the T2E loss). Two routes, as in 
   (``convnext_large_d_320``, FC-CLIP's) is a ``TimmModel``: a timm trunk gives a feature map,
   and its head (average pool, LayerNorm, optional pre-logits, then open_clip's projection MLP)
   turns the pooled vector into the image embedding. After the pool, every part of the head acts
-  on one location at a time, so :func:`convnext_head_per_location` runs it on each location of the
-  map instead of the pooled vector: FC-CLIP's out-of-vocabulary branch runs the same head on
-  mask-pooled vectors (its "fake 2-D input" of 1x1 maps).
+  on one location at a time, so :mod:`.convnext` runs it on each location of the map instead of
+  the pooled vector: FC-CLIP's out-of-vocabulary branch runs the same head on mask-pooled vectors
+  (its "fake 2-D input" of 1x1 maps).
 
 ``dense_features(model, images)`` does all of these; :func:`dense_logits` turns features into
 per-class scores (with MaskCLIP+'s optional prompt denoising and key smoothing) and
@@ -39,6 +39,8 @@ import math
 
 import torch
 import torch.nn.functional as F
+
+from .convnext import convnext_dense, convnext_stride, is_timm_convnet
 
 OPENAI_MEAN = (0.48145466, 0.4578275, 0.40821073)
 OPENAI_STD = (0.26862954, 0.26130258, 0.27577711)
@@ -215,7 +217,7 @@ def _forward_dense(model, x, mode, return_keys):
     if is_modified_resnet(model):
         return _resnet_dense(vis, x, mode, return_keys)
     if is_timm_convnet(model):
-        return _convnext_dense(vis, x, mode, return_keys)
+        return convnext_dense(vis, x, mode, return_keys)
     raise ValueError(f"dense_features supports open_clip VisionTransformer, ModifiedResNet and "
                      f"convolutional TimmModel (ConvNeXt) towers, got {type(vis).__name__}")
 
@@ -249,7 +251,7 @@ def dense_features(model, images: torch.Tensor, *, mode: str | None = None, norm
         ``'tokens'``: the direct readout of the tower's own output at each position through its
         head: for a ViT the real output patch tokens through ``ln_post`` and ``proj`` (right for an
         average-pooled ViT, poor for a CLS-pooled one); for a ConvNeXt each location of the trunk's
-        feature map through the head (:func:`convnext_head_per_location`, FC-CLIP's readout; the
+        feature map through the head (:func:`~.convnext.convnext_head_per_location`, FC-CLIP's readout; the
         default and only mode there). A ModifiedResNet always uses ``v_proj`` then ``c_proj``.
     normalize : bool
         Apply the model's mean/std normalisation first (images are in [0, 1]).
@@ -454,90 +456,3 @@ def image_scores(features: torch.Tensor, text_embeddings: torch.Tensor) -> torch
     """Image-level zero-shot scores ``(B, C)``: cosine of the mean dense feature with each text."""
     f = F.normalize(features.float().mean(dim=(2, 3)), dim=1)
     return f @ F.normalize(text_embeddings.float(), dim=1).T
-
-
-# --------------------------------------------------------------------------- ConvNeXt (open_clip TimmModel)
-
-def is_timm_convnet(model) -> bool:
-    """True for an open_clip ``TimmModel`` tower whose timm trunk gives a 2-D feature map (ConvNeXt)."""
-    vis = _visual(model)
-    trunk = getattr(vis, "trunk", None)
-    return (hasattr(vis, "head") and trunk is not None and hasattr(trunk, "forward_features")
-            and hasattr(trunk, "stages"))
-
-
-def convnext_stride(visual) -> int:
-    """Pixels per feature-map location of a timm ConvNeXt trunk (32 for ConvNeXt)."""
-    return int(visual.trunk.feature_info[-1]["reduction"])
-
-
-def _pointwise(module, fmap: torch.Tensor) -> torch.Tensor:
-    """Apply a per-location module (Linear, MLP, 1x1 convolution, activation) to ``(B, C, h, w)``.
-
-    ``nn.Linear`` layers act on the last dimension, so the map goes channels-last for them; a
-    head built with 1x1 convolutions (timm's ``use_conv`` heads) takes the map as it is.
-    """
-    convs = [m for m in module.modules() if isinstance(m, torch.nn.Conv2d)]
-    if convs:
-        if any(c.kernel_size != (1, 1) for c in convs):
-            raise ValueError("the head has a convolution wider than 1x1: it mixes locations, so it has "
-                             "no per-location readout")
-        return module(fmap)
-    return module(fmap.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
-
-
-def convnext_head_per_location(visual, fmap: torch.Tensor) -> torch.Tensor:
-    """Run a ConvNeXt CLIP head on every location of a trunk feature map, without pooling.
-
-    The head of open_clip's ConvNeXt ``TimmModel`` is: the trunk's head (global average pool,
-    LayerNorm over channels, an optional pre-logits Linear + activation, ``fc``: identity, or the
-    projection when open_clip left it to timm), then open_clip's ``visual.head`` (a projection
-    MLP ``fc1 -> GELU -> fc2``, or one Linear). Everything after the pool acts on one vector at a
-    time, so here it acts on each location's channel vector: the image embedding is this map's
-    readout of the *pooled* map, and on a 1x1 map the two are the same thing (a test checks it).
-    FC-CLIP applies the same head to mask-pooled vectors; the head is not linear (LayerNorm,
-    GELU), so the mean of this dense map over a mask is *not* FC-CLIP's mask embedding, but the
-    readout at one location is. Use a model in eval mode (as ``clip.load`` returns it), where the
-    head's dropout layers do nothing.
-
-    Parameters
-    ----------
-    visual : open_clip TimmModel with a ConvNeXt trunk
-    fmap : Tensor (B, C, h, w)
-        The trunk's output, ``visual.trunk.forward_features(x)`` (stem, stages, ``norm_pre``):
-        FC-CLIP's ``clip_vis_dense``.
-
-    Returns
-    -------
-    Tensor (B, D, h, w): per-location embeddings in the joint image-text space (``D = embed_dim``).
-
-    Raises
-    ------
-    ValueError
-        An attention-pooling head (``abs_attn`` / ``rot_attn``: pooling that mixes locations
-        before the projection) or a trunk pool that changes the width (``catavgmax``).
-    """
-    trunk_head = visual.trunk.head
-    if "pool" in dict(visual.head.named_children()):
-        raise ValueError("this TimmModel pools with attention (timm_pool 'abs_attn'/'rot_attn'), which "
-                         "mixes locations before the projection: it has no per-location readout")
-    pool = getattr(trunk_head, "global_pool", None)
-    if pool is not None and hasattr(pool, "feat_mult") and pool.feat_mult() != 1:
-        raise ValueError(f"the trunk's pooling {pool} changes the feature width: no per-location readout")
-    y = fmap
-    norm = getattr(trunk_head, "norm", None)
-    if norm is not None:
-        y = norm(y)                       # timm's LayerNorm2d: over channels, at each location
-    for part in (getattr(trunk_head, "pre_logits", None), getattr(trunk_head, "fc", None)):
-        if part is not None:
-            y = _pointwise(part, y)
-    return _pointwise(visual.head, y)
-
-
-def _convnext_dense(visual, x: torch.Tensor, mode: str, return_keys: bool):
-    if mode != "tokens":
-        raise ValueError(f"mode={mode!r} has no meaning for a ConvNeXt tower (it has no attention to "
-                         "bypass); use mode='tokens' (each location through the head, FC-CLIP's readout)")
-    if return_keys:
-        raise ValueError("return_keys needs attention keys (MaskCLIP+ key smoothing); a ConvNeXt tower has none")
-    return convnext_head_per_location(visual, visual.trunk.forward_features(x)), None

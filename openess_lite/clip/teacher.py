@@ -85,7 +85,7 @@ REAL_READOUTS = {
 }
 """The readouts of the real backbones (``openess reproduce --teacher-dir``, :data:`openess_lite.cache.REAL_TEACHERS`),
 each that backbone's own: MaskCLIP (official form) for the ViT, every location through the head for the
-ConvNeXt (:func:`~openess_lite.clip.dense.convnext_head_per_location`, FC-CLIP's). ``resized``: the whole
+ConvNeXt (:func:`~openess_lite.clip.convnext.convnext_head_per_location`, FC-CLIP's). ``resized``: the whole
 frame resized so that its short side is the tower's training size (224 px for ViT-B/16, 320 px for
 ``convnext_large_d_320``), the long side by the aspect ratio, both rounded to the patch size (16) or the
 trunk's stride (32) (:func:`~openess_lite.clip.dense.short_side_size`); the class scores are upsampled
