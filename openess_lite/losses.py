@@ -28,7 +28,9 @@ sample (:func:`openess_lite.superpixels.slic`); ``text_embeddings`` (C, D); ``ps
 The module reads top to bottom: each loss as its equation (T2E also from its logits, which training
 computes through the folded text head); their slow references (loops in float64, what the tests
 hold the fast forms to); then the engineering: pixel-class logits without a normalised copy of the
-feature map, and the superpixel scatter-mean. The input checks are in :mod:`._loss_checks`.
+feature map, and the superpixel scatter-mean. The input checks are in :mod:`._loss_checks`. (Why
+one file of 556 lines, over the kit's 500: a reader from notebook 05 finds each equation, its slow
+reference and the engineering behind it side by side; splitting them would split each loss.)
 
 **Superpixels without events.** Both losses take an optional ``event_mask``. Training does not
 use it (``TrainConfig.event_mask=False``), as the official code does not: every superpixel takes
