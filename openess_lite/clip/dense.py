@@ -35,8 +35,6 @@ per-class scores (with MaskCLIP+'s optional prompt denoising and key smoothing) 
 """
 from __future__ import annotations
 
-import math
-
 import torch
 import torch.nn.functional as F
 
