@@ -377,6 +377,8 @@ def pixel_text_cosine(features: torch.Tensor, text_embeddings: torch.Tensor) -> 
 
     ``features (B, D, h, w)`` and ``text_embeddings (C, D)``, any scale (both are normalised here).
     The one copy of this computation: zero-shot prediction, pseudo-labels and the playground use it.
+
+    Taught in notebook 09.
     """
     f = F.normalize(features.float(), dim=1)
     t = F.normalize(text_embeddings.float().to(f.device), dim=1)
