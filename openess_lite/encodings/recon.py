@@ -33,11 +33,28 @@ from .. import events as E
 from .voxel import ess_voxel_chunks
 
 # ============================================================================ (a) leaky integration
+def leaky_integration_reference(ev: np.ndarray, height: int, width: int, *, contrast: float = 0.2,
+                                cutoff_hz: float = 5.0, t_end_us: int | None = None) -> np.ndarray:
+    """The filter stepped event by event, in plain Python: decay since the pixel's last update, add ``C·p``.
+
+    Float64 ``(height, width)``; the same state as :func:`leaky_integration`'s closed form (held to
+    this by the tests). Slow, for reading; arguments as :func:`leaky_integration`.
+    """
+    alpha = 2 * math.pi * cutoff_hz * 1e-6                      # per microsecond
+    t_end = int(ev["t"][-1]) if t_end_us is None else int(t_end_us)
+    state, last = np.zeros((height, width)), np.zeros((height, width))
+    for x, y, t, p in zip(ev["x"], ev["y"], ev["t"], ev["p"]):
+        state[y, x] = state[y, x] * math.exp(-alpha * (t - last[y, x])) + contrast * p
+        last[y, x] = t
+    return state * np.exp(-alpha * (t_end - last))
 
 
 def leaky_integration(ev: np.ndarray, height: int, width: int, *, contrast: float = 0.2,
                       cutoff_hz: float = 5.0, t_end_us: int | None = None) -> np.ndarray:
-    """High-pass-filtered log intensity at ``t_end_us`` from events alone (no weights).
+    """High-pass-filtered log intensity at ``t_end_us`` from events alone (no weights). Taught in notebook 02.
+
+    The closed form of the module docstring, one weighted ``np.bincount`` per window (the same
+    state as stepping the filter, :func:`leaky_integration_reference`).
 
     Parameters
     ----------
@@ -77,7 +94,10 @@ def leaky_integration(ev: np.ndarray, height: int, width: int, *, contrast: floa
 
 
 def log_to_display(log_change: np.ndarray, percentile: float = 1.0) -> np.ndarray:
-    """Map a log-intensity estimate to a picture in [0, 1] (exp, then robust min-max)."""
+    """Map a log-intensity estimate to a picture in [0, 1] (exp, then robust min-max).
+
+    Taught in notebook 02.
+    """
     img = np.exp(np.asarray(log_change, np.float64))
     lo, hi = np.percentile(img, [percentile, 100 - percentile])
     return np.clip((img - lo) / max(hi - lo, 1e-12), 0, 1).astype(np.float32)
@@ -88,6 +108,8 @@ def log_to_display(log_change: np.ndarray, percentile: float = 1.0) -> np.ndarra
 
 def fit_gain_offset(pred: np.ndarray, target: np.ndarray) -> np.ndarray:
     """The affine map ``a·pred + b`` closest to ``target`` in least squares, clipped to [0, 1].
+
+    Taught in notebook 02.
 
     Methods that know intensity only up to gain and offset (the leaky integrator knows log
     *changes*) are scored after this fit; it can only help, so it is a generous comparison.
@@ -102,6 +124,8 @@ def fit_gain_offset(pred: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 def reconstruction_metrics(pred: np.ndarray, target: np.ndarray) -> dict:
     """MSE and SSIM of an intensity image against the truth, both (H, W) in [0, 1].
+
+    Taught in notebook 02.
 
     SSIM is ``skimage.metrics.structural_similarity`` with ``data_range=1``.
     """
