@@ -1,4 +1,4 @@
-"""Wall time of ``openess reproduce --quick`` as a new user meets it (issue 14's ≤ 3 min target).
+"""Wall time of ``openess reproduce --quick`` as a new user meets it (the kit's ≤ 3 min target).
 
 Runs the command in a child process with a fresh, empty teacher-cache folder (``OPENESS_CACHE_DIR``),
 so the first cache build is included as on a fresh clone, and records the child's wall time beside

@@ -522,7 +522,6 @@ def test_answer_that_calls_the_library_scores_zero_with_a_clear_reason(tmp_path)
 
 # --------------------------------------------------------------------------- the kit's exercises
 SOURCES = NOTEBOOKS / "src"
-# notebooks whose exercises other work is still converting to forbid() / # POINTS (issue 18)
 PENDING_FORBID = set()  # notebooks whose exercises do not forbid the library yet (none left)
 
 

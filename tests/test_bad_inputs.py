@@ -1,4 +1,4 @@
-"""Bad inputs give one clear error (or a warning and a rebuild), and nothing is lost (issue 16, item 5)."""
+"""Bad inputs give one clear error (or a warning and a rebuild), and nothing is lost."""
 import hashlib
 import json
 import os

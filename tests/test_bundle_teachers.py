@@ -1,4 +1,4 @@
-"""Every bundled result was measured on the bundled teachers (issue 12's rule: a teacher is bundled
+"""Every bundled result was measured on the bundled teachers (the kit's rule: a teacher is bundled
 together with everything that depends on it).
 
 The annotation-free run, the event network exported from it, the annotation-efficient study and its

@@ -1,4 +1,4 @@
-"""The cache's teacher choices (issue 14): F2E frame teacher ssl | dense | vit, and each CLIP
+"""The cache's teacher choices: F2E frame teacher ssl | dense | vit, and each CLIP
 teacher's pseudo-labels from the readout chosen on its held-out teacher frames."""
 import json
 import warnings

@@ -1,4 +1,4 @@
-"""The ConvNeXt dense readout (FC-CLIP's frozen CLIP, issue 15 item 5), on random weights.
+"""The ConvNeXt dense readout (FC-CLIP's frozen CLIP), on random weights.
 
 The real ``convnext_large_d_320`` takes ~20 s to build with weights on one core, so its structure
 and output shape are checked on the meta device (no memory, no arithmetic), and the numbers on tiny

@@ -1,4 +1,4 @@
-"""frame2recon from E2VID's reconstructions when an E2VID checkpoint is given (issue 15 item 4):
+"""frame2recon from E2VID's reconstructions when an E2VID checkpoint is given:
 ``openess train --preset paper --setting frame2recon --e2vid-checkpoint PATH`` and
 ``openess reproduce --setting frame2recon --e2vid-checkpoint PATH``.
 

@@ -1,4 +1,4 @@
-"""The annotation-efficient study (issue 17): official-shape schedules, early stopping on a training
+"""The annotation-efficient study: official-shape schedules, early stopping on a training
 hold-out, cells with seeds, paired intervals, the paper's layouts, resuming, merging, the bundled
 file and the README sentence rendered from it."""
 import argparse

@@ -1,4 +1,4 @@
-"""``openess reproduce --teacher-dir`` with the paper's two real backbones (issue 15 item 5).
+"""``openess reproduce --teacher-dir`` with the paper's two real backbones.
 
 No pretrained weight can be downloaded here, and the real ViT-B/16 (150M parameters) and
 convnext_large_d_320 (350M) are too slow to build with weights in a CPU test. So the registry is

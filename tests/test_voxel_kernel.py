@@ -1,4 +1,4 @@
-"""The chunked voxel kernel (issue 15): windows longer than one chunk, events on bin centres, and
+"""The chunked voxel kernel: windows longer than one chunk, events on bin centres, and
 invalid events found in a later chunk, each backend against a slow loop over the paper's equation."""
 from fractions import Fraction
 

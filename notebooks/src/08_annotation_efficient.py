@@ -294,7 +294,7 @@ print(P.efficient_sentence(study))
 # Three things change, and the cell after the plot asserts each: full supervision ends at least 10
 # points above linear probing for every initialisation; fewer runs are still improving at the end;
 # and OpenESS's gain over random at every budget from 1 % to 20 % has its whole 95 % interval above
-# zero. The gain itself stays under the +5 mIoU the issue asks for at 1 %; what the longer schedule
+# zero. The gain itself stays under the kit's target of +5 mIoU at 1 %; what the longer schedule
 # shrank is the spread between seeds (each interval is narrower than at the shorter length), not the gap.
 
 # %%

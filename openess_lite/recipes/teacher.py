@@ -433,7 +433,7 @@ def card_results(names=tuple(BUNDLED_TEACHERS)) -> dict:
 
 
 def target_checks(results: dict) -> list[tuple[str, bool, str]]:
-    """The issue's targets against the measured results: ``[(target, met, measured)]`` (test split)."""
+    """The card's targets against the measured results: ``[(target, met, measured)]`` (test split)."""
     dense, vit = results["openess-synthetic-dense"], results["openess-synthetic-vit"]
     d = dense["readouts"][dense["chosen_readout"]]
     prior = dense["location_prior"]["miou"]
@@ -449,8 +449,8 @@ def target_checks(results: dict) -> list[tuple[str, bool, str]]:
     ]
 
 
-def readme_summary(results: dict) -> str:
-    """The sentence README.md quotes for the teachers (a test checks README against this)."""
+def card_summary(results: dict) -> str:
+    """The card's one-sentence summary of the teachers' zero-shot quality (``docs/teachers.md`` quotes it)."""
     dense, vit = results["openess-synthetic-dense"], results["openess-synthetic-vit"]
     d = dense["readouts"][dense["chosen_readout"]]
     prior = dense["location_prior"]["miou"]
@@ -519,13 +519,13 @@ def write_card(results: dict, path=None, notes: str = "", candidates: dict | Non
               "'-' = class absent from target and prediction. The location prior is the majority training",
               "class at each pixel (it never looks at the image). The readout of each teacher is the one with",
               "the best mIoU on the held-out teacher frames (column 2); the kit's pseudo-labels use it.", "",
-              card_tables(results), "", "## Targets (issue 12), measured on test with the chosen readouts", ""]
+              card_tables(results), "", "## Targets, measured on test with the chosen readouts", ""]
     lines += [f"* {'met' if ok else 'NOT met'}: {t} (measured {m})" for t, ok, m in target_checks(results)]
     if candidates is None and CANDIDATES_PATH.exists():
         candidates = json.loads(CANDIDATES_PATH.read_text())
     if candidates:
         lines += [""] + candidates_section(candidates)
-    lines += ["", f"README quotes: {readme_summary(results)}", "",
+    lines += ["", f"In one sentence: {card_summary(results)}", "",
               "Reproduce: `openess train-teacher --teacher NAME --minutes M --export`, then",
               "`openess train-teacher --card` (re-measures everything above and rewrites both files).", ""]
     if notes:
@@ -575,4 +575,4 @@ def main(args) -> int:
 __all__ = ["positives", "multi_positive_clip_loss", "class_text_embeddings", "evaluate_readouts", "image_level_auc",
            "TeacherTrainConfig", "train_teacher", "export_teacher", "evaluate_teacher", "card_tables",
            "CARD_READOUTS", "CARD_FILE", "CARD_RESULTS_FILE", "CANDIDATES_FILE", "CANDIDATES_PATH", "candidates_section", "teacher_meta", "heldout_frames", "split_heldout",
-           "teacher_bank", "card_results", "target_checks", "readme_summary", "write_card", "configure_parser", "main"]
+           "teacher_bank", "card_results", "target_checks", "card_summary", "write_card", "configure_parser", "main"]
