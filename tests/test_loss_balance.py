@@ -81,7 +81,7 @@ def test_study_resumes_and_two_shards_run_every_cell_once(tmp_path, monkeypatch)
     bundle.mkdir()
     (bundle / "summary.json").write_text(json.dumps(
         {m: {"per_seed": {str(s): {"miou": 20.0 + s} for s in (0, 1)}} for m in ("openess", "dense_teacher")}))
-    monkeypatch.setattr(LB, "BUNDLE_DIR", bundle)
+    monkeypatch.setattr(LB, "ANNOTATION_FREE_DIR", bundle)
     monkeypatch.setattr(LB, "sentence", lambda result: "sentence")
     kw = dict(alphas=(1.0, 3.0), seeds=(0, 1), steps=2, progress=False, log=lambda *a: None)
     assert LB.run_study(tmp_path / "out", shard=(0, 2), **kw) is None      # the other shard's cells are missing
@@ -132,7 +132,7 @@ def test_bundled_result_holds_every_cell_and_its_own_summary(bundled):
     cells = bundled["cells"]
     assert len(seeds) >= 3 and len(cells) == 18 and bundled["steps"] == 500   # README: 18 runs of 500 steps
     assert set(cells) == set(LB.cell_keys(alphas, seeds, bundled["summary"]["chosen_alpha"]))
-    summary_of_run = json.loads((LB.BUNDLE_DIR / "summary.json").read_text())
+    summary_of_run = json.loads((LB.ANNOTATION_FREE_DIR / "summary.json").read_text())
     again = LB.summarize(cells, alphas, seeds, bundled["summary"]["chosen_alpha"], summary_of_run)
     # the file stores what summarize() returned, through JSON: compare both as JSON
     assert json.loads(json.dumps(ev.json_safe(again))) == bundled["summary"]
@@ -150,7 +150,7 @@ def test_bundled_choice_is_the_best_hold_out_mean(bundled):
 def test_bundled_alpha1_reproduces_the_annotation_free_run(bundled):
     """OpenESS at alpha = 1 trained again matches the bundled annotation-free run seed by seed (same
     teachers, data and steps), so the test comparison is like for like."""
-    run = json.loads((LB.BUNDLE_DIR / "run.json").read_text())
+    run = json.loads((LB.ANNOTATION_FREE_DIR / "run.json").read_text())
     assert bundled["steps"] == run["steps"]
     test = bundled["summary"]["test"]
     assert test["alpha1_minus_bundled_max_abs"] == pytest.approx(

@@ -147,28 +147,6 @@ def test_bundle_of_a_frame_teacher_study_takes_its_comparison(seeds_job, tmp_pat
     assert sorted(p.name for p in AF.bundle_run(study / "ssl", tmp_path / "lone")) == sorted(AF.BUNDLE_FILES)
 
 
-def test_targets_follow_the_numbers_by_hand():
-    """+3.0 over the dense-teacher baseline with its interval above 0 meets the target; the same mean
-    with an interval across 0 does not; the own-teacher gap is OpenESS minus that teacher's frame row."""
-    def interval(mean, low, high):
-        return {"mean": mean, "low": low, "high": high}
-    summary = {"openess": {"miou": 30.0}, "paired_differences": {
-        "openess-dense_teacher": interval(3.0, 0.5, 5.5), "openess-maskclip": interval(9.0, 8.0, 10.0)}}
-    run = {"configs": {"openess": {"pseudo_labels": "dense_teacher"}},
-           "teacher_frame_pseudo_labels": {AF.TEACHER_ROWS["dense_teacher"]: {"miou": 24.0},
-                                           AF.TEACHER_ROWS["maskclip"]: {"miou": 99.0}}}
-    study = {"reference": "ssl", "frame_teachers": {"dense": {"differences": {
-        "openess(ssl)-openess(dense)": interval(-0.4, -1.0, 0.2)}}}}
-    t = AF.check_targets(summary, run, study)
-    assert t["openess_minus_dense_teacher"]["met"] is True
-    assert t["openess_minus_maskclip"]["met"] is False                     # +9 < +10
-    assert t["openess_minus_own_teacher_frames"]["value"] == pytest.approx(6.0) and t["openess_minus_own_teacher_frames"]["met"]
-    assert t["f2e_ssl_ge_f2e_dense"]["met"] is False
-    summary["paired_differences"]["openess-dense_teacher"] = interval(3.0, -0.1, 6.1)
-    assert AF.check_targets(summary, run)["openess_minus_dense_teacher"]["met"] is False
-    assert AF.targets_sentence(t).startswith("Targets met: 2 of 4.")
-
-
 def test_export_finished_run_writes_the_checkpoints_model(seeds_job, tmp_path):
     """A finished run exports its OpenESS model afterwards: the seed's checkpoint weights (fp16), with
     that seed's metrics from summary.json; a seed the run lacks is refused."""

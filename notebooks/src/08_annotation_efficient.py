@@ -279,8 +279,6 @@ for c in claims:
         assert c["low"] > 0, c                   # the claim holds by the interval's lower bound
     if c["verdict"] == "loss":
         assert c["high"] < 0, c
-print()
-print(P.efficient_sentence(study))
 
 # %% [markdown]
 # ### How long to fine-tune: the official length against a shorter one
@@ -307,7 +305,8 @@ for ax, (name, result) in zip(axes, ((shorter, short_run), ("official length (bu
     P.plot_budgets(result, SETTING, ax)
     ax.set_title(f"{SETTING}, {name}", fontsize=9)
 plt.show()
-print(P.schedule_sentence(length))
+for init, gap in length["full_minus_lp"].items():
+    print(f"{init}: Full - LP = {gap['long']:+.1f} mIoU at the official length ({gap['short']:+.1f} at {shorter})")
 
 # %%
 BUDGETS_1_TO_20 = ("0.01", "0.05", "0.1", "0.2")

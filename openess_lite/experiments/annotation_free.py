@@ -20,7 +20,7 @@
 
 :func:`run_frame_teacher_study` runs the job once per frame teacher (the baselines, which never
 read frame features, once) and compares OpenESS across them; :func:`bundle_run` copies a finished
-run's small files into ``data/`` so README and notebooks can quote them under test.
+run's small files into ``data/annotation_free/``, the record that notebooks and ``docs/`` quote.
 
 Hyper-parameters are fixed in :func:`method_configs` (chosen on a held-out part of the *train*
 split, never on the test split).
@@ -56,7 +56,9 @@ DEFAULT_STEPS, QUICK_STEPS = 500, 100
 CONFIDENCE = 0.95
 INTERVAL_METHOD = ("paired by seed: mean of the per-seed differences d_s = OpenESS_s - baseline_s, "
                    "95 % Student-t interval mean +- t(0.975, n-1) * std(d, ddof=1) / sqrt(n)")
-BUNDLE_DIR = DATA_DIR.parent / "annotation_free"
+ANNOTATION_FREE_DIR = DATA_DIR.parent / "annotation_free"
+"""Where the bundled annotation-free run is kept (``data/annotation_free/``)."""
+BUNDLE_DIR = ANNOTATION_FREE_DIR  # MERGE-ALIAS: remove after merge (reproduce.py imports the old name)
 """Where ``openess reproduce --bundle`` puts the default 3-seed run (``data/annotation_free/``)."""
 BUNDLE_FILES = ("summary.json", "run.json", "table1_annotation_free.md", "table1_annotation_free.json",
                 "per_class_iou.md", "per_class_iou.json", "table1_seeds.md", "table1_seeds.json")
@@ -262,7 +264,8 @@ def result_methods(summary: dict) -> list:
     return [k for k, v in summary.items() if isinstance(v, dict) and "per_seed" in v]
 
 
-def _pm(mean, std) -> str:
+def fmt_mean_std(mean, std) -> str:
+    """``'29.02 ± 1.00'`` (the mean alone when ``std`` is None: one seed)."""
     return ev.fmt_cell(mean) + ("" if std is None else f" ± {ev.fmt_cell(std)}")
 
 
@@ -274,7 +277,7 @@ def seed_table(summary: dict) -> str:
     for m in result_methods(summary):
         r = summary[m]
         lines.append(f"| {m} | " + " | ".join(ev.fmt_cell(r["per_seed"][str(s)]["miou"]) for s in seeds)
-                     + f" | {_pm(r['miou'], r['miou_std'])} | {_pm(r['acc'], r['acc_std'])} |")
+                     + f" | {fmt_mean_std(r['miou'], r['miou_std'])} | {fmt_mean_std(r['acc'], r['acc_std'])} |")
     if summary["paired_differences"]:
         lines += ["", "| Paired difference (mIoU) | " + " | ".join(f"seed {s}" for s in seeds)
                   + " | mean | 95 % interval |", "|" + "---|" * (len(seeds) + 3)]
@@ -376,7 +379,7 @@ def frame_teacher_table(study: dict) -> str:
         o = e["openess"]
         first = True
         for name, d in (e["differences"].items() or [("-", None)]):
-            cell = _pm(o["miou"], o["miou_std"]) if first else ""
+            cell = fmt_mean_std(o["miou"], o["miou_std"]) if first else ""
             if d is None:
                 lines.append(f"| {ft} | {cell} | - | - | - |")
             else:
@@ -386,9 +389,9 @@ def frame_teacher_table(study: dict) -> str:
     return "\n".join(lines)
 
 
-def bundle_run(out="results", dest=BUNDLE_DIR) -> list:
+def bundle_run(out="results", dest=ANNOTATION_FREE_DIR) -> list:
     """Copy a finished run's small result files (:data:`BUNDLE_FILES`) into ``dest`` (default
-    ``data/annotation_free/``), for README and notebook quotes tested against them; when ``out`` is the
+    ``data/annotation_free/``), the record notebooks and ``docs/`` quote; when ``out`` is the
     reference run of a frame-teacher study (``<study>/<frame teacher>/``), the study's comparison
     (:data:`STUDY_FILES`) too.
 
@@ -411,88 +414,6 @@ def bundle_run(out="results", dest=BUNDLE_DIR) -> list:
         shutil.copyfile(src, dest / src.name)
         written.append(dest / src.name)
     return written
-
-
-def readme_block(summary: dict, teacher_rows: dict | None = None) -> str:
-    """The markdown the README quotes for a bundled run (a test checks the README holds it verbatim):
-    mean ± std per method over the seeds, the teachers' own frame pseudo-labels (``teacher_rows``,
-    ``run.json``'s ``teacher_frame_pseudo_labels``: one number each, no seed), then OpenESS minus
-    each baseline with its interval."""
-    n = len(summary["seeds"])
-    lines = [f"| Method (zero-shot, test split, {n} seeds) | mIoU mean ± std | Acc mean ± std |", "|---|---|---|"]
-    for m in result_methods(summary):
-        r = summary[m]
-        lines.append(f"| {m} | {_pm(r['miou'], r['miou_std'])} | {_pm(r['acc'], r['acc_std'])} |")
-    for name, r in (teacher_rows or {}).items():
-        lines.append(f"| *{name}* | {ev.fmt_cell(r['miou'])} | {ev.fmt_cell(r['acc'])} |")
-    for name, d in summary["paired_differences"].items():
-        lines.append(f"| {name.replace('-', ' − ', 1)} (paired, 95 % interval) | {d['mean']:+.2f} "
-                     f"[{d['low']:+.2f}, {d['high']:+.2f}] | |")
-    return "\n".join(lines)
-
-
-
-TARGETS = {"openess_minus_dense_teacher": 2.0, "openess_minus_maskclip": 10.0, "openess_minus_own_teacher_frames": 5.0}
-"""The issue's annotation-free targets (mIoU points): OpenESS minus the dense-teacher baseline (with
-the paired interval above 0 too), minus the MaskCLIP baseline, minus its own teacher's frame pseudo-labels."""
-
-
-def check_targets(summary: dict, run: dict, frame_study: dict | None = None) -> dict:
-    """Each annotation-free target of the bundled run, from its files: ``{name: {'met', 'value', ...}}``.
-
-    ``summary`` / ``run``: ``summary.json`` / ``run.json``; ``frame_study``: ``frame_teachers.json``
-    (adds F2E with the self-supervised frame teacher >= F2E with the dense CLIP teacher, paired by seed).
-    """
-    d, out = summary["paired_differences"], {}
-    if "openess-dense_teacher" in d:
-        x = d["openess-dense_teacher"]
-        out["openess_minus_dense_teacher"] = {"met": bool(x["mean"] >= TARGETS["openess_minus_dense_teacher"]
-                                                          and x["low"] > 0), "value": x["mean"],
-                                              "low": x["low"], "high": x["high"],
-                                              "target": TARGETS["openess_minus_dense_teacher"]}
-    if "openess-maskclip" in d:
-        x = d["openess-maskclip"]
-        out["openess_minus_maskclip"] = {"met": bool(x["mean"] >= TARGETS["openess_minus_maskclip"]), "value": x["mean"],
-                                         "low": x["low"], "high": x["high"], "target": TARGETS["openess_minus_maskclip"]}
-    own = run["configs"]["openess"]["pseudo_labels"]
-    teacher = run["teacher_frame_pseudo_labels"][TEACHER_ROWS[own]]["miou"]
-    gap = summary["openess"]["miou"] - teacher
-    out["openess_minus_own_teacher_frames"] = {"met": bool(gap >= TARGETS["openess_minus_own_teacher_frames"]),
-                                               "value": gap, "teacher": own, "teacher_miou": teacher,
-                                               "openess_miou": summary["openess"]["miou"],
-                                               "target": TARGETS["openess_minus_own_teacher_frames"]}
-    if frame_study is not None and "dense" in frame_study["frame_teachers"]:
-        ref = frame_study["reference"]
-        x = frame_study["frame_teachers"]["dense"]["differences"][f"openess({ref})-openess(dense)"]
-        out["f2e_ssl_ge_f2e_dense"] = {"met": bool(x["mean"] >= 0), "value": x["mean"], "low": x["low"],
-                                       "high": x["high"], "target": 0.0}
-    return out
-
-
-def targets_sentence(targets: dict) -> str:
-    """The README's one-paragraph account of :func:`check_targets` (a test checks it is quoted verbatim)."""
-    words = {"openess_minus_dense_teacher": "OpenESS − dense-teacher baseline",
-             "openess_minus_maskclip": "OpenESS − MaskCLIP baseline",
-             "openess_minus_own_teacher_frames": "OpenESS − its own teacher's frame pseudo-labels",
-             "f2e_ssl_ge_f2e_dense": "OpenESS with the self-supervised frame teacher − with the dense CLIP teacher"}
-    parts = []
-    for name, t in targets.items():
-        interval = f" [{t['low']:+.2f}, {t['high']:+.2f}]" if "low" in t else ""
-        need = f"≥ {t['target']:+.1f}" + (" with the interval above 0" if name == "openess_minus_dense_teacher" else "")
-        parts.append(f"{words[name]}: {t['value']:+.2f}{interval} (target {need}: {'met' if t['met'] else 'not met'})")
-    met = sum(t["met"] for t in targets.values())
-    return f"Targets met: {met} of {len(targets)}. " + "; ".join(parts) + "."
-
-def timing_sentence(run: dict) -> str:
-    """The README's account of a bundled run's ``timings_s`` (a test checks it is quoted verbatim):
-    the teacher cache, each seed's training, and what a one-seed run of the same job costs."""
-    t, seeds = run["timings_s"], run["seeds"]
-    per_seed = [sum(v for k, v in t.items() if k.endswith(f"_seed{s}_s")) for s in seeds]
-    one_seed = t["cache_s"] + t["encode_s"] + per_seed[0]
-    return (f"Its timings (`run.json`): the teacher cache {t['cache_s']:.0f} s, then "
-            + ", ".join(f"{x / 60:.1f}" for x in per_seed) + f" min for the {len(run['methods'])} methods of seeds "
-            + ", ".join(map(str, seeds)) + f"; {t['total_s'] / 60:.1f} min in all. A one-seed run of the same job "
-            f"(the cache, then seed {seeds[0]}) is {one_seed / 60:.1f} min.")
 
 
 def export_model(path, model, cfg, class_names, metrics: dict, run_info: dict, note: str | None = None) -> Path:
@@ -538,7 +459,6 @@ def export_finished_run(out, path, seed: int | None = None) -> Path:
 
 
 __all__ = ["RESULT_METHODS", "BASELINES", "TEACHER_ROWS", "DEFAULT_STEPS", "QUICK_STEPS", "CONFIDENCE",
-           "INTERVAL_METHOD", "BUNDLE_DIR", "BUNDLE_FILES", "STUDY_FILES", "method_configs", "teacher_set", "run_annotation_free",
-           "summarize_seeds", "result_methods", "seed_table", "write_seed_tables", "run_frame_teacher_study",
-           "compare_frame_teachers", "frame_teacher_table", "bundle_run", "readme_block", "TARGETS", "check_targets",
-           "targets_sentence", "timing_sentence", "export_model", "export_finished_run"]
+           "INTERVAL_METHOD", "ANNOTATION_FREE_DIR", "BUNDLE_DIR", "BUNDLE_FILES", "STUDY_FILES", "method_configs", "teacher_set", "run_annotation_free",
+           "summarize_seeds", "result_methods", "fmt_mean_std", "seed_table", "write_seed_tables", "run_frame_teacher_study",
+           "compare_frame_teachers", "frame_teacher_table", "bundle_run", "export_model", "export_finished_run"]

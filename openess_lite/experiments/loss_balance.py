@@ -3,7 +3,7 @@
 OpenESS trains :math:`L = L_{F2E} + \\alpha L_{T2E}` with :math:`\\alpha = 1` (the paper's equation
 and the official code's default). In the bundled annotation-free run (``data/annotation_free/``)
 OpenESS scores below T2E alone (the dense-teacher baseline) on every seed, for every frame teacher,
-so adding F2E costs zero-shot mIoU here. The hypothesis the README states: F2E's InfoNCE over the
+so adding F2E costs zero-shot mIoU here. The hypothesis tested: F2E's InfoNCE over the
 batch's superpixels is the larger loss and shapes the shared backbone at the faithful weights.
 
 This study tests it without touching the test split:
@@ -41,13 +41,13 @@ from .. import cache as C
 from .. import evaluate as ev
 from .. import train as T
 from ..datasets.splits import holdout_by_sequence, resolve_splits, split_size
-from .annotation_free import BUNDLE_DIR, CONFIDENCE, DEFAULT_STEPS, method_configs
+from .annotation_free import ANNOTATION_FREE_DIR, CONFIDENCE, DEFAULT_STEPS, method_configs
 
 ALPHAS = (1.0, 3.0, 10.0)
 """The grid of T2E weights: the faithful 1 and two larger weights, a factor of about 3 apart."""
 LOSS_WINDOW = 50
 """Steps averaged for the loss terms recorded at the start and at the end of a run."""
-BUNDLED = BUNDLE_DIR / "loss_balance.json"
+BUNDLED = ANNOTATION_FREE_DIR / "loss_balance.json"
 
 
 def cell_keys(alphas, seeds, chosen_alpha=None) -> list[str]:
@@ -113,7 +113,7 @@ def summarize(cells: dict, alphas, seeds, chosen: float, bundled_summary: dict) 
 
 
 def sentence(result: dict) -> str:
-    """The README's summary of a loss-balance result (``tests/test_loss_balance.py`` ties it to the file)."""
+    """A loss-balance result in one paragraph, stored in its file as ``sentence`` (``docs/`` quotes it)."""
     s = result["summary"]
     rows, t2e = s["holdout"]["openess"], s["holdout"]["t2e_alone"]
     one = rows["1"]
@@ -212,15 +212,15 @@ def run_study(out, alphas=ALPHAS, seeds=(0, 1, 2), steps: int = DEFAULT_STEPS, s
     if not done(every):
         return None
     cells = read(every)
-    bundled_summary = json.loads((BUNDLE_DIR / "summary.json").read_text())
-    run_file = BUNDLE_DIR / "run.json"
+    bundled_summary = json.loads((ANNOTATION_FREE_DIR / "summary.json").read_text())
+    run_file = ANNOTATION_FREE_DIR / "run.json"
     bundled_steps = json.loads(run_file.read_text())["steps"] if run_file.exists() else None
     if bundled_steps is not None and bundled_steps != steps:
         log(f"WARNING: {steps} steps per run, the bundled run has {bundled_steps}: the test comparison is not like for like")
     result = {"about": __doc__.splitlines()[0], "alphas": list(alphas), "seeds": list(seeds), "steps": steps,
               "bundled_run_steps": bundled_steps,
               "holdout": "the last sequences of the train split (holdout_by_sequence, 20 %)",
-              "bundled_run": str(BUNDLE_DIR.name), "cells": cells,
+              "bundled_run": str(ANNOTATION_FREE_DIR.name), "cells": cells,
               "summary": summarize(cells, alphas, seeds, chosen, bundled_summary)}
     result["sentence"] = sentence(result)
     tmp = out / f"loss_balance.json.{os.getpid()}.partial"   # two shards may both get here: each writes whole

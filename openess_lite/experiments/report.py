@@ -1,14 +1,16 @@
 """Tables, figures and files of the annotation-efficient study (the paper's Tables 3 and 4, its
 per-class appendix tables and its superpixel figure), from the study's per-seed cells.
 
-Why one file of ~580 lines: every table and figure of the study is rendered from one results
-layout; keeping them together keeps the paper's columns and the kit's side by side.
+Why one file of 690 lines: every table and figure of the study is rendered from one results
+layout, and the comparisons of two studies (:func:`variant_comparison`, :func:`schedule_comparison`)
+read that same layout; keeping them together keeps the paper's columns and the kit's side by side.
 
-:func:`summarise` turns the cells into means ± std and paired differences; :func:`write_efficient`
+:func:`summarize` turns the cells into means ± std, paired differences and the checks of
+:func:`study_targets` (stored in ``efficient.json`` as ``targets``); :func:`write_efficient`
 writes ``table3_annotation_efficient.{md,json}``, ``table4_ablation.{md,json}``,
 ``per_class.md``, ``superpixels.{md,json}``, ``efficient.json`` and the figures; :func:`merge_studies`
-merges studies run in parts; :func:`load_efficient` reads one back; :func:`efficient_sentence`
-is the README's sentence about it.
+merges studies run in parts; :func:`load_efficient` reads one back. ``docs/build.py`` words the
+bundled study for the documents.
 """
 from __future__ import annotations
 
@@ -57,7 +59,7 @@ def _protocol_order(p: str) -> float:
 # ---------------------------------------------------------------------------------------------
 
 
-def summarise(cells: list, config: dict, schedules: dict, *, class_names) -> dict:
+def summarize(cells: list, config: dict, schedules: dict, *, class_names) -> dict:
     """The study's result from its per-seed cells.
 
     Parameters
@@ -108,7 +110,7 @@ def summarise(cells: list, config: dict, schedules: dict, *, class_names) -> dic
                     own["miou_seeds"], rows[p]["miou_seeds"], CONFIDENCE)
     result = {"cells": list(cells), "summary": summary, "differences": differences, "schedules": schedules,
               "config": config, "class_names": list(class_names)}
-    result["targets"] = check_targets(result)
+    result["targets"] = study_targets(result)
     return json_safe(result)
 
 
@@ -117,9 +119,11 @@ def cell_mean(result: dict, setting: str, init: str, protocol: str):
     return ((result.get("summary") or {}).get(setting, {}).get(init, {}).get(protocol) or {}).get("miou_mean")
 
 
-def check_targets(result: dict) -> dict:
-    """The issue's targets on the measured numbers (means over seeds; interval bounds where the
-    target names them). Each entry holds the measured values and ``met``."""
+def study_targets(result: dict) -> dict:
+    """The study's checks on the measured numbers (means over seeds; interval bounds where a check
+    names them): OpenESS − random at LP (≥ 15) and 1 % (≥ 5), OpenESS against the pseudo-label and
+    single-loss initialisations, Full ≥ LP + 10. Each entry holds the measured values and ``met``;
+    :func:`summarize` stores them in the results file as ``targets``."""
     out, diffs = {}, result.get("differences") or {}
     for setting, per in diffs.items():
         for p, target in (("LP", 15.0), ("0.01", 5.0)):
@@ -469,7 +473,7 @@ def merge_studies(paths, out_dir) -> dict:
             if key in cells and cells[key].get("identity") != c.get("identity"):
                 raise ValueError(f"{p}: cell {key} was measured with other sizes or teachers; cannot merge")
             cells[key] = c
-    merged = summarise(list(cells.values()), config, schedules, class_names=studies[0]["class_names"])
+    merged = summarize(list(cells.values()), config, schedules, class_names=studies[0]["class_names"])
     merged["merged_from"] = [str(p) for p in paths]
     merged["timings_s"] = {str(p): s.get("timings_s") for p, s in zip(paths, studies)}
     write_efficient(merged, out_dir)
@@ -487,11 +491,11 @@ def load_efficient(path) -> dict:
     return result if "cells" in result else from_legacy(result)
 
 
-BUNDLE_DIR = DATA_DIR.parent / "annotation_efficient"
+ANNOTATION_EFFICIENT_DIR = DATA_DIR.parent / "annotation_efficient"
 """Where the bundled annotation-efficient study and its ablations are kept (``data/annotation_efficient/``):
 records the kit quotes but never loads to run, so they stay out of ``data/synthetic/``'s 60-MiB budget."""
-BUNDLED_STUDY = BUNDLE_DIR / "efficient_results.json"
-"""The bundled study (3 seeds, ``--epoch-scale 1.0``) that README.md and notebook 08 quote."""
+BUNDLED_STUDY = ANNOTATION_EFFICIENT_DIR / "efficient_results.json"
+"""The bundled study (3 seeds, ``--epoch-scale 1.0``) that notebook 08 and ``docs/`` quote."""
 
 
 LEGACY_ROWS = {"Random init.": "random", "F2E only": "f2e_only", "T2E only": "dense_teacher", "F2E + T2E": "openess"}
@@ -541,7 +545,7 @@ def from_legacy(old: dict) -> dict:
     schedules = {f: {"lr": 2e-3, "max_steps": cfg.get("finetune_steps"), "holdout_mean_miou": {},
                      "legacy": "fixed steps, no hold-out (old format)"}
                  for f in sorted({c["protocol"] for c in cells if c["protocol"] != "LP"}, key=_protocol_order)}
-    result = summarise(cells, config, schedules, class_names=old["class_names"])
+    result = summarize(cells, config, schedules, class_names=old["class_names"])
     result.update(legacy=True, teachers=old.get("teachers"), timings_s=old.get("timings_s"),
                   merged_from=old.get("merged_from"), num_train=old.get("num_train"), num_test=old.get("num_test"))
     return result
@@ -583,49 +587,6 @@ def claim_sentence(claim: dict) -> str:
     return head + f", 95 % interval [{claim['low']:+.1f}, {claim['high']:+.1f}]: {words}"
 
 
-def efficient_sentence(result: dict) -> str:
-    """The README's sentence about a study file, rendered from its numbers (a test checks the README
-    holds exactly this sentence for the bundled file)."""
-    cfg = next(iter(result["config"].values()))
-    setting = cfg["settings"][0]
-    n = len(cfg["seeds"])
-    diffs = (result.get("differences") or {}).get(setting, {})
-    parts = []
-    for p in ("LP", "0.01"):
-        d = diffs.get(p, {}).get("openess - random")
-        own, rnd = cell_mean(result, setting, "openess", p), cell_mean(result, setting, "random", p)
-        if d:
-            parts.append(f"{d['mean']:+.1f} mIoU at {column_label(p)} (95 % interval {d['low']:+.1f} to {d['high']:+.1f})")
-        elif own is not None and rnd is not None:
-            parts.append(f"{own - rnd:+.1f} mIoU at {column_label(p)} (one seed: no interval)")
-    full = {i: cell_mean(result, setting, i, "full") for i in INITS}
-    lp = {i: cell_mean(result, setting, i, "LP") for i in INITS}
-    above = [i for i in INITS if full[i] is not None and lp[i] is not None and full[i] > lp[i]]
-    text = (f"In the bundled study ({setting}, {n} seed{'s' if n != 1 else ''}, {len(result['cells'])} cells), "
-            "OpenESS pre-training minus random initialisation is " + " and ".join(parts) + "; full supervision "
-            f"scores above linear probing for {len(above)} of {sum(v is not None for v in full.values())} "
-            "initialisations.")
-    short = [k for k, t in (result.get("targets") or {}).items() if not t["met"]]
-    if short:
-        text += f" Short of the issue's targets: {len(short)} of {len(result['targets'])} checks (" + \
-            "; ".join(_target_words(k, result["targets"][k]) for k in short) + ")."
-    rising, runs = still_improving(result)
-    if runs:
-        text += (f" {rising} of {runs} fine-tuning runs scored their best hold-out mIoU at their last evaluation "
-                 "(still improving when the schedule ended).")
-    timings = _flat_timings(result.get("timings_s"))
-    # the runs' own clocks (wall_s: how long some run was going) where the file has them: a study split
-    # between two processes or resumed after a break is then timed right; older files have only total_s
-    key = "wall_s" if any(k.startswith("wall_s") and v for k, v in timings.items()) else "total_s"
-    wall = sum(v for k, v in timings.items() if k.startswith(key) and v)
-    if wall:
-        text += f" It took {wall / 60:.0f} min of wall time in all (`timings_s`)."
-    cpu = sum(v for k, v in timings.items() if k.startswith("runs_s") and v)
-    if cpu:     # each process runs on one thread: the runs' seconds added are core-seconds
-        text += f" Its runs took {cpu / 3600:.1f} CPU-hours."
-    return text
-
-
 def schedule_comparison(short: dict, long: dict, setting: str = "frame2voxel") -> dict:
     """The cells two studies share, at their two fine-tuning lengths (``config.epoch_scale``).
 
@@ -663,23 +624,6 @@ def schedule_comparison(short: dict, long: dict, setting: str = "frame2voxel") -
         "lr": {p: {k: ((r.get("schedules") or {}).get(p) or {}).get("lr") for k, r in both.items()}
                for p in protocols if p != "LP"},
     }
-
-
-def schedule_sentence(cmp: dict) -> str:
-    """The README's sentence for :func:`schedule_comparison` (a test ties it to the two files)."""
-    s, l = cmp["epoch_scale"]["short"], cmp["epoch_scale"]["long"]
-    fl = "; ".join(f"{i} {v['long']:+.1f} (was {v['short']:+.1f})" for i, v in cmp["full_minus_lp"].items())
-    text = (f"At `--epoch-scale {l:g}` ({cmp['setting']}, {', '.join(column_label(p) for p in cmp['protocols'])}; "
-            f"\"was\": the same cells at {s:g}), Full minus LP is {fl} mIoU")
-    for p, d in cmp["openess_minus_random"].items():
-        if d["long"] and d["short"]:
-            text += (f"; OpenESS minus random at {column_label(p)} is {d['long']['mean']:+.1f} "
-                     f"[{d['long']['low']:+.1f}, {d['long']['high']:+.1f}] (was {d['short']['mean']:+.1f} "
-                     f"[{d['short']['low']:+.1f}, {d['short']['high']:+.1f}])")
-    (r_l, n_l), (r_s, n_s) = cmp["still_improving"]["long"], cmp["still_improving"]["short"]
-    lrs = ", ".join(f"{column_label(p)} {v['long']:g} (was {v['short']:g})" for p, v in cmp["lr"].items())
-    return (text + f". {r_l} of {n_l} of these fine-tuning runs scored their best hold-out mIoU at their last "
-            f"evaluation (was {r_s} of {n_s}); the hold-out chose learning rates {lrs}.")
 
 
 def variant_comparison(base: dict, variant: dict, setting: str) -> dict:
@@ -723,24 +667,24 @@ def still_improving(result: dict) -> tuple:
     return rising, len(curves)
 
 
-def _flat_timings(t) -> dict:
-    """``timings_s`` of one run, or of merged runs (one dict per run), flattened."""
-    out = {}
-    for k, v in (t or {}).items():
-        if isinstance(v, dict):
-            out.update({f"{kk} ({k})": vv for kk, vv in v.items()})
-        elif isinstance(v, (int, float)):
-            out[k] = v
-    return out
+# MERGE-ALIAS: remove after merge (experiments/__init__.py and experiments/study.py import the old names)
+summarise = summarize
+check_targets = study_targets
 
 
-def _target_words(key: str, t: dict) -> str:
-    """A target check in a few words with its measured numbers."""
-    nums = ", ".join(f"{k} {v:.1f}" for k, v in t.items() if isinstance(v, float))
-    return f"{key.replace('_', ' ')}: {nums}"
+def efficient_sentence(result: dict) -> str:  # MERGE-ALIAS: remove after merge, with study.py's --readme-sentence
+    """Moved out of the library: ``docs/prose.py`` words the study for the documents."""
+    raise NotImplementedError("the study's paragraph is written by docs/build.py (docs/prose.efficient_sentence)")
 
 
-__all__ = ["rounded", "still_improving", "schedule_comparison", "schedule_sentence", "variant_comparison", "plot_variant", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
-           "summarise", "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
-           "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets", "write_efficient",
-           "merge_studies", "load_efficient", "from_legacy", "BUNDLE_DIR", "BUNDLED_STUDY", "gain_claims", "claim_sentence", "efficient_sentence"]
+def schedule_sentence(cmp: dict) -> str:  # MERGE-ALIAS: remove after merge
+    """Moved out of the library: ``docs/prose.py`` words the comparison for the documents."""
+    raise NotImplementedError("the comparison's paragraph is written by docs/build.py (docs/prose.schedule_sentence)")
+
+
+__all__ = ["rounded", "still_improving", "schedule_comparison", "variant_comparison", "plot_variant", "INITS",
+           "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
+           "summarize", "cell_mean", "study_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
+           "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets",
+           "write_efficient", "merge_studies", "load_efficient", "from_legacy", "ANNOTATION_EFFICIENT_DIR",
+           "BUNDLED_STUDY", "gain_claims", "claim_sentence"]

@@ -1,0 +1,176 @@
+"""Write the result blocks of README.md and docs/*.md from the kit's bundled result files.
+
+    python docs/build.py            # rewrite every block in place
+    python docs/build.py --check    # exit 1, listing the blocks that differ from what this writes
+
+A block is the text between ``<!-- BEGIN GENERATED: name -->`` and ``<!-- END GENERATED: name -->``
+(on their own lines, or inline within a paragraph); :data:`BLOCKS` maps each name to the function that
+writes it. The words live here and in ``docs/prose.py``; every number comes from a file under
+``data/`` or ``benchmarks/``, so a regenerated result is one ``python docs/build.py`` away from the
+documents, and ``tests/test_docs_blocks.py`` fails when a committed block is stale.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import re
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parent
+ROOT = DOCS.parent
+sys.path.insert(0, str(DOCS))                     # prose.py beside this script
+
+import prose  # noqa: E402
+from openess_lite.experiments import annotation_free as AF  # noqa: E402
+from openess_lite.experiments import report as R  # noqa: E402
+from openess_lite.recipes import teacher as TEACHER  # noqa: E402
+
+FREE = AF.ANNOTATION_FREE_DIR
+EFFICIENT = R.ANNOTATION_EFFICIENT_DIR
+DOCUMENTS = [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]
+MARKER = re.compile(r"(<!-- BEGIN GENERATED: (?P<name>[\w-]+) -->)(?P<lead>\s*)(?P<body>.*?)(?P<tail>\s*)"
+                    r"(<!-- END GENERATED: (?P=name) -->)", re.S)
+
+
+@lru_cache(maxsize=None)
+def read_json(path: Path) -> dict:
+    return json.loads(Path(path).read_text())
+
+
+@lru_cache(maxsize=None)
+def study(name: str = "efficient_results.json") -> dict:
+    return R.load_efficient(EFFICIENT / name)
+
+
+@lru_cache(maxsize=None)
+def bench(name: str):
+    """``benchmarks/<name>.py`` loaded by path (``benchmarks/`` is not a package)."""
+    where = ROOT / "benchmarks"
+    spec = importlib.util.spec_from_file_location(name, where / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(where))
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(where))
+    return module
+
+
+# --------------------------------------------------------------------------- the blocks
+
+def annotation_free_table() -> str:
+    run = read_json(FREE / "run.json")
+    return prose.results_table(read_json(FREE / "summary.json"), run["teacher_frame_pseudo_labels"])
+
+
+def annotation_free_targets() -> str:
+    targets = prose.annotation_free_targets(read_json(FREE / "summary.json"), read_json(FREE / "run.json"),
+                                            read_json(FREE / "frame_teachers.json"))
+    return prose.targets_sentence(targets)
+
+
+def annotation_free_timings() -> str:
+    return prose.timing_sentence(read_json(FREE / "run.json"))
+
+
+def frame_teachers() -> str:
+    return AF.frame_teacher_table(read_json(FREE / "frame_teachers.json")).split("\n", 2)[2]
+
+
+def loss_balance() -> str:
+    return read_json(FREE / "loss_balance.json")["sentence"]
+
+
+def quick_timing() -> str:
+    return bench("bench_reproduce_quick").readme_sentence(read_json(ROOT / "benchmarks" / "quick_results.json"))
+
+
+def voxel_speed() -> str:
+    return bench("bench_voxel").readme_summary(read_json(ROOT / "benchmarks" / "voxel_results.json"))
+
+
+def inference_latency() -> str:
+    return bench("bench_inference").readme_summary(read_json(ROOT / "benchmarks" / "inference_results.json"))
+
+
+def memory_peak() -> str:
+    return bench("bench_memory").readme_sentence(read_json(ROOT / "benchmarks" / "memory_results.json"))
+
+
+def teacher_summary() -> str:
+    return TEACHER.card_summary(read_json(TEACHER.DATA_DIR / TEACHER.CARD_RESULTS_FILE))
+
+
+def teacher_candidates() -> str:
+    """What the 64-px retraining bought on the held-out teacher frames (best readout of each row)."""
+    cands = {c["label"]: c for c in read_json(TEACHER.CANDIDATES_PATH)["candidates"]}
+    best = {k: max(cands[k]["heldout_miou"].values())
+            for k in ("dense64-5500steps", "dense48-bundled", "vit64-5500steps", "vit48-bundled")}
+    return (f"dense {best['dense64-5500steps']:.1f} against {best['dense48-bundled']:.1f}, CLS-pooled "
+            f"{best['vit64-5500steps']:.1f} against {best['vit48-bundled']:.1f}")
+
+
+def efficient_study() -> str:
+    return prose.efficient_sentence(study())
+
+
+def schedule_length() -> str:
+    return prose.schedule_sentence(R.schedule_comparison(study("efficient_scale04.json"), study()))
+
+
+BLOCKS = {f.__name__: f for f in (
+    annotation_free_table, annotation_free_targets, annotation_free_timings, frame_teachers, loss_balance,
+    quick_timing, voxel_speed, inference_latency, memory_peak, teacher_summary, teacher_candidates,
+    efficient_study, schedule_length)}
+
+
+# --------------------------------------------------------------------------- rewriting the documents
+
+def render(text: str, where: str = "") -> tuple[str, list]:
+    """``text`` with every block rewritten, and the names of the blocks that changed."""
+    changed, unknown = [], []
+
+    def one(m):
+        name = m["name"]
+        if name not in BLOCKS:
+            unknown.append(name)
+            return m[0]
+        body = BLOCKS[name]()
+        if body != m["body"]:
+            changed.append(name)
+        return m[1] + m["lead"] + body + m["tail"] + m[6]
+
+    new = MARKER.sub(one, text)
+    if unknown:
+        raise KeyError(f"{where}: no writer for block(s) {unknown}; known: {sorted(BLOCKS)}")
+    return new, changed
+
+
+def build(check: bool = False, documents=DOCUMENTS) -> list[str]:
+    """Rewrite (or, with ``check``, only compare) every document; returns ``'FILE: block'`` per stale block."""
+    stale = []
+    for path in documents:
+        text = path.read_text()
+        new, changed = render(text, path.name)
+        shown = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+        stale += [f"{shown}: {name}" for name in changed]
+        if changed and not check:
+            path.write_text(new)
+    return stale
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="change nothing; exit 1 listing the blocks that differ")
+    args = ap.parse_args(argv)
+    stale = build(check=args.check)
+    for line in stale:
+        print(("differs: " if args.check else "rewrote: ") + line)
+    return 1 if (args.check and stale) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
