@@ -101,8 +101,8 @@ BEFORE = "event branch: frame2voxel, full-resolution text head (before)"
 VITB = "frame branch: ViT-B/16 (paper's MaskCLIP architecture), MaskCLIP"
 
 
-def readme_summary(results: dict) -> str:
-    """The sentence README.md quotes from a results file (``tests/test_bench_inference_results.py``)."""
+def docs_sentence(results: dict) -> str:
+    """The sentence the documents quote from a results file (``docs/build.py`` writes it into them)."""
     rows, th = results["rows"], results["threads"]
     ev, before, vit = rows[EVENT], rows[BEFORE], rows[VITB]
     verdict = "meets" if ev["cpu_ms"] <= 100 else "misses"
@@ -170,7 +170,7 @@ def main() -> None:
     results = {"threads": torch.get_num_threads(), "repeats": args.repeats, "conditions": args.conditions,
                "agreement_percent": 100 * agree,
                "rows": {k: {"wall_ms": round(w, 1), "cpu_ms": round(c, 1)} for k, (w, c) in rows.items()}}
-    print(readme_summary(results))
+    print(docs_sentence(results))
     if args.out:
         with open(args.out, "w") as f:
             json.dump(results, f, indent=1)

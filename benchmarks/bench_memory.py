@@ -13,8 +13,8 @@ Run (the kit's measurement; writing the 2,000 samples takes a while, once):
     (add ``--out benchmarks/memory_results.json --conditions "how the machine was loaded"`` to bundle it)
 Quick check of the script:  python benchmarks/bench_memory.py --samples 32 --steps 2 --batch-size 2
 With ``--workers N`` each worker is its own process; ``ru_maxrss`` is then the largest single process.
-It ends with the sentence README.md quotes (:func:`readme_sentence`, ``tests/test_bench_memory_results.py``
-checks the quote against ``benchmarks/memory_results.json``); ``--before`` quotes an earlier run's
+It ends with the sentence the documents quote (:func:`docs_sentence`; ``docs/build.py`` writes it from
+``benchmarks/memory_results.json``); ``--before`` quotes an earlier run's
 results file beside this one (e.g. the same measurement before a change).
 """
 from __future__ import annotations
@@ -46,8 +46,8 @@ def in_memory_bytes(data: T.StreamingDistillData) -> int:
     return n * per_sample
 
 
-def readme_sentence(results: dict) -> str:
-    """The sentence README.md quotes from a results file (``tests/test_bench_memory_results.py``)."""
+def docs_sentence(results: dict) -> str:
+    """The sentence the documents quote from a results file (``docs/build.py`` writes it into them)."""
     h, w = results["resolution"]
     config = "the kit's default config" if results["preset"] == "none" else "--preset paper"
     met = "within" if results["peak_rss_gb"] <= results["target_gb"] else "above"
@@ -114,7 +114,7 @@ def main() -> int:
         old = json.loads(Path(args.before).read_text())
         figures["before"] = {"label": args.before_label, "peak_rss_gb": old["peak_rss_gb"],
                              "batch_size": old["batch_size"], "steps": old["steps"], "samples": old["samples"]}
-    print(readme_sentence(figures))
+    print(docs_sentence(figures))
     if args.out:
         Path(args.out).write_text(json.dumps(figures, indent=1))
     return 0

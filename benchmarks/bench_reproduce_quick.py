@@ -3,12 +3,12 @@
 Runs the command in a child process with a fresh, empty teacher-cache folder (``OPENESS_CACHE_DIR``),
 so the first cache build is included as on a fresh clone, and records the child's wall time beside
 the phases the run itself timed (``run.json``'s ``timings_s``: cache, encoding, each method).
-Run it alone on the machine (nothing else running) for a figure the README may quote:
+Run it alone on the machine (nothing else running) for a figure the documents may quote:
 
     python benchmarks/bench_reproduce_quick.py --out benchmarks/quick_results.json --conditions "ran alone ..."
 
-It ends with the sentence README.md quotes (:func:`readme_sentence`; ``tests/test_bench_quick_results.py``
-checks the quote against ``benchmarks/quick_results.json``).
+It ends with the sentence the documents quote (:func:`docs_sentence`; ``docs/build.py`` writes it from
+``benchmarks/quick_results.json``).
 """
 from __future__ import annotations
 
@@ -24,8 +24,8 @@ from pathlib import Path
 TARGET_S = 180.0
 
 
-def readme_sentence(results: dict) -> str:
-    """The sentence README.md quotes from a results file."""
+def docs_sentence(results: dict) -> str:
+    """The sentence the documents quote from a results file (``docs/build.py`` writes it into them)."""
     t = results["timings_s"]
     training = sum(v for k, v in t.items() if k.endswith("_s") and k not in ("cache_s", "encode_s", "total_s"))
     met = "within" if results["wall_s"] <= results["target_s"] else "above"
@@ -55,7 +55,7 @@ def main(argv=None) -> int:
                "teachers": run["teachers"], "cache_params": run["cache_params"]}
     if args.out:
         args.out.write_text(json.dumps(results, indent=2) + "\n")
-    print(readme_sentence(results))
+    print(docs_sentence(results))
     return 0
 
 

@@ -4,8 +4,8 @@
         [--out benchmarks/voxel_results.json --conditions "idle 2-core machine"]
 
 Pin it to one core and say in ``--conditions`` whether the machine was otherwise idle. ``--out``
-writes the times to a JSON file; README.md quotes :func:`readme_summary` of the bundled
-``benchmarks/voxel_results.json`` word for word (``tests/test_bench_voxel_results.py`` checks it).
+writes the times to a JSON file; ``docs/build.py`` writes :func:`docs_sentence` of the bundled
+``benchmarks/voxel_results.json`` into the documents.
 
 Contenders, all on the same uniform random events at 480x640, 5 bins, single thread:
 
@@ -138,8 +138,8 @@ def best_times(contenders: dict, repeats: int) -> dict:
     return {k: (1e3 * min(wall[k]), 1e3 * min(cpu[k])) for k in contenders}
 
 
-def readme_summary(results: dict) -> str:
-    """The sentence README.md quotes, built from a results file written by ``--out``."""
+def docs_sentence(results: dict) -> str:
+    """The sentence the documents quote, built from a results file written by ``--out``."""
     at = results["sizes"]
     big, small = at["1000000"], at["100000"]
     kit_w, kit_c = big["kit (auto)"]["wall_ms"], big["kit (auto)"]["cpu_ms"]
@@ -221,7 +221,7 @@ def main(argv=None):
         args.out.write_text(json.dumps(results, indent=1) + "\n")
         print(f"\nwrote {args.out}")
         if {"100000", "1000000"} <= set(results["sizes"]):
-            print("README sentence:\n" + readme_summary(results))
+            print("The documents' sentence:\n" + docs_sentence(results))
 
 
 def _tonic_version():

@@ -24,7 +24,10 @@ ROOT = DOCS.parent
 sys.path.insert(0, str(DOCS))                     # prose.py beside this script
 
 import prose  # noqa: E402
+from openess_lite import cache as C  # noqa: E402
+from openess_lite.clip import dense as D  # noqa: E402
 from openess_lite.experiments import annotation_free as AF  # noqa: E402
+from openess_lite.models import e2vid as E2V  # noqa: E402
 from openess_lite.experiments import report as R  # noqa: E402
 from openess_lite.recipes import teacher as TEACHER  # noqa: E402
 
@@ -85,19 +88,19 @@ def loss_balance() -> str:
 
 
 def quick_timing() -> str:
-    return bench("bench_reproduce_quick").readme_sentence(read_json(ROOT / "benchmarks" / "quick_results.json"))
+    return bench("bench_reproduce_quick").docs_sentence(read_json(ROOT / "benchmarks" / "quick_results.json"))
 
 
 def voxel_speed() -> str:
-    return bench("bench_voxel").readme_summary(read_json(ROOT / "benchmarks" / "voxel_results.json"))
+    return bench("bench_voxel").docs_sentence(read_json(ROOT / "benchmarks" / "voxel_results.json"))
 
 
 def inference_latency() -> str:
-    return bench("bench_inference").readme_summary(read_json(ROOT / "benchmarks" / "inference_results.json"))
+    return bench("bench_inference").docs_sentence(read_json(ROOT / "benchmarks" / "inference_results.json"))
 
 
 def memory_peak() -> str:
-    return bench("bench_memory").readme_sentence(read_json(ROOT / "benchmarks" / "memory_results.json"))
+    return bench("bench_memory").docs_sentence(read_json(ROOT / "benchmarks" / "memory_results.json"))
 
 
 def teacher_summary() -> str:
@@ -121,10 +124,80 @@ def schedule_length() -> str:
     return prose.schedule_sentence(R.schedule_comparison(study("efficient_scale04.json"), study()))
 
 
+def efficient_limits() -> str:
+    return prose.efficient_limits(study(), read_json(FREE / "run.json"))
+
+
+def efficient_pretrain_steps() -> str:
+    return (f"every initialisation pre-trained for {study()['config']['table3']['pretrain_steps']} steps, the "
+            f"annotation-free run's networks for {read_json(FREE / 'run.json')['steps']}")
+
+
+def ablation_recon() -> str:
+    return prose.ablation_recon(study(), study("recon_no_early_stop.json"))
+
+
+def ablation_recon_budgets() -> str:
+    return prose.ablation_recon_budgets(study(), study("recon_no_early_stop.json"))
+
+
+def ablation_pretrain() -> str:
+    return prose.ablation_pretrain(study(), study("pretrain500_voxel.json"))
+
+
+def ablation_voxel() -> str:
+    return prose.ablation_voxel(study(), study("voxel_no_early_stop.json"))
+
+
+def schedule_short() -> str:
+    return prose.schedule_setup(study("efficient_scale04.json"), study())[0]
+
+
+def schedule_budgets() -> str:
+    return prose.schedule_setup(study("efficient_scale04.json"), study())[1]
+
+
+def schedule_reading() -> str:
+    return prose.schedule_reading(study("efficient_scale04.json"), study())
+
+
+REAL_TEACHER_ROUTES = {
+    "maskclip": ("MaskCLIP (the paper's CLIP)", "MaskCLIP converts OpenAI's ViT-B/16"),
+    "dense_teacher": ("FC-CLIP's frozen CLIP", "FC-CLIP's configs (`CLIP_MODEL_NAME`, `CLIP_PRETRAINED_WEIGHTS`); "
+                      "open_clip takes it from the hub repository "
+                      "`laion/CLIP-convnext_large_d_320.laion2B-s29B-b131K-ft-soup`")}
+"""Each real teacher role's route and where its pretrained tag comes from (the table's words)."""
+
+
+def real_teacher_table() -> str:
+    """The real CLIP backbones of the cache's registry (``cache.REAL_TEACHERS``), one row per role."""
+    rows = ["| route | open_clip model | pretrained tag | where the tag comes from |", "| --- | --- | --- | --- |"]
+    for role, (route, source) in REAL_TEACHER_ROUTES.items():
+        spec = C.REAL_TEACHERS[role]
+        rows.append(f"| {route} | `{spec.model}` | `{spec.tag}` | {source} |")
+    return "\n".join(rows)
+
+
+def real_teacher_sizes() -> str:
+    """What a DSEC-sized frame becomes for each real tower (``clip.dense.short_side_size``)."""
+    vit, cnx = D.short_side_size(440, 640, 224, 16), D.short_side_size(440, 640, 320, 32)
+    return (f"640×440 becomes {vit[1]}×{vit[0]} and {cnx[1]}×{cnx[0]}. The features are on that grid "
+            f"({vit[1] // 16}×{vit[0] // 16} and {cnx[1] // 32}×{cnx[0] // 32})")
+
+
+def e2vid_grid() -> str:
+    """rpg_e2vid's events per voxel grid at DSEC's size (``models.e2vid``)."""
+    tiny = E2V.E2VIDReconstructor(E2V.E2VIDRecurrent({"num_bins": 5, "num_encoders": 1, "base_num_channels": 2}))
+    per_grid = tiny.events_per_grid(440, 640)           # a property of rpg_e2vid's rule, not of the weights
+    return f"{E2V.EVENTS_PER_PIXEL} events per pixel (rpg_e2vid's default: {per_grid:,} events at 640×440)"
+
+
 BLOCKS = {f.__name__: f for f in (
     annotation_free_table, annotation_free_targets, annotation_free_timings, frame_teachers, loss_balance,
     quick_timing, voxel_speed, inference_latency, memory_peak, teacher_summary, teacher_candidates,
-    efficient_study, schedule_length)}
+    efficient_study, schedule_length, efficient_limits, efficient_pretrain_steps, ablation_recon,
+    ablation_recon_budgets, ablation_pretrain, ablation_voxel, schedule_short, schedule_budgets, schedule_reading,
+    real_teacher_table, real_teacher_sizes, e2vid_grid)}
 
 
 # --------------------------------------------------------------------------- rewriting the documents

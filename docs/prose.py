@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from openess_lite import evaluate as ev
 from openess_lite.experiments.annotation_free import TEACHER_ROWS, fmt_mean_std, result_methods
-from openess_lite.experiments.report import INITS, cell_mean, column_label, still_improving
+from openess_lite.experiments.report import (INITS, cell_mean, column_label, schedule_comparison, still_improving,
+                                             variant_comparison)
 
 # --------------------------------------------------------------------------- the annotation-free run
 
@@ -193,3 +194,191 @@ def schedule_sentence(cmp: dict) -> str:
     lrs = ", ".join(f"{column_label(p)} {v['long']:g} (was {v['short']:g})" for p, v in cmp["lr"].items())
     return (text + f". {r_l} of {n_l} of these fine-tuning runs scored their best hold-out mIoU at their last "
             f"evaluation (was {r_s} of {n_s}); the hold-out chose learning rates {lrs}.")
+
+
+# --------------------------------------------------------------------------- what limits the study
+
+SHORT_NAMES = {"random": "random", "maskclip": "MaskCLIP", "dense_teacher": "dense teacher", "openess": "OpenESS"}
+"""The documents' short name of an initialisation."""
+
+STUDY_TARGET_MIN = 60
+"""The kit's target for the bundled annotation-efficient study on two cores (minutes)."""
+
+
+def _range(values) -> str:
+    return f"{min(values):.1f} to {max(values):.1f}"
+
+
+def efficient_limits(r: dict, free_run: dict) -> str:
+    """The bullet list "What limits it" of the bundled study ``r`` (``free_run``: the annotation-free
+    ``run.json``, for its step count); every figure from the study's cells."""
+    fine_tuned = [c for c in r["cells"] if c["protocol"] != "LP"]
+    rising = {p: sum(c["best_step"] == c["steps_run"] for c in fine_tuned if c["protocol"] == p)
+              for p in ("0.01", "0.05", "0.1", "0.2", "full")}
+    small = sum(c["protocol"] in ("0.01", "0.05") for c in fine_tuned)
+    recon_ok = [SHORT_NAMES[i] for i in INITS
+                if cell_mean(r, "frame2recon", i, "full") - cell_mean(r, "frame2recon", i, "LP") >= 10]
+    pre_lp = {s: [cell_mean(r, s, i, "LP") for i in INITS if i != "random"] for s in ("frame2voxel", "frame2recon")}
+    cap = r["schedules"]["full"]["max_steps"]
+    recon_full = [c for c in fine_tuned if c["setting"] == "frame2recon" and c["protocol"] == "full"]
+    stopped = [c["miou"] for c in recon_full if c["steps_run"] < cap]
+    went_on = [c["miou"] for c in recon_full if c["steps_run"] == cap]
+    labelled = sorted({c["labelled"] for c in fine_tuned if c["protocol"] == "0.01"})
+    gain = {s: r["differences"][s]["0.01"]["openess - random"] for s in r["summary"]}
+    spikes = r["summary"]["frame2spike"]
+    spike_means = [spikes[i][p]["miou_mean"] for i in spikes for p in ("0.05", "0.1", "0.2")]
+    needed = cell_mean(r, "frame2spike", "random", "LP") + 15
+    hours = r["timings_s"]["runs_s"] / 3600
+    missed = "missed" if r["timings_s"]["wall_s"] > STUDY_TARGET_MIN * 60 else "met"
+    steps = sum(c["steps_run"] for c in fine_tuned)
+    ft_hours = sum(c["seconds"] for c in fine_tuned) / 3600
+    return (
+        f"- **Still improving.** Of the sentence's {sum(rising.values())} still-improving runs, {rising['0.2']} are "
+        f"at 20 % and {rising['full']} at Full, so the largest budgets could gain a little from longer schedules; "
+        f"at 1 % and 5 % it is {rising['0.01'] + rising['0.05']} of {small}.\n"
+        f"- **Full on frame2recon.** Full ≥ LP + 10 holds on frame2voxel for every initialisation, on frame2recon "
+        f"for {', '.join(recon_ok)} only. There the linear probe is already strong (the pre-trained "
+        f"initialisations' LP means {_range(pre_lp['frame2recon'])}, against {_range(pre_lp['frame2voxel'])} on "
+        f"voxel grids), and {len(stopped)} of the {len(recon_full)} Full runs stopped early, at a dip of their "
+        f"noisy hold-out curve, before their {cap} steps: they score {_range(stopped)} mIoU, the {len(went_on)} "
+        f"that ran all {cap} steps {_range(went_on)} (the first ablation below runs them without early stopping).\n"
+        f"- **1 % labels** ({', '.join(map(str, labelled))} labelled samples): the gain over random is real on "
+        f"frame2voxel (its interval lies above 0), not shown on frame2recon (its interval contains 0), and short "
+        f"of the +5 target on both: {gain['frame2voxel']['mean']:+.1f} and {gain['frame2recon']['mean']:+.1f} mIoU; "
+        f"on spikes {gain['frame2spike']['mean']:+.1f} (the second ablation below pre-trains longer).\n"
+        "- **OpenESS against the pseudo-label initialisations, F2E + T2E against each alone.** OpenESS does not "
+        "lead the pseudo-label initialisations at LP because, as in the annotation-free run, T2E alone is the "
+        "stronger objective here and F2E competes with it: at LP, F2E + T2E is above F2E alone in every setting "
+        "and below T2E alone (the annotation-free run's loss-weight ablation, "
+        "[annotation_free.md](annotation_free.md), measures that competition).\n"
+        f"- **Spikes.** Fine-tuning hardly moves any initialisation: with 5 to 20 % of labels every "
+        f"initialisation's mean (random included) lies between {min(spike_means):.1f} and {max(spike_means):.1f} "
+        f"mIoU, against OpenESS's {cell_mean(r, 'frame2spike', 'openess', 'LP'):.1f} at LP. So the spike encoding, "
+        f"not the pre-training, bounds the score, and the LP target (OpenESS − random ≥ +15) would need OpenESS "
+        f"above {needed:.1f}, beyond what any initialisation reaches with labels.\n"
+        f"- **Length.** The study pre-trains {r['config']['table3']['pretrain_steps']} steps against the "
+        f"annotation-free run's {free_run['steps']}. It {missed} its {STUDY_TARGET_MIN}-minute target: its runs took "
+        f"{hours:.1f} CPU-hours, about {hours / 2:.1f} hours on two cores without breaks. Fine-tuning at the "
+        f"official length is most of it: its {len(fine_tuned)} fine-tuning cells made {steps:,} optimiser steps "
+        f"and took {ft_hours:.1f} of those hours (the first pre-training of each initialisation included), so this "
+        f"grid cannot fit {STUDY_TARGET_MIN} minutes on this machine's two cores.")
+
+
+# --------------------------------------------------------------------------- the three ablations
+
+def _interval(d: dict) -> str:
+    return f"{d['mean']:+.1f} [{d['low']:+.1f}, {d['high']:+.1f}]"
+
+
+def official_form(bundled: dict, study: dict, setting: str, protocols) -> dict:
+    """An ablation without early stopping against the bundled study, on ``protocols``: the comparison
+    (:func:`~openess_lite.experiments.report.variant_comparison`), how many paired runs, how many came
+    out identical, the largest change of a mean, whether every change's interval contains 0, and
+    OpenESS − random in both studies, in words."""
+    cmp = variant_comparison(bundled, study, setting)
+    paired = [d for i in cmp["rows"] for p in protocols for d in cmp["change"][i][p]["diffs"]]
+    changes = [cmp["change"][i][p] for i in cmp["rows"] for p in protocols]
+    lead = cmp["openess_minus_random"]
+    return {"cmp": cmp, "runs": len(paired), "identical": sum(d == 0 for d in paired),
+            "largest": max(abs(c["mean"]) for c in changes),
+            "all_contain_0": all(c["low"] <= 0 <= c["high"] for c in changes), "lead": lead,
+            "lead_words": "; ".join(f"{column_label(p)} {_interval(lead[p]['variant'])} "
+                                    f"(was {_interval(lead[p]['base'])})" for p in protocols)}
+
+
+def _contains_0(flag: bool) -> str:
+    return "every change's interval contains 0" if flag else "not every change's interval contains 0"
+
+
+def ablation_recon(bundled: dict, study: dict) -> str:
+    """The first ablation's figures (no early stopping on frame2recon): Full, then 1 % to 20 %."""
+    full = official_form(bundled, study, "frame2recon", ["full"])
+    cmp, cap = full["cmp"], bundled["schedules"]["full"]["max_steps"]
+    rows = cmp["rows"]
+    becomes = "; ".join(f"{SHORT_NAMES[i]} {row['full']['variant']:.1f} (was {row['full']['base']:.1f}, "
+                        f"{_interval(cmp['change'][i]['full'])})" for i, row in rows.items())
+    gap = ", ".join(f"{SHORT_NAMES[i]} {row['full']['variant'] - row['LP']['variant']:+.1f}" for i, row in rows.items())
+    full_cells = [c for c in study["cells"] if c["protocol"] == "full"]
+    rising, runs = still_improving({"cells": full_cells})
+    bundled_full = [c for c in bundled["cells"] if (c["setting"], c["protocol"]) == ("frame2recon", "full")]
+    all_stopped = [i for i in INITS if all(c["steps_run"] < cap for c in bundled_full if c["init"] == i)]
+    cost = " and ".join(f"{SHORT_NAMES[i]}'s {_interval(cmp['change'][i]['full'])}" for i in all_stopped)
+    return (f"Full becomes {becomes} mIoU. Full − LP is then {gap}. {rising} of these {runs} runs peak at their "
+            f"last evaluation. So early stopping at a dip of the hold-out curve cost {cost}")
+
+
+def ablation_recon_budgets(bundled: dict, study: dict) -> str:
+    """The first ablation at 1 % to 20 %."""
+    f = official_form(bundled, study, "frame2recon", ["0.01", "0.05", "0.1", "0.2"])
+    return (f"{f['identical']} of the {f['runs']} runs come out identical, no initialisation's mean moves by more "
+            f"than {f['largest']:.1f} mIoU at any budget, {_contains_0(f['all_contain_0'])}, and OpenESS − random "
+            f"is {f['lead_words']}.")
+
+
+def ablation_pretrain(bundled: dict, study: dict) -> str:
+    """The second ablation's figures (500 pre-training steps on frame2voxel)."""
+    cmp = variant_comparison(bundled, study, "frame2voxel")
+    out = []
+    for protocol, name in (("LP", "At LP"), ("0.01", "At 1 %")):
+        words = "; ".join(f"{SHORT_NAMES[i]} {cmp['rows'][i][protocol]['variant']:.1f} "
+                          f"(was {cmp['rows'][i][protocol]['base']:.1f}, {_interval(cmp['change'][i][protocol])})"
+                          for i in ("maskclip", "dense_teacher", "openess"))
+        out.append(f"{name}: {words}.")
+    lead = cmp["openess_minus_random"]
+    out.append(f"OpenESS − random becomes {_interval(lead['LP']['variant'])} at LP (was "
+               f"{_interval(lead['LP']['base'])}) and {_interval(lead['0.01']['variant'])} at 1 % "
+               f"(was {_interval(lead['0.01']['base'])}).")
+    return " ".join(out)
+
+
+def ablation_voxel(bundled: dict, study: dict) -> str:
+    """The third ablation's figures (no early stopping on frame2voxel, every budget)."""
+    f = official_form(bundled, study, "frame2voxel", ["0.01", "0.05", "0.1", "0.2", "full"])
+    return (f"{f['identical']} of its {f['runs']} fine-tuning runs come out identical to the bundled study's (their "
+            f"best hold-out weights came before they stopped, or they had not stopped), no initialisation's mean "
+            f"moves by more than {f['largest']:.1f} mIoU at any budget, and {_contains_0(f['all_contain_0'])}. "
+            f"OpenESS − random is {f['lead_words']}. So on voxel grids the kit's early stopping is not what keeps "
+            f"the 1 % gain under +5, and the bundled frame2voxel half of Table 3 is, within {f['largest']:.1f} mIoU, "
+            f"what the official form gives.")
+
+
+# --------------------------------------------------------------------------- the fine-tuning length
+
+def _stopping_counts(study: dict, setting: str = "frame2voxel") -> dict:
+    """Per fine-tuning budget over Table 3's cells of ``setting``: (runs, runs that used their whole step
+    budget, runs whose best hold-out evaluation is their last one)."""
+    max_steps = {p: s["max_steps"] for p, s in study["schedules"].items()}
+    counts = {}
+    for p in max_steps:
+        cells = [c for c in study["cells"] if c["protocol"] == p and c["setting"] == setting and c["init"] in INITS]
+        counts[p] = (len(cells), sum(c["steps_run"] == max_steps[p] for c in cells),
+                     still_improving({"cells": cells})[0])
+    return counts
+
+
+def schedule_setup(short: dict, long: dict) -> tuple:
+    """The shorter study's step budgets, then the bundled study's and what is compared (two phrases)."""
+    s = {p: v["max_steps"] for p, v in short["schedules"].items()}
+    l = {p: v["max_steps"] for p, v in long["schedules"].items()}
+    scale = next(iter(short["config"].values()))["epoch_scale"]
+    voxel = [c for c in long["cells"] if c["setting"] == "frame2voxel" and c["init"] in INITS]
+    selection = [r for v in long["schedules"].values() for per in v["grid"].values() for r in per.values()]
+    return (f"`--epoch-scale {scale:g}` (at most {max(v for p, v in s.items() if p != 'full')} steps per budget, "
+            f"{s['full']} for Full)",
+            f"at most {l['0.01']} steps at 1 % and 5 %, {l['0.1']} at 10 % and 20 %, {l['full']} for Full. "
+            f"Compared on Table 3's frame2voxel half ({len(voxel)} cells and {len(selection)} schedule-selection "
+            f"runs at the official length)")
+
+
+def schedule_reading(short: dict, long: dict) -> str:
+    """How many runs of the bundled study stopped early or still improved, and the range of the gains."""
+    l = {p: v["max_steps"] for p, v in long["schedules"].items()}
+    n = _stopping_counts(long)
+    d = schedule_comparison(short, long)["openess_minus_random"]
+    means = [d[p]["long"]["mean"] for p in ("0.01", "0.05", "0.1", "0.2")]
+    return (f"before its {l['0.01']} steps; at 10 % {n['0.1'][1]} of {n['0.1'][0]} runs and at 20 % {n['0.2'][1]} of "
+            f"{n['0.2'][0]} use all {l['0.1']} steps, and {n['0.1'][2]} of the 10 % runs, {n['0.2'][2]} of the 20 % "
+            f"runs and {n['full'][2]} of the Full runs peak at their last evaluation ({n['full'][1]} of the "
+            f"{n['full'][0]} Full runs use all {l['full']} steps), so 20 % and Full could gain a little more. The "
+            f"gains of OpenESS over random keep their size at every budget (+{min(means):.1f} to +{max(means):.1f}; "
+            f"the 1 % target is +5)")

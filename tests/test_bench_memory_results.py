@@ -1,21 +1,14 @@
-"""README.md's peak-memory sentence is quoted from the bundled memory benchmark results file."""
+"""The bundled memory benchmark results file (docs/build.py quotes its sentence)."""
 import json
 from pathlib import Path
 
-from bench_modules import load_bench_module, squash
+from bench_modules import load_bench_module
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "memory_results.json"
 
 
-def test_readme_quotes_the_bundled_memory_benchmark_word_for_word():
-    sentence = load_bench_module("bench_memory").readme_sentence(json.loads(RESULTS.read_text()))
-    assert squash(sentence) in squash((ROOT / "README.md").read_text()), (
-        "README's peak-memory sentence differs from benchmarks/memory_results.json; rerun "
-        "benchmarks/bench_memory.py --out benchmarks/memory_results.json and paste the sentence it prints")
-
-
-def test_the_results_file_is_the_issues_measurement_and_states_its_conditions():
+def test_the_results_file_is_the_kits_measurement_and_states_its_conditions():
     results = json.loads(RESULTS.read_text())
     assert results["conditions"] != "conditions not stated"
     assert results["samples"] == 2000 and results["resolution"] == [440, 640] and results["steps"] >= 20
@@ -26,6 +19,6 @@ def test_the_sentence_follows_the_file():
     results = json.loads(RESULTS.read_text())
     bench = load_bench_module("bench_memory")
     over = {**results, "peak_rss_gb": results["target_gb"] + 1.0}
-    assert "above the" in bench.readme_sentence(over) and f"{over['peak_rss_gb']:.2f} GB" in bench.readme_sentence(over)
+    assert "above the" in bench.docs_sentence(over) and f"{over['peak_rss_gb']:.2f} GB" in bench.docs_sentence(over)
     under = {**results, "peak_rss_gb": results["target_gb"] - 1.0}
-    assert "within the" in bench.readme_sentence(under)
+    assert "within the" in bench.docs_sentence(under)

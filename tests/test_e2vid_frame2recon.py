@@ -10,7 +10,6 @@ first, state carried between grids, reset per window).
 import json
 import math
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,7 +28,6 @@ from bench_modules import load_bench_module
 from toy_data import reproduce_on_toy_splits
 
 torch.set_num_threads(1)
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -131,10 +129,7 @@ def test_reproduce_frame2recon_with_e2vid(e2vid, toy_splits, tmp_path, monkeypat
                   "--steps", "1", "--out", str(tmp_path / "voxel"), "--no-progress"])
 
 
-def test_readme_quotes_the_grid_size():
-    readme = " ".join((ROOT / "README.md").read_text().split())
+def test_grid_size_is_rpg_e2vids_rule():
     rec = E2V.E2VIDReconstructor(E2V.E2VIDRecurrent({"num_bins": 5, "num_encoders": 1, "base_num_channels": 2}))
-    assert E2V.EVENTS_PER_PIXEL == 0.35
-    assert (f"{E2V.EVENTS_PER_PIXEL} events per pixel (rpg_e2vid's default: "
-            f"{rec.events_per_grid(440, 640):,} events at 640×440)") in readme
+    assert E2V.EVENTS_PER_PIXEL == 0.35 and rec.events_per_grid(440, 640) == round(0.35 * 440 * 640)
 

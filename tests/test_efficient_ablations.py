@@ -1,17 +1,15 @@
 """The annotation-efficient study's ablations: the comparison of a variant study with the bundled
-one (hand-worked), and the README's figures for the two bundled ablations, recomputed from the files."""
-from pathlib import Path
-
+one (hand-worked), and the claims docs/annotation_efficient.md makes of the three bundled ablations,
+checked on the files (docs/build.py writes their figures)."""
 import pytest
 
-import openess_lite
 from openess_lite.experiments import report as R
 
 
 def cells(setting, rows):
     """A fake study summarised the kit's way: ``rows`` maps (init, protocol) to per-seed test mIoU,
     seeds 0, 1, ..."""
-    return R.summarise([{"setting": setting, "init": i, "protocol": p, "seed": s, "miou": m, "acc": 50.0, "iou": [m]}
+    return R.summarize([{"setting": setting, "init": i, "protocol": p, "seed": s, "miou": m, "acc": 50.0, "iou": [m]}
                         for (i, p), scores in rows.items() for s, m in enumerate(scores)], {}, {}, class_names=["a"])
 
 
@@ -54,16 +52,10 @@ def test_plot_variant_draws_both_studies_means_and_the_target():
     assert len(ax.collections) == 1                       # one floor line, for random only
 
 
-# --- the two bundled ablations, against the README ----------------------------------------------------
+# --- the three bundled ablations: what the documents claim of them holds in the files ----------------------------------------------------
 
-ROOT = Path(__file__).resolve().parents[1]
-ABLATIONS = R.BUNDLE_DIR
+ABLATIONS = R.ANNOTATION_EFFICIENT_DIR
 BUNDLED = R.load_efficient(R.BUNDLED_STUDY)
-README = " ".join((ROOT / "README.md").read_text().split())
-
-
-def interval(d):
-    return f"{d['mean']:+.1f} [{d['low']:+.1f}, {d['high']:+.1f}]"
 
 
 def test_ablations_are_the_bundled_study_with_one_option_changed():
@@ -78,16 +70,11 @@ def test_ablations_are_the_bundled_study_with_one_option_changed():
             assert cfg[key] == changed.get(key, base[key]), (name, key)
 
 
-def init_name(init: str) -> str:
-    """The README's short name of an initialisation: random, MaskCLIP, dense teacher, OpenESS."""
-    return {"random": "random", "maskclip": "MaskCLIP", "dense_teacher": "dense teacher", "openess": "OpenESS"}[init]
-
-
 def official_form(name: str, setting: str, protocols) -> dict:
     """An ablation without early stopping (``--patience 1000``) against the bundled study, on
     ``protocols``: every run its whole schedule at the learning rate the bundled hold-out chose, the
     cells that cannot change identical (every LP probe, every bundled run that used its whole schedule);
-    returns the comparison and the README's figures."""
+    returns the comparison and its counts."""
     study = R.load_efficient(ABLATIONS / name)
     assert all(s["lr"] == 0.001 for s in BUNDLED["schedules"].values())          # the pinned rate is the chosen one
     cmp = R.variant_comparison(BUNDLED, study, setting)
@@ -105,12 +92,10 @@ def official_form(name: str, setting: str, protocols) -> dict:
     lead = cmp["openess_minus_random"]
     return {"cmp": cmp, "ran_out": len(ran_out), "runs": len(paired), "identical": sum(d == 0 for d in paired.values()),
             "largest": max(abs(c["mean"]) for c in changes),
-            "all_contain_0": all(c["low"] <= 0 <= c["high"] for c in changes), "lead": lead,
-            "lead_words": "; ".join(f"{R.column_label(p)} {interval(lead[p]['variant'])} (was {interval(lead[p]['base'])})"
-                                    for p in protocols)}
+            "all_contain_0": all(c["low"] <= 0 <= c["high"] for c in changes), "lead": lead}
 
 
-def test_readme_early_stopping_ablation_is_its_file():
+def test_early_stopping_ablation_at_full():
     """The first ablation at Full: what early stopping cost there."""
     f = official_form("recon_no_early_stop.json", "frame2recon", ["full"])     # all four inits, every run 480 steps
     cmp = f["cmp"]
@@ -118,44 +103,30 @@ def test_readme_early_stopping_ablation_is_its_file():
     study = R.load_efficient(ABLATIONS / "recon_no_early_stop.json")
     full = [c for c in study["cells"] if c["protocol"] == "full"]
     assert len(full) == 12 and f["ran_out"] > 0                                    # some bundled Full runs kept
-    assert "in the first and the third, every LP probe and every run that had used its whole schedule" in README
     bundled_full = [c for c in BUNDLED["cells"] if (c["setting"], c["protocol"]) == ("frame2recon", "full")]
-    words = "; ".join(f"{init_name(i)} {row['full']['variant']:.1f} (was {row['full']['base']:.1f}, "
-                      f"{interval(cmp['change'][i]['full'])})" for i, row in cmp["rows"].items())
-    assert f"Full becomes {words} mIoU" in README
     gap = {i: row["full"]["variant"] - row["LP"]["variant"] for i, row in cmp["rows"].items()}
-    assert "Full − LP is then " + ", ".join(f"{init_name(i)} {g:+.1f}" for i, g in gap.items()) in README
     assert gap["random"] >= 10 and all(g < 10 for i, g in gap.items() if i != "random")
     # "cost the rows whose three runs had all stopped early": their change lies above 0 ...
     all_stopped = [i for i in R.INITS if all(c["steps_run"] < cap for c in bundled_full if c["init"] == i)]
     assert all_stopped == ["random", "maskclip"]
     assert all(cmp["change"][i]["full"]["low"] > 0 for i in all_stopped)
-    cost = " and ".join(f"{init_name(i)}'s {interval(cmp['change'][i]['full'])}" for i in all_stopped)
-    assert f"early stopping at a dip of the hold-out curve cost {cost}" in README
     # ... and the intervals of the rows that kept a run contain 0
     assert all(cmp["change"][i]["full"]["low"] < 0 < cmp["change"][i]["full"]["high"]
                for i in R.INITS if i not in all_stopped)
     means = [row["full"]["variant"] for row in cmp["rows"].values()]
-    assert max(means) - min(means) < 1 and "the four initialisations end within 1 mIoU of each other" in README
+    assert max(means) - min(means) < 1                   # "the four initialisations end within 1 mIoU of each other"
     rising, runs = R.still_improving({"cells": full})
-    assert f"{rising} of these {runs} runs peak at their last evaluation" in README and rising > runs / 2
+    assert rising > runs / 2                             # "the official Full schedule ends while most runs still improve"
     patience = BUNDLED["config"]["table3"]["patience"]
-    assert f"The study's patience ({patience} evaluations) is fixed" in README and patience == 3
+    assert patience == 3                                 # "The study's patience (3 evaluations) is fixed"
 
 
-def test_readme_pretraining_ablation_is_its_file():
+def test_pretraining_ablation():
     cmp = R.variant_comparison(BUNDLED, R.load_efficient(ABLATIONS / "pretrain500_voxel.json"), "frame2voxel")
     assert set(cmp["rows"]) == set(R.INITS)
-    assert "in the second, random initialisation's cells" in README
     assert cmp["change"]["random"]["LP"]["diffs"] == cmp["change"]["random"]["0.01"]["diffs"] == [0, 0, 0]
-    label = {i: init_name(i) for i in ("maskclip", "dense_teacher", "openess")}
-    for protocol, name in (("LP", "At LP"), ("0.01", "At 1 %")):
-        words = "; ".join(f"{label[i]} {cmp['rows'][i][protocol]['variant']:.1f} (was {cmp['rows'][i][protocol]['base']:.1f}, "
-                          f"{interval(cmp['change'][i][protocol])})" for i in label)
-        assert f"{name}: {words}." in README
+    label = ("maskclip", "dense_teacher", "openess")
     lead = cmp["openess_minus_random"]
-    assert (f"becomes {interval(lead['LP']['variant'])} at LP (was {interval(lead['LP']['base'])}) and "
-            f"{interval(lead['0.01']['variant'])} at 1 % (was {interval(lead['0.01']['base'])})") in README
     # "most of the 1 % shortfall", "the interval holds the +5 target"
     gained = lead["0.01"]["variant"]["mean"] - lead["0.01"]["base"]["mean"]
     assert gained > (5 - lead["0.01"]["base"]["mean"]) / 2
@@ -168,29 +139,23 @@ def test_readme_pretraining_ablation_is_its_file():
     # pseudo-label initialisation have intervals containing 0" (the variant's own paired intervals)
     at_1 = [cmp["rows"][i]["0.01"]["variant"] for i in label]
     assert max(at_1) - min(at_1) < 0.3
-    assert "At 1 % the three pre-trained initialisations end within 0.3 mIoU of each other" in README
     variant_diffs = R.load_efficient(ABLATIONS / "pretrain500_voxel.json")["differences"]["frame2voxel"]["0.01"]
     for other in ("maskclip", "dense_teacher"):
         d = variant_diffs[f"openess - {other}"]
         assert d["low"] < 0 < d["high"], (other, d)
 
 
-def test_readme_recon_budgets_without_early_stopping_are_its_file():
+def test_early_stopping_ablation_at_the_budgets():
     """The first ablation at 1 % to 20 %: early stopping changed little there."""
     f = official_form("recon_no_early_stop.json", "frame2recon", ["0.01", "0.05", "0.1", "0.2"])
-    assert f"{f['identical']} of the {f['runs']} runs come out identical" in README and f["runs"] == 48
-    assert f"no initialisation's mean moves by more than {f['largest']:.1f} mIoU at any budget" in README
-    assert f["all_contain_0"] and f"every change's interval contains 0, and OpenESS − random is {f['lead_words']}." in README
+    assert f["runs"] == 48 and f["identical"] > f["runs"] / 2 and f["largest"] < 1   # "changed little"
+    assert f["all_contain_0"]
     assert f["lead"]["0.01"]["variant"]["low"] < 0                               # the 1 % gain still not shown
 
 
-def test_readme_voxel_early_stopping_ablation_is_its_file():
+def test_voxel_early_stopping_ablation():
     """The third ablation: frame2voxel's Table 3 half in the official form (no early stopping)."""
     f = official_form("voxel_no_early_stop.json", "frame2voxel", ["0.01", "0.05", "0.1", "0.2", "full"])
-    assert "in the first and the third, every LP probe and every run that had used its whole schedule" in README
-    assert f"{f['identical']} of its {f['runs']} fine-tuning runs come out identical" in README and f["runs"] == 60
-    assert f"no initialisation's mean moves by more than {f['largest']:.1f} mIoU at any budget" in README
-    assert f"within {f['largest']:.1f} mIoU, what the official form gives" in README
+    assert f["runs"] == 60 and f["identical"] > f["runs"] / 2
     assert f["all_contain_0"]                                                    # "every change's interval contains 0"
-    assert f"OpenESS − random is {f['lead_words']}." in README
     assert f["lead"]["0.01"]["variant"]["mean"] < 5                              # "not what keeps the 1 % gain under +5"

@@ -1,6 +1,6 @@
 """The annotation-efficient study: official-shape schedules, early stopping on a training
 hold-out, cells with seeds, paired intervals, the paper's layouts, resuming, merging, the bundled
-file and the README sentence rendered from it."""
+file and the paragraph docs/prose.py writes of it."""
 import argparse
 import ast
 import json
@@ -23,9 +23,12 @@ from openess_lite.experiments import study as S
 from openess_lite.datasets.samples import SampleFile
 from openess_lite.superpixels import slic
 
+from bench_modules import load_docs_module
+
 ARCH = dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2})
 ROOT = Path(__file__).resolve().parents[1]
 BUNDLED = R.BUNDLED_STUDY
+prose = load_docs_module("prose")
 
 
 @pytest.fixture(scope="module")
@@ -102,11 +105,11 @@ def _cell(s, i, p, seed, miou):
             "iou": [miou, miou + 2.0]}
 
 
-def test_summarise_means_std_and_paired_intervals_by_hand():
+def test_summarize_means_std_and_paired_intervals_by_hand():
     rnd, own, mc = [10.0, 12.0, 11.0], [30.0, 33.0, 31.0], [25.0, 27.0, 29.0]
     cells = [_cell("frame2voxel", i, "LP", k, v[k]) for i, v in (("random", rnd), ("openess", own), ("maskclip", mc))
              for k in range(3)]
-    r = P.summarise(cells, {"table3": {"settings": ["frame2voxel"], "seeds": [0, 1, 2]}}, {}, class_names=["a", "b"])
+    r = R.summarize(cells, {"table3": {"settings": ["frame2voxel"], "seeds": [0, 1, 2]}}, {}, class_names=["a", "b"])
     row = r["summary"]["frame2voxel"]["openess"]["LP"]
     assert row["miou_mean"] == pytest.approx(np.mean(own)) and row["miou_std"] == pytest.approx(np.std(own, ddof=1))
     assert row["iou_mean"] == pytest.approx([np.mean(own), np.mean(own) + 2])
@@ -123,7 +126,7 @@ def test_targets_follow_the_numbers():
     cells = [_cell("frame2voxel", i, p, k, v + k) for k in range(2)
              for i, p, v in (("random", "LP", 5.0), ("openess", "LP", 25.0), ("random", "full", 40.0),
                              ("openess", "full", 30.0), ("f2e_only", "LP", 26.0), ("dense_teacher", "LP", 20.0))]
-    t = P.summarise(cells, {}, {}, class_names=["a", "b"])["targets"]
+    t = R.summarize(cells, {}, {}, class_names=["a", "b"])["targets"]
     assert t["frame2voxel_random_full_ge_lp_plus_10"]["met"] is True
     assert t["frame2voxel_openess_full_ge_lp_plus_10"]["met"] is False       # 30.5 < 25.5 + 10
     assert t["frame2voxel_LP_f2e_t2e_ge_each_alone"]["met"] is False          # F2E only 26.5 > both 25.5
@@ -280,10 +283,7 @@ def test_cli_study_without_budgets_and_without_early_stopping(monkeypatch):
     with pytest.raises(ValueError, match="patience"):
         S.EfficientConfig(patience=0)
     default = S.EfficientConfig()
-    readme = " ".join((ROOT / "README.md").read_text().split())
-    assert (default.patience, default.eval_every) == (3, 20)
-    assert (f"(after `--patience` evaluations, {default.eval_every} steps apart, without improvement; default "
-            f"{default.patience})") in readme and "(`--budgets` alone leaves LP and Full only)" in readme
+    assert (default.patience, default.eval_every) == (3, 20)          # the documented defaults
 
 
 def test_pack_refuses_an_empty_store(tmp_path):
@@ -308,7 +308,7 @@ def test_merge_keeps_each_parts_config(study, tmp_path):
         P.merge_studies([tmp_path / "a", tmp_path / "b"], tmp_path / "out2")
 
 
-# --- the bundled file and the README --------------------------------------------------------------
+# --- the bundled file --------------------------------------------------------------
 
 
 def test_bundled_file_loads_with_a_config_for_every_part():
@@ -324,18 +324,10 @@ def test_bundled_file_loads_with_a_config_for_every_part():
         assert r["summary"]["frame2voxel"]["openess"]["0.01"]["miou_mean"] == raw["budgets"]["openess"]["0.01"]["miou"]
 
 
-def test_readme_quotes_the_sentence_rendered_from_the_bundled_file():
-    readme = " ".join((ROOT / "README.md").read_text().split())
-    assert P.efficient_sentence(P.load_efficient(BUNDLED)) in readme
-
-
-def test_readme_reading_of_the_lp_ablation_holds_in_the_bundled_file():
-    """README ("What limits it"): OpenESS does not lead the pseudo-label initialisations at LP, and at
+def test_lp_ablation_ordering_holds_in_the_bundled_file():
+    """docs/annotation_efficient.md ("What limits it"): OpenESS does not lead the pseudo-label initialisations at LP, and at
     LP F2E + T2E is above F2E alone in every setting and below T2E alone (Table 4's rows)."""
     r = P.load_efficient(BUNDLED)
-    readme = " ".join((ROOT / "README.md").read_text().split())
-    assert ("at LP, F2E + T2E is above F2E alone in every setting and below T2E alone" in readme
-            and "OpenESS does not lead the pseudo-label initialisations at LP" in readme)
     lp = {s: {i: R.cell_mean(r, s, i, "LP") for i in ("f2e_only", "dense_teacher", "openess")} for s in r["summary"]}
     assert len(lp) == 3
     assert all(m["f2e_only"] < m["openess"] < m["dense_teacher"] for m in lp.values()), lp
@@ -343,73 +335,48 @@ def test_readme_reading_of_the_lp_ablation_holds_in_the_bundled_file():
         R.cell_mean(r, "frame2voxel", i, "LP") for i in ("maskclip", "dense_teacher"))
 
 
-def test_readme_limits_paragraph_is_the_bundled_files():
-    """README ("What limits it"): the still-improving runs by budget, Full against LP + 10 on
-    frame2recon with its early-stopped runs, the 1 % gains, the spike rows' range against the LP
+def test_limits_claims_hold_in_the_bundled_file():
+    """What docs/annotation_efficient.md ("What limits it") claims of the bundled study: the still-improving
+    runs by budget, Full against LP + 10 on frame2recon with its early-stopped runs, the 1 % gains, the spike rows' range against the LP
     target, and the CPU time; every figure recomputed from the bundled file's cells."""
     r = P.load_efficient(BUNDLED)
-    readme = " ".join((ROOT / "README.md").read_text().split())
     fine_tuned = [c for c in r["cells"] if c["protocol"] != "LP"]
     rising = {p: sum(c["best_step"] == c["steps_run"] for c in fine_tuned if c["protocol"] == p)
               for p in ("0.01", "0.05", "0.1", "0.2", "full")}                  # a slow count, not still_improving
     assert sum(rising.values()) == R.still_improving(r)[0]
-    small = sum(c["protocol"] in ("0.01", "0.05") for c in fine_tuned)
-    assert (f"Of the sentence's {sum(rising.values())} still-improving runs, {rising['0.2']} are at 20 % and "
-            f"{rising['full']} at Full, so the largest budgets could gain a little from longer schedules; at 1 % "
-            f"and 5 % it is {rising['0.01'] + rising['0.05']} of {small}.") in readme
     assert rising["0.2"] + rising["full"] > sum(rising.values()) / 2        # "the largest budgets"
     # Full >= LP + 10: every init on voxel grids, random only on reconstructions
     full_minus_lp = {(s, i): R.cell_mean(r, s, i, "full") - R.cell_mean(r, s, i, "LP")
                      for s in ("frame2voxel", "frame2recon") for i in R.INITS}
     assert [i for i in R.INITS if full_minus_lp["frame2recon", i] >= 10] == ["random"]
     assert all(full_minus_lp["frame2voxel", i] >= 10 for i in R.INITS)
-    assert "on frame2recon for random only" in readme
     pretrained_lp = {s: [R.cell_mean(r, s, i, "LP") for i in R.INITS if i != "random"] for s in ("frame2voxel", "frame2recon")}
-    assert (f"LP means {min(pretrained_lp['frame2recon']):.1f} to {max(pretrained_lp['frame2recon']):.1f}, against "
-            f"{min(pretrained_lp['frame2voxel']):.1f} to {max(pretrained_lp['frame2voxel']):.1f} on voxel grids") in readme
     assert min(pretrained_lp["frame2recon"]) > max(pretrained_lp["frame2voxel"])     # "already strong"
     cap = r["schedules"]["full"]["max_steps"]
     recon_full = [c for c in fine_tuned if c["setting"] == "frame2recon" and c["protocol"] == "full"]
     stopped = [c["miou"] for c in recon_full if c["steps_run"] < cap]
     went_on = [c["miou"] for c in recon_full if c["steps_run"] == cap]
-    assert (f"{len(stopped)} of the {len(recon_full)} Full runs stopped early, at a dip of their noisy hold-out "
-            f"curve, before their {cap} steps: they score {min(stopped):.1f} to {max(stopped):.1f} mIoU, the "
-            f"{len(went_on)} that ran all {cap} steps {min(went_on):.1f} to {max(went_on):.1f}") in readme
     assert max(stopped) < min(went_on)                                   # the two groups do not overlap
     # 1 %: 2 labelled samples; the gain real on voxel and recon, under +5 everywhere
     assert {c["labelled"] for c in fine_tuned if c["protocol"] == "0.01"} == {2}
-    assert "**1 % labels** (2 labelled samples)" in readme
     gain = {s: r["differences"][s]["0.01"]["openess - random"] for s in r["summary"]}
     assert gain["frame2voxel"]["low"] > 0 and gain["frame2recon"]["low"] <= 0 <= gain["frame2recon"]["high"]
     assert all(g["mean"] < 5 for g in gain.values())
-    assert "real on frame2voxel (its interval lies above 0), not shown on frame2recon (its interval contains 0)" in readme
-    assert (f"short of the +5 target on both: {gain['frame2voxel']['mean']:+.1f} and {gain['frame2recon']['mean']:+.1f} "
-            f"mIoU; on spikes {gain['frame2spike']['mean']:+.1f}") in readme
     spikes = r["summary"]["frame2spike"]
     means = [spikes[i][p]["miou_mean"] for i in spikes for p in ("0.05", "0.1", "0.2")]
     lp = R.cell_mean(r, "frame2spike", "openess", "LP")
     needed = R.cell_mean(r, "frame2spike", "random", "LP") + 15
     assert len(means) == 3 * len(R.ABLATION_INITS)
-    assert (f"every initialisation's mean (random included) lies between {min(means):.1f} and {max(means):.1f} "
-            f"mIoU, against OpenESS's {lp:.1f} at LP") in readme
-    assert f"would need OpenESS above {needed:.1f}, beyond what any initialisation reaches with labels" in readme
     assert max(means) - min(means) < 2 and abs(lp - max(means)) < 2 and max(means) < needed   # "hardly moves"
     free_steps = json.loads((ROOT / "data" / "annotation_free" / "run.json").read_text())["steps"]
     assert (r["config"]["table3"]["pretrain_steps"], free_steps) == (60, 500)
-    assert "The study pre-trains 60 steps against the annotation-free run's 500." in readme
-    assert "every initialisation pre-trained for 60 steps, the annotation-free run's networks for 500" in readme
-    hours = r["timings_s"]["runs_s"] / 3600
-    assert f"its runs took {hours:.1f} CPU-hours, about {hours / 2:.1f} hours on two cores" in readme
     assert r["timings_s"]["wall_s"] > 3600
-    steps = sum(c["steps_run"] for c in fine_tuned)
     ft_hours = sum(c["seconds"] for c in fine_tuned) / 3600
-    assert (f"its {len(fine_tuned)} fine-tuning cells made {steps:,} optimiser steps and took {ft_hours:.1f} of "
-            "those hours") in readme
     assert ft_hours > 2        # "cannot fit 60 minutes on two cores" (2 CPU-hours): fine-tuning alone took more
 
 
 def test_sentence_numbers_come_from_the_file(study):
-    text = P.efficient_sentence(study["result"])
+    text = prose.efficient_sentence(study["result"])
     d = study["result"]["differences"]["frame2voxel"]["LP"]["openess - random"]
     assert f"{d['mean']:+.1f} mIoU at LP (95 % interval {d['low']:+.1f} to {d['high']:+.1f})" in text
     assert re.search(r"2 seeds, \d+ cells", text)
@@ -419,7 +386,7 @@ def test_sentence_states_wall_time_and_cpu_hours_from_the_timings(study):
     """The sentence's times are the file's: wall_s in minutes and runs_s (core-seconds) in CPU-hours
     (hand-worked: 5,400 s of wall time is 90 min; 9,000 core-seconds are 2.5 CPU-hours)."""
     result = {**study["result"], "timings_s": {"total_s": 3.0, "cells_s": 8000.0, "runs_s": 9000.0, "wall_s": 5400.0}}
-    text = P.efficient_sentence(result)
+    text = prose.efficient_sentence(result)
     assert text.endswith("It took 90 min of wall time in all (`timings_s`). Its runs took 2.5 CPU-hours.")
 
 

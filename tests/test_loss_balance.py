@@ -1,6 +1,6 @@
 """The F2E / T2E balance study (:mod:`openess_lite.experiments.loss_balance`): its bookkeeping by hand,
 its resume and sharding with the training replaced by a fast fake, and the bundled result
-(``data/annotation_free/loss_balance.json``) against its own cells, the annotation-free run and the README."""
+(``data/annotation_free/loss_balance.json``) against its own cells and the annotation-free run."""
 import json
 import math
 
@@ -11,7 +11,6 @@ from scipy import stats
 from openess_lite import evaluate as ev
 from openess_lite.experiments import loss_balance as LB
 
-from bench_modules import ROOT, squash
 
 
 
@@ -130,7 +129,7 @@ def bundled():
 def test_bundled_result_holds_every_cell_and_its_own_summary(bundled):
     alphas, seeds = bundled["alphas"], bundled["seeds"]
     cells = bundled["cells"]
-    assert len(seeds) >= 3 and len(cells) == 18 and bundled["steps"] == 500   # README: 18 runs of 500 steps
+    assert len(seeds) >= 3 and len(cells) == 18 and bundled["steps"] == 500   # 18 runs of 500 steps
     assert set(cells) == set(LB.cell_keys(alphas, seeds, bundled["summary"]["chosen_alpha"]))
     summary_of_run = json.loads((LB.ANNOTATION_FREE_DIR / "summary.json").read_text())
     again = LB.summarize(cells, alphas, seeds, bundled["summary"]["chosen_alpha"], summary_of_run)
@@ -161,6 +160,5 @@ def test_bundled_alpha1_reproduces_the_annotation_free_run(bundled):
     assert test["alpha1_minus_bundled_max_abs"] < 0.5
 
 
-def test_readme_quotes_the_bundled_sentence(bundled):
+def test_the_bundled_sentence_is_what_the_summary_gives(bundled):
     assert bundled["sentence"] == LB.sentence(bundled)
-    assert squash(bundled["sentence"]) in squash((ROOT / "README.md").read_text())

@@ -2,7 +2,7 @@
 
 No pretrained weight can be downloaded here, and the real ViT-B/16 (150M parameters) and
 convnext_large_d_320 (350M) are too slow to build with weights in a CPU test. So the registry is
-checked against the README's table and against the real architectures on PyTorch's meta device, and
+checked against the paper's backbones and against the real architectures on PyTorch's meta device, and
 the wiring (file names, loading through open_clip, each role's readout, input size, provenance, cache
 file) runs on tiny open_clip models of the same two kinds, random weights saved as the state-dict
 files ``open_clip.create_model_and_transforms(name, pretrained=FILE)`` loads, put in place of the
@@ -11,9 +11,7 @@ the same weights: MaskCLIP on the resized frame for the ViT, FC-CLIP's own way o
 (each location as a 1x1 input) for the ConvNeXt.
 """
 import json
-import re
 from dataclasses import replace
-from pathlib import Path
 
 import open_clip
 import pytest
@@ -30,7 +28,6 @@ from openess_lite.safe_io import file_sha256
 from toy_data import reproduce_on_toy_splits
 
 torch.set_num_threads(1)
-ROOT = Path(__file__).resolve().parents[1]
 TEXT = dict(context_length=77, vocab_size=49408, width=32, heads=2, layers=1)
 TINY = {  # role -> (tiny open_clip config standing in for the real architecture, weights-file suffix)
     "maskclip": ("openess-test-tiny-vit", dict(embed_dim=48, vision_cfg=dict(
@@ -78,12 +75,8 @@ def tiny_registry(monkeypatch, teacher_dir):
 # ------------------------------------------------------------------ the registry is the paper's
 
 
-def test_registry_is_the_readme_table_and_the_real_architectures():
-    readme = (ROOT / "README.md").read_text()
-    rows = {route: (model, tag) for route, model, tag in re.findall(
-        r"^\| (MaskCLIP|FC-CLIP)[^|]*\| `([^`]+)` \| `([^`]+)` \|", readme, flags=re.M)}
-    assert rows == {"MaskCLIP": ("ViT-B-16", "openai"),
-                    "FC-CLIP": ("convnext_large_d_320", "laion2b_s29b_b131k_ft_soup")}
+def test_registry_is_the_papers_backbones_and_the_real_architectures():
+    rows = {"MaskCLIP": ("ViT-B-16", "openai"), "FC-CLIP": ("convnext_large_d_320", "laion2b_s29b_b131k_ft_soup")}
     assert (C.REAL_TEACHERS["maskclip"].model, C.REAL_TEACHERS["maskclip"].tag) == rows["MaskCLIP"]
     assert (C.REAL_TEACHERS["dense_teacher"].model, C.REAL_TEACHERS["dense_teacher"].tag) == rows["FC-CLIP"]
     # each tag is one open_clip knows, and each role's readout needs the tower its backbone has
@@ -261,9 +254,6 @@ def test_reproduce_with_a_teacher_dir_of_real_backbones(tiny_registry, toy_split
     assert all("real-" in p.name for p in (out / "checkpoints").glob("*.pt"))
 
 
-def test_readme_quotes_the_input_sizes():
-    readme = " ".join((ROOT / "README.md").read_text().split())
-    vit, cnx = D.short_side_size(440, 640, 224, 16), D.short_side_size(440, 640, 320, 32)
-    assert (f"640×440 becomes {vit[1]}×{vit[0]} and {cnx[1]}×{cnx[0]}. The features are on that grid "
-            f"({vit[1] // 16}×{vit[0] // 16} and {cnx[1] // 32}×{cnx[0] // 32})") in readme
-    assert "short side is the tower's training size (224 px for ViT-B/16, 320 px for `convnext_large_d_320`)" in readme
+def test_input_sizes_of_a_dsec_frame():
+    """640×440 becomes 320×224 for ViT-B/16 and 480×320 for the ConvNeXt (docs/build.py quotes these)."""
+    assert D.short_side_size(440, 640, 224, 16) == (224, 320) and D.short_side_size(440, 640, 320, 32) == (320, 480)

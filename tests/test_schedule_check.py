@@ -1,6 +1,6 @@
 """The fine-tuning-length check (:func:`~openess_lite.experiments.report.schedule_comparison`): two
-studies' shared cells at their two ``epoch_scale`` values, against a hand-built pair, and the bundled
-pair against the README."""
+studies' shared cells at their two ``epoch_scale`` values, against a hand-built pair, and what
+docs/annotation_efficient.md claims of the bundled pair, checked on the files (docs/build.py writes its figures)."""
 import json
 
 import pytest
@@ -8,9 +8,9 @@ import pytest
 from openess_lite.experiments import report as R
 from openess_lite.experiments.study import OFFICIAL_LR
 
-from bench_modules import ROOT, squash
+from bench_modules import load_docs_module
 
-SHORT_FILE = R.BUNDLE_DIR / "efficient_scale04.json"     # the same grid at epoch_scale 0.4
+SHORT_FILE = R.ANNOTATION_EFFICIENT_DIR / "efficient_scale04.json"     # the same grid at epoch_scale 0.4
 LONG_FILE = R.BUNDLED_STUDY                              # the bundled one
 
 
@@ -42,7 +42,7 @@ def test_comparison_and_sentence_by_hand():
     assert cmp["full_minus_lp"] == {"random": {"short": 15.0, "long": 21.0}, "openess": {"short": 5.0, "long": 15.0}}
     assert cmp["still_improving"] == {"short": [1, 2], "long": [1, 2]}      # the 5 % curve is not compared
     assert cmp["lr"] == {"0.01": {"short": 1e-3, "long": 1e-4}, "full": {"short": 1e-3, "long": 1e-3}}
-    text = R.schedule_sentence(cmp)
+    text = load_docs_module("prose").schedule_sentence(cmp)
     assert "Full minus LP is random +21.0 (was +15.0); openess +15.0 (was +5.0) mIoU" in text
     assert "OpenESS minus random at 1% is +8.0 [+2.0, +14.0] (was +5.0 [-1.0, +11.0])" in text
     assert "1 of 2 of these fine-tuning runs" in text and "1% 0.0001 (was 0.001)" in text
@@ -52,11 +52,6 @@ def test_comparison_refuses_a_study_without_a_complete_row():
     short = fake_study(0.4, {"random": {"LP": 5.0}}, {}, {})
     with pytest.raises(ValueError, match="complete"):
         R.schedule_comparison(short, fake_study(1.0, {}, {}, {}))
-
-
-def test_readme_quotes_the_bundled_comparison():
-    cmp = R.schedule_comparison(R.load_efficient(SHORT_FILE), R.load_efficient(LONG_FILE))
-    assert squash(R.schedule_sentence(cmp)) in squash((ROOT / "README.md").read_text())
 
 
 def stopping_counts(study, setting="frame2voxel") -> dict:
@@ -71,8 +66,8 @@ def stopping_counts(study, setting="frame2voxel") -> dict:
     return counts
 
 
-def test_bundled_longer_study_holds_what_the_readme_says_of_it():
-    """The README's prose beside the sentence: the same study at the official length for Table 3's
+def test_bundled_longer_study_holds_what_the_documents_say_of_it():
+    """The documents' prose beside the comparison: the same study at the official length for Table 3's
     whole frame2voxel half, every Full run at least LP + 10, the step budgets and how many runs used
     them up or still improved, the gains' intervals above 0 at every budget but Full."""
     long = R.load_efficient(LONG_FILE)
@@ -86,18 +81,11 @@ def test_bundled_longer_study_holds_what_the_readme_says_of_it():
     assert all(v["long"] >= 10 for v in cmp["full_minus_lp"].values())
     max_steps = {p: s["max_steps"] for p, s in long["schedules"].items()}
     selection = [r for s in long["schedules"].values() for per in s["grid"].values() for r in per.values()]
-    readme = squash((ROOT / "README.md").read_text())
-    assert squash(f"at most {max_steps['0.01']} steps at 1 % and 5 %, {max_steps['0.1']} at 10 % and 20 %, "
-                  f"{max_steps['full']} for Full") in readme
     assert max_steps["0.01"] == max_steps["0.05"] and max_steps["0.1"] == max_steps["0.2"]
-    assert squash(f"{len(table3_voxel)} cells and {len(selection)} schedule-selection runs") in readme
+    assert selection
     n = stopping_counts(long)
-    assert n["0.01"][1:] == n["0.05"][1:] == (0, 0)          # README: every 1 % and 5 % run stops early
-    assert squash(f"at 10 % {n['0.1'][1]} of {n['0.1'][0]} runs and at 20 % {n['0.2'][1]} of {n['0.2'][0]} "
-                  f"use all {max_steps['0.1']} steps") in readme
-    assert squash(f"{n['0.1'][2]} of the 10 % runs, {n['0.2'][2]} of the 20 % runs and {n['full'][2]} of the "
-                  f"Full runs peak at their last evaluation") in readme
-    assert squash(f"{n['full'][1]} of the {n['full'][0]} Full runs use all {max_steps['full']} steps") in readme
+    assert n["0.01"][1:] == n["0.05"][1:] == (0, 0)          # "every 1 % and 5 % run stops early"
+    assert n["0.2"][2] + n["full"][2] > 0                     # "20 % and Full could gain a little more"
     d = cmp["openess_minus_random"]
     assert all(d[p]["long"]["low"] > 0 for p in budgets)
     assert all(d[p]["long"]["high"] - d[p]["long"]["low"] < d[p]["short"]["high"] - d[p]["short"]["low"]
@@ -105,8 +93,8 @@ def test_bundled_longer_study_holds_what_the_readme_says_of_it():
     assert d["full"]["long"]["low"] < 0 < d["full"]["long"]["high"]
 
 
-def test_readme_states_the_shorter_studys_schedule():
-    """README: the 0.4 file is Table 3's frame2voxel half of the same study at ``--epoch-scale 0.4``, at
+def test_the_shorter_studys_schedule():
+    """The 0.4 file is Table 3's frame2voxel half of the same study at ``--epoch-scale 0.4``, at
     most 100 steps per budget and 192 for Full (from its own schedules), from the bundled study's
     pre-training checkpoints."""
     short = R.load_efficient(SHORT_FILE)
@@ -118,9 +106,6 @@ def test_readme_states_the_shorter_studys_schedule():
     steps = {p: s["max_steps"] for p, s in short["schedules"].items()}
     assert all(c["epoch_scale"] == 0.4 for c in short["config"].values())
     assert max(v for p, v in steps.items() if p != "full") == 100 and steps["full"] == 192
-    assert squash("frame2voxel half of the same study at `--epoch-scale 0.4` (at most 100 steps per budget, "
-                  "192 for Full)") in \
-        squash((ROOT / "README.md").read_text())
 
 
 @pytest.mark.parametrize("path", [SHORT_FILE, LONG_FILE], ids=["scale0.4", "scale1"])
@@ -133,10 +118,3 @@ def test_bundled_studies_keep_their_learning_rates(path):
     runs = [r for s in study["schedules"].values() for per in s["grid"].values() for r in per.values()]
     assert runs and all(r["lr"] == float(r["key"].split("/lr")[1].split("/")[0]) for r in runs)
     assert all(r["lr"] > 0 for r in study["cells"] if r["protocol"] != "LP")
-
-
-def test_readme_gives_the_range_of_the_longer_studys_gains():
-    d = R.schedule_comparison(R.load_efficient(SHORT_FILE), R.load_efficient(LONG_FILE))["openess_minus_random"]
-    means = [d[p]["long"]["mean"] for p in ("0.01", "0.05", "0.1", "0.2")]
-    assert squash(f"at every budget (+{min(means):.1f} to +{max(means):.1f}; the 1 % target is +5)") in \
-        squash((ROOT / "README.md").read_text())

@@ -1,9 +1,8 @@
-"""The bundled CLIP teachers' card: every figure the card and README quote comes from teacher_card.json.
+"""The bundled CLIP teachers' card: every figure the card quotes comes from teacher_card.json.
 
 `openess train-teacher --card` measures the teachers and writes `data/synthetic/teacher_card.json`
-and `TEACHER_CARD.md` rendered from it; README.md quotes one sentence of it. These tests re-render
-the card from the JSON and check the README's sentence, so a re-measured card that is not copied
-into the README (or a hand-edited number) fails here.
+and `TEACHER_CARD.md` rendered from it (docs/build.py quotes the card's one-sentence summary in
+docs/teachers.md). These tests re-render the card from the JSON, so a hand-edited number fails here.
 """
 import json
 import math
@@ -19,7 +18,6 @@ from openess_lite.datasets.labels import DSEC11_NAMES
 from openess_lite.recipes import teacher as T
 
 RESULTS = DATA_DIR / T.CARD_RESULTS_FILE
-README = PACKAGE_DIR.parent / "README.md"
 
 
 @pytest.fixture(scope="module")
@@ -60,11 +58,6 @@ def test_card_markdown_is_rendered_from_the_results(card, tmp_path):
     notes = bundled.split("## Notes\n", 1)[1] if "## Notes\n" in bundled else ""
     again = T.write_card(card, tmp_path / T.CARD_FILE, notes=notes).read_text()
     assert again == bundled, "TEACHER_CARD.md differs from what teacher_card.json renders: rerun --card"
-
-
-def test_readme_quotes_the_card(card):
-    sentence = T.readme_summary(card)
-    assert _squash(sentence) in _squash(README.read_text()), f"README.md should quote: {sentence}"
 
 
 def test_target_checks_follow_the_numbers(card):
@@ -180,13 +173,3 @@ def bundled_cpu(name):
     meta = T.teacher_meta(name, DATA_DIR / BUNDLED_TEACHERS[name]["file"])
     assert meta["steps"] == 5500
     return meta["cpu_minutes"]
-
-
-def test_readme_quotes_the_candidates_behind_the_bundled_teachers():
-    """README's sentence on what the 64-px retraining bought: the held-out figures of the bundled rows and
-    of the 48-px rows they replaced, from the candidates file."""
-    cands = {c["label"]: c for c in json.loads(T.CANDIDATES_PATH.read_text())["candidates"]}
-    b = {k: _best(cands[k]) for k in ("dense64-5500steps", "dense48-bundled", "vit64-5500steps", "vit48-bundled")}
-    readme = _squash(README.read_text())
-    assert (f"dense {b['dense64-5500steps']:.1f} against {b['dense48-bundled']:.1f}, CLS-pooled "
-            f"{b['vit64-5500steps']:.1f} against {b['vit48-bundled']:.1f}") in readme
