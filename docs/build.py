@@ -192,12 +192,19 @@ def e2vid_grid() -> str:
     return f"{E2V.EVENTS_PER_PIXEL} events per pixel (rpg_e2vid's default: {per_grid:,} events at 640×440)"
 
 
+def location_prior() -> str:
+    """The majority-class-per-pixel baseline on the bundled test split (``manifest.json``)."""
+    prior = read_json(TEACHER.DATA_DIR / "manifest.json")["location_prior"]
+    return (f"**{prior['miou']:.1f} % mIoU, {prior['acc']:.1f} % accuracy** on the bundled test split "
+            f"({prior['ddd17']['miou']:.1f} % mIoU in DDD17's 6 classes)")
+
+
 BLOCKS = {f.__name__: f for f in (
     annotation_free_table, annotation_free_targets, annotation_free_timings, frame_teachers, loss_balance,
     quick_timing, voxel_speed, inference_latency, memory_peak, teacher_summary, teacher_candidates,
     efficient_study, schedule_length, efficient_limits, efficient_pretrain_steps, ablation_recon,
     ablation_recon_budgets, ablation_pretrain, ablation_voxel, schedule_short, schedule_budgets, schedule_reading,
-    real_teacher_table, real_teacher_sizes, e2vid_grid)}
+    real_teacher_table, real_teacher_sizes, e2vid_grid, location_prior)}
 
 
 # --------------------------------------------------------------------------- rewriting the documents
