@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from openess_lite import evaluate as ev
 from openess_lite.experiments.annotation_free import TEACHER_ROWS, fmt_mean_std, result_methods
-from openess_lite.experiments.report import (INITS, cell_mean, column_label, schedule_comparison, still_improving,
-                                             variant_comparison)
+from openess_lite.experiments.compare import (INITS, cell_mean, column_label, schedule_comparison, still_improving,
+                                              variant_comparison)
 
 # --------------------------------------------------------------------------- the annotation-free run
 

@@ -3,6 +3,7 @@ one (hand-worked), and the claims docs/annotation_efficient.md makes of the thre
 checked on the files (docs/build.py writes their figures)."""
 import pytest
 
+from openess_lite.experiments import compare as CMP
 from openess_lite.experiments import report as R
 
 
@@ -21,7 +22,7 @@ def test_variant_comparison_pairs_the_seeds_of_both_studies():
     base = cells("frame2recon", {("random", "full"): [30, 31, 32], ("openess", "full"): [40, 41, 42],
                                  ("maskclip", "full"): [1, 2, 3]})
     variant = cells("frame2recon", {("random", "full"): [33, 35, 34], ("openess", "full"): [41, 43, 45]})
-    cmp = R.variant_comparison(base, variant, "frame2recon")
+    cmp = CMP.variant_comparison(base, variant, "frame2recon")
     assert cmp["seeds"] == [0, 1, 2] and set(cmp["rows"]) == {"random", "openess"}
     assert cmp["rows"]["random"]["full"] == {"base": pytest.approx(31), "variant": pytest.approx(34)}
     change = cmp["change"]["random"]["full"]
@@ -35,17 +36,17 @@ def test_variant_comparison_refuses_unpaired_seeds_and_missing_cells():
     """A variant measured on seeds 0 and 1 only cannot be paired with a 3-seed base row."""
     base = cells("frame2recon", {("random", "full"): [30, 31, 32]})
     with pytest.raises(ValueError, match="seeds"):
-        R.variant_comparison(base, cells("frame2recon", {("random", "full"): [33, 35]}), "frame2recon")
+        CMP.variant_comparison(base, cells("frame2recon", {("random", "full"): [33, 35]}), "frame2recon")
     with pytest.raises(ValueError, match="no frame2voxel cells"):
-        R.variant_comparison(base, cells("frame2recon", {("random", "full"): [33, 35, 34]}), "frame2voxel")
+        CMP.variant_comparison(base, cells("frame2recon", {("random", "full"): [33, 35, 34]}), "frame2voxel")
 
 
 def test_plot_variant_draws_both_studies_means_and_the_target():
     """The bars are the two studies' means, in the initialisations' order; the floor is drawn per init."""
     base = cells("frame2recon", {("random", "full"): [30, 31, 32], ("openess", "full"): [40, 41, 42]})
     variant = cells("frame2recon", {("random", "full"): [33, 35, 34], ("openess", "full"): [41, 43, 45]})
-    cmp = R.variant_comparison(base, variant, "frame2recon")
-    ax = R.plot_variant(cmp, "full", floor={"random": 36.0})
+    cmp = CMP.variant_comparison(base, variant, "frame2recon")
+    ax = CMP.plot_variant(cmp, "full", floor={"random": 36.0})
     heights = [round(bar.get_height(), 6) for bar in ax.patches]
     assert heights == [31, 41, 34, 43]                    # bundled bars first, then the variant's
     assert [t.get_text().split("\n")[0] for t in ax.texts] == ["+3.0", "+2.0"]
@@ -77,7 +78,7 @@ def official_form(name: str, setting: str, protocols) -> dict:
     returns the comparison and its counts."""
     study = R.load_efficient(ABLATIONS / name)
     assert all(s["lr"] == 0.001 for s in BUNDLED["schedules"].values())          # the pinned rate is the chosen one
-    cmp = R.variant_comparison(BUNDLED, study, setting)
+    cmp = CMP.variant_comparison(BUNDLED, study, setting)
     assert list(cmp["rows"]) == list(R.INITS)
     caps = {p: s["max_steps"] for p, s in BUNDLED["schedules"].items()}
     tuned = [c for c in study["cells"] if c["protocol"] != "LP"]
@@ -115,14 +116,14 @@ def test_early_stopping_ablation_at_full():
                for i in R.INITS if i not in all_stopped)
     means = [row["full"]["variant"] for row in cmp["rows"].values()]
     assert max(means) - min(means) < 1                   # "the four initialisations end within 1 mIoU of each other"
-    rising, runs = R.still_improving({"cells": full})
+    rising, runs = CMP.still_improving({"cells": full})
     assert rising > runs / 2                             # "the official Full schedule ends while most runs still improve"
     patience = BUNDLED["config"]["table3"]["patience"]
     assert patience == 3                                 # "The study's patience (3 evaluations) is fixed"
 
 
 def test_pretraining_ablation():
-    cmp = R.variant_comparison(BUNDLED, R.load_efficient(ABLATIONS / "pretrain500_voxel.json"), "frame2voxel")
+    cmp = CMP.variant_comparison(BUNDLED, R.load_efficient(ABLATIONS / "pretrain500_voxel.json"), "frame2voxel")
     assert set(cmp["rows"]) == set(R.INITS)
     assert cmp["change"]["random"]["LP"]["diffs"] == cmp["change"]["random"]["0.01"]["diffs"] == [0, 0, 0]
     label = ("maskclip", "dense_teacher", "openess")

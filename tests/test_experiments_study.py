@@ -18,6 +18,7 @@ import openess_lite
 from openess_lite import cache as C
 from openess_lite import evaluate as ev
 from openess_lite import experiments as P
+from openess_lite.experiments import compare as CMP
 from openess_lite.experiments import report as R
 from openess_lite.experiments import study as S
 from openess_lite.datasets.samples import SampleFile
@@ -343,7 +344,7 @@ def test_limits_claims_hold_in_the_bundled_file():
     fine_tuned = [c for c in r["cells"] if c["protocol"] != "LP"]
     rising = {p: sum(c["best_step"] == c["steps_run"] for c in fine_tuned if c["protocol"] == p)
               for p in ("0.01", "0.05", "0.1", "0.2", "full")}                  # a slow count, not still_improving
-    assert sum(rising.values()) == R.still_improving(r)[0]
+    assert sum(rising.values()) == CMP.still_improving(r)[0]
     assert rising["0.2"] + rising["full"] > sum(rising.values()) / 2        # "the largest budgets"
     # Full >= LP + 10: every init on voxel grids, random only on reconstructions
     full_minus_lp = {(s, i): R.cell_mean(r, s, i, "full") - R.cell_mean(r, s, i, "LP")
@@ -458,4 +459,4 @@ def test_still_improving_counts_curves_that_peak_at_their_last_evaluation():
     cells = [{"protocol": "0.01", "holdout_curve": [[10, 1.0], [20, 3.0]]},        # best at the end
              {"protocol": "full", "holdout_curve": [[10, 5.0], [20, 4.0]]},        # peaked earlier
              {"protocol": "LP", "holdout_curve": [[10, 1.0], [20, 9.0]]}]          # a probe: not a fine-tune
-    assert R.still_improving({"cells": cells}) == (1, 2)
+    assert CMP.still_improving({"cells": cells}) == (1, 2)

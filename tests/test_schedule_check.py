@@ -5,6 +5,7 @@ import json
 
 import pytest
 
+from openess_lite.experiments import compare as CMP
 from openess_lite.experiments import report as R
 from openess_lite.experiments.study import OFFICIAL_LR
 
@@ -37,7 +38,7 @@ def test_comparison_and_sentence_by_hand():
                       {("random", "full"): [[20, 1.0], [40, 2.0], [60, 1.5]],
                        ("openess", "full"): [[20, 3.0], [40, 4.0]]},
                       {"0.01": 1e-4, "full": 1e-3}, diff={"mean": 8.0, "low": 2.0, "high": 14.0})
-    cmp = R.schedule_comparison(short, long)
+    cmp = CMP.schedule_comparison(short, long)
     assert cmp["protocols"] == ["LP", "0.01", "full"] and cmp["inits"] == ["random", "openess"]
     assert cmp["full_minus_lp"] == {"random": {"short": 15.0, "long": 21.0}, "openess": {"short": 5.0, "long": 15.0}}
     assert cmp["still_improving"] == {"short": [1, 2], "long": [1, 2]}      # the 5 % curve is not compared
@@ -51,7 +52,7 @@ def test_comparison_and_sentence_by_hand():
 def test_comparison_refuses_a_study_without_a_complete_row():
     short = fake_study(0.4, {"random": {"LP": 5.0}}, {}, {})
     with pytest.raises(ValueError, match="complete"):
-        R.schedule_comparison(short, fake_study(1.0, {}, {}, {}))
+        CMP.schedule_comparison(short, fake_study(1.0, {}, {}, {}))
 
 
 def stopping_counts(study, setting="frame2voxel") -> dict:
@@ -62,7 +63,7 @@ def stopping_counts(study, setting="frame2voxel") -> dict:
     for p in max_steps:
         cells = [c for c in study["cells"] if c["protocol"] == p and c["setting"] == setting and c["init"] in R.INITS]
         counts[p] = (len(cells), sum(c["steps_run"] == max_steps[p] for c in cells),
-                     R.still_improving({"cells": cells})[0])
+                     CMP.still_improving({"cells": cells})[0])
     return counts
 
 
@@ -73,7 +74,7 @@ def test_bundled_longer_study_holds_what_the_documents_say_of_it():
     long = R.load_efficient(LONG_FILE)
     cfg = long["config"]["table3"]
     assert cfg["epoch_scale"] == 1.0 and cfg["settings"][0] == "frame2voxel" and len(cfg["seeds"]) >= 3
-    cmp = R.schedule_comparison(R.load_efficient(SHORT_FILE), long)
+    cmp = CMP.schedule_comparison(R.load_efficient(SHORT_FILE), long)
     budgets = ["0.01", "0.05", "0.1", "0.2"]
     assert cmp["inits"] == list(R.INITS) and cmp["protocols"] == ["LP", *budgets, "full"]
     table3_voxel = [c for c in long["cells"] if c["setting"] == "frame2voxel" and c["init"] in R.INITS]

@@ -263,8 +263,8 @@ for base in ("dense_teacher", "maskclip", "random"):
 #   **trails** distilling the dense teacher's pseudo-labels alone (T2E without F2E): that whole
 #   interval lies below 0. This is the opposite of the paper's Table 1, and the kit reports it as
 #   measured. Section 4c compares the frame teachers; notebook 08's Table 4 shows what F2E adds as
-#   pre-training for linear probing and fine-tuning; the README's annotation-free section
-#   discusses the causes.
+#   pre-training for linear probing and fine-tuning; `docs/annotation_free.md` discusses the
+#   causes.
 # * No seed of OpenESS reaches the frame pseudo-labels of the teacher whose pseudo-labels its T2E
 #   distils (the dense teacher, scored on the RGB frames): the events-only network stays below its
 #   teacher here, and neither does any other student: distilling the dense teacher's pseudo-labels
@@ -278,7 +278,7 @@ own = seeds_info["configs"]["openess"]["pseudo_labels"]
 own_frames = seeds_info["teacher_frame_pseudo_labels"][TEACHER_ROWS[own]]["miou"]
 print(f"OpenESS per seed {np.round(per_seed_miou['openess'], 2)} vs its teacher ({own}) on frames: {own_frames:.2f}")
 assert max(per_seed_miou["openess"]) < own_frames
-# the README's wording: below T2E alone on every seed, and no student (T2E alone the closest) reaches the teacher's frames
+# docs/annotation_free.md's wording: below T2E alone on every seed, and no student (T2E alone the closest) reaches the teacher's frames
 assert all(o < d for o, d in zip(per_seed_miou["openess"], per_seed_miou["dense_teacher"]))
 assert max(max(v) for v in per_seed_miou.values()) < own_frames
 assert max(per_seed_miou, key=lambda m: np.mean(per_seed_miou[m])) == "dense_teacher"

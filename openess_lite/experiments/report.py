@@ -1,9 +1,9 @@
 """Tables, figures and files of the annotation-efficient study (the paper's Tables 3 and 4, its
 per-class appendix tables and its superpixel figure), from the study's per-seed cells.
 
-Why one file of 690 lines: every table and figure of the study is rendered from one results
-layout, and the comparisons of two studies (:func:`variant_comparison`, :func:`schedule_comparison`)
-read that same layout; keeping them together keeps the paper's columns and the kit's side by side.
+Why one file of 527 lines (509 without its merge aliases): every table and figure of the study is
+rendered from one results layout; keeping them together keeps the paper's columns and the kit's side
+by side (the comparisons of two studies are in :mod:`~openess_lite.experiments.compare`).
 
 :func:`summarize` turns the cells into means ± std, paired differences and the checks of
 :func:`study_targets` (stored in ``efficient.json`` as ``targets``); :func:`write_efficient`
@@ -22,13 +22,13 @@ import numpy as np
 
 from .. import DATA_DIR
 from ..evaluate import fmt_cell, json_safe, paired_difference_interval
+from .compare import CONFIDENCE, INIT_LABELS, INITS, cell_mean, column_label, protocol_order
+# MERGE-ALIAS: remove after merge (experiments/__init__.py imports these from here)
+from .compare import (claim_sentence, gain_claims, plot_variant, schedule_comparison,  # noqa: F401
+                      still_improving, variant_comparison)
 from .paper_tables import PAPER_PER_CLASS_EFFICIENT, PAPER_TABLE3, PAPER_TABLE4
 
-INITS = ("random", "maskclip", "dense_teacher", "openess")
 ABLATION_INITS = ("random", "f2e_only", "dense_teacher", "openess")
-INIT_LABELS = {"random": "Random init.", "maskclip": "MaskCLIP pseudo-labels (distilled)",
-               "dense_teacher": "Dense-teacher pseudo-labels (distilled; stand-in for FC-CLIP)",
-               "openess": "OpenESS (F2E + T2E)", "f2e_only": "F2E only"}
 ABLATION_ROWS = {"random": "Random init.", "f2e_only": "F2E only", "dense_teacher": "T2E only",
                  "openess": "F2E + T2E"}
 PAPER_INIT = {"random": "random", "maskclip": "maskclip", "dense_teacher": "dense_teacher", "openess": "openess"}
@@ -38,21 +38,6 @@ SETTING_ORDER = ("frame2voxel", "frame2recon", "frame2spike")
 PAPER_NOTE = ("The paper's numbers (side tables) are on real DDD17-Seg / DSEC-Semantic with full-size CLIP "
               "models; the kit's are on its synthetic world with tiny teachers and CPU-sized runs: they are "
               "not comparable in absolute terms. Compare orderings and gaps.")
-
-CONFIDENCE = 0.95
-
-
-def column_label(protocol: str) -> str:
-    """``'LP'``, ``'0.01'`` ... ``'full'`` -> the paper's column names ``LP``, ``1%``, ``Full``."""
-    if protocol in ("LP", "full"):
-        return {"LP": "LP", "full": "Full"}[protocol]
-    return f"{float(protocol) * 100:g}%"
-
-
-def _protocol_order(p: str) -> float:
-    """LP first, then the budgets by size, then full supervision."""
-    return {"LP": -1.0, "full": 2.0}[p] if p in ("LP", "full") else float(p)
-
 
 # ---------------------------------------------------------------------------------------------
 # From cells to summaries
@@ -86,7 +71,7 @@ def summarize(cells: list, config: dict, schedules: dict, *, class_names) -> dic
     summary = {}
     def order(kv):
         (s, i, p) = kv[0]
-        return (SETTING_ORDER.index(s) if s in SETTING_ORDER else len(SETTING_ORDER), s, i, _protocol_order(p))
+        return (SETTING_ORDER.index(s) if s in SETTING_ORDER else len(SETTING_ORDER), s, i, protocol_order(p))
 
     for (s, i, p), cs in sorted(groups.items(), key=order):
         cs = sorted(cs, key=lambda c: c["seed"])
@@ -100,7 +85,7 @@ def summarize(cells: list, config: dict, schedules: dict, *, class_names) -> dic
             "miou_seeds": miou, "seeds": [c["seed"] for c in cs]}
     differences = {}
     for s, inits in summary.items():
-        for p in sorted({p for v in inits.values() for p in v}, key=_protocol_order):
+        for p in sorted({p for v in inits.values() for p in v}, key=protocol_order):
             own = (inits.get("openess") or {}).get(p)
             for other, rows in inits.items():
                 if other == "openess" or own is None or p not in rows or rows[p]["seeds"] != own["seeds"] \
@@ -112,11 +97,6 @@ def summarize(cells: list, config: dict, schedules: dict, *, class_names) -> dic
               "config": config, "class_names": list(class_names)}
     result["targets"] = study_targets(result)
     return json_safe(result)
-
-
-def cell_mean(result: dict, setting: str, init: str, protocol: str):
-    """Mean mIoU of a cell over seeds (None if not measured)."""
-    return ((result.get("summary") or {}).get(setting, {}).get(init, {}).get(protocol) or {}).get("miou_mean")
 
 
 def study_targets(result: dict) -> dict:
@@ -296,7 +276,7 @@ def schedules_markdown(result: dict) -> str:
     """The fine-tuning schedule chosen per budget on the training split's hold-out."""
     lines = ["| Budget | lr chosen | max steps | hold-out mIoU by lr | best step (mean) | runs still improving at "
              "max steps |", "|---|---|---|---|---|---|"]
-    for p, s in sorted((result.get("schedules") or {}).items(), key=lambda kv: _protocol_order(kv[0])):
+    for p, s in sorted((result.get("schedules") or {}).items(), key=lambda kv: protocol_order(kv[0])):
         steps = [c.get("best_step") for c in result.get("cells", []) if c["protocol"] == p and c.get("best_step")]
         grid = ", ".join(f"{k}: {v:.1f}" for k, v in s["holdout_mean_miou"].items()) or s.get("legacy", "-")
         stopped = f"{np.mean(steps):.0f}" if steps else "-"
@@ -321,7 +301,7 @@ def plot_budgets(result: dict, setting: str = "frame2voxel", ax=None):
         rows = {p: r for p, r in inits.get(init, {}).items() if p != "LP"}
         if not rows:
             continue
-        ps = sorted(rows, key=_protocol_order)
+        ps = sorted(rows, key=protocol_order)
         x = [100.0 if p == "full" else float(p) * 100 for p in ps]
         line = ax.errorbar(x, [rows[p]["miou_mean"] for p in ps], yerr=[rows[p]["miou_std"] or 0 for p in ps],
                            fmt="o-", capsize=2, label=INIT_LABELS[init][:34])[0]
@@ -332,32 +312,6 @@ def plot_budgets(result: dict, setting: str = "frame2voxel", ax=None):
     ax.set_ylabel("test mIoU (%)")
     ax.set_title(f"{setting}: fine-tuning under a label budget (dotted: linear probing)", fontsize=9)
     ax.legend(fontsize=7)
-    return ax
-
-
-def plot_variant(cmp: dict, protocol: str, ax=None, names=("bundled", "variant"), floor=None):
-    """One column of :func:`variant_comparison` as paired bars: per initialisation, the bundled study's
-    mean and the variant's (test mIoU %, over the seeds), with the paired change's 95 % interval
-    written above. ``floor``: ``{init: value}`` drawn as a short black line per initialisation (a
-    target, e.g. LP + 10)."""
-    if ax is None:
-        _, ax = plt.subplots(figsize=(5, 3.4))
-    inits = [i for i in cmp["rows"] if protocol in cmp["rows"][i]]
-    x = np.arange(len(inits))
-    for k, (key, name) in enumerate(zip(("base", "variant"), names)):
-        ax.bar(x + (k - 0.5) * 0.38, [cmp["rows"][i][protocol][key] for i in inits], 0.38, label=name)
-    for xi, i in zip(x, inits):
-        d = cmp["change"][i][protocol]
-        top = max([*cmp["rows"][i][protocol].values(), *([floor[i]] if floor and i in floor else [])]) + 0.5
-        ax.annotate(f"{d['mean']:+.1f}\n[{d['low']:+.1f}, {d['high']:+.1f}]", (xi, top), ha="center",
-                    va="bottom", fontsize=7)
-        if floor and i in floor:
-            ax.hlines(floor[i], xi - 0.4, xi + 0.4, color="k", lw=1.5)
-    ax.set_xticks(x, [INIT_LABELS[i].split(" (")[0].replace(" pseudo-labels", "") for i in inits], fontsize=8)
-    ax.set_ylabel("test mIoU (%)")
-    ax.set_ylim(0, ax.get_ylim()[1] * 1.12)             # room for the intervals above the bars
-    ax.set_title(f"{cmp['setting']}, {column_label(protocol)}", fontsize=9)
-    ax.legend(fontsize=7, loc="lower right")
     return ax
 
 
@@ -544,127 +498,11 @@ def from_legacy(old: dict) -> dict:
                               "legacy": note}}
     schedules = {f: {"lr": 2e-3, "max_steps": cfg.get("finetune_steps"), "holdout_mean_miou": {},
                      "legacy": "fixed steps, no hold-out (old format)"}
-                 for f in sorted({c["protocol"] for c in cells if c["protocol"] != "LP"}, key=_protocol_order)}
+                 for f in sorted({c["protocol"] for c in cells if c["protocol"] != "LP"}, key=protocol_order)}
     result = summarize(cells, config, schedules, class_names=old["class_names"])
     result.update(legacy=True, teachers=old.get("teachers"), timings_s=old.get("timings_s"),
                   merged_from=old.get("merged_from"), num_train=old.get("num_train"), num_test=old.get("num_test"))
     return result
-
-
-def gain_claims(result: dict, setting: str, protocols=("LP", "0.01")) -> list:
-    """What the file supports about OpenESS against each other initialisation, per protocol.
-
-    Each claim is a dict ``comparison`` (``'openess - X'``), ``protocol``, ``mean``, ``low``,
-    ``high`` (None with one seed) and ``verdict``: ``'gain'`` (the interval lies above 0),
-    ``'loss'`` (below 0), ``'not resolved'`` (it straddles 0) or ``'one seed'`` (no interval;
-    ``mean`` is then the plain difference). Notebook 08 words its text from these and asserts
-    each ``'gain'`` by its lower bound.
-    """
-    claims = []
-    for p in protocols:
-        own = cell_mean(result, setting, "openess", p)
-        for other in ("random", "maskclip", "dense_teacher"):
-            d = ((result.get("differences") or {}).get(setting, {}).get(p) or {}).get(f"openess - {other}")
-            ref = cell_mean(result, setting, other, p)
-            if d:
-                verdict = "gain" if d["low"] > 0 else "loss" if d["high"] < 0 else "not resolved"
-                claims.append({"comparison": f"openess - {other}", "protocol": p, "mean": d["mean"], "low": d["low"],
-                               "high": d["high"], "verdict": verdict})
-            elif own is not None and ref is not None:
-                claims.append({"comparison": f"openess - {other}", "protocol": p, "mean": own - ref, "low": None,
-                               "high": None, "verdict": "one seed"})
-    return claims
-
-
-def claim_sentence(claim: dict) -> str:
-    """One claim of :func:`gain_claims` in words, with its numbers."""
-    other = INIT_LABELS[claim["comparison"].split(" - ")[1]].split(" (")[0]
-    head = f"{column_label(claim['protocol'])}: OpenESS − {other} = {claim['mean']:+.1f} mIoU"
-    if claim["verdict"] == "one seed":
-        return head + " (one seed: no interval, so no claim either way)"
-    words = {"gain": "a gain: the whole interval is above 0", "loss": "a loss: the whole interval is below 0",
-             "not resolved": "not resolved: the interval includes 0"}[claim["verdict"]]
-    return head + f", 95 % interval [{claim['low']:+.1f}, {claim['high']:+.1f}]: {words}"
-
-
-def schedule_comparison(short: dict, long: dict, setting: str = "frame2voxel") -> dict:
-    """The cells two studies share, at their two fine-tuning lengths (``config.epoch_scale``).
-
-    ``long`` may hold a subset of ``short``'s grid (e.g. one setting, LP / 1 % / Full): only its
-    initialisations and protocols are compared. Returns ``{"epoch_scale", "inits", "protocols",
-    "full_minus_lp": {init: {"short", "long"}},
-    "openess_minus_random": {protocol: {"short", "long"}}`` (paired intervals) ``, "still_improving":
-    {"short", "long"}`` ((runs whose best hold-out evaluation was their last, fine-tuning runs) over
-    the compared cells) ``, "lr": {protocol: {"short", "long"}}}``.
-    """
-    both = {"short": short, "long": long}
-    protocols = [p for p in ("LP", "0.01", "0.05", "0.1", "0.2", "full")
-                 if any(cell_mean(long, setting, i, p) is not None for i in INITS)]
-    inits = [i for i in INITS if all(cell_mean(long, setting, i, p) is not None for p in protocols)]
-    if not protocols or not inits:
-        raise ValueError(f"the longer study has no complete {setting} row to compare")
-
-    def scale(result):
-        return next(iter(result["config"].values()))["epoch_scale"]
-
-    def rising(result):   # still_improving over the compared cells only
-        compared = [c for c in result["cells"] if c["setting"] == setting and c["init"] in inits
-                    and c["protocol"] in protocols]
-        return list(still_improving({"cells": compared}))
-
-    diffs = {k: (r.get("differences") or {}).get(setting, {}) for k, r in both.items()}
-    return {
-        "setting": setting, "epoch_scale": {k: scale(r) for k, r in both.items()}, "inits": inits,
-        "protocols": protocols,
-        "full_minus_lp": {i: {k: cell_mean(r, setting, i, "full") - cell_mean(r, setting, i, "LP")
-                              for k, r in both.items()} for i in inits} if "full" in protocols else {},
-        "openess_minus_random": {p: {k: (diffs[k].get(p) or {}).get("openess - random") for k in both}
-                                 for p in protocols if p != "LP" and {"openess", "random"} <= set(inits)},
-        "still_improving": {k: rising(r) for k, r in both.items()},
-        "lr": {p: {k: ((r.get("schedules") or {}).get(p) or {}).get("lr") for k, r in both.items()}
-               for p in protocols if p != "LP"},
-    }
-
-
-def variant_comparison(base: dict, variant: dict, setting: str) -> dict:
-    """What one change of the study's options (a longer pre-training, no early stopping) did, on the
-    rows a ``variant`` study shares with the ``base`` study, seed by seed.
-
-    Both studies must hold the same seeds in each row, so seed ``s`` of a row shares its data order
-    (and, where the change leaves it alone, its pre-training) in both. Returns ``{"setting", "seeds",
-    "rows": {init: {protocol: {"base", "variant"}}}`` (means over the seeds) ``, "change": {init:
-    {protocol: interval}}`` (variant − base, paired by seed,
-    :func:`~openess_lite.evaluate.paired_difference_interval`) ``, "openess_minus_random": {protocol:
-    {"base", "variant"}}`` (each study's stored ``differences``, where the variant has both rows)``}``."""
-    rows = (variant.get("summary") or {}).get(setting, {})
-    if not rows:
-        raise ValueError(f"the variant study has no {setting} cells")
-    seeds = next(iter(next(iter(rows.values())).values()))["seeds"]
-    out = {"setting": setting, "seeds": seeds, "rows": {}, "change": {}, "openess_minus_random": {}}
-    for init in sorted(rows, key=lambda i: INITS.index(i) if i in INITS else len(INITS)):
-        for protocol in sorted(rows[init], key=_protocol_order):
-            own = ((base["summary"].get(setting) or {}).get(init) or {}).get(protocol)
-            new = rows[init][protocol]
-            for name, row in (("base", own), ("variant", new)):
-                if row is None or row["seeds"] != seeds:
-                    raise ValueError(f"{name} study's {setting} {init} {protocol} has seeds "
-                                     f"{None if row is None else row['seeds']}, not {seeds}")
-            out["rows"].setdefault(init, {})[protocol] = {"base": own["miou_mean"], "variant": new["miou_mean"]}
-            out["change"].setdefault(init, {})[protocol] = paired_difference_interval(
-                new["miou_seeds"], own["miou_seeds"], CONFIDENCE)
-    for protocol, diffs in variant.get("differences", {}).get(setting, {}).items():
-        if "openess - random" in diffs:
-            out["openess_minus_random"][protocol] = {
-                "base": base["differences"][setting][protocol]["openess - random"], "variant": diffs["openess - random"]}
-    return out
-
-
-def still_improving(result: dict) -> tuple:
-    """``(n, total)``: of the fine-tuning cells with a hold-out curve, how many had their best
-    hold-out mIoU at their last evaluation (not converged when their schedule ended)."""
-    curves = [c["holdout_curve"] for c in result.get("cells", []) if c.get("protocol") != "LP" and c.get("holdout_curve")]
-    rising = sum(1 for curve in curves if max(curve, key=lambda point: point[1])[0] == curve[-1][0])
-    return rising, len(curves)
 
 
 # MERGE-ALIAS: remove after merge (experiments/__init__.py and experiments/study.py import the old names)
@@ -682,9 +520,8 @@ def schedule_sentence(cmp: dict) -> str:  # MERGE-ALIAS: remove after merge
     raise NotImplementedError("the comparison's paragraph is written by docs/build.py (docs/prose.schedule_sentence)")
 
 
-__all__ = ["rounded", "still_improving", "schedule_comparison", "variant_comparison", "plot_variant", "INITS",
-           "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
+__all__ = ["rounded", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
            "summarize", "cell_mean", "study_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
            "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets",
            "write_efficient", "merge_studies", "load_efficient", "from_legacy", "ANNOTATION_EFFICIENT_DIR",
-           "BUNDLED_STUDY", "gain_claims", "claim_sentence"]
+           "BUNDLED_STUDY"]
