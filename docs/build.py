@@ -12,7 +12,7 @@ documents, and ``tests/test_docs_blocks.py`` fails when a committed block is sta
 from __future__ import annotations
 
 import argparse
-import importlib.util
+import importlib
 import json
 import re
 import sys
@@ -21,7 +21,7 @@ from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
-sys.path.insert(0, str(DOCS))                     # prose.py beside this script
+sys.path[:0] = [str(DOCS), str(ROOT / "benchmarks")]    # prose.py beside this script; the benchmark scripts
 
 import prose  # noqa: E402
 from openess_lite import cache as C  # noqa: E402
@@ -48,18 +48,9 @@ def study(name: str = "efficient_results.json") -> dict:
     return R.load_efficient(EFFICIENT / name)
 
 
-@lru_cache(maxsize=None)
 def bench(name: str):
-    """``benchmarks/<name>.py`` loaded by path (``benchmarks/`` is not a package)."""
-    where = ROOT / "benchmarks"
-    spec = importlib.util.spec_from_file_location(name, where / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str(where))
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(where))
-    return module
+    """``benchmarks/<name>.py`` (``benchmarks/`` is not a package; this script puts it on ``sys.path``)."""
+    return importlib.import_module(name)
 
 
 # --------------------------------------------------------------------------- the blocks

@@ -344,7 +344,7 @@ def ablation_voxel(bundled: dict, study: dict) -> str:
 
 # --------------------------------------------------------------------------- the fine-tuning length
 
-def _stopping_counts(study: dict, setting: str = "frame2voxel") -> dict:
+def stopping_counts(study: dict, setting: str = "frame2voxel") -> dict:
     """Per fine-tuning budget over Table 3's cells of ``setting``: (runs, runs that used their whole step
     budget, runs whose best hold-out evaluation is their last one)."""
     max_steps = {p: s["max_steps"] for p, s in study["schedules"].items()}
@@ -373,7 +373,7 @@ def schedule_setup(short: dict, long: dict) -> tuple:
 def schedule_reading(short: dict, long: dict) -> str:
     """How many runs of the bundled study stopped early or still improved, and the range of the gains."""
     l = {p: v["max_steps"] for p, v in long["schedules"].items()}
-    n = _stopping_counts(long)
+    n = stopping_counts(long)
     d = schedule_comparison(short, long)["openess_minus_random"]
     means = [d[p]["long"]["mean"] for p in ("0.01", "0.05", "0.1", "0.2")]
     return (f"before its {l['0.01']} steps; at 10 % {n['0.1'][1]} of {n['0.1'][0]} runs and at 20 % {n['0.2'][1]} of "

@@ -33,8 +33,8 @@ def _run_teachers(run: dict) -> dict:
 
 
 def test_the_annotation_free_run_distilled_the_bundled_teachers(bundled_ids):
-    run = json.loads((AF.BUNDLE_DIR / "run.json").read_text())
-    assert _run_teachers(run) == bundled_ids, "data/annotation_free/ is stale: rerun the README's bundling command"
+    run = json.loads((AF.ANNOTATION_FREE_DIR / "run.json").read_text())
+    assert _run_teachers(run) == bundled_ids, "data/annotation_free/ is stale: rerun the bundling command of docs/annotation_free.md"
 
 
 def test_the_bundled_event_network_distilled_the_bundled_teachers(bundled_ids):
@@ -45,12 +45,12 @@ def test_the_bundled_event_network_distilled_the_bundled_teachers(bundled_ids):
 @pytest.mark.parametrize("name", ["efficient_results.json", "recon_no_early_stop.json", "pretrain500_voxel.json",
                                   "efficient_scale04.json", "voxel_no_early_stop.json"])
 def test_the_efficient_study_and_its_ablations_distilled_the_bundled_teachers(bundled_ids, name):
-    study = json.loads((R.BUNDLE_DIR / name).read_text())
+    study = json.loads((R.ANNOTATION_EFFICIENT_DIR / name).read_text())
     for part, cfg in study["config"].items():
         assert cfg["teachers"] == bundled_ids, f"{name} ({part}) is stale: rerun it on the bundled teachers"
 
 
 def test_the_quick_benchmark_timed_the_bundled_teachers(bundled_ids):
-    """README quotes ``benchmarks/quick_results.json``; its cache build depends on the teachers' size."""
+    """docs/annotation_free.md quotes ``benchmarks/quick_results.json``; its cache build depends on the teachers' size."""
     timing = json.loads((Path(__file__).resolve().parents[1] / "benchmarks" / "quick_results.json").read_text())
     assert _run_teachers(timing) == bundled_ids, "benchmarks/quick_results.json is stale: rerun it alone"

@@ -13,6 +13,7 @@ from bench_modules import load_docs_module
 
 SHORT_FILE = R.ANNOTATION_EFFICIENT_DIR / "efficient_scale04.json"     # the same grid at epoch_scale 0.4
 LONG_FILE = R.BUNDLED_STUDY                              # the bundled one
+prose = load_docs_module("prose")
 
 
 def fake_study(scale, means, curves, lrs, diff=None):
@@ -43,7 +44,7 @@ def test_comparison_and_sentence_by_hand():
     assert cmp["full_minus_lp"] == {"random": {"short": 15.0, "long": 21.0}, "openess": {"short": 5.0, "long": 15.0}}
     assert cmp["still_improving"] == {"short": [1, 2], "long": [1, 2]}      # the 5 % curve is not compared
     assert cmp["lr"] == {"0.01": {"short": 1e-3, "long": 1e-4}, "full": {"short": 1e-3, "long": 1e-3}}
-    text = load_docs_module("prose").schedule_sentence(cmp)
+    text = prose.schedule_sentence(cmp)
     assert "Full minus LP is random +21.0 (was +15.0); openess +15.0 (was +5.0) mIoU" in text
     assert "OpenESS minus random at 1% is +8.0 [+2.0, +14.0] (was +5.0 [-1.0, +11.0])" in text
     assert "1 of 2 of these fine-tuning runs" in text and "1% 0.0001 (was 0.001)" in text
@@ -53,18 +54,6 @@ def test_comparison_refuses_a_study_without_a_complete_row():
     short = fake_study(0.4, {"random": {"LP": 5.0}}, {}, {})
     with pytest.raises(ValueError, match="complete"):
         CMP.schedule_comparison(short, fake_study(1.0, {}, {}, {}))
-
-
-def stopping_counts(study, setting="frame2voxel") -> dict:
-    """Per fine-tuning budget, over Table 3's cells of ``setting``: (runs, runs that used their whole
-    step budget, runs whose best hold-out evaluation is their last one), from the cells' own curves."""
-    max_steps = {p: s["max_steps"] for p, s in study["schedules"].items()}
-    counts = {}
-    for p in max_steps:
-        cells = [c for c in study["cells"] if c["protocol"] == p and c["setting"] == setting and c["init"] in R.INITS]
-        counts[p] = (len(cells), sum(c["steps_run"] == max_steps[p] for c in cells),
-                     CMP.still_improving({"cells": cells})[0])
-    return counts
 
 
 def test_bundled_longer_study_holds_what_the_documents_say_of_it():
@@ -84,7 +73,7 @@ def test_bundled_longer_study_holds_what_the_documents_say_of_it():
     selection = [r for s in long["schedules"].values() for per in s["grid"].values() for r in per.values()]
     assert max_steps["0.01"] == max_steps["0.05"] and max_steps["0.1"] == max_steps["0.2"]
     assert selection
-    n = stopping_counts(long)
+    n = prose.stopping_counts(long)   # per budget: (runs, runs that used all their steps, runs still improving)
     assert n["0.01"][1:] == n["0.05"][1:] == (0, 0)          # "every 1 % and 5 % run stops early"
     assert n["0.2"][2] + n["full"][2] > 0                     # "20 % and Full could gain a little more"
     d = cmp["openess_minus_random"]
