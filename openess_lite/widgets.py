@@ -29,8 +29,8 @@ import torch.nn.functional as F
 from IPython.display import display
 
 from . import clip
-from .cache import standin_teacher, state_dict_hash
 from .datasets.samples import SampleFile
+from .frozen_teachers import standin_teacher, state_dict_hash
 from .train import encode_split
 from .viz import label_picture, show_similarity
 

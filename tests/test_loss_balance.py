@@ -1,6 +1,6 @@
 """The F2E / T2E balance study (:mod:`openess_lite.experiments.loss_balance`): its bookkeeping by hand,
 its resume and sharding with the training replaced by a fast fake, and the bundled result
-(``data/annotation_free/loss_balance.json``) against its own cells, the annotation-free run and the README."""
+(``data/annotation_free/loss_balance.json``) against its own cells and the annotation-free run."""
 import json
 import math
 
@@ -11,7 +11,6 @@ from scipy import stats
 from openess_lite import evaluate as ev
 from openess_lite.experiments import loss_balance as LB
 
-from bench_modules import ROOT, squash
 
 
 
@@ -81,7 +80,7 @@ def test_study_resumes_and_two_shards_run_every_cell_once(tmp_path, monkeypatch)
     bundle.mkdir()
     (bundle / "summary.json").write_text(json.dumps(
         {m: {"per_seed": {str(s): {"miou": 20.0 + s} for s in (0, 1)}} for m in ("openess", "dense_teacher")}))
-    monkeypatch.setattr(LB, "BUNDLE_DIR", bundle)
+    monkeypatch.setattr(LB, "ANNOTATION_FREE_DIR", bundle)
     monkeypatch.setattr(LB, "sentence", lambda result: "sentence")
     kw = dict(alphas=(1.0, 3.0), seeds=(0, 1), steps=2, progress=False, log=lambda *a: None)
     assert LB.run_study(tmp_path / "out", shard=(0, 2), **kw) is None      # the other shard's cells are missing
@@ -130,9 +129,9 @@ def bundled():
 def test_bundled_result_holds_every_cell_and_its_own_summary(bundled):
     alphas, seeds = bundled["alphas"], bundled["seeds"]
     cells = bundled["cells"]
-    assert len(seeds) >= 3 and len(cells) == 18 and bundled["steps"] == 500   # README: 18 runs of 500 steps
+    assert len(seeds) >= 3 and len(cells) == 18 and bundled["steps"] == 500   # 18 runs of 500 steps
     assert set(cells) == set(LB.cell_keys(alphas, seeds, bundled["summary"]["chosen_alpha"]))
-    summary_of_run = json.loads((LB.BUNDLE_DIR / "summary.json").read_text())
+    summary_of_run = json.loads((LB.ANNOTATION_FREE_DIR / "summary.json").read_text())
     again = LB.summarize(cells, alphas, seeds, bundled["summary"]["chosen_alpha"], summary_of_run)
     # the file stores what summarize() returned, through JSON: compare both as JSON
     assert json.loads(json.dumps(ev.json_safe(again))) == bundled["summary"]
@@ -150,7 +149,7 @@ def test_bundled_choice_is_the_best_hold_out_mean(bundled):
 def test_bundled_alpha1_reproduces_the_annotation_free_run(bundled):
     """OpenESS at alpha = 1 trained again matches the bundled annotation-free run seed by seed (same
     teachers, data and steps), so the test comparison is like for like."""
-    run = json.loads((LB.BUNDLE_DIR / "run.json").read_text())
+    run = json.loads((LB.ANNOTATION_FREE_DIR / "run.json").read_text())
     assert bundled["steps"] == run["steps"]
     test = bundled["summary"]["test"]
     assert test["alpha1_minus_bundled_max_abs"] == pytest.approx(
@@ -161,6 +160,5 @@ def test_bundled_alpha1_reproduces_the_annotation_free_run(bundled):
     assert test["alpha1_minus_bundled_max_abs"] < 0.5
 
 
-def test_readme_quotes_the_bundled_sentence(bundled):
+def test_the_bundled_sentence_is_what_the_summary_gives(bundled):
     assert bundled["sentence"] == LB.sentence(bundled)
-    assert squash(bundled["sentence"]) in squash((ROOT / "README.md").read_text())

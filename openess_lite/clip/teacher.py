@@ -83,7 +83,7 @@ REAL_READOUTS = {
     "maskclip-resized": (dict(mode="maskclip"), "vit"),
     "convnext-head-resized": (dict(mode="tokens"), "convnext"),
 }
-"""The readouts of the real backbones (``openess reproduce --teacher-dir``, :data:`openess_lite.cache.REAL_TEACHERS`),
+"""The readouts of the real backbones (``openess reproduce --teacher-dir``, :data:`openess_lite.frozen_teachers.REAL_TEACHERS`),
 each that backbone's own: MaskCLIP (official form) for the ViT, every location through the head for the
 ConvNeXt (:func:`~openess_lite.clip.convnext.convnext_head_per_location`, FC-CLIP's). ``resized``: the whole
 frame resized so that its short side is the tower's training size (224 px for ViT-B/16, 320 px for

@@ -6,9 +6,9 @@ x protocol x setting x seed), each stored under ``OUT/cells/`` as soon as it is 
 same command resumes an interrupted study and two processes with ``--from-end`` split one. The
 options below set the fields of :class:`~openess_lite.experiments.study.EfficientConfig`; an option
 left out keeps the config's default (``--quick``: :meth:`~openess_lite.experiments.study.EfficientConfig.quick`'s).
-Three options do not run the study: ``--merge`` combines finished runs' tables,
-``--pack-cells`` writes the cells stored so far into one file, ``--readme-sentence`` prints the
-summary sentence of a results file.
+Two options do not run the study: ``--merge`` combines finished runs' tables and
+``--pack-cells`` writes the cells stored so far into one file (``python docs/build.py`` words a
+results file for the documents).
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ import sys
 
 import torch
 
-from ..experiments.report import INITS, efficient_sentence, load_efficient, merge_studies
+from ..experiments.report import INITS, merge_studies
 from ..experiments.study import PARTS, pack_cells, run_efficient
 from ..models import SETTINGS
 from ..train import add_device_args, device_kwargs
@@ -62,8 +62,6 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                              "of the kit's ReconNet; the study must have frame2recon among its settings")
     parser.add_argument("--merge", nargs="+", default=None, metavar="EFFICIENT_JSON",
                         help="only merge these runs' efficient.json into --out (tables and figures)")
-    parser.add_argument("--readme-sentence", default=None, metavar="EFFICIENT_JSON",
-                        help="only print the README's sentence for this results file")
     parser.add_argument("--resume-from", nargs="+", default=None, metavar="EFFICIENT_JSON",
                         help="first take the cells of these results files (e.g. a committed efficient.json of "
                              "an interrupted study) whose identity matches; only the missing cells run")
@@ -98,9 +96,6 @@ def main(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     over = config_overrides(args)
-    if args.readme_sentence:
-        print(efficient_sentence(load_efficient(args.readme_sentence)))
-        return 0
     if args.pack_cells:
         print(f"packed {pack_cells(args.out, args.pack_cells)} cells of {args.out} into {args.pack_cells}")
         return 0

@@ -55,21 +55,20 @@ from .finetune import (OFFICIAL_EPOCHS, OFFICIAL_LR, checkpoint_from_model, fine
                        official_steps, openess_model, pretrain)
 from .paper_tables import PAPER_PER_CLASS_EFFICIENT, PAPER_TABLE2, PAPER_TABLE3, PAPER_TABLE4
 from .probe import fit_linear_head, linear_probe, random_model, sample_pixel_features, set_classifier
-from .report import (ABLATION_INITS, BUNDLED_STUDY, INITS, cell_mean, check_targets, claim_sentence, column_label,
-                     efficient_sentence, gain_claims,
-                     load_efficient,
-                     merge_studies, per_class_markdown, plot_budgets, plot_variant, schedule_comparison, schedule_sentence,
-                     schedules_markdown, still_improving, summarise, variant_comparison,
-                     superpixel_markdown, table3_markdown, table4_markdown, write_efficient)
+from .compare import (cell_mean, claim_sentence, column_label, gain_claims, plot_variant, schedule_comparison,
+                      still_improving, variant_comparison)
+from .report import (ABLATION_INITS, BUNDLED_STUDY, INITS, load_efficient, merge_studies, per_class_markdown,
+                     plot_budgets, schedules_markdown, study_targets, summarize, superpixel_markdown, table3_markdown,
+                     table4_markdown, write_efficient)
 from .study import PARTS, SUPERPIXEL_COUNTS, EfficientConfig, run_efficient, study_cells
 
 __all__ = ["BUDGETS", "INITS", "ABLATION_INITS", "PARTS", "SUPERPIXEL_COUNTS", "budget_mask", "labelled_data",
            "sample_pixel_features", "fit_linear_head", "set_classifier", "linear_probe", "random_model", "pretrain",
            "model_from_checkpoint", "checkpoint_from_model", "openess_model", "finetune", "official_steps",
-           "OFFICIAL_EPOCHS", "OFFICIAL_LR", "EfficientConfig", "run_efficient", "study_cells", "summarise",
-           "cell_mean", "check_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
-           "superpixel_markdown", "schedules_markdown", "schedule_comparison", "schedule_sentence", "still_improving",
+           "OFFICIAL_EPOCHS", "OFFICIAL_LR", "EfficientConfig", "run_efficient", "study_cells", "summarize",
+           "cell_mean", "study_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
+           "superpixel_markdown", "schedules_markdown", "schedule_comparison", "still_improving",
            "variant_comparison", "column_label",
            "plot_budgets", "plot_variant", "write_efficient", "merge_studies",
-           "load_efficient", "efficient_sentence", "gain_claims", "claim_sentence", "PAPER_TABLE2", "PAPER_TABLE3", "PAPER_TABLE4",
+           "load_efficient", "gain_claims", "claim_sentence", "PAPER_TABLE2", "PAPER_TABLE3", "PAPER_TABLE4",
            "PAPER_PER_CLASS_EFFICIENT", "BUNDLED_STUDY", "method_configs", "run_annotation_free"]

@@ -62,7 +62,7 @@ from .budgets import BUDGETS, labelled_data
 from .cells import CellStore, cell_key, import_cells, pack_cells, selection_key, study_run_s, study_wall_s
 from .finetune import OFFICIAL_LR, finetune, model_from_checkpoint, official_steps, pretrain
 from .probe import linear_probe, random_model
-from .report import ABLATION_INITS, INITS, rounded, summarise, write_efficient
+from .report import ABLATION_INITS, INITS, rounded, summarize, write_efficient
 
 SUPERPIXEL_COUNTS = (25, 50, 100, 150, 200)
 DEFAULT_M = 100            # the teacher cache's SLIC count: the OpenESS run of Tables 3 and 4
@@ -505,7 +505,7 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
 
     Returns
     -------
-    dict, also ``out_dir/efficient.json`` (:func:`~.report.summarise` of the cells): ``cells``
+    dict, also ``out_dir/efficient.json`` (:func:`~.report.summarize` of the cells): ``cells``
     (per seed), ``summary`` (mean ± std), ``differences`` (paired, 95 % intervals), ``schedules``,
     ``config`` (one entry per part), ``targets``, timings.
     """
@@ -573,7 +573,7 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
     part_config = portable_record(part_config)    # paths relative to the working directory, or name + hash
     # 4 decimals of a percent are far below seed noise; rounded first, so the summary follows from the cells
     records, schedules = rounded(records), rounded(schedules)
-    result = summarise(records, {p: part_config for p in cfg.parts}, schedules,
+    result = summarize(records, {p: part_config for p in cfg.parts}, schedules,
                        class_names=list(sp["fit"].class_names))
     result["timings_s"] = {"total_s": time.time() - t_start,
                            "cells_s": float(sum(r.get("seconds", 0.0) for r in records)),
