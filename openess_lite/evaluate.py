@@ -1,8 +1,11 @@
 """Evaluation: confusion matrix, mIoU, pixel accuracy, per-class IoU, zero-shot prediction, tables.
 
-Everything here works on label maps and features; nothing trains a network (the one fit,
-:func:`fit_linear_head`, is the linear probe's head on frozen features). The metrics follow the usual
-semantic-segmentation convention (and ESS / OpenESS's evaluation code):
+Everything here works on label maps, features and trained models; nothing trains a network (the one
+fit, :func:`fit_linear_head`, is the linear probe's head on frozen features). A trained model is
+evaluated on a split batch by batch (:func:`iter_predictions`, :func:`evaluate_model`), so a split
+larger than memory streams through.
+
+The metrics follow the usual semantic-segmentation convention (and ESS / OpenESS's evaluation code):
 
 * a confusion matrix ``cm[c_true, c_pred]`` counts pixels, ignoring pixels whose *target* is
   ``ignore_index`` (255);
@@ -31,8 +34,16 @@ import torch
 import torch.nn.functional as F
 from scipy import stats
 
+from torch.utils.data import DataLoader, Dataset
+
 from .clip.dense import pixel_text_cosine
 from .datasets.labels import IGNORE_INDEX, confusion_matrix, metrics_from_confusion
+from .distill_data import DistillData
+from .models import EventSegModel
+from .models.event_seg import channel_argmax
+from .paper_numbers import (PAPER_PER_CLASS_DSEC, PAPER_TABLE1_ANNOTATION_FREE, PAPER_TABLE1_FULLY_SUPERVISED,
+                            PAPER_TABLE1_OPEN_VOCABULARY)
+from .train_config import TrainConfig
 
 # ---------------------------------------------------------------------------------------------
 # Metrics
@@ -183,6 +194,93 @@ def predict_zero_shot(features: torch.Tensor, text_embeddings: torch.Tensor) -> 
     return zero_shot_logits(features, text_embeddings).argmax(dim=1)
 
 
+# ---------------------------------------------------------------------------------------------
+# A trained model on a split: predictions batch by batch, metrics
+# ---------------------------------------------------------------------------------------------
+
+
+class _EvalBatches(Dataset):
+    """Item ``j``: inputs and labels of samples ``j * batch_size ...`` in split order (for a DataLoader)."""
+
+    def __init__(self, data, batch_size: int, label_role: str):
+        self.data, self.batch_size, self.role = data, batch_size, label_role
+
+    def __len__(self) -> int:
+        return -(-len(self.data) // self.batch_size)
+
+    def __getitem__(self, j: int) -> dict:
+        idx = np.arange(j * self.batch_size, min(len(self.data), (j + 1) * self.batch_size))
+        b = self.data.batch(idx, self.role)
+        return {"input": b["input"], "labels": b["labels"]}
+
+
+@torch.no_grad()
+def iter_predictions(model: EventSegModel, data, text_embeddings: torch.Tensor | None = None, *,
+                     batch_size: int = 16, classifier: bool = False, workers: int = 0):
+    """Yield ``(pred (B, H, W), labels (B, H, W))`` batch by batch, in split order, on the CPU.
+
+    Zero-shot through :meth:`EventSegModel.predict_zero_shot` (class scores at the network's half
+    resolution, upsampled last; the same argmax as the full-resolution cosines up to float
+    rounding), or through the linear classifier if ``classifier`` (:meth:`EventSegModel.classifier_scores`:
+    the same fold, so the argmax of ``classifier(features(x))`` up to float rounding, without the
+    ``feat_dim``-wide full-resolution map; ``tests/test_fast_finetune.py``). Runs on the model's device.
+    """
+    model.eval()
+    device = next(model.parameters()).device
+    role = next(iter(data.text_embeddings))  # any role: only inputs and labels are used
+    loader = DataLoader(_EvalBatches(data, batch_size, role), batch_size=None, num_workers=workers,
+                        pin_memory=device.type == "cuda")
+    for b in loader:
+        x = b["input"].to(device, non_blocking=True)
+        if classifier:
+            pred = channel_argmax(model.classifier_scores(x))
+        else:
+            pred = model.predict_zero_shot(x, text_embeddings)
+        yield pred.cpu(), b["labels"]
+
+
+def predict(model: EventSegModel, data, text_embeddings: torch.Tensor | None = None,
+            batch_size: int = 16, classifier: bool = False) -> torch.Tensor:
+    """Zero-shot predictions ``(N, H, W)`` (or through the linear classifier if ``classifier``);
+    for a large split use :func:`iter_predictions` (this holds all N maps)."""
+    return torch.cat([p for p, _ in iter_predictions(model, data, text_embeddings, batch_size=batch_size,
+                                                     classifier=classifier)])
+
+
+def official_miou(iou) -> float:
+    """mIoU the way ESS / OpenESS's ``evaluation/metrics.py`` reports it: the mean over *all* classes,
+    a class absent from both labels and predictions (IoU ``NaN`` here) counting as 0."""
+    return float(np.nan_to_num(np.asarray(iou, np.float64), nan=0.0).mean())
+
+
+def evaluate_model(model: EventSegModel, data, cfg: TrainConfig, *, workers: int = 0) -> dict:
+    """mIoU / acc / per-class IoU of a trained model on a split (zero-shot unless ``supervised``),
+    accumulated batch by batch; ``miou_official``: :func:`official_miou` beside the kit's ``miou``
+    (which leaves absent classes out)."""
+    cm = ConfusionMatrix(data.num_classes)
+    for pred, labels in iter_predictions(model, data, data.text_embeddings[cfg.text_role],
+                                         classifier=cfg.method == "supervised", workers=workers):
+        cm.update(pred, labels)
+    metrics = cm.metrics()
+    metrics["miou_official"] = official_miou(metrics["iou"])
+    return metrics
+
+
+def evaluate_pseudo_labels(data: DistillData) -> dict:
+    """The teachers' own frame pseudo-labels against the ground truth: ``{role: metrics}``."""
+    out = {}
+    for role, pl in data.pseudo_labels.items():
+        cm = ConfusionMatrix(data.num_classes)
+        cm.update(pl, data.labels)
+        out[role] = cm.metrics()
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Comparing two methods over seeds
+# ---------------------------------------------------------------------------------------------
+
+
 def paired_difference_interval(a, b, confidence: float = 0.95) -> dict:
     r"""Mean paired difference ``a - b`` over seeds with its Student-t confidence interval.
 
@@ -217,50 +315,6 @@ def paired_difference_interval(a, b, confidence: float = 0.95) -> dict:
 # ---------------------------------------------------------------------------------------------
 # Result tables in the paper's layout
 # ---------------------------------------------------------------------------------------------
-
-# The paper's real-data numbers (Kong et al., CVPR 2024, Table 1 and its per-class appendix table
-# tab:per_class_dsec11), copied from the paper's own tables (../shared/PAPER_TABLES.md), for display
-# beside the kit's synthetic ones; percent. None = "-" in the paper (not reported). Not comparable
-# in absolute terms (see NOT_COMPARABLE). Tables 2-4 and the annotation-efficient per-class tables:
-# openess_lite.experiments.paper_tables.
-PAPER_TABLE1_ANNOTATION_FREE = {
-    'MaskCLIP': {'DDD17-Seg': {'miou': 31.9, 'acc': 81.29}, 'DSEC-Semantic': {'miou': 21.97, 'acc': 58.96}},
-    'FC-CLIP': {'DDD17-Seg': {'miou': 51.12, 'acc': 88.66}, 'DSEC-Semantic': {'miou': 39.42, 'acc': 79.2}},
-    'OpenESS (best)': {'DDD17-Seg': {'miou': 53.93, 'acc': 90.51}, 'DSEC-Semantic': {'miou': 43.31, 'acc': 86.18}},
-}
-# Table 1's other blocks: fully-supervised ESS methods, and open-vocabulary ESS (= Table 3's Full column).
-PAPER_TABLE1_FULLY_SUPERVISED = {
-    'Ev-SegNet': {'DDD17-Seg': {'miou': 54.81, 'acc': 89.76}, 'DSEC-Semantic': {'miou': 51.76, 'acc': 88.61}},
-    'E2VID': {'DDD17-Seg': {'miou': 48.47, 'acc': 85.84}, 'DSEC-Semantic': {'miou': 44.08, 'acc': 80.06}},
-    'Vid2E': {'DDD17-Seg': {'miou': 56.01, 'acc': 90.19}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
-    'EVDistill': {'DDD17-Seg': {'miou': 58.02, 'acc': None}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
-    'DTL': {'DDD17-Seg': {'miou': 58.8, 'acc': None}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
-    'PVT-FPN': {'DDD17-Seg': {'miou': 53.89, 'acc': 94.28}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
-    'SpikingFCN': {'DDD17-Seg': {'miou': 34.2, 'acc': None}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
-    'EV-Transfer': {'DDD17-Seg': {'miou': 15.52, 'acc': 51.9}, 'DSEC-Semantic': {'miou': 24.37, 'acc': 63.0}},
-    'ESS': {'DDD17-Seg': {'miou': 53.09, 'acc': 88.43}, 'DSEC-Semantic': {'miou': 45.38, 'acc': 84.17}},
-    'ESS-Sup': {'DDD17-Seg': {'miou': 61.37, 'acc': 91.08}, 'DSEC-Semantic': {'miou': 53.29, 'acc': 89.37}},
-    'P2T-FPN': {'DDD17-Seg': {'miou': 54.64, 'acc': 94.57}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
-    'EvSegformer': {'DDD17-Seg': {'miou': 54.41, 'acc': 94.72}, 'DSEC-Semantic': {'miou': None, 'acc': None}},
-    'HMNet-B': {'DDD17-Seg': {'miou': None, 'acc': None}, 'DSEC-Semantic': {'miou': 51.2, 'acc': 88.7}},
-    'HMNet-L': {'DDD17-Seg': {'miou': None, 'acc': None}, 'DSEC-Semantic': {'miou': 55.0, 'acc': 89.8}},
-    'HALSIE': {'DDD17-Seg': {'miou': 60.66, 'acc': 92.5}, 'DSEC-Semantic': {'miou': 52.43, 'acc': 89.01}},
-}
-PAPER_TABLE1_OPEN_VOCABULARY = {
-    'MaskCLIP': {'DDD17-Seg': {'miou': 61.27, 'acc': 90.5}, 'DSEC-Semantic': {'miou': 55.01, 'acc': 89.81}},
-    'FC-CLIP': {'DDD17-Seg': {'miou': 62.01, 'acc': 90.68}, 'DSEC-Semantic': {'miou': 55.67, 'acc': 89.97}},
-    'OpenESS': {'DDD17-Seg': {'miou': 63.0, 'acc': 91.05}, 'DSEC-Semantic': {'miou': 57.21, 'acc': 90.21}},
-}
-# Per-class IoU of the annotation-free methods on DSEC-Semantic (the 11 classes of
-# datasets.labels.class_names('dsec11'), in that order), with their mIoU and accuracy.
-PAPER_PER_CLASS_DSEC = {
-    "MaskCLIP": {"miou": 21.97, "acc": 58.96,
-                "iou": [26.45, 52.59, 0.2, 0.04, 4.19, 65.76, 2.96, 48.02, 40.67, 0.67, 0.08]},
-    "FC-CLIP": {"miou": 39.42, "acc": 79.2,
-               "iou": [87.49, 69.68, 14.39, 17.53, 0.29, 71.76, 34.56, 71.3, 63.19, 2.98, 0.5]},
-    "OpenESS (best)": {"miou": 43.31, "acc": 86.18,
-                      "iou": [92.53, 74.22, 11.96, 0.0, 0.41, 87.32, 55.09, 74.23, 64.25, 7.98, 8.47]},
-}
 
 # The kit's methods, in table order, and what they correspond to in the paper.
 TABLE1_ROWS = {
@@ -380,7 +434,8 @@ def write_tables(results: dict, out_dir, class_names, *, setting: str = "frame2v
 
 
 __all__ = ["confusion_matrix", "metrics_from_confusion", "segmentation_metrics", "ConfusionMatrix",
-           "paired_difference_interval", "fit_linear_head",
+           "paired_difference_interval", "fit_linear_head", "iter_predictions", "predict", "official_miou",
+           "evaluate_model", "evaluate_pseudo_labels",
            "zero_shot_logits", "predict_zero_shot", "annotation_free_table", "per_class_table",
            "write_tables", "json_safe", "fmt_cell", "PAPER_TABLE1_ANNOTATION_FREE", "PAPER_TABLE1_FULLY_SUPERVISED",
            "PAPER_TABLE1_OPEN_VOCABULARY", "PAPER_PER_CLASS_DSEC",

@@ -1,0 +1,229 @@
+r"""A training run's configuration (:class:`TrainConfig`) and the paper's preset (:func:`paper_config`).
+
+:mod:`openess_lite.train` runs a :class:`TrainConfig`; every field is recorded in the checkpoint and
+in ``results/``, and :meth:`TrainConfig.identity` is what a resume must match. The *method* decides
+the objective (see :mod:`openess_lite.train`): ``openess`` (F2E + alpha T2E), the annotation-free
+baselines ``maskclip`` and ``dense_teacher`` (T2E alone on one teacher's pseudo-labels),
+``f2e_only``, ``random`` (no training) and ``supervised`` (cross-entropy on the labels).
+"""
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from dataclasses import asdict, dataclass, field, fields
+
+from .datasets.samples import SampleFile
+from .losses import DENOMINATORS
+from .superpixels import PRESETS as SUPERPIXEL_PRESETS
+
+METHODS = ("openess", "maskclip", "dense_teacher", "f2e_only", "random", "supervised")
+PSEUDO_LABEL_SOURCE = {"maskclip": "maskclip", "dense_teacher": "dense_teacher"}
+
+
+# ---------------------------------------------------------------------------------------------
+# Configuration
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class TrainConfig:
+    """One training run. Every field is recorded in the checkpoint and in ``results/``.
+
+    Attributes
+    ----------
+    method : str
+        One of :data:`METHODS`.
+    setting : str
+        ``frame2voxel`` | ``frame2recon`` | ``frame2spike``.
+    steps, batch_size : int
+        Optimiser steps; samples per step (fixed: the last batch of an epoch wraps around).
+    lr, weight_decay : float
+        AdamW.
+    warmup_steps : int
+        Linear warm-up, then cosine decay to ``lr * min_lr_ratio``.
+    alpha : float
+        Weight of T2E in OpenESS.
+    tau_f2e, tau_t2e : float
+        Temperatures of the two losses.
+    t2e_variant : str
+        ``'official'`` (per-pixel CE + Dice against the pseudo-labels, with the frozen text embeddings
+        as the classifier: what the released code trains; the default) or ``'paper'`` (the
+        class-grouped contrastive form of the paper's Eq. 6), see :func:`~openess_lite.losses.t2e_loss`.
+        With ``t2e_denominator='all'`` (the default) ``'paper'`` is the *softmax reading* of Eq. 6 (its
+        denominator over every pixel); Eq. 6 as printed sums over the negatives only
+        (``t2e_denominator='negatives'``). Both are contrasts over *pixels* per class, blind to a
+        per-class offset of the similarities, while zero-shot inference is an argmax over *classes*
+        per pixel; on a held-out part of the synthetic train split the softmax reading distilled far
+        worse (3.8 vs ~18 mIoU after 100-150 steps with interim teachers), so the kit follows the
+        official code.
+    f2e_denominator, t2e_denominator : str
+        ``'all'`` (default: InfoNCE for F2E, as SLidR and the official code) or ``'negatives'`` (the
+        paper's Eq. 4 / Eq. 6 as printed; T2E's only with ``t2e_variant='paper'``), see
+        :mod:`openess_lite.losses`.
+    pseudo_labels : str
+        Pseudo-label source (cache role) of OpenESS's T2E; the baselines use their own.
+    text_space : str or None
+        Which teacher's text embeddings the text head targets and is evaluated against;
+        None = the one whose pseudo-labels are used.
+    feat_dim, f2e_dim : int
+        Event-network output channels; shared F2E space.
+    event_mask : bool
+        Restrict both losses to pixels that carry events. Off by default, as in the official code
+        (every superpixel takes part in F2E, every pixel in T2E).
+    loss_stride : int
+        Compute both losses on a grid subsampled by this factor (superpixel / label maps
+        subsampled): the event networks predict at half resolution anyway, and on a CPU the
+        per-pixel losses would otherwise cost more than the network. At the network's own stride
+        (2) its half-resolution map is used directly; another factor average-pools the
+        full-resolution features.
+    flip : bool
+        Random horizontal flips (seeded per step).
+    seed : int
+    checkpoint : str or None
+        Path of the checkpoint to write (and to resume from if it exists).
+    checkpoint_every : int
+    init_from : str or None
+        Initialise the network (and heads, where shapes match) from another run's checkpoint.
+    freeze_backbone : bool
+        Train only the heads; the backbone and its BatchNorm statistics stay as loaded.
+    label_fraction : float
+        ``supervised`` only: fraction of the samples that keep labels, the first of each sequence
+        (:func:`~openess_lite.datasets.splits.budget_mask`).
+    """
+
+    method: str = "openess"
+    setting: str = "frame2voxel"
+    steps: int = 300
+    batch_size: int = 8
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 10
+    min_lr_ratio: float = 0.05
+    alpha: float = 1.0
+    tau_f2e: float = 0.07
+    tau_t2e: float = 0.07
+    t2e_variant: str = "official"
+    f2e_denominator: str = "all"
+    t2e_denominator: str = "all"
+    pseudo_labels: str = "dense_teacher"
+    text_space: str | None = None
+    feat_dim: int = 64
+    f2e_dim: int = 64
+    event_mask: bool = False
+    loss_stride: int = 2
+    flip: bool = True
+    seed: int = 0
+    checkpoint: str | None = None
+    checkpoint_every: int = 50
+    init_from: str | None = None
+    freeze_backbone: bool = False
+    label_fraction: float = 1.0
+    network_kwargs: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r}; expected one of {METHODS}")
+        if self.steps < 0 or self.batch_size < 1:
+            raise ValueError(f"steps must be >= 0 and batch_size >= 1, got {self.steps}, {self.batch_size}")
+        if not 0.0 < self.label_fraction <= 1.0:
+            raise ValueError(f"label_fraction must be in (0, 1], got {self.label_fraction}")
+        if not (self.tau_f2e > 0 and self.tau_t2e > 0):
+            raise ValueError(f"temperatures must be positive, got tau_f2e={self.tau_f2e}, tau_t2e={self.tau_t2e}")
+        for name in ("f2e_denominator", "t2e_denominator"):
+            if getattr(self, name) not in DENOMINATORS:
+                raise ValueError(f"{name} must be one of {DENOMINATORS}, got {getattr(self, name)!r}")
+
+    @property
+    def label_source(self) -> str:
+        """The cache role whose pseudo-labels this method distils."""
+        return PSEUDO_LABEL_SOURCE.get(self.method, self.pseudo_labels)
+
+    @property
+    def text_role(self) -> str:
+        return self.text_space or self.label_source
+
+    def identity(self) -> dict:
+        """The fields that make two runs the same run (what a resume must match)."""
+        d = asdict(self)
+        for k in ("checkpoint", "checkpoint_every"):
+            d.pop(k)
+        return d
+
+
+# ---------------------------------------------------------------------------------------------
+# The paper's preset (``--preset paper``)
+# ---------------------------------------------------------------------------------------------
+
+PAPER_PRESETS = {
+    # dataset -> what the paper / official code use (../shared/REFERENCE.md: "Official OpenESS
+    # training configs", ESS's event windows, E2VID's widths)
+    "dsec": {"height": 440, "width": 640, "events_per_window": 100_000},
+    "ddd17": {"height": 200, "width": 352, "events_per_window": 32_000},
+}
+PAPER_TRAINING = {"batch_size": 8, "epochs": 30, "lr": 5e-4}
+"""Official pre-training: AdamW lr 5e-4, batch 8, 30 epochs (the kit decays it with its cosine schedule)."""
+E2VID_WIDTHS = {"base": 32, "levels": 3, "num_residual": 2}
+"""E2VID's encoder widths 32 -> 64 -> 128 -> 256 and its two residual blocks (:class:`VoxelUNet` kwargs)."""
+
+
+def paper_dataset(class_set: str) -> str:
+    """``'dsec'`` or ``'ddd17'`` from a sample file's class set (``dsec11``, ``dsec19``, ``ddd17``)."""
+    for name in PAPER_PRESETS:
+        if str(class_set).startswith(name):
+            return name
+    raise ValueError(f"the paper preset covers DSEC-Semantic and DDD17-Seg; class set {class_set!r} is neither")
+
+
+def paper_config(split_path, **overrides) -> TrainConfig:
+    """The paper's OpenESS pre-training for a split: a :class:`TrainConfig` (keywords override).
+
+    From the split's class set it picks the dataset (:func:`paper_dataset`), and so the preset's
+    resolution and event window (checked against the file, with a warning when they differ: the
+    window is set when the sample file is made, e.g. ``openess dsec-subsample --events 100000``).
+    Sets the E2VID-width frame2voxel network (:data:`E2VID_WIDTHS`), AdamW at lr 5e-4 with a cosine
+    decay to 0 and no warm-up, batch 8, 30 epochs of the split (``steps``), F2E space 256-d, the
+    losses on the full-resolution grid (``loss_stride=1``, as the official code). The superpixel
+    count M (100 DSEC, 25 DDD17) belongs to the teacher cache: :func:`paper_superpixels`. With
+    ``setting='frame2recon'`` or ``'frame2spike'`` the kit's own network of that setting keeps its
+    widths (the E2VID widths are frame2voxel's); frame2recon's input comes from E2VID when the data
+    is given an E2VID checkpoint (:class:`~openess_lite.distill_data.SampleEncoder`,
+    ``--e2vid-checkpoint``), else from ReconNet.
+    """
+    with SampleFile(split_path) as sf:
+        dataset = paper_dataset(sf.attrs.get("class_set", ""))
+        n, size = len(sf), (sf.height, sf.width)
+        recorded = json.loads(sf.attrs["settings"]).get("events") if "settings" in sf.attrs else None
+    ref = PAPER_PRESETS[dataset]
+    if size != (ref["height"], ref["width"]):
+        warnings.warn(f"{split_path} is {size[1]}x{size[0]}; the paper trains {dataset} at "
+                      f"{ref['width']}x{ref['height']}", stacklevel=2)
+    if recorded is not None and recorded != ref["events_per_window"]:
+        warnings.warn(f"{split_path} was made with {recorded} events per window; ESS / OpenESS use "
+                      f"{ref['events_per_window']} for {dataset}", stacklevel=2)
+    batch = overrides.get("batch_size", PAPER_TRAINING["batch_size"])
+    setting = overrides.get("setting", "frame2voxel")
+    base = dict(method="openess", setting=setting, batch_size=batch, lr=PAPER_TRAINING["lr"],
+                steps=math.ceil(PAPER_TRAINING["epochs"] * n / batch), warmup_steps=0, min_lr_ratio=0.0,
+                f2e_dim=256, loss_stride=1, network_kwargs=dict(E2VID_WIDTHS) if setting == "frame2voxel" else {})
+    base.update(overrides)
+    return TrainConfig(**base)
+
+
+def paper_superpixels(split_path) -> int:
+    """The superpixel count M of the paper for a split's dataset (``superpixels.PRESETS``: 100 / 25)."""
+    with SampleFile(split_path) as sf:
+        return SUPERPIXEL_PRESETS[paper_dataset(sf.attrs.get("class_set", ""))]
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    """Rebuild a TrainConfig from a dict (unknown keys rejected)."""
+    names = {f.name for f in fields(TrainConfig)}
+    unknown = set(d) - names
+    if unknown:
+        raise ValueError(f"unknown TrainConfig field(s) {sorted(unknown)}")
+    return TrainConfig(**d)
+
+
+__all__ = ["METHODS", "PSEUDO_LABEL_SOURCE", "TrainConfig", "config_from_dict", "PAPER_PRESETS", "PAPER_TRAINING",
+           "E2VID_WIDTHS", "paper_dataset", "paper_config", "paper_superpixels"]
