@@ -19,9 +19,9 @@ from pathlib import Path
 
 # command -> (module, one-line help)
 COMMANDS = {
-    "reproduce": ("openess_lite.reproduce", "the main job: build the split and cache, train, evaluate, write results/"),
-    "train": ("openess_lite.train", "train one method on a sample file (streaming; --device, --preset paper; "
-                                    "also under torchrun)"),
+    "reproduce": ("openess_lite.commands.reproduce", "the main job: build the split and cache, train, evaluate, write results/"),
+    "train": ("openess_lite.commands.train", "train one method on a sample file (streaming; --device, "
+                                             "--preset paper; also under torchrun)"),
     "synth": ("openess_lite.synthetic.writer", "generate a synthetic split (the bundled one, or larger)"),
     "train-teacher": ("openess_lite.recipes.teacher", "train a bundled synthetic CLIP teacher"),
     "train-frame-teacher": ("openess_lite.recipes.frame_teacher", "train the self-supervised (MoCo v2) frame teacher of F2E"),

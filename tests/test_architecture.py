@@ -13,15 +13,16 @@ PACKAGE = Path(__file__).resolve().parents[1] / "openess_lite"
 
 # top-level module or sub-package of openess_lite -> layer (0 = bottom)
 LAYERS = {
-    "": 0, "events": 0, "safe_io": 0, "_simulate_numba": 0,
+    "": 0, "events": 0, "safe_io": 0, "_simulate_numba": 0, "paper_numbers": 0,
     "simulate": 1, "encodings": 1, "datasets": 1, "synthetic": 1,
     "clip": 2, "superpixels": 2, "models": 2, "losses": 2,
-    "cache": 3, "train": 3, "evaluate": 3,
+    "cache": 3, "train": 3, "train_config": 3, "distill_data": 3, "distributed": 3, "evaluate": 3,
     "experiments": 4, "recipes": 4,
     "viz": 5, "widgets": 5, "cli": 5, "commands": 5, "reproduce": 5, "assignments": 5, "grade": 5,
 }
-LAYER_NAMES = ("events, safe_io", "data (simulate, encodings, datasets, synthetic)", "clip, superpixels, models, losses",
-               "cache, train, evaluate", "experiments, recipes", "viz, widgets, cli, commands, reproduce, assignments, grade")
+LAYER_NAMES = ("events, safe_io, paper_numbers", "data (simulate, encodings, datasets, synthetic)",
+               "clip, superpixels, models, losses", "cache, train, train_config, distill_data, distributed, evaluate",
+               "experiments, recipes", "viz, widgets, cli, commands, reproduce, assignments, grade")
 
 # Imports allowed inside functions: heavy or optional dependencies only, each with its reason.
 LAZY_OK = {
