@@ -38,11 +38,12 @@ import torch.nn.functional as F
 
 from openess_lite.datasets.splits import budget_mask, holdout_by_sequence
 from openess_lite.datasets.synthetic import split_path
-from openess_lite.evaluate import ConfusionMatrix
+from openess_lite.evaluate import ConfusionMatrix, official_miou
 from openess_lite.experiments import labelled_data, official_steps
 from openess_lite.experiments.finetune import finetune, model_from_checkpoint
 from openess_lite.experiments.probe import linear_probe, random_model, sample_pixel_features, set_classifier
-from openess_lite.train import TrainConfig, official_miou, train
+from openess_lite.train import train
+from openess_lite.train_config import TrainConfig
 
 SETTING = "frame2voxel"
 

@@ -3,9 +3,9 @@
 Writes (once) a ``--samples``-sample fixture split at DSEC-Semantic's 640x440 and its teacher cache
 (``benchmarks/paper_fixture.py``: the fixtures' procedural street; the cache has the real layout and
 synthetic contents), then trains ``--steps`` steps on the CPU in a child process,
-``python -m openess_lite.train`` (the kit's default config, or ``--preset paper``; streaming: the
+``python -m openess_lite.commands.train`` (the kit's default config, or ``--preset paper``; streaming: the
 split and the cache are read batch by batch), and reports the child's peak resident memory (``ru_maxrss``) against the 4 GB target.
-Beside it, what the in-memory path (``train.load_distill_data``) would have to hold for the same
+Beside it, what the in-memory path (``distill_data.load_distill_data``) would have to hold for the same
 split, computed from the shapes (it is not run: it would not fit).
 
 Run (the issue's measurement; writing the 2,000 samples takes a while, once):
@@ -32,13 +32,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import paper_fixture  # noqa: E402  (the benchmarks' shared fixture writer, beside this file)
 
-from openess_lite import train as T  # noqa: E402
+from openess_lite import distill_data as DD  # noqa: E402
+from openess_lite import train_config as TC  # noqa: E402
 
 TARGET_GB = 4.0
 
 
-def in_memory_bytes(data: T.StreamingDistillData) -> int:
-    """What :func:`openess_lite.train.load_distill_data` holds for the split: float32 inputs, int64
+def in_memory_bytes(data: DD.StreamingDistillData) -> int:
+    """What :func:`openess_lite.distill_data.load_distill_data` holds for the split: float32 inputs, int64
     labels, superpixels and one pseudo-label map per role, float32 frame features."""
     n, h, w = len(data), data.samples.height, data.samples.width
     ff = data.cache["frame_features"].shape[1:]
@@ -86,10 +87,10 @@ def main() -> int:
     t0 = time.perf_counter()
     split = paper_fixture.write_samples(folder / f"dsec_fixture_{args.samples}.h5", args.samples)
     cache = paper_fixture.write_cache(split, folder / f"dsec_fixture_{args.samples}.cache.h5",
-                                      n_superpixels=T.paper_superpixels(split))
+                                      n_superpixels=TC.paper_superpixels(split))
     print(f"fixture split and cache ready in {time.perf_counter() - t0:.0f} s: {split}")
-    data = T.StreamingDistillData(split, cache)
-    cmd = [sys.executable, "-m", "openess_lite.train", "--data", str(split), "--cache", str(cache),
+    data = DD.StreamingDistillData(split, cache)
+    cmd = [sys.executable, "-m", "openess_lite.commands.train", "--data", str(split), "--cache", str(cache),
            "--steps", str(args.steps), "--device", "cpu", "--workers", str(args.workers),
            "--threads", str(args.threads), "--no-progress"] + (["--preset", "paper"] if args.preset == "paper" else [])
     if args.batch_size:
@@ -102,7 +103,7 @@ def main() -> int:
         return done.returncode
     peak_gb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024 / 1e9  # Linux: KiB
     figures = {"samples": len(data), "resolution": [data.samples.height, data.samples.width], "steps": args.steps,
-               "preset": args.preset, "batch_size": args.batch_size or T.TrainConfig().batch_size,
+               "preset": args.preset, "batch_size": args.batch_size or TC.TrainConfig().batch_size,
                "workers": args.workers,
                "peak_rss_gb": round(peak_gb, 2), "target_gb": TARGET_GB,
                "in_memory_path_would_hold_gb": round(in_memory_bytes(data) / 1e9, 1), "train_wall_s": round(wall, 1),

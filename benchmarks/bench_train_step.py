@@ -30,12 +30,14 @@ import time
 
 import torch
 
+from openess_lite import distill_data as DD
 from openess_lite import train as T
+from openess_lite import train_config as TC
 
 H, W, N, CLASSES = 112, 160, 64, 11
 
 
-def toy_data(frame: str, seed: int = 0) -> T.DistillData:
+def toy_data(frame: str, seed: int = 0) -> DD.DistillData:
     """Random tensors with the bundled split's shapes (see the module docstring)."""
     g = torch.Generator().manual_seed(seed)
     inputs = torch.randn(N, 5, H, W, generator=g) * (torch.rand(N, 1, H, W, generator=g) < 0.3)
@@ -44,7 +46,7 @@ def toy_data(frame: str, seed: int = 0) -> T.DistillData:
     fh, fw = (28, 40) if frame == "ssl" else (14, 20)
     labels = {r: torch.randint(0, CLASSES, (N, H, W), generator=g) for r in ("maskclip", "dense_teacher")}
     text = {r: torch.randn(CLASSES, 128, generator=g) for r in ("maskclip", "dense_teacher")}
-    return T.DistillData(inputs, torch.randint(0, CLASSES, (N, H, W), generator=g), superpixels,
+    return DD.DistillData(inputs, torch.randint(0, CLASSES, (N, H, W), generator=g), superpixels,
                          torch.randn(N, 128, fh, fw, generator=g), labels, text,
                          torch.zeros(N, dtype=torch.long), [f"c{i}" for i in range(CLASSES)])
 
@@ -52,7 +54,7 @@ def toy_data(frame: str, seed: int = 0) -> T.DistillData:
 class Contender:
     """One variant: its own model copy (same init) and optimiser, so variants never share state."""
 
-    def __init__(self, name: str, data: T.DistillData, cfg: T.TrainConfig, pooled: bool):
+    def __init__(self, name: str, data: DD.DistillData, cfg: TC.TrainConfig, pooled: bool):
         self.name, self.data, self.cfg = name, data, cfg
         self.model = T.build_model(cfg, data).train()
         if pooled:  # an instance attribute hides the class's native stride: compute_losses pools
@@ -83,12 +85,12 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     data = toy_data(args.frame)
-    cfg = T.TrainConfig(method="openess", steps=10_000)
+    cfg = TC.TrainConfig(method="openess", steps=10_000)
     contenders = [Contender("native", data, cfg, pooled=False),
                   Contender("upsample+pool", data, cfg, pooled=True)]
     if args.parts:
-        contenders += [Contender("f2e_only (native)", data, T.TrainConfig(method="f2e_only"), pooled=False),
-                       Contender("t2e_only (native)", data, T.TrainConfig(method="dense_teacher"), pooled=False)]
+        contenders += [Contender("f2e_only (native)", data, TC.TrainConfig(method="f2e_only"), pooled=False),
+                       Contender("t2e_only (native)", data, TC.TrainConfig(method="dense_teacher"), pooled=False)]
     for c in contenders:
         for s in range(2):
             c.step(s, record=False)                       # warm-up: allocator, oneDNN primitives

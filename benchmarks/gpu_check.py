@@ -2,7 +2,7 @@
 
 Writes (once) a small DSEC-sized fixture split and its teacher cache (``benchmarks/paper_fixture.py``:
 640x440 samples from the fixtures' procedural street, cache with the real layout and synthetic
-contents), trains ``--steps`` steps of :func:`openess_lite.train.paper_config` (E2VID-width
+contents), trains ``--steps`` steps of :func:`openess_lite.train_config.paper_config` (E2VID-width
 frame2voxel network, batch 8, AdamW + cosine, F2E + T2E at full resolution) through the streaming
 DataLoader, and prints steps/s and samples/s (after ``--warmup`` untimed steps), the peak GPU memory,
 the last loss, and the hours the full preset would take at that speed on DSEC-Semantic (30 epochs of
@@ -26,7 +26,10 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import paper_fixture  # noqa: E402  (the benchmarks' shared fixture writer, beside this file)
 
+from openess_lite import distill_data as DD  # noqa: E402
+from openess_lite import distributed as DIST  # noqa: E402
 from openess_lite import train as T  # noqa: E402
+from openess_lite import train_config as TC  # noqa: E402
 
 DSEC_TRAIN_SAMPLES = 8082
 """Labelled samples of DSEC-Semantic's train split (the issue's count)."""
@@ -44,15 +47,15 @@ def main() -> int:
     p.add_argument("--dir", default=str(Path(tempfile.gettempdir()) / "openess_gpu_check"))
     p.add_argument("--out", default=None, help="also write the figures as JSON")
     args = p.parse_args()
-    device = T.resolve_device(args.device)
+    device = DIST.resolve_device(args.device)
     folder = Path(args.dir)
     folder.mkdir(parents=True, exist_ok=True)
     split = paper_fixture.write_samples(folder / f"dsec_fixture_{args.samples}.h5", args.samples)
     cache = paper_fixture.write_cache(split, folder / f"dsec_fixture_{args.samples}.cache.h5",
-                                      n_superpixels=T.paper_superpixels(split))
+                                      n_superpixels=TC.paper_superpixels(split))
     overrides = {"steps": args.steps} | ({"batch_size": args.batch_size} if args.batch_size else {})
-    cfg = T.paper_config(split, **overrides)
-    data = T.StreamingDistillData(split, cache, cfg.setting)
+    cfg = TC.paper_config(split, **overrides)
+    data = DD.StreamingDistillData(split, cache, cfg.setting)
     stamps = []
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
@@ -76,7 +79,7 @@ def main() -> int:
                "peak_gpu_memory_gib": round(peak, 2), "last_loss": result.history[-1]["loss"] if result.history else None,
                "non_finite_steps": bad[:10], "torch": torch.__version__,
                # the full preset on DSEC-Semantic's train split at this speed: 30 epochs of 8,082 samples
-               "expected_hours_paper_preset_dsec": round(T.PAPER_TRAINING["epochs"] * DSEC_TRAIN_SAMPLES
+               "expected_hours_paper_preset_dsec": round(TC.PAPER_TRAINING["epochs"] * DSEC_TRAIN_SAMPLES
                                                          / (steps_per_s * cfg.batch_size) / 3600, 2)}
     for k, v in figures.items():
         print(f"{k:>22}: {v}")

@@ -15,8 +15,10 @@ import torch
 
 from openess_lite import cache as C
 from openess_lite import cli
+from openess_lite import distill_data as DD
 from openess_lite import events as E
 from openess_lite import train as T
+from openess_lite import train_config as TC
 from openess_lite.datasets.samples import SampleFile, SampleWriter
 from openess_lite.datasets.splits import resolve_splits
 from openess_lite.experiments.annotation_free import run_annotation_free
@@ -291,8 +293,8 @@ def test_run_record_holds_no_absolute_path(toy_splits, tmp_path, monkeypatch):
 
 
 def test_truncated_checkpoint_is_set_aside_and_the_run_starts_afresh(toy_cache, tmp_path):
-    data = T.load_distill_data(toy_cache["split"], toy_cache["path"], "frame2voxel", progress=False)
-    cfg = T.TrainConfig(steps=3, batch_size=2, warmup_steps=1, feat_dim=8, f2e_dim=8,
+    data = DD.load_distill_data(toy_cache["split"], toy_cache["path"], "frame2voxel", progress=False)
+    cfg = TC.TrainConfig(steps=3, batch_size=2, warmup_steps=1, feat_dim=8, f2e_dim=8,
                         network_kwargs={"base": 4, "levels": 2}, checkpoint=str(tmp_path / "run.pt"))
     fresh = T.train(replace(cfg, checkpoint=str(tmp_path / "fresh.pt")), data, progress=False)
     T.train(cfg, data, progress=False)

@@ -30,7 +30,7 @@ def test_every_command_module_provides_parser_and_main(name):
 
 
 def test_reproduce_protocol_efficient_runs_the_annotation_efficient_study(monkeypatch, tmp_path):
-    from openess_lite import reproduce
+    from openess_lite.commands import reproduce
 
     calls = []
     monkeypatch.setattr(reproduce, "run_efficient", lambda out, data, **kw: calls.append((out, data, kw)))

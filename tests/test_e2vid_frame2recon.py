@@ -18,8 +18,9 @@ import torch
 import torch.nn.functional as F
 
 from openess_lite import cli
+from openess_lite import distill_data as DD
 from openess_lite import events as E
-from openess_lite import train as T
+from openess_lite import train_config as TC
 from openess_lite.datasets.samples import SampleFile
 from openess_lite.encodings.voxel import voxel_grid
 from openess_lite.models import e2vid as E2V
@@ -69,34 +70,34 @@ def random_window(n, height, width, seed=0):
 def test_frame2recon_input_is_e2vids_reconstruction(e2vid):
     H, W = 40, 56                                          # 784 events per grid: 2000 events are 3 grids
     ev = random_window(2000, H, W)
-    encoder = T.SampleEncoder("frame2recon", H, W, e2vid_checkpoint=e2vid["path"])
+    encoder = DD.SampleEncoder("frame2recon", H, W, e2vid_checkpoint=e2vid["path"])
     got = encoder(ev, 0)
     assert got.shape == (1, H, W) and 0 <= float(got.min()) and float(got.max()) <= 1
     torch.testing.assert_close(got, e2vid_by_hand(e2vid["model"], ev, H, W), atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(encoder(ev, 1), got)         # the state starts afresh for every window
     # not the kit's ReconNet, and the state carried over the earlier grids matters
-    assert not torch.allclose(T.SampleEncoder("frame2recon", H, W)(ev, 0), got, atol=1e-3)
+    assert not torch.allclose(DD.SampleEncoder("frame2recon", H, W)(ev, 0), got, atol=1e-3)
     assert not torch.allclose(e2vid_by_hand(e2vid["model"], ev[-784:], H, W), got, atol=1e-4)
     record = encoder.reconstruction
     assert record == {"network": "E2VID", "file": "E2VID_tiny.pth.tar", "sha256": file_sha256(e2vid["path"]),
                       "config": dict(e2vid["model"].config)}
-    assert T.SampleEncoder("frame2recon", H, W).reconstruction["network"] != "E2VID"
+    assert DD.SampleEncoder("frame2recon", H, W).reconstruction["network"] != "E2VID"
 
 
 def test_an_e2vid_checkpoint_needs_frame2recon(e2vid, tmp_path):
     with pytest.raises(ValueError, match="frame2recon"):
-        T.SampleEncoder("frame2voxel", 8, 8, e2vid_checkpoint=e2vid["path"])
+        DD.SampleEncoder("frame2voxel", 8, 8, e2vid_checkpoint=e2vid["path"])
     with pytest.raises(FileNotFoundError, match="rpg_e2vid"):
-        T.SampleEncoder("frame2recon", 8, 8, e2vid_checkpoint=tmp_path / "absent.pth.tar")
+        DD.SampleEncoder("frame2recon", 8, 8, e2vid_checkpoint=tmp_path / "absent.pth.tar")
 
 
 def test_two_paper_preset_steps_on_e2vid_reconstructions(e2vid, tmp_path):
     fx = load_bench_module("paper_fixture")
     split = fx.write_samples(tmp_path / "ddd17.h5", 4, "ddd17", distinct=2)     # 352 x 200, 32,000 events
-    cache = fx.write_cache(split, tmp_path / "ddd17.cache.h5", n_superpixels=T.paper_superpixels(split))
-    cfg = T.paper_config(split, steps=2, batch_size=2, setting="frame2recon")
+    cache = fx.write_cache(split, tmp_path / "ddd17.cache.h5", n_superpixels=TC.paper_superpixels(split))
+    cfg = TC.paper_config(split, steps=2, batch_size=2, setting="frame2recon")
     assert cfg.setting == "frame2recon" and cfg.network_kwargs == {}             # the kit's recon network
-    data = T.StreamingDistillData(split, cache, "frame2recon", e2vid_checkpoint=e2vid["path"])
+    data = DD.StreamingDistillData(split, cache, "frame2recon", e2vid_checkpoint=e2vid["path"])
     with SampleFile(split) as sf:
         ev = sf.events(3)
     torch.testing.assert_close(data[3]["input"], e2vid_by_hand(e2vid["model"], ev, 200, 352), atol=1e-5, rtol=1e-5)

@@ -14,7 +14,7 @@ import torch
 import openess_lite
 from openess_lite import cache as C
 from openess_lite import cli
-from openess_lite import reproduce as R
+from openess_lite.commands import reproduce as R
 from openess_lite.datasets.samples import SampleFile
 from openess_lite.datasets.splits import resolve_splits
 from openess_lite.experiments import study as S

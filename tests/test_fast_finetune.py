@@ -18,7 +18,9 @@ from openess_lite import experiments as P
 from openess_lite.experiments.finetune import _train_early_stopped
 from openess_lite.evaluate import fit_linear_head
 from openess_lite.models.event_seg import channel_argmax
-from openess_lite.train import TrainConfig, evaluate_model, iter_predictions, load_checkpoint, train
+from openess_lite.evaluate import evaluate_model, iter_predictions
+from openess_lite.train import load_checkpoint, train
+from openess_lite.train_config import TrainConfig
 
 from bench_modules import load_bench_module
 from test_fast_zero_shot import INPUTS, model_and_text  # one copy of the models and inputs

@@ -15,6 +15,7 @@ import torch.nn.functional as F
 
 from openess_lite import losses as L
 from openess_lite import train as T
+from openess_lite import train_config as TC
 from openess_lite.models import EventSegModel, ModelConfig
 from openess_lite.models.heads import ProjectionHead
 
@@ -89,7 +90,7 @@ def test_a_zero_length_projection_scores_zero_without_nan_gradients():
 def _toy_step(text_dim=48, seed=4):
     g = torch.Generator().manual_seed(seed)
     B, H, W, C = 2, 16, 24, 6
-    cfg = T.TrainConfig(method="openess", feat_dim=8, network_kwargs={"base": 4, "levels": 2})
+    cfg = TC.TrainConfig(method="openess", feat_dim=8, network_kwargs={"base": 4, "levels": 2})
     torch.manual_seed(seed)
     model = EventSegModel(ModelConfig("frame2voxel", 5, 10, text_dim, C, cfg.feat_dim, cfg.f2e_dim,
                                       cfg.network_kwargs)).train()

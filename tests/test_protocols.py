@@ -6,7 +6,7 @@ import torch
 from toy_data import W
 
 from openess_lite import experiments as P
-from openess_lite import train as T
+from openess_lite import train_config as TC
 
 ARCH = dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2})
 
@@ -128,7 +128,7 @@ def test_finetune_trains_on_the_budget_only(toy, tmp_path):
 
 def test_checkpoint_roundtrip_and_finetune_from_it(toy, tmp_path):
     model = P.random_model("frame2voxel", toy["tr"], **ARCH)
-    cfg = T.TrainConfig(method="random", steps=0, **ARCH)
+    cfg = TC.TrainConfig(method="random", steps=0, **ARCH)
     path = P.checkpoint_from_model(model, cfg, tmp_path / "init.pt")
     again = P.model_from_checkpoint(path)
     x = toy["tr"].inputs[:1].float()

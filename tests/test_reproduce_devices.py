@@ -1,6 +1,6 @@
 """``--device``, ``--amp``, ``--workers`` on ``openess reproduce`` and on the efficient study (issue 15).
 
-The options are the training command's (``train.add_device_args``, one definition); the default,
+The options are the training command's (``commands.options.add_device_args``, one definition); the default,
 and ``--device cpu`` said out loud, give the same run as before the options existed; an
 unavailable device fails before any work starts; the values reach every training run and every
 evaluation (captured by wrapping the library's ``train`` / ``evaluate_model`` / ``linear_probe``).
@@ -14,8 +14,10 @@ import pytest
 import torch
 
 from openess_lite import cli
-from openess_lite import reproduce as R
 from openess_lite import train as T
+from openess_lite.commands import options
+from openess_lite.commands import reproduce as R
+from openess_lite.commands import train as train_command
 from openess_lite.experiments import annotation_free as AF
 from openess_lite.experiments import study as S
 
@@ -48,12 +50,12 @@ def _parse(configure, argv):
 # --- the options: one definition, the same defaults --------------------------------------------
 
 
-@pytest.mark.parametrize("configure", [R.configure_parser, S.configure_parser, T.configure_parser])
+@pytest.mark.parametrize("configure", [R.configure_parser, S.configure_parser, train_command.configure_parser])
 def test_every_command_takes_the_training_commands_device_options(configure):
-    required = ["--data", "x.h5"] if configure is T.configure_parser else []
-    default = T.device_kwargs(_parse(configure, required))
+    required = ["--data", "x.h5"] if configure is train_command.configure_parser else []
+    default = options.device_kwargs(_parse(configure, required))
     assert default == {"device": torch.device("cpu"), "amp": False, "workers": 0}
-    explicit = T.device_kwargs(_parse(configure, required + ["--device", "cpu", "--workers", "2"]))
+    explicit = options.device_kwargs(_parse(configure, required + ["--device", "cpu", "--workers", "2"]))
     assert explicit == {"device": torch.device("cpu"), "amp": False, "workers": 2}
 
 

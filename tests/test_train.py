@@ -4,7 +4,10 @@ import pytest
 import torch
 
 from openess_lite import cache as C
+from openess_lite import distill_data as DD
+from openess_lite import evaluate as EV
 from openess_lite import train as T
+from openess_lite import train_config as TC
 
 
 from toy_data import H, W, make_toy_split, toy_teachers
@@ -16,14 +19,14 @@ def data(tmp_path_factory):
     split = make_toy_split(d / "toy.h5")
     teachers = toy_teachers(H, W)
     cache = C.build_cache(split, d / "cache.h5", C.CacheParams(n_superpixels=8), teachers=teachers, progress=False)
-    return T.load_distill_data(split, cache, "frame2voxel", progress=False)
+    return DD.load_distill_data(split, cache, "frame2voxel", progress=False)
 
 
 def small(**kw):
     base = dict(steps=4, batch_size=3, warmup_steps=1, feat_dim=8, f2e_dim=8,
                 network_kwargs={"base": 4, "levels": 2})
     base.update(kw)
-    return T.TrainConfig(**base)
+    return TC.TrainConfig(**base)
 
 
 def test_batch_indices_fixed_size_and_cover_each_epoch():
@@ -37,8 +40,8 @@ def test_batch_indices_fixed_size_and_cover_each_epoch():
 
 
 def test_lr_schedule_warmup_then_cosine():
-    cfg = T.TrainConfig(steps=100, warmup_steps=10, min_lr_ratio=0.1)
-    f = [T.lr_factor(s, cfg) for s in range(101)]
+    cfg = TC.TrainConfig(steps=100, warmup_steps=10, min_lr_ratio=0.1)
+    f = [T.schedule_factor(s, cfg) for s in range(101)]
     assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)
     assert f[10] == pytest.approx(1.0) and f[100] == pytest.approx(0.1)
     assert f[55] == pytest.approx(0.1 + 0.9 * 0.5)  # half-way through the cosine
@@ -139,23 +142,23 @@ def test_init_from_and_frozen_backbone(data, tmp_path):
 def test_random_and_evaluation(data):
     r = T.train(small(method="random"), data, progress=False)
     assert r.history == []
-    m = T.evaluate_model(r.model, data, r.config)
+    m = EV.evaluate_model(r.model, data, r.config)
     assert set(m) == {"miou", "acc", "iou", "miou_official"} and len(m["iou"]) == 11
     # the official form: every class counts, an absent one (NaN here) as 0
     assert m["miou_official"] == pytest.approx(sum(0.0 if v != v else v for v in m["iou"]) / 11)
-    pl = T.evaluate_pseudo_labels(data)
+    pl = EV.evaluate_pseudo_labels(data)
     assert set(pl) == {"maskclip", "dense_teacher"}
 
 
 def test_bad_configs():
     with pytest.raises(ValueError, match="unknown method"):
-        T.TrainConfig(method="magic")
+        TC.TrainConfig(method="magic")
     with pytest.raises(ValueError, match="label_fraction"):
-        T.TrainConfig(label_fraction=0.0)
+        TC.TrainConfig(label_fraction=0.0)
     with pytest.raises(ValueError, match="steps"):
-        T.TrainConfig(steps=-1)
+        TC.TrainConfig(steps=-1)
     with pytest.raises(ValueError, match="unknown TrainConfig"):
-        T.config_from_dict({"method": "openess", "epochs": 3})
+        TC.config_from_dict({"method": "openess", "epochs": 3})
     with pytest.raises(FileNotFoundError):
         T.load_checkpoint("/nonexistent/ckpt.pt")
 
@@ -165,10 +168,10 @@ def test_subset_cache_gives_matching_data(tmp_path):
     teachers = toy_teachers(H, W)
     cache = C.build_cache(split, tmp_path / "c.h5", C.CacheParams(n_superpixels=8), teachers=teachers,
                           indices=[5, 2], progress=False)
-    sub = T.load_distill_data(split, cache, "frame2voxel", progress=False)
+    sub = DD.load_distill_data(split, cache, "frame2voxel", progress=False)
     full_cache = C.build_cache(split, tmp_path / "f.h5", C.CacheParams(n_superpixels=8), teachers=teachers,
                                progress=False)
-    full = T.load_distill_data(split, full_cache, "frame2voxel", progress=False)
+    full = DD.load_distill_data(split, full_cache, "frame2voxel", progress=False)
     assert len(sub) == 2
     for a, b in [(sub.labels, full.labels), (sub.inputs, full.inputs), (sub.superpixels, full.superpixels),
                  (sub.sequence, full.sequence)]:

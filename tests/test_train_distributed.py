@@ -1,4 +1,4 @@
-"""Multi-process training (issue 15 item 3): ``torchrun --nproc-per-node 2 -m openess_lite.train`` on the
+"""Multi-process training (issue 15 item 3): ``torchrun --nproc-per-node 2 -m openess_lite.commands.train`` on the
 CPU (gloo) follows the one-process loss curve of the same global batch, resumes from rank 0's checkpoint
 and evaluates once.
 
@@ -17,7 +17,9 @@ import sys
 import pytest
 
 from openess_lite import cache as C
+from openess_lite import distill_data as DD
 from openess_lite import train as T
+from openess_lite import train_config as TC
 
 from toy_data import H, W, make_toy_split, toy_teachers
 
@@ -32,7 +34,7 @@ def free_port() -> int:
 
 def run_torchrun(args, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    cmd = [TORCHRUN, "--nproc-per-node", "2", "--master-port", str(free_port()), "-m", "openess_lite.train", *args,
+    cmd = [TORCHRUN, "--nproc-per-node", "2", "--master-port", str(free_port()), "-m", "openess_lite.commands.train", *args,
            "--no-progress", "--threads", "1"]
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-4000:]
@@ -55,8 +57,8 @@ def test_two_processes_follow_one_process_resume_and_evaluate_once(tmp_path):
     assert two["world_size"] == 2 and two["resumed_from"] == 2 and len(two["history"]) == 4
     assert set(two["metrics"]) >= {"miou", "miou_official", "acc"}
 
-    cfg = T.TrainConfig(steps=4, batch_size=4, seed=0)
-    one = T.train(cfg, T.StreamingDistillData(split, tmp_path / "toy.cache.h5"), progress=False)
+    cfg = TC.TrainConfig(steps=4, batch_size=4, seed=0)
+    one = T.train(cfg, DD.StreamingDistillData(split, tmp_path / "toy.cache.h5"), progress=False)
     for a, b in zip(one.history, two["history"]):
         for k in ("loss", "f2e", "t2e"):
             assert b[k] == pytest.approx(a[k], rel=0.02), (a["step"], k, a[k], b[k])

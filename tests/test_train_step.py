@@ -3,8 +3,10 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from openess_lite import distill_data as DD
 from openess_lite import losses as L
 from openess_lite import train as T
+from openess_lite import train_config as TC
 from openess_lite.models import build_event_network
 
 
@@ -30,7 +32,7 @@ def test_odd_sizes_crop_to_ceil_half():
 def _toy(n=4, h=32, w=48):
     g = torch.Generator().manual_seed(0)
     sp = torch.arange(h * w).reshape(h, w) // 97 % 12
-    return T.DistillData(torch.randn(n, 5, h, w, generator=g), torch.randint(0, 3, (n, h, w), generator=g),
+    return DD.DistillData(torch.randn(n, 5, h, w, generator=g), torch.randint(0, 3, (n, h, w), generator=g),
                          sp.expand(n, h, w).clone(), torch.randn(n, 6, 8, 12, generator=g),
                          {"dense_teacher": torch.randint(0, 3, (n, h, w), generator=g),
                           "maskclip": torch.randint(0, 3, (n, h, w), generator=g)},
@@ -40,7 +42,7 @@ def _toy(n=4, h=32, w=48):
 
 def test_compute_losses_at_stride_two_reads_the_native_map():
     data = _toy()
-    cfg = T.TrainConfig(method="openess", batch_size=2, feat_dim=8, f2e_dim=8, flip=False)
+    cfg = TC.TrainConfig(method="openess", batch_size=2, feat_dim=8, f2e_dim=8, flip=False)
     model = T.build_model(cfg, data).train()
     batch = T.make_batch(data, cfg, 0)
     torch.manual_seed(1)
@@ -57,7 +59,7 @@ def test_compute_losses_at_stride_two_reads_the_native_map():
 
 def test_other_loss_strides_still_pool_the_full_map():
     data = _toy()
-    cfg = T.TrainConfig(method="f2e_only", batch_size=2, feat_dim=8, f2e_dim=8, flip=False, loss_stride=4)
+    cfg = TC.TrainConfig(method="f2e_only", batch_size=2, feat_dim=8, f2e_dim=8, flip=False, loss_stride=4)
     model = T.build_model(cfg, data).train()
     batch = T.make_batch(data, cfg, 0)
     got = T.compute_losses(model, batch, data, cfg)["f2e"]

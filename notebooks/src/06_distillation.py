@@ -45,6 +45,9 @@ from openess_lite import losses as L
 from openess_lite import train as T
 from openess_lite.datasets.labels import colorize, class_names
 from openess_lite.datasets.synthetic import split_path
+from openess_lite.distill_data import load_distill_data
+from openess_lite.evaluate import evaluate_model
+from openess_lite.train_config import TrainConfig
 
 # torch's default threads (every core): building this notebook's teacher cache is most of its time,
 # and it runs faster on more cores
@@ -127,7 +130,7 @@ print("superpixels in this frame:", int(tc.superpixels[i].max()) + 1)
 # %% [markdown]
 # ## 2 · One training step
 #
-# `train.load_distill_data` puts the split's encoded events (5-bin voxel grids, the frame2voxel
+# `distill_data.load_distill_data` puts the split's encoded events (5-bin voxel grids, the frame2voxel
 # setting) and the cache together as in-memory tensors. The model is the event network (an
 # E2VID-like UNet, `models.VoxelUNet`) plus three 1x1 heads: the **F2E head** and the **frame
 # head** map event and frame features into one shared space, the **text head** maps event
@@ -150,8 +153,8 @@ print("superpixels in this frame:", int(tc.superpixels[i].max()) + 1)
 # far worse for zero-shot argmax, so training does not use it by default.
 
 # %%
-data = T.load_distill_data(train_file, cache_path, "frame2voxel", progress=False)
-cfg = T.TrainConfig(method="openess", steps=STEPS, batch_size=8, alpha=1.0, warmup_steps=5)
+data = load_distill_data(train_file, cache_path, "frame2voxel", progress=False)
+cfg = TrainConfig(method="openess", steps=STEPS, batch_size=8, alpha=1.0, warmup_steps=5)
 model = T.build_model(cfg, data)
 batch = T.make_batch(data, cfg, step=0)
 print({k: tuple(v.shape) for k, v in batch.items()})
@@ -185,7 +188,7 @@ assert torch.isclose(step_losses["loss"], step_losses["f2e"] + cfg.alpha * step_
 
 # %%
 for method in ("maskclip", "dense_teacher"):
-    c = T.TrainConfig(method=method)
+    c = TrainConfig(method=method)
     l = T.compute_losses(model, T.make_batch(data, c, 0), data, c)
     print(f"{method:>14}: pseudo-labels from {c.label_source!r}, f2e={float(l['f2e']):.1f}, t2e={float(l['t2e']):.3f}")
     assert float(l["f2e"]) == 0.0 and float(l["t2e"]) > 0
@@ -193,7 +196,7 @@ for method in ("maskclip", "dense_teacher"):
 # %% [markdown]
 # ## 3 · A live run
 #
-# AdamW, a linear warm-up then cosine decay of the learning rate (`train.lr_factor`), a fixed batch size (the same
+# AdamW, a linear warm-up then cosine decay of the learning rate (`train.schedule_factor`), a fixed batch size (the same
 # tensor shapes every step: no allocator fragmentation in long CPU runs), seeded batches.
 # A few dozen steps on a few dozen samples: enough to see both losses fall.
 
@@ -222,9 +225,9 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     test_cache = C.build_cache(test_file, WORK / "test_cache.h5", C.CacheParams(n_superpixels=100),
                                indices=range(0, 80, 8), progress=False)
-test = T.load_distill_data(test_file, test_cache, "frame2voxel", progress=False)
-trained = T.evaluate_model(result.model, test, cfg)
-untrained = T.evaluate_model(T.train(T.TrainConfig(method="random"), data, progress=False).model, test, cfg)
+test = load_distill_data(test_file, test_cache, "frame2voxel", progress=False)
+trained = evaluate_model(result.model, test, cfg)
+untrained = evaluate_model(T.train(TrainConfig(method="random"), data, progress=False).model, test, cfg)
 print(f"random init: acc {untrained['acc']:.1f}  mIoU {untrained['miou']:.1f}")
 print(f"{STEPS} steps  : acc {trained['acc']:.1f}  mIoU {trained['miou']:.1f}")
 assert trained["acc"] > untrained["acc"]
@@ -240,10 +243,10 @@ assert trained["acc"] > untrained["acc"]
 
 # %%
 tiny = dict(steps=4, batch_size=4, feat_dim=8, f2e_dim=8, network_kwargs={"base": 4, "levels": 2})
-straight = T.train(T.TrainConfig(**tiny), data, progress=False)
+straight = T.train(TrainConfig(**tiny), data, progress=False)
 ckpt = str(WORK / "tiny.pt")
-T.train(T.TrainConfig(**tiny, checkpoint=ckpt, checkpoint_every=1), data, stop_after=2, progress=False)  # "Ctrl-C" after 2
-resumed = T.train(T.TrainConfig(**tiny, checkpoint=ckpt, checkpoint_every=1), data, progress=False)
+T.train(TrainConfig(**tiny, checkpoint=ckpt, checkpoint_every=1), data, stop_after=2, progress=False)  # "Ctrl-C" after 2
+resumed = T.train(TrainConfig(**tiny, checkpoint=ckpt, checkpoint_every=1), data, progress=False)
 print("resumed from step", resumed.resumed_from)
 same = all(torch.equal(a, b) for a, b in zip(straight.model.state_dict().values(), resumed.model.state_dict().values()))
 assert resumed.resumed_from == 2 and same

@@ -46,9 +46,9 @@ from scipy import stats
 from openess_lite import DATA_DIR
 from openess_lite import cache as C
 from openess_lite import evaluate as ev
-from openess_lite import train as T
 from openess_lite.datasets.labels import class_names
 from openess_lite.datasets.synthetic import split_path
+from openess_lite.distill_data import load_distill_data
 from openess_lite.experiments.annotation_free import TEACHER_ROWS
 from openess_lite.models import load_model
 from openess_lite.viz import prediction_gallery
@@ -83,7 +83,7 @@ params = C.CacheParams(**info["run"]["cache_params"])
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     cache_path = C.build_cache(test_file, None, params, indices=indices, progress=False)   # None: the kit's cache
-test = T.load_distill_data(test_file, cache_path, info["model_config"].setting, progress=False)
+test = load_distill_data(test_file, cache_path, info["model_config"].setting, progress=False)
 print(len(test), "test samples; text embeddings", tuple(test.text_embeddings[text_role].shape))
 
 # %% [markdown]
@@ -119,7 +119,7 @@ print("features", tuple(feats.shape), "-> prediction", tuple(pred.shape))
 # Everything in percent, like the paper.
 
 # %%
-pred_all = T.predict(model, test, text)
+pred_all = ev.predict(model, test, text)
 cm = ev.confusion_matrix(pred_all, test.labels, len(NAMES))
 ours = ev.metrics_from_confusion(cm)
 print(f"OpenESS (events only): mIoU {ours['miou']:.2f}  acc {ours['acc']:.2f}")
@@ -195,7 +195,7 @@ print("my_miou agrees with evaluate.metrics_from_confusion")
 # data, different models, so compare orderings, not values.
 
 # %%
-teachers_on_frames = {f"{r} pseudo-labels on frames (teacher)": m for r, m in T.evaluate_pseudo_labels(test).items()}
+teachers_on_frames = {f"{r} pseudo-labels on frames (teacher)": m for r, m in ev.evaluate_pseudo_labels(test).items()}
 results = {"openess": ours}
 candidates = [DATA_DIR.parents[1] / "results" / "summary.json",         # your own `openess reproduce` run
               DATA_DIR.parent / "annotation_free" / "summary.json"]      # the run bundled with the kit
@@ -413,7 +413,7 @@ assert test_part["alpha1_minus_bundled_max_abs"] < 0.5
 # ### END SOLUTION
 
 # %%
-teacher_iou = np.nan_to_num(np.array(T.evaluate_pseudo_labels(test)[text_role]["iou"], float))
+teacher_iou = np.nan_to_num(np.array(ev.evaluate_pseudo_labels(test)[text_role]["iou"], float))
 event_iou = np.nan_to_num(np.array(ours["iou"], float))
 x = np.arange(len(NAMES))
 fig, ax = plt.subplots(figsize=(10, 3))
