@@ -168,7 +168,7 @@ print("your mask matches datasets.splits.budget_mask")
 # \min_{W, b}\ \sum_{(x, y)\ \text{labelled}} \mathrm{CE}\big(W f_{evt}(x, y) + b,\ y(x, y)\big),$$
 # a multinomial logistic regression over pixels (`P.fit_linear_head`: features standardised per
 # channel, so a random network's features get a fair probe, then folded back into $W, b$). It is
-# the model's own `classifier` head, a 1×1 convolution, so evaluation is the usual `train.predict`.
+# the model's own `classifier` head, a 1×1 convolution, so evaluation is the usual `evaluate.predict`.
 
 # %%
 N_PIXELS = 15_000 if SMALL else 20_000
@@ -449,7 +449,7 @@ for p in tuned:
 #
 # * Run a small study yourself: `python -m openess_lite.experiments --quick --out results/quick`
 #   (minutes); an interrupted run resumes at the next cell.
-# * Probe a network distilled with F2E only (`method="f2e_only"` in `train.TrainConfig`): which
+# * Probe a network distilled with F2E only (`method="f2e_only"` in `train_config.TrainConfig`): which
 #   classes does the text-free objective separate, and which need T2E?
 # * Next, notebook 09: the same distilled features, queried with free text prompts in the
 #   open-vocabulary playground.
