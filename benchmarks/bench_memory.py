@@ -1,4 +1,4 @@
-"""Peak memory of training on a large split (issue 15 item 1): batch-bounded, not split-bounded.
+"""Peak memory of training on a large split: batch-bounded, not split-bounded.
 
 Writes (once) a ``--samples``-sample fixture split at DSEC-Semantic's 640x440 and its teacher cache
 (``benchmarks/paper_fixture.py``: the fixtures' procedural street; the cache has the real layout and
@@ -8,7 +8,7 @@ split and the cache are read batch by batch), and reports the child's peak resid
 Beside it, what the in-memory path (``distill_data.load_distill_data``) would have to hold for the same
 split, computed from the shapes (it is not run: it would not fit).
 
-Run (the issue's measurement; writing the 2,000 samples takes a while, once):
+Run (writing the 2,000 samples takes a while, once):
     taskset -c 1 env MALLOC_ARENA_MAX=2 python benchmarks/bench_memory.py --samples 2000 --steps 20
     (add ``--out benchmarks/memory_results.json --conditions "how the machine was loaded"`` to bundle it)
 Quick check of the script:  python benchmarks/bench_memory.py --samples 32 --steps 2 --batch-size 2

@@ -1,4 +1,4 @@
-"""GPU check (issue 15 item 8): 200 steps of the paper preset on fixture files, at most 5 minutes on one GPU.
+"""GPU check: 200 steps of the paper preset on fixture files, at most 5 minutes on one GPU.
 
 Writes (once) a small DSEC-sized fixture split and its teacher cache (``benchmarks/paper_fixture.py``:
 640x440 samples from the fixtures' procedural street, cache with the real layout and synthetic
@@ -32,7 +32,7 @@ from openess_lite import train as T  # noqa: E402
 from openess_lite import train_config as TC  # noqa: E402
 
 DSEC_TRAIN_SAMPLES = 8082
-"""Labelled samples of DSEC-Semantic's train split (the issue's count)."""
+"""Labelled samples of DSEC-Semantic's train split."""
 
 
 def main() -> int:

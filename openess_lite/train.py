@@ -183,7 +183,7 @@ def compute_losses(model: EventSegModel, batch: dict, data: DistillData, cfg: Tr
     """
     feats, batch = loss_grid_features(model, batch, cfg.loss_stride)      # (B, feat_dim, H/s, W/s)
     mask = batch["event_mask"] if cfg.event_mask else None
-    f2e = t2e = ce = feats.sum() * 0.0
+    f2e = t2e = ce = feats.sum() * 0.0           # a term the method does not use: 0, on feats' graph and device
     if cfg.method in F2E_METHODS:
         f2e = f2e_over_global_batch(model, feats, batch["frame_features"], batch["superpixels"], mask, cfg)
     if cfg.method in T2E_METHODS:
@@ -192,7 +192,7 @@ def compute_losses(model: EventSegModel, batch: dict, data: DistillData, cfg: Tr
     if cfg.method == "supervised":
         ce = F.cross_entropy(model.classifier(feats), batch["labels"], ignore_index=IGNORE_INDEX)
     alpha = cfg.alpha if cfg.method == "openess" else 1.0
-    loss = total_loss(f2e, t2e, alpha) + ce          # f2e + alpha * t2e (alpha >= 0 checked), + ce
+    loss = total_loss(f2e, t2e, alpha) + ce      # L = f2e + alpha * t2e (total_loss checks alpha >= 0), + ce
     return {"f2e": f2e, "t2e": t2e, "ce": ce, "loss": loss}
 
 
@@ -282,6 +282,8 @@ def save_checkpoint(path, model, opt, sched, step: int, history: list, cfg: Trai
 
 
 def load_checkpoint(path) -> dict:
+    """A training checkpoint's dict (see :func:`save_checkpoint`); FileNotFoundError if missing,
+    :class:`~openess_lite.safe_io.CorruptFileError` if unreadable, ValueError if not a checkpoint."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
@@ -406,9 +408,9 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
     for step, batch in enumerate(bar, start):
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
         with autocast():
-            losses = objective(batch)
+            losses = objective(batch)                  # compute_losses: {'f2e', 't2e', 'ce', 'loss'}
         opt.zero_grad(set_to_none=True)
-        scaler.scale(losses["loss"]).backward()
+        scaler.scale(losses["loss"]).backward()        # the scaler is a no-op without float16 amp
         scaler.step(opt)
         scaler.update()
         record = {"step": step, "lr": sched.get_last_lr()[0], **_logged(losses, world)}

@@ -1,4 +1,4 @@
-"""``--preset paper`` (issue 15 item 4): the paper's settings from the split's class set, and 2 steps of
+"""``--preset paper``: the paper's settings from the split's class set, and 2 steps of
 it on fixture files (DDD17's 352x200, the preset's network, optimiser and losses; batch 2 instead of 8
 to keep a CPU test short), streamed through the DataLoader."""
 import math

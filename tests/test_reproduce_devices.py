@@ -1,4 +1,4 @@
-"""``--device``, ``--amp``, ``--workers`` on ``openess reproduce`` and on the efficient study (issue 15).
+"""``--device``, ``--amp``, ``--workers`` on ``openess reproduce`` and on the efficient study.
 
 The options are the training command's (``commands.options.add_device_args``, one definition); the default,
 and ``--device cpu`` said out loud, give the same run as before the options existed; an

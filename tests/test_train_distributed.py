@@ -1,4 +1,4 @@
-"""Multi-process training (issue 15 item 3): ``torchrun --nproc-per-node 2 -m openess_lite.commands.train`` on the
+"""Multi-process training: ``torchrun --nproc-per-node 2 -m openess_lite.commands.train`` on the
 CPU (gloo) follows the one-process loss curve of the same global batch, resumes from rank 0's checkpoint
 and evaluates once.
 

@@ -1,4 +1,4 @@
-"""Streaming data (issue 15): the split and its teacher cache read batch by batch through a
+"""Streaming data: the split and its teacher cache read batch by batch through a
 DataLoader give the same batches, the same training and the same evaluation as the in-memory data."""
 import pytest
 import torch

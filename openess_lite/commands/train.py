@@ -99,8 +99,9 @@ def main(args) -> int:
                       "reconstruction": data.encoder.reconstruction,
                       "resumed_from": result.resumed_from, "history": result.history}
             if args.test:
-                test = StreamingDistillData(args.test, _cache_for(args.test, args.test_cache, m, 0, 1, args.teacher_dir),
-                                            cfg.setting, seed=cfg.seed, e2vid_checkpoint=args.e2vid_checkpoint)
+                test_cache = _cache_for(args.test, args.test_cache, m, 0, 1, args.teacher_dir)
+                test = StreamingDistillData(args.test, test_cache, cfg.setting, seed=cfg.seed,
+                                            e2vid_checkpoint=args.e2vid_checkpoint)
                 record["metrics"] = evaluate_model(result.model, test, cfg, workers=args.workers)
                 print(f"test mIoU {record['metrics']['miou']:.2f} (official: all classes, absent = 0: "
                       f"{record['metrics']['miou_official']:.2f}), acc {record['metrics']['acc']:.2f}")
