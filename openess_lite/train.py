@@ -48,7 +48,6 @@ paper's budget protocol; :func:`openess_lite.datasets.splits.budget_mask`).
 """
 from __future__ import annotations
 
-import argparse
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -479,19 +478,3 @@ from .distill_data import SampleEncoder, encode_split, load_distill_data  # noqa
 from .evaluate import evaluate_model, evaluate_pseudo_labels, predict  # noqa: E402,F401  MERGE-ALIAS
 from .train_config import config_from_dict  # noqa: E402,F401  MERGE-ALIAS
 
-
-def add_device_args(parser: argparse.ArgumentParser) -> None:  # MERGE-ALIAS: a copy of commands.options'
-    """``--device``, ``--amp``, ``--workers`` (see :func:`openess_lite.commands.options.add_device_args`)."""
-    parser.add_argument("--device", default="cpu", help="auto | cpu | cuda | mps (default cpu: deterministic; "
-                        "auto = CUDA when available)")
-    parser.add_argument("--amp", action="store_true", help="mixed precision (CUDA only)")
-    parser.add_argument("--workers", type=int, default=0, help="DataLoader worker processes (default 0)")
-
-
-def device_kwargs(args) -> dict:  # MERGE-ALIAS: a copy of commands.options'
-    """``{'device', 'amp', 'workers'}`` (see :func:`openess_lite.commands.options.device_kwargs`)."""
-    device = resolve_device(args.device)
-    check_amp(device, bool(args.amp))
-    if int(args.workers) < 0:
-        raise ValueError(f"--workers must be >= 0, got {args.workers}")
-    return {"device": device, "amp": bool(args.amp), "workers": int(args.workers)}

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 from .datasets.samples import SampleFile
 from .losses import DENOMINATORS
-from .superpixels import PRESETS as SUPERPIXEL_PRESETS
+from .superpixels import SUPERPIXEL_PRESETS
 
 METHODS = ("openess", "maskclip", "dense_teacher", "f2e_only", "random", "supervised")
 PSEUDO_LABEL_SOURCE = {"maskclip": "maskclip", "dense_teacher": "dense_teacher"}
@@ -211,7 +211,7 @@ def paper_config(split_path, **overrides) -> TrainConfig:
 
 
 def paper_superpixels(split_path) -> int:
-    """The superpixel count M of the paper for a split's dataset (``superpixels.PRESETS``: 100 / 25)."""
+    """The superpixel count M of the paper for a split's dataset (``superpixels.SUPERPIXEL_PRESETS``: 100 / 25)."""
     with SampleFile(split_path) as sf:
         return SUPERPIXEL_PRESETS[paper_dataset(sf.attrs.get("class_set", ""))]
 

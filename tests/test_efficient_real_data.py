@@ -13,10 +13,13 @@ import torch
 
 import openess_lite
 from openess_lite import cache as C
+from openess_lite import frozen_teachers as FT
 from openess_lite import cli
+from openess_lite.commands import efficient_study as ES
 from openess_lite.commands import reproduce as R
 from openess_lite.datasets.samples import SampleFile
 from openess_lite.datasets.splits import resolve_splits
+from openess_lite.experiments import cells as CS
 from openess_lite.experiments import study as S
 from openess_lite.experiments.report import BUNDLED_STUDY
 from openess_lite.safe_io import file_sha256
@@ -47,7 +50,7 @@ def run_tiny(toy_splits, out, cfg, **kw):
 
 def parse(args):
     parser = argparse.ArgumentParser()
-    S.configure_parser(parser)
+    ES.configure_parser(parser)
     return parser.parse_args(args)
 
 
@@ -68,7 +71,7 @@ def test_default_identity_is_the_bundled_studys():
     assert S._identity(cfg, teacher_ids, "synthetic") == config["identity"]
     assert S._identity(cfg, teacher_ids, "synthetic", None) == config["identity"]
     assert {c["identity"] for c in bundled["cells"]} == {config["identity"]}
-    keys = {S.cell_key(*c) for c in S.study_cells(cfg)}
+    keys = {CS.cell_key(*c) for c in S.study_cells(cfg)}
     assert {c["key"] for c in bundled["cells"]} <= keys
 
 
@@ -83,7 +86,7 @@ def test_a_study_with_a_teacher_dir_distils_the_real_teachers_under_its_own_name
     config = r["config"]["table3"]
     # the config records each role's file by name and hash, and no path of this machine
     for role, path in files.items():
-        spec = C.REAL_TEACHERS[role]
+        spec = FT.REAL_TEACHERS[role]
         entry = config["teacher_dir"][role]
         assert (entry["kind"], entry["file"], entry["sha256"]) == ("real", path.name, file_sha256(path))
         assert (entry["model"], entry["tag"], entry["readout"]) == (spec.model, spec.tag, spec.readout)
@@ -102,7 +105,7 @@ def test_a_study_with_a_teacher_dir_distils_the_real_teachers_under_its_own_name
     _, _, bundled_ids = S.study_teachers(train_path, class_set)
     bundled_identity = S._identity(cfg, bundled_ids, str(toy_splits["train"]))
     assert config["identity"] != bundled_identity
-    bundled_store = S.CellStore(out / "cells", bundled_identity)
+    bundled_store = CS.CellStore(out / "cells", bundled_identity)
     assert all(bundled_store.get(c["key"]) is None for c in r["cells"])
     # and its pre-training checkpoints are named after the real teachers
     ckpts = list((out / "checkpoints").glob("*.pt"))
@@ -169,7 +172,7 @@ def test_an_e2vid_checkpoint_needs_a_frame2recon_cell_and_an_e2vid_file(e2vid, t
     with pytest.raises(ValueError, match="runs no frame2recon cell"):
         run_tiny(toy_splits, out, tiny_config("frame2voxel"), e2vid_checkpoint=e2vid["path"])
     with pytest.raises(ValueError, match="runs no frame2recon cell"):          # --quick studies voxels only
-        S.main(parse(["--quick", "--data", str(toy_splits["train"]), "--out", str(out),
+        ES.main(parse(["--quick", "--data", str(toy_splits["train"]), "--out", str(out),
                       "--e2vid-checkpoint", str(e2vid["path"])]))
     with pytest.raises(FileNotFoundError, match="rpg_e2vid"):
         run_tiny(toy_splits, out, tiny_config("frame2recon"), e2vid_checkpoint=tmp_path / "absent.pth.tar")
@@ -182,10 +185,10 @@ def test_an_e2vid_checkpoint_needs_a_frame2recon_cell_and_an_e2vid_file(e2vid, t
 def test_reproduce_and_the_study_command_hand_both_options_to_the_study(monkeypatch, tmp_path):
     calls = []
     monkeypatch.setattr(R, "run_efficient", lambda out, data, **kw: calls.append(kw))
-    monkeypatch.setattr(S, "run_efficient", lambda out, data, **kw: calls.append(kw))
+    monkeypatch.setattr(ES, "run_efficient", lambda out, data, **kw: calls.append(kw))
     options = ["--teacher-dir", str(tmp_path / "teachers"), "--e2vid-checkpoint", str(tmp_path / "e2vid.pth.tar")]
     assert cli.main(["reproduce", "--protocol", "efficient", "--out", str(tmp_path), *options]) == 0
-    assert S.main(parse(["--out", str(tmp_path), *options])) == 0
+    assert ES.main(parse(["--out", str(tmp_path), *options])) == 0
     assert len(calls) == 2
     for kw in calls:
         assert (kw["teacher_dir"], kw["e2vid_checkpoint"]) == (str(tmp_path / "teachers"),

@@ -81,7 +81,8 @@
 
 # %%
 from openess_lite import cache as C
-from openess_lite.cache import FRAME_TEACHERS, TEACHER_ROLES
+from openess_lite.cache import FRAME_TEACHERS
+from openess_lite.frozen_teachers import TEACHER_ROLES
 
 # the kit column of the table, read from the library
 print("CLIP teachers by cache role:", TEACHER_ROLES)
@@ -136,7 +137,7 @@ import numpy as np
 from openess_lite import events as E
 from openess_lite.datasets.labels import DSEC11_NAMES, IGNORE_INDEX, colorize
 from openess_lite.datasets.samples import SampleFile
-from openess_lite.datasets.synthetic import split_path
+from openess_lite.datasets.synthetic_split import split_path
 
 test_split = SampleFile(split_path("test"))
 sample = test_split[0]
@@ -219,14 +220,14 @@ plt.show()
 # | frames → superpixels; superevents | `superpixels.py` |
 # | encoding → event network; projection heads; E2VID, ReconNet, LIF; `load_model` | `models/` |
 # | F2E and T2E | `losses.py` |
-# | teacher outputs computed once per split | `cache.py` |
+# | teacher outputs computed once per split; the frozen teachers as the cache sees them | `cache.py`, `frozen_teachers.py` |
 # | distillation and its annotation-free baselines | `train.py` |
 # | the experiments: annotation-free run, label budgets, linear probing, ablations | `experiments/` |
 # | how the bundled weights were trained (teachers, ReconNet), run by command | `recipes/` |
 # | confusion matrix, mIoU, accuracy, zero-shot prediction by text | `evaluate.py` |
 # | the main job end to end (`openess reproduce`) | `reproduce.py` |
 # | plots and the prompt playground | `viz.py`, `widgets.py` |
-# | the `openess` command; assignments and their autograder | `cli.py`, `assignments.py`, `grade.py` |
+# | the `openess` command and its sub-commands; assignments and their autograder | `cli.py`, `commands/`, `assignments.py`, `grade.py` |
 #
 # The cell below reads the package and the notebooks themselves, so this map cannot silently go
 # stale: it checks that every module of the table exists, and prints each module's own one-line
@@ -242,9 +243,9 @@ import openess_lite
 from openess_lite.assignments import default_notebook_dir
 
 in_table = ["events.py", "simulate.py", "synthetic", "datasets", "encodings", "clip",
-            "superpixels.py", "models", "losses.py", "cache.py", "train.py", "experiments",
-            "recipes", "evaluate.py", "reproduce.py", "viz.py", "widgets.py", "cli.py", "assignments.py",
-            "grade.py"]
+            "superpixels.py", "models", "losses.py", "cache.py", "frozen_teachers.py", "train.py", "experiments",
+            "recipes", "evaluate.py", "reproduce.py", "viz.py", "widgets.py", "cli.py", "commands",
+            "assignments.py", "grade.py"]
 missing = [name for name in in_table if not (openess_lite.PACKAGE_DIR / name).exists()]
 assert not missing, f"the table names modules that do not exist: {missing}"
 
