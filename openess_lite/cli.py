@@ -20,9 +20,10 @@ from pathlib import Path
 
 # command -> (module, one-line help)
 COMMANDS = {
-    "reproduce": ("openess_lite.reproduce", "the main job: build the split and cache, train, evaluate, write results/"),
-    "train": ("openess_lite.train", "train one method on a sample file (streaming; --device, --preset paper; "
-                                    "also under torchrun)"),
+    "reproduce": ("openess_lite.commands.reproduce", "the main job: build the split and cache, train, evaluate, "
+                                                     "write results/"),
+    "train": ("openess_lite.commands.train", "train one method on a sample file (streaming; --device, "
+                                             "--preset paper; also under torchrun)"),
     "efficient-study": ("openess_lite.commands.efficient_study",
                         "the annotation-efficient study with every option (Tables 3 and 4, superpixels; "
                         "reproduce --protocol efficient runs its defaults)"),

@@ -33,7 +33,7 @@ def test_every_command_module_provides_parser_and_main(name):
 
 
 def test_reproduce_protocol_efficient_runs_the_annotation_efficient_study(monkeypatch, tmp_path):
-    from openess_lite import reproduce
+    from openess_lite.commands import reproduce
 
     calls = []
     monkeypatch.setattr(reproduce, "run_efficient", lambda out, data, **kw: calls.append((out, data, kw)))
@@ -44,25 +44,18 @@ def test_reproduce_protocol_efficient_runs_the_annotation_efficient_study(monkey
                                                    "device": torch.device("cpu"), "amp": False, "workers": 0})]
 
 
-# modules outside the command layer that still parse arguments, each with what it runs
-NOT_YET_IN_THE_COMMAND_LAYER = {
-    "openess_lite.train": "openess train",                 # MERGE: moves to commands/ with the train split
-    "openess_lite.reproduce": "openess reproduce",         # MERGE: likewise
-}
-
-
 def test_command_line_code_lives_in_the_command_layer():
     """Every ``configure_parser`` is in ``openess_lite/commands/`` and every command module there
-    is wired into ``COMMANDS`` (``subsample`` holds options two of them share)."""
+    is wired into ``COMMANDS`` (``subsample`` and ``options`` hold options several of them share)."""
     package = Path(cli.__file__).parent
     outside = sorted(".".join(("openess_lite", *p.relative_to(package).with_suffix("").parts))
                      for p in package.rglob("*.py") if p.parent.name != "commands"
                      and any(isinstance(n, ast.FunctionDef) and n.name == "configure_parser"
                              for n in ast.walk(ast.parse(p.read_text()))))
-    assert outside == sorted(NOT_YET_IN_THE_COMMAND_LAYER)
+    assert outside == [], f"command-line code outside openess_lite/commands/: {outside}"
     wired = {module for module, _ in cli.COMMANDS.values()}
     commands = {f"openess_lite.commands.{p.stem}" for p in (package / "commands").glob("*.py")
-                if p.stem not in ("__init__", "subsample")}
+                if p.stem not in ("__init__", "subsample", "options")}
     assert commands <= wired
 
 

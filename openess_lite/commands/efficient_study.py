@@ -21,7 +21,7 @@ import torch
 from ..experiments.report import INITS, merge_studies
 from ..experiments.study import PARTS, pack_cells, run_efficient
 from ..models import SETTINGS
-from ..train import add_device_args, device_kwargs
+from .options import add_device_args, device_kwargs
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
