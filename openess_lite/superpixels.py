@@ -33,7 +33,6 @@ from .datasets.labels import IGNORE_INDEX
 
 SUPERPIXEL_PRESETS = {"dsec": 100, "ddd17": 25}
 """Superpixel counts the paper uses per dataset (SLIC ``n_segments``)."""
-PRESETS = SUPERPIXEL_PRESETS  # MERGE-ALIAS: remove after merge (train.py imports superpixels.PRESETS)
 
 DEFAULT_COMPACTNESS = 10.0
 """SLIC's colour-vs-space trade-off on Lab images: 10 gives compact, edge-following regions

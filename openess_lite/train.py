@@ -469,12 +469,3 @@ __all__ = ["model_config", "build_model", "batch_indices", "make_batch", "StepBa
            "compute_losses", "loss_grid_features", "f2e_over_global_batch", "t2e_through_folded_head",
            "schedule_factor", "make_optimizer", "save_checkpoint", "load_checkpoint", "train", "TrainResult"]
 
-
-# ---------------------------------------------------------------------------------------------
-# MERGE-ALIAS: remove after merge. Names that moved out of this module, kept here for the library
-# modules that still import them from ``train`` (experiments/*, widgets.py).
-# ---------------------------------------------------------------------------------------------
-from .distill_data import SampleEncoder, encode_split, load_distill_data  # noqa: E402,F401  MERGE-ALIAS
-from .evaluate import evaluate_model, evaluate_pseudo_labels, predict  # noqa: E402,F401  MERGE-ALIAS
-from .train_config import config_from_dict  # noqa: E402,F401  MERGE-ALIAS
-

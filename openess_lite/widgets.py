@@ -30,8 +30,8 @@ from IPython.display import display
 
 from . import clip
 from .datasets.samples import SampleFile
+from .distill_data import encode_split
 from .frozen_teachers import standin_teacher, state_dict_hash
-from .train import encode_split
 from .viz import label_picture, show_similarity
 
 PROMPT_PRESETS = {

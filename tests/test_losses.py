@@ -9,7 +9,7 @@ import torch.nn.functional as F
 
 from openess_lite import losses as L
 from openess_lite.models.heads import ProjectionHead, f2e_heads, text_head
-from openess_lite.train import TrainConfig
+from openess_lite.train_config import TrainConfig
 
 
 

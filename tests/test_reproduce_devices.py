@@ -14,6 +14,8 @@ import pytest
 import torch
 
 from openess_lite import cli
+from openess_lite import distributed as DIST
+from openess_lite import evaluate as ev
 from openess_lite import train as T
 from openess_lite.commands import efficient_study as ES
 from openess_lite.commands import options
@@ -111,11 +113,12 @@ ASKED = {"device": torch.device("cpu", 0), "amp": True, "workers": 3}   # distin
 
 
 def test_annotation_free_forwards_device_amp_workers_to_every_run(toy_splits, tmp_path, monkeypatch):
-    monkeypatch.setattr(T, "check_amp", lambda device, amp: None)      # amp=True stands for a CUDA run
+    for module in (T, DIST):                                          # the run's check and train()'s
+        monkeypatch.setattr(module, "check_amp", lambda device, amp: None)   # amp=True stands for a CUDA run
     train = _Recorder(T.train, ("device", "amp", "workers"))
-    evaluate = _Recorder(T.evaluate_model, ("workers",))
+    evaluate = _Recorder(ev.evaluate_model, ("workers",))
     monkeypatch.setattr(T, "train", train)
-    monkeypatch.setattr(T, "evaluate_model", evaluate)
+    monkeypatch.setattr(ev, "evaluate_model", evaluate)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         AF.run_annotation_free(str(toy_splits["train"]), test=str(toy_splits["test"]), steps=1, n_superpixels=8,

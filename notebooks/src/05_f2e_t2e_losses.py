@@ -65,7 +65,7 @@ from openess_lite.datasets.labels import DSEC11_NAMES
 from openess_lite.encodings import voxel_grid
 from openess_lite.simulate import frames_to_events
 from openess_lite.synthetic.world import TEST_SEEDS, make_scene
-from openess_lite.train import TrainConfig
+from openess_lite.train_config import TrainConfig
 
 torch.set_num_threads(1)
 torch.manual_seed(0)

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from ..cache import FRAME_TEACHERS
-from ..experiments.annotation_free import BUNDLE_DIR, DEFAULT_STEPS, QUICK_STEPS, bundle_run
+from ..experiments.annotation_free import ANNOTATION_FREE_DIR, DEFAULT_STEPS, QUICK_STEPS, bundle_run
 from ..experiments.study import run_efficient
 from ..models import SETTINGS
 from ..reproduce import run, run_frame_teachers
@@ -49,7 +49,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frame-teachers", nargs="+", default=None, choices=sorted(FRAME_TEACHERS),
                         help="the frame-teacher study: run once per frame teacher (baselines once) into "
                              "OUT/frame_teachers/ and compare OpenESS across them (e.g. --frame-teachers ssl dense vit)")
-    parser.add_argument("--bundle", nargs="?", const=str(BUNDLE_DIR), default=None, metavar="DIR",
+    parser.add_argument("--bundle", nargs="?", const=str(ANNOTATION_FREE_DIR), default=None, metavar="DIR",
                         help="after the run, copy summary.json, run.json and the tables into DIR "
                              "(default data/annotation_free/) for the README and notebook quotes; with "
                              "--frame-teachers, the first frame teacher's run and the study's comparison")
@@ -60,7 +60,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="teachers from DIR instead of the bundled ones, one weights file per role: the paper's "
                              "real backbones ViT-B-16.openai.<suffix> (MaskCLIP) and "
                              "convnext_large_d_320.laion2b_s29b_b131k_ft_soup.<suffix> (FC-CLIP's CLIP), suffix "
-                             ".safetensors/.bin/.pt/.pth (openess_lite.cache.fetch_real_teacher writes them), or "
+                             ".safetensors/.bin/.pt/.pth (openess_lite.frozen_teachers.fetch_real_teacher writes them), or "
                              "<bundled-name>.pt checkpoints (openess-synthetic-vit.pt, openess-synthetic-dense.pt)")
     parser.add_argument("--e2vid-checkpoint", default=None, metavar="PATH",
                         help="with --setting frame2recon (or --protocol efficient: its frame2recon cells): the "

@@ -1,6 +1,6 @@
 """``openess train-recon``: train (or resume) the small event-to-intensity network, ReconNet.
 
-The recipe is :func:`openess_lite.recipes.recon.train_recon_net` (L1 + SSIM on the synthetic
+The recipe is :func:`openess_lite.recipes.recon_net.train_recon_net` (L1 + SSIM on the synthetic
 world's true intensity, a CPU-time budget, a checkpoint every epoch); afterwards the command
 scores it against the other reconstructions on the test split
 (:func:`openess_lite.models.recon_net.evaluate_reconstructions`).

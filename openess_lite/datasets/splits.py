@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from .samples import SampleFile, check_same_layout
-from .synthetic import split_path
+from .synthetic_split import split_path
 
 
 def resolve_splits(data: str, test: str | None) -> tuple[Path, Path | None, str]:

@@ -39,8 +39,11 @@ import torch
 
 from .. import DATA_DIR
 from .. import cache as C
+from .. import distill_data as DD
+from .. import distributed as DIST
 from .. import evaluate as ev
 from .. import train as T
+from .. import train_config as TC
 from ..datasets.labels import class_names as dataset_class_names
 from ..datasets.splits import holdout_by_sequence, resolve_splits, split_size
 from ..models import load_model, save_model
@@ -58,7 +61,6 @@ INTERVAL_METHOD = ("paired by seed: mean of the per-seed differences d_s = OpenE
                    "95 % Student-t interval mean +- t(0.975, n-1) * std(d, ddof=1) / sqrt(n)")
 ANNOTATION_FREE_DIR = DATA_DIR.parent / "annotation_free"
 """Where the bundled annotation-free run is kept (``data/annotation_free/``)."""
-BUNDLE_DIR = ANNOTATION_FREE_DIR  # MERGE-ALIAS: remove after merge (reproduce.py imports the old name)
 """Where ``openess reproduce --bundle`` puts the default 3-seed run (``data/annotation_free/``)."""
 BUNDLE_FILES = ("summary.json", "run.json", "table1_annotation_free.md", "table1_annotation_free.json",
                 "per_class_iou.md", "per_class_iou.json", "table1_seeds.md", "table1_seeds.json")
@@ -68,7 +70,7 @@ STUDY_FILES = ("frame_teachers.md", "frame_teachers.json")
 
 def method_configs(setting: str, steps: int, seed: int = 0, methods=RESULT_METHODS, **overrides) -> dict:
     """The runs of the annotation-free table, sharing everything but the objective."""
-    base = T.TrainConfig(setting=setting, steps=steps, seed=seed, **overrides)
+    base = TC.TrainConfig(setting=setting, steps=steps, seed=seed, **overrides)
     return {m: replace(base, method=m) for m in methods}
 
 
@@ -104,8 +106,8 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
     """
     t_start = time.time()
     out = Path(out)
-    device = T.resolve_device(device)           # an unavailable device or amp off CUDA fails before any work
-    T.check_amp(device, amp)
+    device = DIST.resolve_device(device)           # an unavailable device or amp off CUDA fails before any work
+    DIST.check_amp(device, amp)
     train_kw = {"device": device, "amp": bool(amp), "workers": int(workers)}
     seeds = _check_seeds([seed] if seeds is None else seeds)
     methods = tuple(methods)
@@ -117,7 +119,7 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
     params = C.CacheParams(n_superpixels=n_superpixels, dataset=class_set, frame_teacher=frame_teacher)
     size = split_size(train_path)
     # which reconstruction frame2recon reads; a checkpoint for another setting, or a bad one, fails here
-    reconstruction = T.SampleEncoder(setting, *size, e2vid_checkpoint=e2vid_checkpoint).reconstruction
+    reconstruction = DD.SampleEncoder(setting, *size, e2vid_checkpoint=e2vid_checkpoint).reconstruction
     teachers = teacher_set(size, params, teacher_dir)
     params = C.with_teacher_readouts(params, teachers)   # a real backbone brings its own readout
     variants = (C.real_teacher_tag(teachers),
@@ -135,9 +137,9 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
     timings["cache_s"] = time.time() - t0
     t0 = time.time()
     encode_kw = {"e2vid_checkpoint": e2vid_checkpoint} if e2vid_checkpoint is not None else {}
-    train_data = T.load_distill_data(train_path, caches["train"], setting, progress=progress, **encode_kw)
+    train_data = DD.load_distill_data(train_path, caches["train"], setting, progress=progress, **encode_kw)
     if test_path is not None:
-        test_data = T.load_distill_data(test_path, caches["test"], setting, progress=progress, **encode_kw)
+        test_data = DD.load_distill_data(test_path, caches["test"], setting, progress=progress, **encode_kw)
     else:
         is_test = holdout_by_sequence(train_data.sequence)
         train_data, test_data = (train_data.subset(torch.nonzero(~is_test).squeeze(1)),
@@ -155,13 +157,13 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
             cfg = replace(cfg, checkpoint=str(out / "checkpoints" / checkpoint_name(setting, method, s, variants)))
             configs[s][method] = cfg
             r = T.train(cfg, train_data, progress=progress, **train_kw)
-            per_seed[s][method] = T.evaluate_model(r.model, test_data, cfg, workers=train_kw["workers"])
+            per_seed[s][method] = ev.evaluate_model(r.model, test_data, cfg, workers=train_kw["workers"])
             if s == seeds[0]:
                 first[method] = r
             timings[f"{method}_seed{s}_s"] = time.time() - t0
             log(f"seed {s} {method:>14}: test mIoU {per_seed[s][method]['miou']:.2f}  "
                 f"acc {per_seed[s][method]['acc']:.2f}  ({timings[f'{method}_seed{s}_s']:.0f} s)")
-    teacher_rows = {TEACHER_ROWS[r]: m for r, m in T.evaluate_pseudo_labels(test_data).items()}
+    teacher_rows = {TEACHER_ROWS[r]: m for r, m in ev.evaluate_pseudo_labels(test_data).items()}
 
     summary = summarize_seeds(per_seed)
     means = {m: summary[m] for m in methods}
@@ -445,7 +447,7 @@ def export_finished_run(out, path, seed: int | None = None) -> Path:
     found = sorted((out / "checkpoints").glob(f"*_openess_seed{seed}.pt"))
     if len(found) != 1:
         raise FileNotFoundError(f"expected one OpenESS checkpoint of seed {seed} in {out / 'checkpoints'}, found {found}")
-    cfg = replace(T.config_from_dict(run["configs"]["openess"]), seed=seed, checkpoint=str(found[0]))
+    cfg = replace(TC.config_from_dict(run["configs"]["openess"]), seed=seed, checkpoint=str(found[0]))
     ckpt = T.load_checkpoint(found[0])
     if ckpt["config"] != cfg.identity() or ckpt["step"] < cfg.steps:
         raise ValueError(f"{found[0]} is not the finished OpenESS run recorded in {out / 'run.json'}")
@@ -459,6 +461,6 @@ def export_finished_run(out, path, seed: int | None = None) -> Path:
 
 
 __all__ = ["RESULT_METHODS", "BASELINES", "TEACHER_ROWS", "DEFAULT_STEPS", "QUICK_STEPS", "CONFIDENCE",
-           "INTERVAL_METHOD", "ANNOTATION_FREE_DIR", "BUNDLE_DIR", "BUNDLE_FILES", "STUDY_FILES", "method_configs", "teacher_set", "run_annotation_free",
+           "INTERVAL_METHOD", "ANNOTATION_FREE_DIR", "BUNDLE_FILES", "STUDY_FILES", "method_configs", "teacher_set", "run_annotation_free",
            "summarize_seeds", "result_methods", "fmt_mean_std", "seed_table", "write_seed_tables", "run_frame_teacher_study",
            "compare_frame_teachers", "frame_teacher_table", "bundle_run", "export_model", "export_finished_run"]

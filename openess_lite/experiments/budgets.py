@@ -11,7 +11,7 @@ import torch
 from ..datasets.labels import class_names
 from ..datasets.samples import SampleFile
 from ..datasets.splits import budget_mask
-from ..train import DistillData, encode_split
+from ..distill_data import DistillData, encode_split
 
 BUDGETS = (0.01, 0.05, 0.10, 0.20)
 

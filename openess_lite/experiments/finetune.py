@@ -19,8 +19,10 @@ from .. import frozen_teachers as FT
 from ..datasets.splits import budget_mask, sequence_indices, split_size
 from ..datasets.synthetic_split import split_path
 from ..models import load_model
-from ..train import (TrainConfig, build_model, config_from_dict, evaluate_model, load_checkpoint,
-                     load_distill_data, save_checkpoint, train)
+from ..distill_data import load_distill_data
+from ..evaluate import evaluate_model
+from ..train import build_model, load_checkpoint, save_checkpoint, train
+from ..train_config import TrainConfig, config_from_dict
 from .annotation_free import method_configs
 
 

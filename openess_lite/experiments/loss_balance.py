@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 from .. import cache as C
+from .. import distill_data as DD
 from .. import evaluate as ev
 from .. import train as T
 from ..datasets.splits import holdout_by_sequence, resolve_splits, split_size
@@ -138,7 +139,7 @@ def run_cell(key: str, data: dict, steps: int, checkpoint_dir: Path, progress: b
     cfg = replace(cfg, alpha=alpha, checkpoint=str(checkpoint_dir / name))
     t0 = time.time()
     r = T.train(cfg, train_data, progress=progress)
-    metrics = T.evaluate_model(r.model, eval_data, cfg)
+    metrics = ev.evaluate_model(r.model, eval_data, cfg)
     return {**{k: metrics[k] for k in ("miou", "acc", "iou")}, "key": key, "alpha": alpha,
             "loss_terms": loss_terms(r.history), "seconds": time.time() - t0}
 
@@ -151,8 +152,8 @@ def load_parts(progress: bool) -> dict:
     teachers = C.teacher_set(split_size(train_path), params)
     caches = {p: C.build_cache(path, params=params, teachers=teachers, progress=progress)
               for p, path in (("train", train_path), ("test", test_path))}
-    train_data = T.load_distill_data(train_path, caches["train"], "frame2voxel", progress=progress)
-    test_data = T.load_distill_data(test_path, caches["test"], "frame2voxel", progress=progress)
+    train_data = DD.load_distill_data(train_path, caches["train"], "frame2voxel", progress=progress)
+    test_data = DD.load_distill_data(test_path, caches["test"], "frame2voxel", progress=progress)
     held = holdout_by_sequence(train_data.sequence)
     fit = train_data.subset(torch.nonzero(~held).squeeze(1))
     holdout = train_data.subset(torch.nonzero(held).squeeze(1))

@@ -10,8 +10,10 @@ import math
 import torch
 
 from ..datasets.labels import IGNORE_INDEX
-from ..evaluate import ConfusionMatrix, fit_linear_head  # the probe's head (one copy, also the frame card's)
-from ..train import TrainConfig, build_model, predict, resolve_device
+from ..distributed import resolve_device
+from ..evaluate import ConfusionMatrix, fit_linear_head, predict  # the probe's head: one copy, also the frame card's
+from ..train import build_model
+from ..train_config import TrainConfig
 
 
 @torch.no_grad()

@@ -52,11 +52,12 @@ from .. import cache as C
 from .. import frozen_teachers as FT
 from ..datasets.samples import SampleFile
 from ..datasets.splits import budget_mask, holdout_by_sequence, resolve_splits, sequence_indices, split_size
+from ..distill_data import SampleEncoder, load_distill_data
+from ..distributed import check_amp, resolve_device
 from ..evaluate import json_safe
 from ..models import SETTINGS
 from ..safe_io import file_sha256, portable_command, portable_record
 from ..superpixels import sam_superpixels, slic
-from ..train import SampleEncoder, check_amp, load_distill_data, resolve_device
 from .annotation_free import teacher_set
 from .budgets import BUDGETS, labelled_data
 from .cells import CellStore, cell_key, import_cells, pack_cells, selection_key, study_run_s, study_wall_s

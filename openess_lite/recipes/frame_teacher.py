@@ -233,7 +233,4 @@ def export_frame_teacher(ckpt_path, dest=None, command: str = "") -> Path:
     return save_frame_teacher(encoder, dest, meta)
 
 
-lr_factor = budget_lr_factor  # MERGE-ALIAS: remove after merge (recipes/teacher.py imports lr_factor from here)
-
-
 __all__ = ["FrameTeacherConfig", "budget_lr_factor", "build_bank", "train_frame_teacher", "export_frame_teacher"]

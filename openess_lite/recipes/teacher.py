@@ -53,11 +53,11 @@ from ..clip.prompts import DSEC11_VOCABULARY, MASKCLIP_TEMPLATES
 from ..clip.teacher import BUNDLED_TEACHERS, READOUTS, build_teacher, crop_size, teacher_config
 from ..datasets.labels import DSEC11_NAMES
 from ..datasets.samples import SampleFile
-from ..datasets.synthetic import split_path
+from ..datasets.synthetic_split import split_path
 from ..evaluate import confusion_matrix, json_safe, metrics_from_confusion
 from ..safe_io import load_or_set_aside, load_torch_file
 from ..synthetic import world as synthetic_world
-from .frame_teacher import lr_factor
+from .frame_teacher import budget_lr_factor
 from .teacher_data import (NUM_CLASSES, CaptionWriter, FrameBank, bank_from_sample_file, load_or_render_bank,
                            location_prior, make_caption_batch, rare_pixel_index, sample_boxes,
                            THIN_CLASSES)
@@ -265,7 +265,7 @@ def train_teacher(cfg: TeacherTrainConfig, bank: FrameBank | None = None, log=pr
         pos = positives(cap_f, crop_f)
         pos |= torch.eye(len(pos), dtype=torch.bool)
         for g in opt.param_groups:
-            g["lr"] = cfg.lr * lr_factor(cfg, step, progress())  # warm-up, then cosine
+            g["lr"] = cfg.lr * budget_lr_factor(cfg, step, progress())  # warm-up, then cosine
         img = model.encode_image(D.normalize_images(model, crops), normalize=True)
         txt = model.encode_text(tokenizer(captions), normalize=True)
         loss = multi_positive_clip_loss(img, txt, pos, model.logit_scale.exp().clamp(max=100))
