@@ -240,6 +240,7 @@ def _resolve(target: str):
 
 class forbid:
     """Within the ``with`` block, calling any of ``targets`` raises :class:`ForbiddenCallError`.
+    Taught in notebooks 01, 02, 03, 04, 05, 06, 06b, 07, 08 and 09.
 
     The hidden tests of an exercise run the student's function inside this block, with the library
     function the exercise asks for as the target, so an answer that simply calls the library
@@ -323,6 +324,7 @@ class forbid:
 def assert_close(actual, expected, *, atol: float = 1e-5, rtol: float = 0.0, what: str = "your result",
                  equal_nan: bool = False) -> None:
     """Assert that two arrays (numpy, torch or numbers) agree; say how much they differ if not.
+    Taught in notebooks 02, 03, 04, 05, 06, 07 and 09.
 
     Raises
     ------

@@ -79,7 +79,7 @@ _LEGACY_FRAME_TEACHERS = {"dense_teacher": "dense", "maskclip": "vit"}  # names 
 
 @dataclass(frozen=True)
 class CacheParams:
-    """Everything that changes what the cache holds (part of its key).
+    """Everything that changes what the cache holds (part of its key). Taught in notebook 06.
 
     Attributes
     ----------
@@ -223,7 +223,10 @@ def provenance_key(prov: dict) -> str:
 
 
 def read_provenance(cache_path) -> dict | None:
-    """The provenance of a complete cache file, or None if it is missing, partial or unreadable."""
+    """The provenance of a complete cache file, or None if it is missing, partial or unreadable.
+
+    Taught in notebook 06.
+    """
     cache_path = Path(cache_path)
     if not cache_path.exists():
         return None
@@ -248,7 +251,7 @@ def cache_is_valid(cache_path, prov: dict) -> bool:
 
 
 def default_cache_path(split_path, variant: str | None = None, key: str | None = None) -> Path:
-    """``<cache dir>/<split>-<hash of its folder>[-<variant>][-<key>].teacher_cache.h5``.
+    """``<cache dir>/<split>-<hash of its folder>[-<variant>][-<key>].teacher_cache.h5``. Taught in notebook 04.
 
     The cache dir is ``$OPENESS_CACHE_DIR`` or ``cache/`` at the repository root (git-ignored), not
     the split's own folder: a cache is rebuilt on demand and must not grow the bundled data. The
@@ -266,7 +269,10 @@ def default_cache_path(split_path, variant: str | None = None, key: str | None =
 
 
 def existing_caches(split_path) -> list:
-    """The complete teacher caches of a split in the cache dir (any parameters), newest first."""
+    """The complete teacher caches of a split in the cache dir (any parameters), newest first.
+
+    Taught in notebook 04.
+    """
     stem = default_cache_path(split_path).name[:-len(".teacher_cache.h5")]
     found = [p for p in default_cache_path(split_path).parent.glob(f"{stem}*.teacher_cache.h5")
              if read_provenance(p) is not None]
@@ -275,7 +281,7 @@ def existing_caches(split_path) -> list:
 
 def build_cache(split_path, cache_path=None, params: CacheParams | None = None, *,
                 teachers: dict | None = None, indices=None, batch_size: int = 16, progress: bool = True) -> Path:
-    """Compute the teacher outputs for every sample of a split and store them (once).
+    """Compute the teacher outputs for every sample of a split and store them (once). Taught in notebook 06.
 
     Parameters
     ----------
@@ -395,7 +401,7 @@ def _append(f: h5py.File, key: str, value: torch.Tensor, n_total: int) -> None:
 
 
 class TeacherCache:
-    """Read access to a complete cache; every array is loaded whole (the splits are small).
+    """Read access to a complete cache; every array is loaded whole (the splits are small). Taught in notebook 06.
 
     Attributes: ``superpixels`` (N, H, W) int64, ``pseudo_labels[role]`` (N, H, W) int64,
     ``clip_features[role]`` (N, D, h, w) float32, ``text_embeddings[role]`` (C, D) float32,

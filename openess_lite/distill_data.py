@@ -193,7 +193,7 @@ def _reconstructor(H, W):
 
 def load_distill_data(split_path, cache_path, setting: str = "frame2voxel", *, inputs: torch.Tensor | None = None,
                       progress: bool = True, **encode_kw) -> DistillData:
-    """Put a split and its teacher cache together (see :class:`DistillData`)."""
+    """Put a split and its teacher cache together (see :class:`DistillData`). Taught in notebook 06."""
     cache = TeacherCache(cache_path)
     idx = np.asarray(cache.indices)
     with SampleFile(split_path) as samples:

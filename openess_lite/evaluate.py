@@ -52,6 +52,7 @@ from .train_config import TrainConfig
 
 def segmentation_metrics(pred, target, num_classes: int, ignore_index: int = IGNORE_INDEX) -> dict:
     """mIoU, pixel accuracy and per-class IoU (percent) of a prediction against its labels.
+    Taught in notebooks 03 and 07.
 
     ``pred`` and ``target`` are integer label maps of the same shape (numpy or torch); pixels with
     ``target == ignore_index`` are not counted. A class present in neither has IoU ``NaN`` and is
@@ -91,7 +92,7 @@ class ConfusionMatrix:
 def fit_linear_head(X: torch.Tensor, y: torch.Tensor, num_classes: int, *, epochs: int = 300, lr: float = 0.05,
                     weight_decay: float = 1e-4, seed: int | None = 0, batch_size: int | None = None,
                     generator: torch.Generator | None = None):
-    """Multinomial logistic regression on frozen features: the point-wise linear probe's head.
+    """Multinomial logistic regression on frozen features: the point-wise linear probe's head. Taught in notebook 08.
 
     The one copy behind both probes: the event network's
     (:func:`openess_lite.experiments.probe.linear_probe`, full batch) and the frame teacher's card
@@ -163,7 +164,7 @@ def fit_linear_head(X: torch.Tensor, y: torch.Tensor, num_classes: int, *, epoch
 
 
 def zero_shot_logits(features: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
-    """Cosine similarity of every pixel's feature with every class's text embedding.
+    """Cosine similarity of every pixel's feature with every class's text embedding. Taught in notebook 09.
 
     Parameters
     ----------
@@ -187,7 +188,7 @@ def zero_shot_logits(features: torch.Tensor, text_embeddings: torch.Tensor) -> t
 
 
 def predict_zero_shot(features: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
-    """Open-vocabulary segmentation: the most similar text embedding per pixel.
+    """Open-vocabulary segmentation: the most similar text embedding per pixel. Taught in notebook 07.
 
     ``features (B, D, H, W)`` and ``text_embeddings (C, D)`` -> class ids ``(B, H, W)`` int64.
     """
@@ -242,6 +243,7 @@ def iter_predictions(model: EventSegModel, data, text_embeddings: torch.Tensor |
 def predict(model: EventSegModel, data, text_embeddings: torch.Tensor | None = None,
             batch_size: int = 16, classifier: bool = False) -> torch.Tensor:
     """Zero-shot predictions ``(N, H, W)`` (or through the linear classifier if ``classifier``);
+    Taught in notebook 07.
     for a large split use :func:`iter_predictions` (this holds all N maps)."""
     return torch.cat([p for p, _ in iter_predictions(model, data, text_embeddings, batch_size=batch_size,
                                                      classifier=classifier)])
@@ -256,6 +258,7 @@ def official_miou(iou) -> float:
 def evaluate_model(model: EventSegModel, data, cfg: TrainConfig, *, workers: int = 0) -> dict:
     """mIoU / acc / per-class IoU of a trained model on a split (zero-shot unless ``supervised``),
     accumulated batch by batch; ``miou_official``: :func:`official_miou` beside the kit's ``miou``
+    Taught in notebook 06.
     (which leaves absent classes out)."""
     cm = ConfusionMatrix(data.num_classes)
     for pred, labels in iter_predictions(model, data, data.text_embeddings[cfg.text_role],
@@ -267,7 +270,7 @@ def evaluate_model(model: EventSegModel, data, cfg: TrainConfig, *, workers: int
 
 
 def evaluate_pseudo_labels(data: DistillData) -> dict:
-    """The teachers' own frame pseudo-labels against the ground truth: ``{role: metrics}``."""
+    """The teachers' own frame pseudo-labels against the ground truth: ``{role: metrics}``. Taught in notebook 07."""
     out = {}
     for role, pl in data.pseudo_labels.items():
         cm = ConfusionMatrix(data.num_classes)
@@ -341,7 +344,7 @@ def fmt_cell(v, digits: int = 2) -> str:
 
 def annotation_free_table(results: dict, *, setting: str = "frame2voxel", dataset: str = "synthetic",
                           extra_rows: dict | None = None) -> str:
-    """Markdown table in the layout of the paper's Table 1 (annotation-free block).
+    """Markdown table in the layout of the paper's Table 1 (annotation-free block). Taught in notebook 07.
 
     Parameters
     ----------
@@ -374,7 +377,7 @@ def annotation_free_table(results: dict, *, setting: str = "frame2voxel", datase
 
 
 def per_class_table(results: dict, class_names, *, extra_rows: dict | None = None) -> str:
-    """Markdown table of per-class IoU (percent): one row per method, one column per class."""
+    """Markdown table of per-class IoU (percent): one row per method, one column per class. Taught in notebook 07."""
     names = list(class_names)
     lines = ["| Method | mIoU | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 2)]
     order = [m for m in TABLE1_ROWS if m in results] + [m for m in results if m not in TABLE1_ROWS]

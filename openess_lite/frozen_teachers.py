@@ -259,7 +259,7 @@ def standin_teacher(name: str, image_size=(112, 160), seed: int | None = None) -
 
 
 def teachers_available() -> bool:
-    """True when both bundled teacher weight files exist in ``data/synthetic/``."""
+    """True when both bundled teacher weight files exist in ``data/synthetic/``. Taught in notebook 06."""
     return all((DATA_DIR / f"teacher_{k}.pt").exists() for k in ("vit", "dense"))
 
 

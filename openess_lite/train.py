@@ -81,7 +81,7 @@ def model_config(cfg: TrainConfig, data: DistillData) -> ModelConfig:
 
 
 def build_model(cfg: TrainConfig, data: DistillData) -> EventSegModel:
-    """The model for a config and a data set, initialised from ``cfg.seed``."""
+    """The model for a config and a data set, initialised from ``cfg.seed``. Taught in notebook 06."""
     torch.manual_seed(cfg.seed)
     return EventSegModel(model_config(cfg, data))
 
@@ -109,6 +109,7 @@ def batch_indices(step: int, n: int, batch_size: int, seed: int) -> np.ndarray:
 def make_batch(data: DistillData, cfg: TrainConfig, step: int, supervised_mask: torch.Tensor | None = None,
                shard: tuple[int, int] | None = None) -> dict:
     """The tensors of one step (flipped left-right per sample with probability 1/2 if ``cfg.flip``).
+    Taught in notebook 06.
 
     ``data``: a :class:`~openess_lite.distill_data.DistillData` or a
     :class:`~openess_lite.distill_data.StreamingDistillData` (same batches, same values).
@@ -174,6 +175,7 @@ LABEL_MAPS = ("superpixels", "pseudo_labels", "labels", "event_mask")
 
 def compute_losses(model: EventSegModel, batch: dict, data: DistillData, cfg: TrainConfig) -> dict:
     r"""The method's loss terms for one batch: ``{'f2e', 't2e', 'ce', 'loss'}`` (scalar tensors).
+    Taught in notebook 06.
 
     OpenESS: :math:`L = L_{F2E} + \alpha L_{T2E}`; ``maskclip`` / ``dense_teacher``: :math:`L_{T2E}`;
     ``f2e_only``: :math:`L_{F2E}`; ``supervised``: the cross-entropy ``ce`` on the labels. A term the
@@ -345,7 +347,7 @@ class _Objective(torch.nn.Module):
 def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None, progress: bool = True,
           callback=None, device="cpu", amp: bool = False, workers: int = 0, monitor=None,
           monitor_every: int = 0) -> TrainResult:
-    """Run (or resume) one training run.
+    """Run (or resume) one training run. Taught in notebook 06.
 
     Parameters
     ----------

@@ -28,7 +28,7 @@ PSEUDO_LABEL_SOURCE = {"maskclip": "maskclip", "dense_teacher": "dense_teacher"}
 
 @dataclass
 class TrainConfig:
-    """One training run. Every field is recorded in the checkpoint and in ``results/``.
+    """One training run. Every field is recorded in the checkpoint and in ``results/``. Taught in notebook 06.
 
     Attributes
     ----------

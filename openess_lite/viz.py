@@ -101,7 +101,10 @@ def show_panels(panels, titles=None, *, axes=None, size: float = 2.6):
 
 def show_sample(frame=None, encoded=None, labels=None, predictions: dict | None = None, *,
                 dataset: str = "dsec11", axes=None):
-    """Frame | events | ground truth | each prediction (``{title: (H, W) label map}``), in a row."""
+    """Frame | events | ground truth | each prediction (``{title: (H, W) label map}``), in a row.
+
+    Taught in notebook 09.
+    """
     panels, titles = [], []
     if frame is not None:
         panels.append(_np(frame)), titles.append("frame")
@@ -142,7 +145,7 @@ def show_similarity(similarity, frame=None, encoded=None, *, prompt: str = "", a
 
 
 def plot_per_class(rows: dict, names, *, ax=None, title: str = ""):
-    """Grouped bars of per-class IoU (``{run name: {'iou': [...]}}``); NaN drawn as 0."""
+    """Grouped bars of per-class IoU (``{run name: {'iou': [...]}}``); NaN drawn as 0. Taught in notebook 08."""
     if ax is None:
         _, ax = plt.subplots(figsize=(9, 3.2))
     width = 0.8 / max(1, len(rows))
@@ -158,7 +161,7 @@ def plot_per_class(rows: dict, names, *, ax=None, title: str = ""):
 
 
 def prediction_gallery(columns: dict, class_set: str = "synthetic", ignore=None):
-    """A grid of pictures: one row per sample, one column per entry of ``columns``.
+    """A grid of pictures: one row per sample, one column per entry of ``columns``. Taught in notebook 07.
 
     ``columns`` maps a title to ``(N, H, W)`` integer label maps (drawn in the class colours) or, for
     an entry named ``'events'``, to encoded event tensors ``(N, ...)`` (drawn as a signed event image)

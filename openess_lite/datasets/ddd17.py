@@ -50,7 +50,10 @@ _MASK_RE = re.compile(r"(\d+)\.png$")
 
 
 def split_dirs(root, split: str = "all") -> list[Path]:
-    """The ``dir*`` folders of ``root`` for ESS's split (``'train'``, ``'valid'``, ``'test'``, ``'all'``)."""
+    """The ``dir*`` folders of ``root`` for ESS's split (``'train'``, ``'valid'``, ``'test'``, ``'all'``).
+
+    Taught in notebook 06b.
+    """
     root = Path(root)
     dirs = sorted(d for d in root.glob("dir*") if d.is_dir())
     if not dirs:
@@ -120,7 +123,7 @@ def ess_x(x: np.ndarray) -> np.ndarray:
 
 
 class DDD17Directory:
-    """One processed DDD17-Seg recording (a ``dir*`` folder).
+    """One processed DDD17-Seg recording (a ``dir*`` folder). Taught in notebook 06b.
 
     Parameters
     ----------

@@ -72,7 +72,7 @@ _HDF5PLUGIN_ERROR = _import_hdf5plugin()
 # ---------------------------------------------------------------- sequences ----
 
 def split_of(name: str) -> str:
-    """The official split (``'train'`` or ``'test'``) of a DSEC-Semantic sequence name.
+    """The official split (``'train'`` or ``'test'``) of a DSEC-Semantic sequence name. Taught in notebook 06b.
 
     Raises ``ValueError`` listing the official names when ``name`` is not one of them.
     """
@@ -84,7 +84,7 @@ def split_of(name: str) -> str:
 
 
 def sequences(split: str = "all") -> tuple[str, ...]:
-    """Sequence names of ``'train'``, ``'test'`` or ``'all'``."""
+    """Sequence names of ``'train'``, ``'test'`` or ``'all'``. Taught in notebook 06b."""
     if split == "all":
         return SPLITS["train"] + SPLITS["test"]
     if split not in SPLITS:
@@ -142,7 +142,7 @@ DOWNLOAD_REMEDY = ("download it again (a download that stopped early leaves a tr
 
 
 class EventsH5:
-    """One DSEC ``events.h5``: the events, ``ms_to_idx`` and ``t_offset``, sliced lazily.
+    """One DSEC ``events.h5``: the events, ``ms_to_idx`` and ``t_offset``, sliced lazily. Taught in notebook 06b.
 
     Window look-up follows the EventSlicer of the DSEC scripts: subtract ``t_offset``, floor the
     start and ceil the end to whole milliseconds, read the two bounding indices from
@@ -278,7 +278,7 @@ def read_rectify_map(path) -> np.ndarray:
 
 def rectify_events(ev: np.ndarray, rectify_map: np.ndarray, *, height: int = HEIGHT,
                    width: int = WIDTH) -> np.ndarray:
-    """Move events from distorted sensor pixels to rectified pixels.
+    """Move events from distorted sensor pixels to rectified pixels. Taught in notebook 06b.
 
     ``rectify_map[y, x]`` is the rectified position (float) of sensor pixel ``(x, y)``. We round
     it to the nearest pixel (``floor(v + 0.5)``) so the result is an ordinary event array, and
@@ -307,7 +307,7 @@ def rectify_events(ev: np.ndarray, rectify_map: np.ndarray, *, height: int = HEI
 
 
 def crop_rows(ev: np.ndarray, height: int = LABEL_HEIGHT) -> np.ndarray:
-    """Keep events in the top ``height`` rows (DSEC labels drop the bottom 40 of 480)."""
+    """Keep events in the top ``height`` rows (DSEC labels drop the bottom 40 of 480). Taught in notebook 06b."""
     return ev[ev["y"] < height]
 
 
@@ -430,7 +430,7 @@ def find_images(seq_dir) -> tuple[list, np.ndarray]:
 
 
 class DSECSequence:
-    """One DSEC-Semantic sequence: events, rectification, labels, frames and calibration.
+    """One DSEC-Semantic sequence: events, rectification, labels, frames and calibration. Taught in notebook 06b.
 
     Parameters
     ----------

@@ -47,7 +47,10 @@ DATASETS = {
 
 
 def class_names(dataset: str) -> tuple[str, ...]:
-    """Class names in id order for ``'dsec11'``, ``'dsec19'``, ``'ddd17'`` or ``'synthetic'``."""
+    """Class names in id order for ``'dsec11'``, ``'dsec19'``, ``'ddd17'`` or ``'synthetic'``.
+
+    Taught in notebook 07.
+    """
     if dataset not in DATASETS:
         raise ValueError(f"unknown dataset {dataset!r}; expected one of {sorted(DATASETS)}")
     return DATASETS[dataset][0]
@@ -69,7 +72,10 @@ def map_labels(labels: np.ndarray, table: np.ndarray) -> np.ndarray:
 
 
 def colorize(labels: np.ndarray, dataset: str = "dsec11") -> np.ndarray:
-    """RGB picture ``(H, W, 3)`` uint8 of a label map; ignored pixels are drawn white."""
+    """RGB picture ``(H, W, 3)`` uint8 of a label map; ignored pixels are drawn white.
+
+    Taught in notebooks 03, 04 and 06.
+    """
     colors = class_colors(dataset)
     lut = np.full((256, 3), 255, np.uint8)
     lut[: len(colors)] = colors
@@ -86,7 +92,7 @@ def _as_numpy_int(name: str, a) -> np.ndarray:
 
 
 def confusion_matrix(pred, target, num_classes: int, ignore_index: int = IGNORE_INDEX) -> np.ndarray:
-    """Count pixels by (true class, predicted class).
+    """Count pixels by (true class, predicted class). Taught in notebook 07.
 
     Parameters
     ----------
@@ -122,7 +128,7 @@ def confusion_matrix(pred, target, num_classes: int, ignore_index: int = IGNORE_
 
 
 def metrics_from_confusion(cm) -> dict:
-    """mIoU, pixel accuracy and per-class IoU (all in percent) from a confusion matrix.
+    """mIoU, pixel accuracy and per-class IoU (all in percent) from a confusion matrix. Taught in notebook 07.
 
     Parameters
     ----------

@@ -217,7 +217,7 @@ def check_same_layout(train_path, test_path) -> None:
 
 
 class SampleFile:
-    """Read-only access to a sample file; opens lazily so it can be used by DataLoader workers.
+    """Read-only access to a sample file; opens lazily so it can be used by DataLoader workers. Taught in notebook 02.
 
     ``sample_file[i]`` returns a dict with ``events`` (structured array), ``frame`` (H, W, 3)
     uint8, ``labels`` (H, W) uint8, ``timestamp_us``, ``sequence`` and any optional fields.

@@ -39,6 +39,7 @@ def split_size(path) -> tuple[int, int]:
 
 def holdout_by_sequence(sequence: torch.Tensor, fraction: float = 0.2) -> torch.Tensor:
     """(N,) bool test mask: the last sequences (about ``fraction`` of the samples), or with a single
+    Taught in notebook 08.
     sequence its last ``fraction`` of samples."""
     seqs = torch.unique(sequence)
     test = torch.zeros(len(sequence), dtype=torch.bool)
@@ -55,7 +56,7 @@ def holdout_by_sequence(sequence: torch.Tensor, fraction: float = 0.2) -> torch.
 
 
 def sequence_indices(split_path, n_sequences: int | None) -> list | None:
-    """Sample ids of the first ``n_sequences`` sequences of a split (None = all samples)."""
+    """Sample ids of the first ``n_sequences`` sequences of a split (None = all samples). Taught in notebook 08."""
     if n_sequences is None:
         return None
     with SampleFile(split_path) as sf:
@@ -66,6 +67,7 @@ def sequence_indices(split_path, n_sequences: int | None) -> list | None:
 
 def budget_mask(sequence, fraction: float) -> torch.Tensor:
     """(N,) bool: exactly ``max(1, round(fraction * N))`` labelled samples, the first of each sequence.
+    Taught in notebook 08.
 
     The paper labels the first part of every sequence. A sample's *rank* is its position inside
     its sequence (file order); samples are labelled in order of rank (all first samples, then all

@@ -197,7 +197,7 @@ def _resolve_dsec_names(root, split: str, names) -> list[str]:
 def subsample_dsec(root, out, *, per_sequence: int = 8, scale: int = 1, num_events: int = 100_000,
                    split: str = "all", sequences=None, num_classes: int = 11, work_dir=None,
                    keep_parts: bool = False, progress: bool = True) -> Path:
-    """Make a DSEC-Semantic sample file; see the module docstring. Returns the output path."""
+    """Make a DSEC-Semantic sample file; see the module docstring. Returns the output path. Taught in notebook 06b."""
     _check_scale(scale)
     names = _resolve_dsec_names(root, split, sequences)
     units = dsec_units(root, names, per_sequence=per_sequence, num_events=num_events, scale=scale,

@@ -45,7 +45,10 @@ def _ddd17_samples(rec, picks, num_events, scale):
 
 def subsample_ddd17(root, out, *, per_sequence: int = 8, scale: int = 1, num_events: int = 32_000,
                     split: str = "all", work_dir=None, keep_parts: bool = False, progress: bool = True) -> Path:
-    """Make a DDD17-Seg sample file from the ``dir*`` folders of ``root``. Returns the output path."""
+    """Make a DDD17-Seg sample file from the ``dir*`` folders of ``root``. Returns the output path.
+
+    Taught in notebook 06b.
+    """
     _check_scale(scale)
     dirs = ddd17.split_dirs(root, split)
     units = ddd17_units(dirs, per_sequence=per_sequence, num_events=num_events, scale=scale)

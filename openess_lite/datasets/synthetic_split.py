@@ -33,7 +33,10 @@ def data_dir() -> Path:
 
 
 def split_path(name: str = "train") -> Path:
-    """Path of the ``'train'`` or ``'test'`` sample file; ``FileNotFoundError`` if it is missing."""
+    """Path of the ``'train'`` or ``'test'`` sample file; ``FileNotFoundError`` if it is missing.
+
+    Taught in notebook 02.
+    """
     if name not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {name!r}")
     path = data_dir() / f"{name}.h5"

@@ -134,6 +134,7 @@ def _tower_size(model) -> int:
 def image_level_auc(model, text_emb, bank: FrameBank, n: int = 1024, seed: int = 123, min_size=24,
                     max_size=96) -> dict:
     """Which classes does a crop show? Mean over classes of the ROC AUC of the crop-text cosine.
+    Taught in notebook 03.
 
     Crops are random squares (no rare-class centring), resized to the tower's input size, embedded with the
     model's own image head; a class is present if it covers >= 2% of the crop.

@@ -89,6 +89,7 @@ def describe(frame: dict, box=None, min_pixels: int = 1) -> list[tuple[str, str 
 
 def make_scene(seed: int, height: int = CANONICAL_HEIGHT, width: int = CANONICAL_WIDTH) -> Scene:
     """Build the procedural driving scene number ``seed`` at ``height x width`` pixels.
+    Taught in notebooks 01, 04 and 05.
 
     The same seed gives the same scene at any resolution (the layout does not depend on the
     pixel count), so a split can be regenerated larger or smaller.
