@@ -27,6 +27,8 @@ COMMANDS = {
     "efficient-study": ("openess_lite.commands.efficient_study",
                         "the annotation-efficient study with every option (Tables 3 and 4, superpixels; "
                         "reproduce --protocol efficient runs its defaults)"),
+    "loss-balance": ("openess_lite.commands.loss_balance",
+                     "the F2E / T2E loss-weight study (alpha chosen on a hold-out of the train split)"),
     "synth": ("openess_lite.commands.synth", "generate a synthetic split (the bundled one, or larger)"),
     "train-teacher": ("openess_lite.commands.train_teacher", "train a bundled synthetic CLIP teacher"),
     "train-frame-teacher": ("openess_lite.commands.train_frame_teacher",
@@ -44,6 +46,7 @@ KEPT_ON_INTERRUPT = {
     "reproduce": "finished caches and the training checkpoints under --out are kept; the same command resumes from them",
     "efficient-study": "the cells measured so far (--out/cells/) and the pre-training checkpoints are kept; "
                        "the same command resumes from them",
+    "loss-balance": "the cells measured so far (--out/cells/) are kept; the same command resumes from them",
     "train-teacher": "checkpoints under --out-dir are kept; the same command resumes from the last one",
     "train-frame-teacher": "checkpoints under --out-dir are kept; the same command resumes from the last one",
     "train-recon": "its checkpoint is kept; the same command resumes from it",

@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from openess_lite import cli
 from openess_lite import evaluate as ev
+from openess_lite.commands.loss_balance import shard
 from openess_lite.experiments import loss_balance as LB
 
 
@@ -104,8 +106,9 @@ def test_bad_arguments_are_refused(tmp_path):
         LB.run_study(tmp_path, seeds=(0,))
     with pytest.raises(ValueError, match="alphas"):
         LB.run_study(tmp_path, alphas=(0.0,))
-    with pytest.raises(SystemExit):
-        LB.main(["--shard", "2/2", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit):                         # the command refuses a shard that is not I/N, I < N
+        cli.main(["loss-balance", "--shard", "2/2", "--out", str(tmp_path)])
+    assert shard("1/2") == (1, 2)
 
 
 def test_sentence_quotes_the_summary():

@@ -328,7 +328,7 @@ assert by_teacher["dense"] == max(by_teacher.values()) and by_teacher[ref] == mi
 # official code's default. If F2E is the larger of the two terms, it shapes the small shared event
 # network, and T2E, the part that carries the class names, is fitted less well than when it is
 # trained alone. The bundled ablation (`data/annotation_free/loss_balance.json`, made by
-# `python -m openess_lite.experiments.loss_balance`) tests this without touching the test split:
+# `openess loss-balance`) tests this without touching the test split:
 # OpenESS at $\alpha$ = 1, 3 and 10 and T2E alone, 3 seeds each, trained on the train split minus its
 # last sequences and scored zero-shot on those held-out sequences. Each run also records its loss
 # terms (means over its first and last 50 steps). The $\alpha$ with the best hold-out mean is then
@@ -456,7 +456,7 @@ print(f"notebook compute: {time.time() - t_notebook:.0f} s")
 # * Swap the text embeddings: evaluate the same model against the *other* teacher's text space
 #   (`test.text_embeddings['maskclip']`). The text head was trained into one space: what happens?
 # * Notebook 09 types arbitrary prompts ("red car", "vehicle") against the same features.
-# * Extend section 4d's grid past its edge (`python -m openess_lite.experiments.loss_balance --alphas 10 30
+# * Extend section 4d's grid past its edge (`openess loss-balance --alphas 10 30
 #   100 --out results/lb_wide`): does OpenESS ever pass T2E alone, or does it only approach it?
 # * Compute the metrics on DDD17's 6 classes by merging classes of the confusion matrix
 #   (`datasets.labels.DSEC11_TO_DDD17`): which merged classes gain the most?

@@ -29,7 +29,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--protocol", default="annotation-free", choices=("annotation-free", "efficient"),
                         help="'annotation-free' (default): distil and evaluate zero-shot (Table 1); "
                              "'efficient': linear probing, label budgets and ablations (Tables 3 and 4), "
-                             "see openess_lite.experiments and `python -m openess_lite.experiments --help`")
+                             "see `openess efficient-study --help`")
     parser.add_argument("--data", default="synthetic",
                         help="'synthetic' (the bundled split) or a sample FILE (e.g. a DSEC subsample)")
     parser.add_argument("--test", default=None,

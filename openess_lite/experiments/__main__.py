@@ -14,8 +14,8 @@ EXPERIMENT_COMMANDS = (
                                                "at its defaults"),
     ("openess efficient-study", "the same study with every option (settings, seeds, budgets, --merge, "
                                 "--pack-cells, --from-end ...)"),
-    ("python -m openess_lite.experiments.loss_balance", "the alpha sweep of L = F2E + alpha T2E, chosen on a "
-                                                        "held-out part of the training split"),
+    ("openess loss-balance", "the alpha sweep of L = F2E + alpha T2E, chosen on a "
+                             "held-out part of the training split"),
 )
 
 

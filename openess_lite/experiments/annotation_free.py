@@ -101,7 +101,7 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
     and evaluation runs (:func:`openess_lite.train.train`; the default, the CPU without mixed
     precision, gives the same numbers as always), recorded in ``run.json``; they are not part of a
     run's identity, so a checkpoint resumes on another device. ``e2vid_checkpoint``: frame2recon's
-    inputs are E2VID's reconstructions (:class:`openess_lite.train.SampleEncoder`) instead of ReconNet's;
+    inputs are E2VID's reconstructions (:class:`openess_lite.distill_data.SampleEncoder`) instead of ReconNet's;
     recorded in ``run.json`` (``reconstruction``) and in the checkpoints' names.
     """
     t_start = time.time()

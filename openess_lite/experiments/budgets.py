@@ -18,12 +18,12 @@ BUDGETS = (0.01, 0.05, 0.10, 0.20)
 
 def labelled_data(split_path, setting: str = "frame2voxel", *, indices=None, progress: bool = False,
                   e2vid_checkpoint=None):
-    """A :class:`~openess_lite.train.DistillData` with only what supervised training needs.
+    """A :class:`~openess_lite.distill_data.DistillData` with only what supervised training needs.
 
     Linear probing and fine-tuning read the encoded events and the labels; the teacher fields
     (superpixels, frame features, pseudo-labels, text embeddings) are tiny placeholders, so no
     teacher cache is built. ``indices``: only these samples (default: all); ``e2vid_checkpoint``:
-    frame2recon's inputs are E2VID's reconstructions (:class:`~openess_lite.train.SampleEncoder`).
+    frame2recon's inputs are E2VID's reconstructions (:class:`~openess_lite.distill_data.SampleEncoder`).
     """
     with SampleFile(split_path) as sf:
         ids = np.arange(len(sf)) if indices is None else np.asarray([int(i) for i in indices])

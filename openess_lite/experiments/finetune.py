@@ -147,7 +147,7 @@ def finetune(init: str | None, train_data, test_data, fraction: float = 1.0, *, 
     train_data, test_data : DistillData (e.g. from :func:`~openess_lite.experiments.budgets.labelled_data`)
     fraction : float in (0, 1]
         Label budget: the samples of :func:`budget_mask` are the only ones trained on.
-    setting, steps, seed, batch_size, lr : see :class:`~openess_lite.train.TrainConfig`
+    setting, steps, seed, batch_size, lr : see :class:`~openess_lite.train_config.TrainConfig`
         ``steps`` is the most steps (the cosine schedule spans it).
     holdout : DistillData, optional
         A labelled hold-out taken from the *training* split (never the test split). Given, the run

@@ -22,14 +22,12 @@ Every run is one *cell*, stored as its own JSON file as soon as it ends, so an i
 resumes where it stopped and two processes can share the cells (``--shard 0/2`` and ``--shard 1/2``);
 a last call without ``--shard`` (or any call that finds every cell done) writes the summary.
 
-Run:  python -m openess_lite.experiments.loss_balance --out results/loss_balance [--alphas 1 3 10]
-      [--seeds 0 1 2] [--shard I/N] [--threads 1]
+Run:  openess loss-balance --out results/loss_balance [--alphas 1 3 10] [--seeds 0 1 2] [--shard I/N]
+      [--threads 1]
 """
 from __future__ import annotations
 
-import argparse
 import json
-import os
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -42,6 +40,7 @@ from .. import distill_data as DD
 from .. import evaluate as ev
 from .. import train as T
 from ..datasets.splits import holdout_by_sequence, resolve_splits, split_size
+from ..safe_io import atomic_save
 from .annotation_free import ANNOTATION_FREE_DIR, CONFIDENCE, DEFAULT_STEPS, method_configs
 
 ALPHAS = (1.0, 3.0, 10.0)
@@ -192,9 +191,8 @@ def run_study(out, alphas=ALPHAS, seeds=(0, 1, 2), steps: int = DEFAULT_STEPS, s
             if i % count != index or cell_file(key).exists():
                 continue
             cell = run_cell(key, data, steps, out / "checkpoints", progress)
-            tmp = cell_file(key).with_suffix(".partial")
-            tmp.write_text(json.dumps(ev.json_safe(cell), indent=1))
-            os.replace(tmp, cell_file(key))
+            with atomic_save(cell_file(key)) as tmp:
+                tmp.write_text(json.dumps(ev.json_safe(cell), indent=1))
             log(f"{key}: mIoU {cell['miou']:.2f} ({cell['seconds']:.0f} s)")
 
     def done(keys):
@@ -224,40 +222,11 @@ def run_study(out, alphas=ALPHAS, seeds=(0, 1, 2), steps: int = DEFAULT_STEPS, s
               "bundled_run": str(ANNOTATION_FREE_DIR.name), "cells": cells,
               "summary": summarize(cells, alphas, seeds, chosen, bundled_summary)}
     result["sentence"] = sentence(result)
-    tmp = out / f"loss_balance.json.{os.getpid()}.partial"   # two shards may both get here: each writes whole
-    tmp.write_text(json.dumps(ev.json_safe(result), indent=1))
-    os.replace(tmp, out / "loss_balance.json")
+    with atomic_save(out / "loss_balance.json") as tmp:   # two shards may both get here: each writes whole
+        tmp.write_text(json.dumps(ev.json_safe(result), indent=1))
     log(result["sentence"])
     return result
 
 
 __all__ = ["ALPHAS", "LOSS_WINDOW", "BUNDLED", "cell_keys", "parse_key", "loss_terms", "choose_alpha", "summarize",
-           "sentence", "run_cell", "load_parts", "check_identity", "run_study", "main"]
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m openess_lite.experiments.loss_balance",
-                                description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="results/loss_balance")
-    p.add_argument("--alphas", type=float, nargs="+", default=list(ALPHAS))
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--steps", type=int, default=DEFAULT_STEPS)
-    p.add_argument("--shard", default="0/1", help="I/N: run every N-th cell from the I-th (two processes: 0/2, 1/2)")
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--no-progress", action="store_true")
-    args = p.parse_args(argv)
-    try:
-        index, count = (int(x) for x in args.shard.split("/"))
-        assert 0 <= index < count
-    except (ValueError, AssertionError):
-        p.error(f"--shard takes I/N with 0 <= I < N, got {args.shard!r}")
-    torch.set_num_threads(args.threads)
-    result = run_study(args.out, args.alphas, args.seeds, args.steps, (index, count), progress=not args.no_progress)
-    if result is None:
-        print("this shard's cells are done; the others are not yet (rerun without --shard when they are)")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
-
+           "sentence", "run_cell", "load_parts", "check_identity", "run_study"]

@@ -437,7 +437,7 @@ def load_efficient(path) -> dict:
     if path.is_dir():
         path = path / "efficient.json"
     if not path.exists():
-        raise FileNotFoundError(f"{path} not found; make it with `python -m openess_lite.experiments`")
+        raise FileNotFoundError(f"{path} not found; make it with `openess efficient-study`")
     result = json.loads(path.read_text())
     return result if "cells" in result else from_legacy(result)
 

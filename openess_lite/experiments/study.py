@@ -1,5 +1,5 @@
 """The annotation-efficient study as a grid of *cells*, run once each, resumable cell by cell
-(``openess reproduce --protocol efficient``; the same options as ``python -m openess_lite.experiments``).
+(``openess reproduce --protocol efficient``; every option: ``openess efficient-study``).
 
 A cell is one measurement: ``(setting, initialisation, protocol, seed)``, with protocol ``LP``
 (linear probing), a label budget (``0.01`` ... ``0.2``) or ``full``. The parts of the study are
@@ -108,7 +108,7 @@ class EfficientConfig:
     inits : tuple of str
         Table 3's initialisations.
     train_overrides : dict
-        Extra :class:`~openess_lite.train.TrainConfig` fields of every run (``feat_dim``,
+        Extra :class:`~openess_lite.train_config.TrainConfig` fields of every run (``feat_dim``,
         ``network_kwargs``, ``batch_size``: a smaller network for tests).
     """
 
@@ -341,7 +341,7 @@ def _identity(cfg: EfficientConfig, teacher_ids: dict, data: str, e2vid: dict | 
     """A hash of what makes a cell's number (not which parts or settings a run asked for).
 
     ``teacher_ids``: :func:`study_teachers`' (a teacher dir's files are in it); ``e2vid``: the E2VID
-    checkpoint's record (:attr:`~openess_lite.train.SampleEncoder.reconstruction`), None for ReconNet,
+    checkpoint's record (:attr:`~openess_lite.distill_data.SampleEncoder.reconstruction`), None for ReconNet,
     which leaves the hash as it was before E2VID inputs existed (the bundled study's cells stay valid)."""
     keep = {k: v for k, v in asdict(cfg).items() if k not in ("parts", "settings", "table3_settings", "seeds",
                                                               "superpixel_counts", "inits", "budgets", "full")}
@@ -445,7 +445,7 @@ def study_teachers(train_path, class_set: str, teacher_dir=None) -> tuple:
 
 
 def study_reconstruction(cfg: EfficientConfig, size, e2vid_checkpoint=None) -> dict | None:
-    """The network that makes the frame2recon cells' inputs (:attr:`openess_lite.train.SampleEncoder.reconstruction`:
+    """The network that makes the frame2recon cells' inputs (:attr:`openess_lite.distill_data.SampleEncoder.reconstruction`:
     E2VID's file and sha256 with ``e2vid_checkpoint``, else ReconNet's); None when no cell is frame2recon.
 
     Raises
@@ -495,7 +495,7 @@ def run_efficient(out_dir="results", data: str = "synthetic", quick: bool = Fals
         reproduce --teacher-dir``): the paper's real backbones by file name or ``<bundled name>.pt``.
     e2vid_checkpoint : path, optional
         The frame2recon cells' inputs are this E2VID checkpoint's reconstructions instead of ReconNet's
-        (:class:`openess_lite.train.SampleEncoder`); the study must have a frame2recon cell.
+        (:class:`openess_lite.distill_data.SampleEncoder`); the study must have a frame2recon cell.
         Both are recorded in the config (``teacher_dir``, ``reconstruction``: file names and sha256) and
         are part of the cells' identity and of the checkpoints' names (a teacher dir's, of the teacher
         cache's name too).

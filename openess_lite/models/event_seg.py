@@ -122,7 +122,7 @@ class EventSegModel(nn.Module):
         folded in) on the half-resolution map, then only the ``num_classes`` channels upsampled.
         Equal to ``classifier(features(x))`` up to float rounding (the same commuting of two linear
         per-pixel maps; argmaxes may differ only where two classes tie within rounding). The
-        evaluation path of linear probing and fine-tuning (:func:`openess_lite.train.iter_predictions`).
+        evaluation path of linear probing and fine-tuning (:func:`openess_lite.evaluate.iter_predictions`).
         """
         return half_map_to_input(self.half_resolution_affine(x, *pointwise_weights(self.classifier.proj)),
                                  x.shape[-2:])
