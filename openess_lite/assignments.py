@@ -1,6 +1,6 @@
 """Course assignments from the notebooks: student versions, a solution set and a manifest.
 
-Why one file of 546 lines: the notebook-to-assignment transformation is one pass (markers,
+Why one file of 548 lines: the notebook-to-assignment transformation is one pass (markers,
 solutions, hidden tests, written answers, forbid(), the manifest) that a reader follows in order.
 
 The notebooks mark their exercises with nbgrader's markers, so this module needs no nbgrader:

@@ -1,7 +1,7 @@
 """Tables, figures and files of the annotation-efficient study (the paper's Tables 3 and 4, its
 per-class appendix tables and its superpixel figure), from the study's per-seed cells.
 
-Why one file of 527 lines (509 without its merge aliases): every table and figure of the study is
+Why one file of 509 lines: every table and figure of the study is
 rendered from one results layout; keeping them together keeps the paper's columns and the kit's side
 by side (the comparisons of two studies are in :mod:`~openess_lite.experiments.compare`).
 

@@ -30,7 +30,7 @@ the study's identity and of its checkpoints' names (a teacher dir's, of its teac
 a study on other teachers or inputs never reuses the cells, pre-trainings or cache of one made with the
 bundled teachers and ReconNet.
 
-Why one file of 677 lines: the configuration, the study's inputs (teachers, reconstructions,
+Why one file of 590 lines: the configuration, the study's inputs (teachers, reconstructions,
 superpixels), the schedule selection and the driver share one :class:`_Study` (splits, teachers, inputs,
 folders, devices) and are read in the order a study runs them; the pieces that stand alone live beside
 it (``cells``: the cell store, its keys and packs; ``finetune``, ``probe``, ``budgets``, ``report``).

@@ -1,7 +1,7 @@
 """Training the kit's own CLIP teachers: two tiny open_clip models trained here, on the synthetic world.
 
-Why one file of ~560 lines: one recipe read top to bottom (loss, evaluation, the training loop,
-export, the model card and its targets, the command line); the crops and captions are in
+Why one file of 540 lines: one recipe read top to bottom (loss, evaluation, the training loop,
+export, the model card and its targets; the command line is :mod:`openess_lite.commands.train_teacher`); the crops and captions are in
 :mod:`openess_lite.recipes.teacher_data`.
 
 No pretrained CLIP can be downloaded offline, so the kit trains its own. Both teachers are plain
