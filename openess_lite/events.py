@@ -27,6 +27,35 @@ EVENT_DTYPE = np.dtype([("x", np.uint16), ("y", np.uint16), ("t", np.int64), ("p
 
 _FIELDS = ("x", "y", "t", "p")
 
+INT64_MAX = int(np.iinfo(np.int64).max)
+"""The largest timestamp (µs) an event array holds, and the longest time span a window may have."""
+
+
+def _numbers(name: str, a: np.ndarray) -> np.ndarray:
+    """Refuse fields that hold no numbers (text, dates, complex), naming the field."""
+    if a.dtype.kind not in "biufO":
+        raise ValueError(f"{name} must hold numbers, got dtype {a.dtype}")
+    if a.dtype.kind == "O":                               # Python objects: numbers, or not?
+        try:
+            a.astype(np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must hold numbers, got objects such as {a.ravel()[:3].tolist()}") from None
+    return a
+
+
+def time_span_us(t_first, t_last) -> int:
+    """``t_last - t_first`` in µs, computed exactly (Python integers, no int64 overflow).
+
+    Functions that turn times into offsets from a window's start (the voxel grid's ``t - t0``, a
+    filter's age ``t_end - t``) compute those offsets in int64; a span beyond :data:`INT64_MAX`
+    (292 000 years) would overflow there and give wrong numbers, so it raises ``ValueError``.
+    """
+    span = int(t_last) - int(t_first)
+    if span > INT64_MAX:
+        raise ValueError(f"the time span of the window, {span} µs (from t={int(t_first)} to t={int(t_last)}), "
+                         f"does not fit int64 (max {INT64_MAX}): shift the timestamps to start near 0")
+    return span
+
 
 def empty(n: int = 0) -> np.ndarray:
     """An event array of ``n`` zeroed events (``n = 0``: an empty window).
@@ -38,7 +67,7 @@ def empty(n: int = 0) -> np.ndarray:
 
 def _polarity_to_pm1(p: np.ndarray) -> np.ndarray:
     """Map bool, {0, 1} or {-1, +1} polarities to int8 ±1; anything else is an error."""
-    p = np.asarray(p)
+    p = _numbers("polarity p", np.asarray(p))
     if p.dtype == np.bool_:
         return np.where(p, 1, -1).astype(np.int8)
     if p.size == 0:
@@ -57,7 +86,7 @@ def _polarity_to_pm1(p: np.ndarray) -> np.ndarray:
 
 
 def _as_int_coords(name: str, a: np.ndarray) -> np.ndarray:
-    a = np.asarray(a)
+    a = _numbers(f"coordinate {name}", np.asarray(a))
     if np.issubdtype(a.dtype, np.floating):
         if np.isnan(a).any():
             raise ValueError(f"coordinate {name} contains NaN")
@@ -68,6 +97,30 @@ def _as_int_coords(name: str, a: np.ndarray) -> np.ndarray:
     if a.size and a.max() > np.iinfo(np.uint16).max:
         raise ValueError(f"coordinate {name} exceeds uint16 range (max {a.max()})")
     return a.astype(np.uint16)
+
+
+def _as_int64_times(t: np.ndarray) -> np.ndarray:
+    """Timestamps as int64 µs (floats rounded); NaN, infinities and values outside int64 raise.
+
+    A float above int64's range would otherwise become INT64_MIN and a uint64 above it would
+    wrap to a negative time, silently.
+    """
+    t = _numbers("timestamps t", np.asarray(t))
+    if np.issubdtype(t.dtype, np.floating):
+        if np.isnan(t).any():
+            raise ValueError("timestamps t contain NaN")
+        if not np.isfinite(t).all():
+            raise ValueError("timestamps t contain infinite values")
+        t = np.round(t)
+        if t.size and (t.min() < -2.0 ** 63 or t.max() >= 2.0 ** 63):
+            raise ValueError(f"timestamps t must fit int64 µs (|t| < 9.2e18); found values in "
+                             f"[{t.min():g}, {t.max():g}]")
+    elif t.dtype == np.uint64 and t.size and t.max() > INT64_MAX:
+        raise ValueError(f"timestamps t must fit int64 µs (<= {INT64_MAX}); found the uint64 value {t.max()}")
+    try:
+        return t.astype(np.int64)
+    except (TypeError, ValueError, OverflowError) as err:   # an object array of non-numbers
+        raise ValueError(f"timestamps t must be whole µs that fit int64: {err}") from None
 
 
 def make_events(x, y, t, p, *, height: int | None = None, width: int | None = None,
@@ -98,17 +151,10 @@ def make_events(x, y, t, p, *, height: int | None = None, width: int | None = No
     if len(sizes) != 1:
         raise ValueError(f"x, y, t, p must have one length each; got lengths {[len(a) for a in arrays]}")
     x, y, t, p = arrays
-    t = np.asarray(t)
-    if np.issubdtype(t.dtype, np.floating):
-        if np.isnan(t).any():
-            raise ValueError("timestamps t contain NaN")
-        if not np.isfinite(t).all():
-            raise ValueError("timestamps t contain infinite values")
-        t = np.round(t)
     ev = empty(len(x))
     ev["x"] = _as_int_coords("x", x)
     ev["y"] = _as_int_coords("y", y)
-    ev["t"] = t.astype(np.int64)
+    ev["t"] = _as_int64_times(t)
     ev["p"] = _polarity_to_pm1(p)
     if sort:
         ev = ev[np.argsort(ev["t"], kind="stable")]

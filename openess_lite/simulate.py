@@ -63,6 +63,11 @@ k-th level and fire ``k - 1`` events. 1e-6 is far below any threshold (>= 0.01).
 
 _NO_EVENT_YET = np.iinfo(np.int64).min // 4  # "last emitted event" of a pixel that never fired
 
+DEFAULT_MAX_EVENTS = 50_000_000
+"""Most events one simulation may make (about 650 MB as an event array, several GB while they are
+placed) before it is refused: a tiny contrast threshold or a huge noise rate would otherwise fill
+the memory. Counted before anything is allocated; pass ``max_events=`` to allow more."""
+
 
 def frames_to_events_reference(frames, timestamps_us, threshold_pos, threshold_neg, refractory_us: int = 0,
                                eps: float = 1e-3) -> np.ndarray:
@@ -185,6 +190,9 @@ class EventSimulator:
         ``"numpy"`` is the readable, vectorised implementation; ``"numba"`` runs the same
         arithmetic as compiled loops (identical events, several times faster); ``"auto"``
         picks numba when it is installed.
+    max_events : int
+        A :meth:`step` that would make more events raises ``ValueError`` (saying how many) before
+        it allocates them (default :data:`DEFAULT_MAX_EVENTS`).
 
     Examples
     --------
@@ -196,7 +204,7 @@ class EventSimulator:
     def __init__(self, height: int, width: int, contrast_threshold: float = 0.2, *,
                  contrast_threshold_neg: float | None = None, threshold_sigma: float = 0.0,
                  refractory_us: int = 0, noise_rate_hz: float = 0.0, eps: float = 1e-3, seed: int = 0,
-                 backend: str = "auto"):
+                 backend: str = "auto", max_events: int = DEFAULT_MAX_EVENTS):
         if int(height) <= 0 or int(width) <= 0:
             raise ValueError(f"sensor size must be positive, got height={height}, width={width}")
         self.height, self.width = int(height), int(width)
@@ -211,6 +219,10 @@ class EventSimulator:
             raise ValueError(f"noise_rate_hz must be >= 0, got {noise_rate_hz}")
         if not eps > 0:
             raise ValueError(f"eps must be positive, got {eps}")
+        self.max_events = _check_max_events(max_events)
+        # events made before this step that count against max_events (frames_to_events holds a
+        # whole clip in memory, so it sets this to what it holds; a streaming user keeps 0)
+        self._events_before_step = self._counted_events = 0
         self.backend = resolve_backend(backend)
         self.refractory_us = int(refractory_us)
         self.noise_rate_hz = float(noise_rate_hz)
@@ -280,6 +292,7 @@ class EventSimulator:
         t0, t1 = self.t_us, int(t_us)
         if t1 <= t0:
             raise ValueError(f"timestamps must increase: got t_us={t1} after {t0}")
+        self._counted_events = self._events_before_step    # max_events holds for one step
         L0 = self.last_log
         if self.backend == "numba":
             signal = self._signal_events_numba(L0, L1, t0, t1)
@@ -307,6 +320,7 @@ class EventSimulator:
         r = ref[candidates]
         k = crossing_counts(r, l1, c, sign)
         k[~(up | down)] = 0     # crossings only in the direction the intensity moved
+        self._check_count(int(k.sum()), "signal")
         fired = np.flatnonzero(k)
         if fired.size == 0:
             return E.empty()
@@ -336,6 +350,7 @@ class EventSimulator:
         counts = np.empty(L1.size, dtype=np.int64)
         total = nb.crossing_counts(L0, L1, self.reference, self.threshold_pos, self.threshold_neg,
                                    self._min_step, LEVEL_TOL, counts)
+        self._check_count(total, "signal")
         if total == 0:
             return E.empty()
         x, y = np.empty(total, np.uint16), np.empty(total, np.uint16)
@@ -346,6 +361,16 @@ class EventSimulator:
         ev = E.empty(m)
         ev["x"], ev["y"], ev["t"], ev["p"] = x[order], y[order], t[order], p[order]
         return ev
+
+    def _check_count(self, n: int, kind: str) -> None:
+        """Count ``n`` new events of this step; refuse, before they are allocated, more than ``max_events``."""
+        total = self._counted_events + n
+        if total > self.max_events:
+            raise ValueError(f"the simulation would make up to {total:,} events ({n:,} {kind} events in the "
+                             f"step after t={self.t_us} µs), more than max_events={self.max_events:,} (13 bytes each, "
+                             "several times that while they are placed): raise the contrast threshold, lower "
+                             "noise_rate_hz, or pass a larger max_events")
+        self._counted_events = total
 
     def _refractory_keep(self, pix, k, starts, t) -> np.ndarray:
         """Which events survive the refractory period; updates each pixel's last emitted time.
@@ -369,6 +394,7 @@ class EventSimulator:
             return None
         n_pix = self.height * self.width
         n = int(self.rng.poisson(self.noise_rate_hz * n_pix * (t1 - t0) * 1e-6))
+        self._check_count(n, "noise")
         ev = E.empty(n)
         flat = self.rng.integers(0, n_pix, size=n)
         ev["x"] = flat % self.width
@@ -376,6 +402,12 @@ class EventSimulator:
         ev["t"] = t0 + 1 + self.rng.integers(0, t1 - t0, size=n)
         ev["p"] = np.where(self.rng.random(n) < 0.5, -1, 1)
         return ev
+
+
+def _check_max_events(max_events) -> int:
+    if isinstance(max_events, bool) or not isinstance(max_events, (int, np.integer)) or max_events < 1:
+        raise ValueError(f"max_events must be a positive integer, got {max_events!r}")
+    return int(max_events)
 
 
 def resolve_backend(backend: str = "auto") -> str:
@@ -461,7 +493,7 @@ def frames_to_events(frames, timestamps_us, contrast_threshold: float = 0.2, *,
                      contrast_threshold_neg: float | None = None, threshold_sigma: float = 0.0,
                      refractory_us: int = 0, noise_rate_hz: float = 0.0, eps: float = 1e-3,
                      seed: int = 0, height: int | None = None, width: int | None = None,
-                     backend: str = "auto") -> np.ndarray:
+                     backend: str = "auto", max_events: int = DEFAULT_MAX_EVENTS) -> np.ndarray:
     """Simulate the events of a whole clip (see the module docstring for the model). Taught in notebook 01.
 
     Parameters
@@ -473,6 +505,9 @@ def frames_to_events(frames, timestamps_us, contrast_threshold: float = 0.2, *,
         Frame times in µs, strictly increasing.
     contrast_threshold, contrast_threshold_neg, threshold_sigma, refractory_us, noise_rate_hz, eps, seed, backend
         As in :class:`EventSimulator`.
+    max_events : int
+        Most events of the whole clip (default :data:`DEFAULT_MAX_EVENTS`): a clip that would make
+        more raises ``ValueError``, saying how many, before they are allocated.
     height, width : int, optional
         Expected sensor size; a mismatch with the frames raises ``ValueError``.
 
@@ -493,7 +528,11 @@ def frames_to_events(frames, timestamps_us, contrast_threshold: float = 0.2, *,
     ts = _check_timestamps(timestamps_us, n)
     sim = EventSimulator(h, w, contrast_threshold, contrast_threshold_neg=contrast_threshold_neg,
                          threshold_sigma=threshold_sigma, refractory_us=refractory_us,
-                         noise_rate_hz=noise_rate_hz, eps=eps, seed=seed, backend=backend)
+                         noise_rate_hz=noise_rate_hz, eps=eps, seed=seed, backend=backend, max_events=max_events)
     sim.reset(frames[0], ts[0])
-    chunks = [sim.step(frames[i], ts[i]) for i in range(1, n)]
+    chunks, held = [], 0
+    for i in range(1, n):
+        sim._events_before_step = held         # max_events bounds the clip: all of it is held in memory
+        chunks.append(sim.step(frames[i], ts[i]))
+        held += len(chunks[-1])
     return np.concatenate(chunks) if chunks else E.empty()

@@ -75,20 +75,39 @@ class PromptEncoder:
             warnings.warn(f"{err}; prompts use a random STAND-IN text tower (similarities are meaningless)",
                           stacklevel=2)
             self.model = standin_teacher(teacher).model
-            self.tokenizer = lambda texts: open_clip.tokenize(texts, context_length=32)
+            self.tokenizer = open_clip.SimpleTokenizer(context_length=32)   # = open_clip.tokenize(..., 32)
             self.standin = True
         self.weights_hash = state_dict_hash(self.model)
         self._memo: dict = {}
 
     def __call__(self, prompt: str) -> torch.Tensor:
+        """The unit embedding ``(D,)`` of one prompt.
+
+        A prompt longer than the text tower's context is cut to it, with a warning that says how
+        many tokens were kept (:func:`openess_lite.clip.text_embeddings`).
+        """
         prompt = check_prompt(prompt)
         if prompt not in self._memo:
             self._memo[prompt] = clip.text_embeddings(self.model, self.tokenizer, [prompt], self.templates)[0]
         return self._memo[prompt]
 
     def many(self, prompts) -> torch.Tensor:
-        """``(P, D)`` embeddings of several prompts."""
-        return torch.stack([self(p) for p in prompts])
+        """``(P, D)`` embeddings of several distinct prompts (a list or tuple of strings).
+
+        ``ValueError`` for no prompts, a bare string (pass ``[prompt]``), a prompt that is not a
+        non-empty string, or a prompt given twice (its second copy could never win an arg-max).
+        """
+        if isinstance(prompts, str) or not isinstance(prompts, (list, tuple)):
+            raise ValueError(f"many() takes a list of prompts, got {type(prompts).__name__} {prompts!r}"
+                             + (f" (for one prompt: many([{prompts!r}]) or encoder({prompts!r}))"
+                                if isinstance(prompts, str) else ""))
+        if not prompts:
+            raise ValueError("many() needs at least one prompt, got an empty list")
+        cleaned = [check_prompt(p) for p in prompts]
+        twice = sorted({p for p in cleaned if cleaned.count(p) > 1})
+        if twice:
+            raise ValueError(f"prompts given twice: {twice}; give each prompt once")
+        return torch.stack([self(p) for p in cleaned])
 
     def __repr__(self) -> str:
         return f"PromptEncoder({self.teacher!r}, weights={self.weights_hash}{', STAND-IN' if self.standin else ''})"
@@ -142,9 +161,14 @@ def similarity_map(model, sample, prompt, *, encoder: PromptEncoder | None = Non
             raise ValueError("a text prompt needs an encoder (PromptEncoder) to embed it")
         emb = encoder(prompt)
     else:
-        emb = torch.as_tensor(prompt).float()
+        try:
+            emb = torch.as_tensor(prompt).float()
+        except (TypeError, RuntimeError, ValueError):
+            raise ValueError(f"a prompt must be text or an embedding (D,), got {type(prompt).__name__} "
+                             f"{prompt!r}") from None
         if emb.ndim != 1:
             raise ValueError(f"an embedding prompt must be (D,), got shape {tuple(emb.shape)}")
+        clip.check_text_embeddings(emb[None])              # a NaN would make the whole map NaN
     f = event_text_features(model, sample) if features is None else F.normalize(features.float(), dim=0)
     if f.shape[0] != emb.shape[0]:
         raise ValueError(f"the event features have {f.shape[0]} channels but the prompt embedding has "

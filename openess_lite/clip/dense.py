@@ -372,14 +372,35 @@ def _sliding(model, x, mode, window, stride, win_input, return_keys, batch_size)
     return (feats, paste(keys)) if return_keys else feats
 
 
+def check_text_embeddings(text_embeddings: torch.Tensor, *, distinct: bool = False) -> torch.Tensor:
+    """Refuse text embeddings ``(C, D)`` that would give wrong maps; returns them unchanged.
+
+    A row with a NaN or an infinity would make its class's cosine NaN at every pixel; with
+    ``distinct=True`` two identical rows are refused too (the arg-max always picks the first of
+    two equal scores, so the second class could never win). ``ValueError`` names the rows.
+    """
+    bad = ~torch.isfinite(text_embeddings).all(dim=-1)
+    if bad.any():
+        raise ValueError(f"text embedding row(s) {bad.nonzero().flatten().tolist()} are not finite (NaN or inf): "
+                         "the text tower or the prompt's embedding is broken")
+    if distinct and len(text_embeddings) > 1:
+        _, first, counts = torch.unique(text_embeddings, dim=0, return_inverse=True, return_counts=True)
+        for group in (counts > 1).nonzero().flatten().tolist():
+            rows = (first == group).nonzero().flatten().tolist()
+            raise ValueError(f"text embedding rows {' and '.join(map(str, rows))} are identical: "
+                             "the later class could never be predicted (remove the duplicate prompt)")
+    return text_embeddings
+
+
 def pixel_text_cosine(features: torch.Tensor, text_embeddings: torch.Tensor) -> torch.Tensor:
     """Cosine similarity of every pixel's feature with every text embedding: ``(B, C, h, w)`` in [-1, 1].
 
     ``features (B, D, h, w)`` and ``text_embeddings (C, D)``, any scale (both are normalised here).
     The one copy of this computation: zero-shot prediction, pseudo-labels and the playground use it.
 
-    Taught in notebook 09.
+    Taught in notebook 09. Non-finite text embeddings raise ``ValueError`` (:func:`check_text_embeddings`).
     """
+    check_text_embeddings(text_embeddings)
     f = F.normalize(features.float(), dim=1)
     t = F.normalize(text_embeddings.float().to(f.device), dim=1)
     return torch.einsum("bdhw,cd->bchw", f, t)

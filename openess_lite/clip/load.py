@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from pathlib import Path
 
 import open_clip
@@ -170,23 +171,57 @@ def text_embeddings(model, tokenizer, vocabulary, templates=MASKCLIP_TEMPLATES, 
     Returns
     -------
     Tensor (C, D)
+
+    A sentence longer than the text tower's context (32 tokens for the bundled teachers, 77 for
+    OpenAI's CLIP) is cut by the tokenizer to its first ``context - 2`` tokens (plus the start and
+    end tokens): it is embedded as cut, with a ``UserWarning`` that names the prompt and says how
+    many tokens were kept (checked when the tokenizer has open_clip's ``encode``). Embeddings that
+    come out NaN or infinite (a broken text tower) raise ``ValueError`` naming the classes.
     """
     vocab = normalize_vocabulary(vocabulary)
     templates = check_templates(templates)
-    sentences, owner = [], []
+    sentences, owner, prompt = [], [], []
     for c, names in enumerate(vocab.values()):
         for n in names:
             for t in templates:
                 sentences.append(t.format(n))
                 owner.append(c)
+                prompt.append(n)
     was_training = model.training
     model.eval()
-    embs = []
+    embs, cut = [], {}
     for i in range(0, len(sentences), batch_size):
-        embs.append(F.normalize(model.encode_text(tokenizer(sentences[i:i + batch_size])).float(), dim=-1))
+        tokens = tokenizer(sentences[i:i + batch_size])
+        for j, n_tokens in _cut_sentences(tokenizer, sentences[i:i + batch_size], tokens):
+            cut[prompt[i + j]] = max(n_tokens, cut.get(prompt[i + j], 0))
+        embs.append(F.normalize(model.encode_text(tokens).float(), dim=-1))
     model.train(was_training)
+    context = tokens.shape[-1]
+    for name, n_tokens in cut.items():
+        short = name if len(name) <= 60 else name[:57] + "..."
+        warnings.warn(f"the prompt {short!r} makes sentences of up to {n_tokens} tokens but the text tower reads "
+                      f"{context} (with its start and end tokens): kept the first {context - 2} tokens", stacklevel=3)
     embs = torch.cat(embs)
     owner = torch.tensor(owner)
     out = torch.zeros(len(vocab), embs.shape[1]).index_add_(0, owner, embs)
     out = out / torch.bincount(owner, minlength=len(vocab)).unsqueeze(1)
+    broken = ~torch.isfinite(out).all(dim=1)
+    if broken.any():
+        names = [c for c, bad in zip(vocab, broken.tolist()) if bad]
+        raise ValueError(f"the text embeddings of {names} are not finite (NaN or inf): the text tower's "
+                         "weights are broken; reload the teacher")
     return F.normalize(out, dim=-1)
+
+
+def _cut_sentences(tokenizer, sentences, tokens: torch.Tensor) -> list[tuple[int, int]]:
+    """``(index, length in tokens)`` of the sentences the tokenizer cut to ``tokens``' context length.
+
+    Only a row that fills the context (``tokens``: (N, context)) can have been cut, so only those
+    are counted again, with the tokenizer's own ``encode`` (open_clip's BPE, without the start and
+    end tokens); a tokenizer without ``encode`` is not checked.
+    """
+    encode = getattr(tokenizer, "encode", None)
+    if encode is None or tokens.ndim != 2:
+        return []
+    lengths = [(i, len(encode(sentences[i]))) for i in (tokens[:, -1] != 0).nonzero().flatten().tolist()]
+    return [(i, n) for i, n in lengths if n + 2 > tokens.shape[-1]]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..synthetic.world import MIN_IMAGE_SIZE
 from ..synthetic.writer import BUNDLED_SPLIT, DEFAULT_OUT, build
 
 # option -> BUNDLED_SPLIT key, in the order the manifest's command lists them
@@ -16,6 +17,17 @@ RECORDED_OPTIONS = (("--out", "out"), ("--train-sequences", "train_sequences"), 
                     ("--samples-per-sequence", "samples_per_sequence"), ("--height", "height"), ("--width", "width"),
                     ("--window-ms", "window_ms"), ("--step-ms", "step_ms"),
                     ("--contrast-threshold", "contrast_threshold"), ("--seed", "seed"))
+
+
+def image_size(text: str) -> int:
+    """An ``--height`` / ``--width`` value: a whole number of pixels, at least the world's minimum."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of pixels, got {text!r}") from None
+    if value < MIN_IMAGE_SIZE:
+        raise argparse.ArgumentTypeError(f"the synthetic world needs at least {MIN_IMAGE_SIZE} pixels, got {value}")
+    return value
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
@@ -28,8 +40,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="scenes in test.h5 (seeds from TEST_SEEDS)")
     parser.add_argument("--samples-per-sequence", type=int, default=b["samples_per_sequence"],
                         help="labelled frames per scene")
-    parser.add_argument("--height", type=int, default=b["height"], help="image height in pixels")
-    parser.add_argument("--width", type=int, default=b["width"], help="image width in pixels")
+    parser.add_argument("--height", type=image_size, default=b["height"],
+                        help=f"image height in pixels (at least {MIN_IMAGE_SIZE})")
+    parser.add_argument("--width", type=image_size, default=b["width"],
+                        help=f"image width in pixels (at least {MIN_IMAGE_SIZE})")
     parser.add_argument("--window-ms", type=float, default=b["window_ms"], help="event window before each label")
     parser.add_argument("--step-ms", type=float, default=b["step_ms"], help="rendering step for the simulator")
     parser.add_argument("--contrast-threshold", type=float, default=b["contrast_threshold"],

@@ -30,7 +30,7 @@ import torch
 from skimage.metrics import structural_similarity
 
 from .. import events as E
-from .voxel import ess_voxel_chunks
+from .voxel import check_sizes, ess_voxel_chunks
 
 # ============================================================================ (a) leaky integration
 def leaky_integration_reference(ev: np.ndarray, height: int, width: int, *, contrast: float = 0.2,
@@ -70,21 +70,26 @@ def leaky_integration(ev: np.ndarray, height: int, width: int, *, contrast: floa
     t_end_us : int, optional
         Time at which the state is read (defaults to the last event's timestamp).
 
+    ``contrast`` and ``cutoff_hz`` must be finite (a NaN would turn every pixel into NaN): other
+    values raise ``ValueError``, as do a ``t_end_us`` before the last event and ages
+    ``t_end_us - t`` beyond int64.
+
     Returns
     -------
     numpy.ndarray float32, shape (height, width)
         Estimated log-intensity change (log units), 0 where no event happened.
     """
-    if contrast <= 0:
-        raise ValueError(f"contrast must be positive, got {contrast}")
-    if cutoff_hz < 0:
-        raise ValueError(f"cutoff_hz must be >= 0, got {cutoff_hz}")
+    if not (math.isfinite(contrast) and contrast > 0):   # NaN would make every pixel NaN
+        raise ValueError(f"contrast must be positive and finite, got {contrast}")
+    if not (math.isfinite(cutoff_hz) and cutoff_hz >= 0):
+        raise ValueError(f"cutoff_hz must be >= 0 and finite, got {cutoff_hz}")
     E.validate(ev, height=height, width=width)
     if len(ev) == 0:
         return np.zeros((height, width), np.float32)
     t_end = int(ev["t"][-1]) if t_end_us is None else int(t_end_us)
     if t_end < ev["t"][-1]:
         raise ValueError(f"t_end_us={t_end} is before the last event (t={int(ev['t'][-1])})")
+    E.time_span_us(ev["t"][0], t_end)                   # the ages t_end - t must fit int64
     alpha = 2.0 * math.pi * cutoff_hz * 1e-6                  # per microsecond
     age = (t_end - ev["t"]).astype(np.float64)
     weights = contrast * ev["p"].astype(np.float64) * np.exp(-alpha * age)
@@ -150,8 +155,12 @@ def recon_input(ev: np.ndarray, height: int, width: int, num_steps: int = DEFAUL
     """The ReconNet input of one window: ``num_steps`` equal-count chunks, each a voxel grid.
 
     Returns (S, B, H, W) float32, scaled by 1/2 (a pixel rarely sees more than a few events
-    per bin, so the values stay of order one); an empty window gives zeros.
+    per bin, so the values stay of order one); an empty window gives zeros. ``num_steps``,
+    ``num_bins``, ``height`` and ``width`` must be positive integers (``ValueError`` naming the one
+    that is not).
     """
+    num_steps, num_bins, height, width = check_sizes(num_steps=num_steps, num_bins=num_bins,
+                                                      height=height, width=width)
     if len(ev) == 0:
         return torch.zeros(num_steps, num_bins, height, width)
     per_chunk = -(-len(ev) // num_steps)                       # ceil

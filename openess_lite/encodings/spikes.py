@@ -8,6 +8,7 @@ layer, is a model part: :mod:`openess_lite.models.lif`).
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 
@@ -33,8 +34,9 @@ def poisson_encode(x: torch.Tensor, num_steps: int, *, generator: torch.Generato
     -------
     torch.Tensor float32, shape (T, *x.shape), values in {-1, 0, +1}
     """
-    if isinstance(num_steps, bool) or not isinstance(num_steps, int) or num_steps < 1:
+    if isinstance(num_steps, bool) or not isinstance(num_steps, (int, np.integer)) or num_steps < 1:
         raise ValueError(f"num_steps must be a positive integer, got {num_steps!r}")
+    num_steps = int(num_steps)                         # numpy integers too
     x = torch.as_tensor(x, dtype=torch.float32)
     if not torch.isfinite(x).all():
         raise ValueError("poisson_encode got NaN or infinite intensities")

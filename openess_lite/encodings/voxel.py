@@ -131,7 +131,7 @@ def time_coordinates(t: np.ndarray, num_bins: int) -> np.ndarray:
     t = np.asarray(t, dtype=np.int64)
     if t.size == 0:
         raise ValueError("time_coordinates needs at least one timestamp, got an empty window")
-    t0, span = int(t[0]), int(t[-1] - t[0])
+    t0, span = int(t[0]), E.time_span_us(t[0], t[-1])
     return (t - t0) * (num_bins - 1) / span if span > 0 else np.zeros(len(t))
 
 
@@ -166,16 +166,18 @@ def voxel_grid(ev: np.ndarray, num_bins: int, height: int, width: int, normalize
     Raises
     ------
     ValueError
-        Empty window, ``num_bins < 1``, a bad sensor size, events outside it, or a malformed
-        event array (see :func:`openess_lite.events.validate`).
+        Empty window, ``num_bins < 1``, a bad sensor size, events outside it, a span ΔT beyond
+        int64 (:func:`openess_lite.events.time_span_us`), or a malformed event array (see
+        :func:`openess_lite.events.validate`).
     """
-    num_bins, height, width = _check_sizes(num_bins, height, width)
+    num_bins, height, width = check_sizes(num_bins=num_bins, height=height, width=width)
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     _check_event_array(ev)
     if len(ev) == 0:
         raise ValueError("voxel_grid got an empty event window: t0 and ΔT are undefined "
                          "(choose a window with at least one event)")
+    E.time_span_us(ev["t"][0], ev["t"][-1])               # ΔT must fit the int64 arithmetic of t - t0
     kernel = _numba_kernel() if backend in ("auto", "numba") else None
     if backend == "numba" and kernel is None:
         raise ValueError("backend='numba' was requested but numba is not installed "
@@ -246,11 +248,13 @@ def _check_event_array(ev) -> None:
         raise ValueError(f"expected a 1-D event array of dtype {E.EVENT_DTYPE}")
 
 
-def _check_sizes(num_bins, height, width) -> tuple[int, int, int]:
-    for name, v in (("num_bins", num_bins), ("height", height), ("width", width)):
+def check_sizes(**sizes) -> tuple[int, ...]:
+    """Every keyword a positive integer (Python or numpy), returned as ints in the order given;
+    the error names the keyword."""
+    for name, v in sizes.items():
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise ValueError(f"{name} must be a positive integer, got {v!r}")
-    return int(num_bins), int(height), int(width)
+    return tuple(int(v) for v in sizes.values())
 
 
 def ess_voxel_chunks(ev: np.ndarray, num_chunks: int, events_per_chunk: int, num_bins: int,
@@ -284,7 +288,8 @@ def ess_voxel_chunks(ev: np.ndarray, num_chunks: int, events_per_chunk: int, num
     -------
     torch.Tensor float32, shape (K*B, H, W) or (K, B, H, W)
     """
-    num_chunks, events_per_chunk, num_bins = _check_sizes(num_chunks, events_per_chunk, num_bins)
+    num_chunks, events_per_chunk, num_bins, height, width = check_sizes(
+        num_chunks=num_chunks, events_per_chunk=events_per_chunk, num_bins=num_bins, height=height, width=width)
     if stack not in ("channels", "chunks"):
         raise ValueError(f"stack must be 'channels' or 'chunks', got {stack!r}")
     E.validate(ev, height=height, width=width)
@@ -318,7 +323,7 @@ class VoxelEncoder:
         if (num_chunks is None) != (events_per_chunk is None):
             raise ValueError("give both num_chunks and events_per_chunk (ESS layout) or neither "
                              f"(got num_chunks={num_chunks}, events_per_chunk={events_per_chunk})")
-        _check_sizes(num_bins, 1, 1)
+        check_sizes(num_bins=num_bins)
         self.num_bins, self.normalize, self.backend = int(num_bins), bool(normalize), backend
         self.num_chunks, self.events_per_chunk = num_chunks, events_per_chunk
         self.empty_ok = empty_ok

@@ -87,6 +87,11 @@ def describe(frame: dict, box=None, min_pixels: int = 1) -> list[tuple[str, str 
     return sorted(out, key=lambda item: -item[3])
 
 
+MIN_IMAGE_SIZE = 16
+"""Smallest height and width (pixels) of a scene: below it the road, the side planes and the
+objects have no room to be drawn."""
+
+
 def make_scene(seed: int, height: int = CANONICAL_HEIGHT, width: int = CANONICAL_WIDTH) -> Scene:
     """Build the procedural driving scene number ``seed`` at ``height x width`` pixels.
 
@@ -100,10 +105,11 @@ def make_scene(seed: int, height: int = CANONICAL_HEIGHT, width: int = CANONICAL
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    if int(height) < 16 or int(width) < 16:
-        raise ValueError(f"image size must be at least 16 x 16 pixels, got {height} x {width}")
+    if int(height) < MIN_IMAGE_SIZE or int(width) < MIN_IMAGE_SIZE:
+        raise ValueError(f"image size must be at least {MIN_IMAGE_SIZE} x {MIN_IMAGE_SIZE} pixels, "
+                         f"got {height} x {width}")
     return Scene(int(seed), int(height), int(width))
 
 
-__all__ = ["CANONICAL_HEIGHT", "CANONICAL_WIDTH", "COLOUR_NAMES", "COLOUR_RGB", "SUBTYPE_NAMES",
+__all__ = ["CANONICAL_HEIGHT", "CANONICAL_WIDTH", "MIN_IMAGE_SIZE", "COLOUR_NAMES", "COLOUR_RGB", "SUBTYPE_NAMES",
            "TRAIN_SEEDS", "TEST_SEEDS", "TEACHER_SEEDS", "Scene", "SceneObject", "describe", "make_scene"]
