@@ -19,6 +19,7 @@ time window is found by binary search instead of a scan.
 from __future__ import annotations
 
 import bisect
+import numbers
 
 import numpy as np
 
@@ -36,10 +37,9 @@ def _numbers(name: str, a: np.ndarray) -> np.ndarray:
     if a.dtype.kind not in "biufO":
         raise ValueError(f"{name} must hold numbers, got dtype {a.dtype}")
     if a.dtype.kind == "O":                               # Python objects: numbers, or not?
-        try:
-            a.astype(np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must hold numbers, got objects such as {a.ravel()[:3].tolist()}") from None
+        if not all(isinstance(v, numbers.Real) for v in a.ravel()):
+            raise ValueError(f"{name} must hold numbers, got objects such as {a.ravel()[:3].tolist()}")
+        a = np.array(a.tolist())                          # the numeric array numpy makes of them
     return a
 
 

@@ -76,7 +76,8 @@ def frames_to_events_reference(frames, timestamps_us, threshold_pos, threshold_n
     ``threshold_pos``, ``threshold_neg``: per-pixel thresholds (H, W), e.g. a simulator's
     ``threshold_pos.reshape(H, W)``; no noise. Slow; the tests hold both backends to it event for event.
     """
-    L = log_intensity(np.asarray(frames), eps)
+    frames = np.asarray(frames)
+    L = log_intensity(frames, eps, rgb=frames.ndim == 4)   # (T, H, 3) is gray frames 3 pixels wide
     _, h, w = L.shape
     ref = L[0].astype(np.float64)
     last, out = {}, []

@@ -4,6 +4,7 @@
   convolutions run faster on one thread anyway.
 * ``toy_splits``: the toy train / test files of :mod:`toy_data` (8 and 4 samples), written once
   per session and shared by the protocol, reproduce and widget tests.
+* Hypothesis (the property tests) runs derandomized: the same examples on every run.
 * Every notebook cell that nbval collects is marked ``notebooks``; the tests that drive a real
   client (JupyterLab in a browser, nbgrader, SAM) mark themselves ``clients`` (``pytestmark``), so
   ``pytest -m "not notebooks and not clients"`` runs the unit tests alone; plain ``pytest`` runs
@@ -11,10 +12,17 @@
 """
 import pytest
 import torch
+from hypothesis import settings
 
 from toy_data import make_toy_split
 
 torch.set_num_threads(1)
+
+# The property tests (tests/test_*_properties.py) draw the same examples on every run and every
+# machine (derandomize, no example database), so CI is reproducible; deadline=None because a
+# shared two-core machine makes single examples slow now and then.
+settings.register_profile("openess", derandomize=True, database=None, deadline=None)
+settings.load_profile("openess")
 
 
 @pytest.fixture(scope="session")

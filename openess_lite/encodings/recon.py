@@ -43,10 +43,12 @@ def leaky_integration_reference(ev: np.ndarray, height: int, width: int, *, cont
     alpha = 2 * math.pi * cutoff_hz * 1e-6                      # per microsecond
     t_end = int(ev["t"][-1]) if t_end_us is None else int(t_end_us)
     state, last = np.zeros((height, width)), np.zeros((height, width))
+    seen = np.zeros((height, width), bool)          # a pixel's clock starts at its first event
     for x, y, t, p in zip(ev["x"], ev["y"], ev["t"], ev["p"]):
-        state[y, x] = state[y, x] * math.exp(-alpha * (t - last[y, x])) + contrast * p
-        last[y, x] = t
-    return state * np.exp(-alpha * (t_end - last))
+        decay = math.exp(-alpha * (t - last[y, x])) if seen[y, x] else 0.0
+        state[y, x] = state[y, x] * decay + contrast * p
+        last[y, x], seen[y, x] = t, True
+    return state * np.exp(-alpha * np.where(seen, t_end - last, 0))
 
 
 def leaky_integration(ev: np.ndarray, height: int, width: int, *, contrast: float = 0.2,
