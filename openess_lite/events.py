@@ -28,8 +28,8 @@ EVENT_DTYPE = np.dtype([("x", np.uint16), ("y", np.uint16), ("t", np.int64), ("p
 
 _FIELDS = ("x", "y", "t", "p")
 
-INT64_MAX = int(np.iinfo(np.int64).max)
-"""The largest timestamp (µs) an event array holds, and the longest time span a window may have."""
+INT64_MIN, INT64_MAX = int(np.iinfo(np.int64).min), int(np.iinfo(np.int64).max)
+"""The range of timestamps (µs) an event array holds; INT64_MAX is also the longest span a window may have."""
 
 
 def _numbers(name: str, a: np.ndarray) -> np.ndarray:
@@ -99,6 +99,20 @@ def _as_int_coords(name: str, a: np.ndarray) -> np.ndarray:
     return a.astype(np.uint16)
 
 
+def check_int64_range(t: np.ndarray, name: str) -> None:
+    """Raise ``ValueError`` naming ``name`` when float or uint64 timestamps ``t`` do not fit int64.
+
+    Cast with ``astype(np.int64)``, a float above the range becomes INT64_MIN (with only a
+    RuntimeWarning) and a uint64 above it wraps to a negative time.
+    """
+    if t.size == 0:
+        return
+    if np.issubdtype(t.dtype, np.floating) and (t.min() < -2.0 ** 63 or t.max() >= 2.0 ** 63):
+        raise ValueError(f"{name} must fit int64 µs (|t| < 9.2e18); found values in [{t.min():g}, {t.max():g}]")
+    if t.dtype == np.uint64 and t.max() > INT64_MAX:
+        raise ValueError(f"{name} must fit int64 µs (<= {INT64_MAX}); found the uint64 value {t.max()}")
+
+
 def _as_int64_times(t: np.ndarray) -> np.ndarray:
     """Timestamps as int64 µs (floats rounded); NaN, infinities and values outside int64 raise.
 
@@ -112,11 +126,7 @@ def _as_int64_times(t: np.ndarray) -> np.ndarray:
         if not np.isfinite(t).all():
             raise ValueError("timestamps t contain infinite values")
         t = np.round(t)
-        if t.size and (t.min() < -2.0 ** 63 or t.max() >= 2.0 ** 63):
-            raise ValueError(f"timestamps t must fit int64 µs (|t| < 9.2e18); found values in "
-                             f"[{t.min():g}, {t.max():g}]")
-    elif t.dtype == np.uint64 and t.size and t.max() > INT64_MAX:
-        raise ValueError(f"timestamps t must fit int64 µs (<= {INT64_MAX}); found the uint64 value {t.max()}")
+    check_int64_range(t, "timestamps t")
     try:
         return t.astype(np.int64)
     except (TypeError, ValueError, OverflowError) as err:   # an object array of non-numbers

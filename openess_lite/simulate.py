@@ -42,6 +42,12 @@ float32: a rendered frame holds no more than that); references and levels are fl
 backends give identical events: ``"numpy"`` (the vectorised code below, meant to be read)
 and ``"numba"`` (the same arithmetic as compiled loops in ``_simulate_numba.py``, used by
 default when numba is installed; about twice as fast).
+
+Guards: a simulation that would make more than ``max_events`` events (default
+:data:`DEFAULT_MAX_EVENTS`) is refused before they are allocated, and timestamps must fit int64.
+
+Why one file of 557 lines: the model as loops, the streaming simulator and the whole-clip entry
+point are one story, read top to bottom; the compiled loops already live in ``_simulate_numba.py``.
 """
 from __future__ import annotations
 
@@ -61,7 +67,6 @@ LEVEL_TOL = 1e-6
 Without it, a step of exactly ``k·C`` built in floating point could land a hair below the
 k-th level and fire ``k - 1`` events. 1e-6 is far below any threshold (>= 0.01)."""
 
-_NO_EVENT_YET = np.iinfo(np.int64).min // 4  # "last emitted event" of a pixel that never fired
 
 DEFAULT_MAX_EVENTS = 50_000_000
 """Most events one simulation may make (about 650 MB as an event array, several GB while they are
@@ -152,6 +157,14 @@ def log_intensity(frame: np.ndarray, eps: float = 1e-3, *, rgb: bool | None = No
     if rgb:
         intensity = _luma(intensity)
     return np.log(intensity.dtype.type(eps) + intensity)
+
+
+def _time_us(t_us) -> int:
+    """A frame time as a Python int, refused (naming ``t_us``) when it does not fit int64 µs."""
+    t = int(t_us)
+    if not E.INT64_MIN <= t <= E.INT64_MAX:
+        raise ValueError(f"t_us={t_us} does not fit int64 µs (|t| < 9.2e18)")
+    return t
 
 
 def _check_threshold(name: str, value: float) -> float:
@@ -256,8 +269,11 @@ class EventSimulator:
         L = self._frame_to_log(first_frame)
         self.reference = L.astype(np.float64)  # float64 state: sums of many ±C stay exact enough
         self.last_log = L
-        self.last_event_us = np.full(L.size, _NO_EVENT_YET, dtype=np.int64)
-        self.t_us = int(t_us)
+        self.t_us = _time_us(t_us)
+        # a pixel that has not fired yet "fired refractory_us before the start": its first event
+        # always passes the refractory test (at any timestamp, with no int64 overflow)
+        never = max(self.t_us - self.refractory_us, E.INT64_MIN)
+        self.last_event_us = np.full(L.size, never, dtype=np.int64)
 
     def step(self, frame: np.ndarray, t_us: int) -> np.ndarray:
         """Feed the next frame; return the events in ``(previous t_us, t_us]``, sorted by t.
@@ -290,9 +306,10 @@ class EventSimulator:
         """One step with the log frame already computed, flat (H*W,) float32 or float64."""
         if self.reference is None:
             raise ValueError("call reset(first_frame, t_us) before step()")
-        t0, t1 = self.t_us, int(t_us)
+        t0, t1 = self.t_us, _time_us(t_us)
         if t1 <= t0:
             raise ValueError(f"timestamps must increase: got t_us={t1} after {t0}")
+        E.time_span_us(t0, t1)                           # the step's event times are t0 + offsets in int64
         self._counted_events = self._events_before_step    # max_events holds for one step
         L0 = self.last_log
         if self.backend == "numba":
@@ -483,6 +500,7 @@ def _check_timestamps(timestamps_us, n_frames: int) -> np.ndarray:
             raise ValueError("timestamps_us must be whole microseconds")
     elif not np.issubdtype(ts.dtype, np.integer):
         raise ValueError(f"timestamps_us must be integers (µs), got dtype {ts.dtype}")
+    E.check_int64_range(ts, "timestamps_us")
     ts = ts.astype(np.int64)
     if len(ts) > 1 and not (np.diff(ts) > 0).all():
         i = int(np.argmax(np.diff(ts) <= 0))

@@ -158,6 +158,27 @@ def test_simulator_guard_counts_the_whole_clip_and_the_noise():
         sim.step(np.ones((8, 8)), 1000)
 
 
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_simulator_refractory_period_holds_at_any_timestamp(backend):
+    frames = np.stack([np.zeros((1, 1)), np.ones((1, 1))])      # 13 ON crossings at C = 0.5, 72 µs apart
+    for t0 in (-2 ** 62, 2 ** 62 + 2 ** 61, 0):                  # the first two used to lose them all
+        ev = S.frames_to_events(frames, [t0, t0 + 1000], 0.5, refractory_us=100, backend=backend)
+        assert (ev["t"] - t0).tolist() == [72, 217, 362, 507, 651, 796, 941]   # every other one kept
+
+
+def test_simulator_refuses_times_outside_int64():
+    with pytest.raises(ValueError, match="timestamps_us must fit int64"):
+        S.frames_to_events(two_frames(), [0.0, 1e30])
+    with pytest.raises(ValueError, match="timestamps_us must fit int64"):
+        S.frames_to_events(two_frames(), np.array([0, 2 ** 63 + 1], np.uint64))
+    sim = S.EventSimulator(8, 8)
+    with pytest.raises(ValueError, match="t_us"):
+        sim.reset(np.zeros((8, 8)), 10 ** 30)
+    sim.reset(np.zeros((8, 8)), -2 ** 62)
+    with pytest.raises(ValueError, match="span"):
+        sim.step(np.ones((8, 8)), 2 ** 62)                              # a step longer than int64
+
+
 # ---------------------------------------------------------------------------- prompts
 @pytest.fixture(scope="module")
 def encoder():

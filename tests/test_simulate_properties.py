@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
+from event_strategies import INT64_MAX, INT64_MIN
 from hypothesis import strategies as st
 
 from openess_lite import events as E
@@ -30,7 +31,8 @@ def clips(draw, *, max_frames: int = 4, max_side: int = 4):
         values = st.floats(0.0, 1.0, width=32 if dtype == np.float32 else 64)
     frames = np.array(draw(st.lists(values, min_size=n * h * w, max_size=n * h * w)), dtype).reshape(n, h, w)
     steps = draw(st.lists(st.integers(1, 5000), min_size=n - 1, max_size=n - 1))
-    ts = draw(st.integers(-10 ** 9, 10 ** 9)) + np.concatenate([[0], np.cumsum(steps)])
+    start = draw(st.one_of(st.integers(-10 ** 9, 10 ** 9), st.integers(INT64_MIN, INT64_MAX - 5000 * n)))
+    ts = start + np.concatenate([[0], np.cumsum(steps)])    # anywhere in int64
     return frames, ts
 
 
@@ -104,7 +106,7 @@ def test_frames_outside_zero_one_are_refused(clip, kind, data):
 
 
 @settings(max_examples=40)
-@given(clips(), st.sampled_from(["repeat", "decrease", "count", "fraction", "nan", "text"]), st.data())
+@given(clips(), st.sampled_from(["repeat", "decrease", "count", "fraction", "nan", "text", "huge"]), st.data())
 def test_bad_timestamps_are_refused_naming_them(clip, kind, data):
     frames, ts = clip
     ts = ts.copy()
@@ -115,6 +117,9 @@ def test_bad_timestamps_are_refused_naming_them(clip, kind, data):
         ts[i] = ts[i - 1] - data.draw(st.integers(1, 1000))
     elif kind == "count":
         ts = ts[:-1]
+    elif kind == "huge":
+        ts = ts.astype(np.float64)
+        ts[i] = data.draw(st.sampled_from([1e19, 1e30, -1e30]))
     elif kind == "fraction":
         ts = ts.astype(np.float64)
         ts[i] += 0.5
