@@ -4,6 +4,7 @@
   convolutions run faster on one thread anyway.
 * ``toy_splits``: the toy train / test files of :mod:`toy_data` (8 and 4 samples), written once
   per session and shared by the protocol, reproduce and widget tests.
+* ``tiny_clip``: a small random CLIP and its tokenizer, for the prompt and text-embedding tests.
 * Hypothesis (the property tests) runs derandomized: the same examples on every run.
 * Every notebook cell that nbval collects is marked ``notebooks``; the tests that drive a real
   client (JupyterLab in a browser, nbgrader, SAM) mark themselves ``clients`` (``pytestmark``), so
@@ -31,6 +32,14 @@ def toy_splits(tmp_path_factory):
     d = tmp_path_factory.mktemp("toy_splits")
     return {"dir": d, "train": make_toy_split(d / "train.h5", n=8, seed=1),
             "test": make_toy_split(d / "test.h5", n=4, seed=2)}
+
+
+@pytest.fixture(scope="module")
+def tiny_clip():
+    """``(model, tokenizer)``: a randomly initialised bundled-teacher architecture, in eval mode."""
+    from openess_lite.clip.teacher import build_teacher   # open_clip: only for the tests that use it
+    model, tok = build_teacher("openess-synthetic-vit", seed=0)
+    return model.eval(), tok
 
 
 def pytest_collection_modifyitems(config, items):

@@ -4,6 +4,7 @@ import re
 import warnings
 
 import numpy as np
+import open_clip
 import pytest
 import torch
 
@@ -223,12 +224,6 @@ def test_check_text_embeddings_finds_identical_rows():
         check_text_embeddings(text, distinct=True)
 
 
-@pytest.fixture(scope="module")
-def tiny_clip():
-    model, tok = build_teacher("openess-synthetic-vit", seed=0)
-    return model.eval(), tok
-
-
 def test_a_prompt_longer_than_the_text_context_warns_how_many_tokens_were_kept(tiny_clip):
     model, tok = tiny_clip
     with warnings.catch_warnings():
@@ -240,6 +235,20 @@ def test_a_prompt_longer_than_the_text_context_warns_how_many_tokens_were_kept(t
         warnings.simplefilter("ignore")
         same = text_embeddings(model, tok, ["word " * 30], templates=("{}",))
     assert torch.equal(cut, same)                     # what was kept is what the tower read
+
+
+def test_the_stand_in_prompt_encoder_embeds_as_before_and_warns_on_long_prompts(monkeypatch):
+    def missing(*args, **kwargs):
+        raise FileNotFoundError("no bundled weights here")
+    monkeypatch.setattr(WG.clip, "load", missing)
+    with pytest.warns(UserWarning, match="STAND-IN"):
+        enc = WG.PromptEncoder(templates=("a photo of a {}.",))
+    assert enc.standin
+    old_tokenizer = lambda texts: open_clip.tokenize(texts, context_length=32)    # noqa: E731
+    before = text_embeddings(enc.model, old_tokenizer, ["red car"], templates=enc.templates)[0]
+    assert torch.equal(enc("red car"), before)
+    with pytest.warns(UserWarning, match="kept the first 30 tokens"):
+        enc("car " * 50)
 
 
 def test_text_embeddings_refuse_a_tower_that_gives_nan(tiny_clip):

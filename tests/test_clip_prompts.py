@@ -5,7 +5,6 @@ import torch.nn.functional as F
 
 from openess_lite.clip import prompts as P
 from openess_lite.clip import text_embeddings
-from openess_lite.clip.teacher import build_teacher
 from openess_lite.datasets.labels import DDD17_NAMES, DSEC11_NAMES, DSEC11_TO_DDD17
 
 
@@ -60,12 +59,6 @@ def test_bad_vocabularies_raise(bad, match):
 def test_bad_templates_raise(bad):
     with pytest.raises(ValueError, match="template"):
         P.check_templates(bad)
-
-
-@pytest.fixture(scope="module")
-def tiny_clip():
-    model, tok = build_teacher("openess-synthetic-vit", seed=0)
-    return model.eval(), tok
 
 
 def test_text_embeddings_match_slow_loop(tiny_clip):
