@@ -129,7 +129,7 @@ def _as_int64_times(t: np.ndarray) -> np.ndarray:
     check_int64_range(t, "timestamps t")
     try:
         return t.astype(np.int64)
-    except (TypeError, ValueError, OverflowError) as err:   # an object array of non-numbers
+    except (TypeError, ValueError, OverflowError) as err:   # Python integers beyond int64
         raise ValueError(f"timestamps t must be whole µs that fit int64: {err}") from None
 
 
@@ -144,7 +144,8 @@ def make_events(x, y, t, p, *, height: int | None = None, width: int | None = No
     x, y : array_like, shape (N,)
         Pixel column and row (integers, or floats holding whole numbers).
     t : array_like, shape (N,)
-        Timestamps in microseconds.
+        Timestamps in microseconds (integers, or floats, which are rounded); NaN, infinities and
+        values outside int64 raise ``ValueError`` rather than wrap.
     p : array_like, shape (N,)
         Polarity as bool, 0/1 or -1/+1; stored as int8 ±1.
     height, width : int, optional
