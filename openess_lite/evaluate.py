@@ -36,7 +36,7 @@ from scipy import stats
 
 from torch.utils.data import DataLoader, Dataset
 
-from .clip.dense import pixel_text_cosine
+from .clip.dense import check_text_embeddings, pixel_text_cosine
 from .datasets.labels import IGNORE_INDEX, confusion_matrix, metrics_from_confusion
 from .distill_data import DistillData
 from .models import EventSegModel
@@ -191,8 +191,12 @@ def predict_zero_shot(features: torch.Tensor, text_embeddings: torch.Tensor) -> 
     """Open-vocabulary segmentation: the most similar text embedding per pixel. Taught in notebook 07.
 
     ``features (B, D, H, W)`` and ``text_embeddings (C, D)`` -> class ids ``(B, H, W)`` int64.
+    Two identical rows are refused (``ValueError`` naming them): the arg-max would always pick the
+    first, so the second class could never be predicted.
     """
-    return zero_shot_logits(features, text_embeddings).argmax(dim=1)
+    logits = zero_shot_logits(features, text_embeddings)      # checks the shapes first
+    check_text_embeddings(text_embeddings, distinct=True)
+    return logits.argmax(dim=1)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -270,3 +270,12 @@ def test_synth_refuses_a_size_below_the_worlds_minimum_in_one_line(option, value
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert option in err and "16" in err and "Traceback" not in err
     assert not any(tmp_path.iterdir())                 # refused before any work
+
+
+def test_predict_zero_shot_refuses_duplicate_text_embeddings():
+    from openess_lite.evaluate import predict_zero_shot
+    feats = torch.randn(1, 4, 3, 3)
+    text = torch.randn(3, 4)
+    assert predict_zero_shot(feats, text).shape == (1, 3, 3)
+    with pytest.raises(ValueError, match="rows 0 and 2 are identical"):
+        predict_zero_shot(feats, torch.stack([text[0], text[1], text[0]]))
