@@ -16,6 +16,7 @@ outputs (superpixels, frame features, pseudo-labels, text embeddings) come from
 """
 from __future__ import annotations
 
+import hashlib
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +27,7 @@ import torch
 from torch.utils.data import Dataset
 from tqdm.auto import tqdm
 
-from .cache import TeacherCache, read_provenance
+from .cache import TeacherCache, provenance_key, read_provenance, split_fingerprint
 from .datasets.samples import SampleFile
 from .encodings import VoxelEncoder, leaky_integration, poisson_encode
 from .encodings.recon import log_to_display
@@ -56,6 +57,10 @@ class DistillData:
     sequence : LongTensor (N,)
         Sequence id of each sample (for label budgets).
     class_names : list of str
+    sample_ids : LongTensor (N,) or None
+        Each sample's index in its split file; with ``provenance`` (the teacher cache's), what
+        :meth:`identity` records of the data (None for data put together by hand).
+    provenance : dict or None
     """
 
     inputs: torch.Tensor
@@ -66,6 +71,14 @@ class DistillData:
     text_embeddings: dict
     sequence: torch.Tensor
     class_names: list
+    sample_ids: torch.Tensor | None = None
+    provenance: dict | None = None
+
+    def identity(self) -> dict | None:
+        """What a training checkpoint records of this data (:func:`data_identity`); None when unknown."""
+        if self.sample_ids is None or self.provenance is None:
+            return None
+        return data_identity(self.provenance, self.sample_ids)
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -99,7 +112,28 @@ class DistillData:
         idx = torch.as_tensor(idx, dtype=torch.long)
         return DistillData(self.inputs[idx], self.labels[idx], self.superpixels[idx], self.frame_features[idx],
                            {k: v[idx] for k, v in self.pseudo_labels.items()}, self.text_embeddings,
-                           self.sequence[idx], self.class_names)
+                           self.sequence[idx], self.class_names,
+                           None if self.sample_ids is None else self.sample_ids[idx], self.provenance)
+
+
+def data_identity(provenance: dict, sample_ids) -> dict:
+    """The inputs a training run depends on besides its config, as a checkpoint records them
+    (:func:`openess_lite.train.check_resumable` compares them on resume).
+
+    From the teacher cache's provenance (:func:`openess_lite.cache.provenance`) and the split ids of
+    the samples trained on: ``train_split`` (the split file's name, size and sha256), ``train_samples``
+    (how many, and a sha256 of their ids: a hold-out or a subset is another run), ``teachers`` (each
+    role's weights hash), ``frame_teacher``, ``superpixels`` (M) and ``teacher_cache`` (the cache key,
+    which covers every other cache parameter). Plain ints and strings, so a checkpoint stays loadable
+    with ``weights_only=True``.
+    """
+    ids = np.asarray(sample_ids, np.int64)
+    params = provenance["params"]
+    return {"train_split": {k: provenance["split"][k] for k in ("name", "bytes", "sha256")},
+            "train_samples": {"count": int(len(ids)), "sha256": hashlib.sha256(ids.tobytes()).hexdigest()[:16]},
+            "teachers": {role: str(t["weights"]) for role, t in sorted(provenance["teachers"].items())},
+            "frame_teacher": str(params["frame_teacher"]), "superpixels": int(params["n_superpixels"]),
+            "teacher_cache": provenance_key(provenance)[:16]}
 
 
 def event_mask_of(x: torch.Tensor) -> torch.Tensor:
@@ -197,15 +231,14 @@ def load_distill_data(split_path, cache_path, setting: str = "frame2voxel", *, i
     cache = TeacherCache(cache_path)
     idx = np.asarray(cache.indices)
     with SampleFile(split_path) as samples:
-        if cache.provenance["split"]["name"] != Path(split_path).name or idx.max() >= len(samples):
-            raise ValueError(f"cache {cache_path} was made for {cache.provenance['split']['name']} "
-                             f"({len(cache)} samples), not for {split_path}")
+        check_cache_for_split(cache_path, split_path, len(samples), len(cache))
         labels = torch.from_numpy(samples.labels()[idx].astype(np.int64))
         sequence = torch.from_numpy(samples.sequences()[idx])
     if inputs is None:
         inputs = encode_split(split_path, setting, indices=idx, progress=progress, **encode_kw)
     return DistillData(inputs, labels, cache.superpixels, cache.frame_features, cache.pseudo_labels,
-                       cache.text_embeddings, sequence, cache.class_names)
+                       cache.text_embeddings, sequence, cache.class_names, torch.from_numpy(idx.astype(np.int64)),
+                       cache.provenance)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -213,14 +246,25 @@ def load_distill_data(split_path, cache_path, setting: str = "frame2voxel", *, i
 # ---------------------------------------------------------------------------------------------
 
 
-def _check_cache_for_split(cache_path, split_path, n_split: int) -> dict:
+def check_cache_for_split(cache_path, split_path, n_split: int, n_rows: int | None = None) -> dict:
+    """The provenance of ``cache_path`` after checking it was built for ``split_path``: the split's
+    name and fingerprint (sha256 of its frames, labels and window offsets, recorded in the cache:
+    :func:`openess_lite.cache.split_fingerprint`) and its size (the cache's rows, ``n_rows``, are the
+    split's ``n_split`` samples, or a subset of them). Raises ValueError naming both files."""
     prov = read_provenance(cache_path)
     if prov is None:
         raise ValueError(f"{cache_path} is not a complete teacher cache (missing, partial or another format); "
                          "build it with openess_lite.cache.build_cache")
+    if n_rows is None:
+        with h5py.File(cache_path, "r") as f:
+            n_rows = int(f["superpixels"].shape[0])
     idx = prov.get("indices")
-    if prov["split"]["name"] != Path(split_path).name or (idx is not None and max(idx) >= n_split):
-        raise ValueError(f"cache {cache_path} was made for {prov['split']['name']}, not for {split_path}")
+    made_for, now = prov["split"], split_fingerprint(split_path)
+    size_ok = n_rows == n_split if idx is None else (len(idx) == n_rows and max(idx) < n_split)
+    if made_for["name"] != now["name"] or made_for["sha256"] != now["sha256"] or not size_ok:
+        raise ValueError(f"teacher cache {cache_path} was made for {made_for['name']} (sha256 {made_for['sha256']}, "
+                         f"{n_rows} rows), not for {split_path} (sha256 {now['sha256']}, {n_split} samples): give "
+                         "this split's own cache, or leave the cache out to build it")
     return prov
 
 
@@ -244,7 +288,8 @@ class StreamingDistillData(Dataset):
         self.split_path, self.cache_path = Path(split_path), Path(cache_path)
         self.samples = SampleFile(split_path)
         n_split = len(self.samples)
-        prov = _check_cache_for_split(cache_path, split_path, n_split)
+        prov = check_cache_for_split(cache_path, split_path, n_split)
+        self.provenance = prov
         with h5py.File(self.cache_path, "r") as f:
             n = int(f["superpixels"].shape[0])
             self.text_embeddings = {r: torch.from_numpy(f[f"text_embeddings/{r}"][:]) for r in f["text_embeddings"]}
@@ -260,6 +305,10 @@ class StreamingDistillData(Dataset):
 
     def __len__(self) -> int:
         return len(self.indices)
+
+    def identity(self) -> dict:
+        """What a training checkpoint records of this data (:func:`data_identity`)."""
+        return data_identity(self.provenance, self.indices)
 
     @property
     def num_classes(self) -> int:
@@ -305,5 +354,5 @@ class StreamingDistillData(Dataset):
             self._cache = None
 
 
-__all__ = ["DistillData", "event_mask_of", "SampleEncoder", "encode_split", "load_distill_data",
+__all__ = ["DistillData", "data_identity", "check_cache_for_split", "event_mask_of", "SampleEncoder", "encode_split", "load_distill_data",
            "StreamingDistillData"]

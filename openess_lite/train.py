@@ -270,15 +270,17 @@ def make_optimizer(model: EventSegModel, cfg: TrainConfig):
     return opt, sched
 
 
-def save_checkpoint(path, model, opt, sched, step: int, history: list, cfg: TrainConfig) -> Path:
+def save_checkpoint(path, model, opt, sched, step: int, history: list, cfg: TrainConfig,
+                    inputs: dict | None = None) -> Path:
     """Write a checkpoint atomically (:func:`~openess_lite.safe_io.atomic_save`: one temporary name per
-    process, so two processes writing the same checkpoint never write into one file)."""
+    process, so two processes writing the same checkpoint never write into one file). ``inputs``:
+    what the run read besides its config (:func:`run_inputs`), compared on resume."""
     path = Path(path)
     with atomic_save(path) as tmp:
         torch.save({"format": "openess-lite-train/1", "config": cfg.identity(), "step": step, "history": history,
                     "model_config": asdict(model.config), "model": model.state_dict(),
                     "optimizer": opt.state_dict() if opt else None,
-                    "scheduler": sched.state_dict() if sched else None}, tmp)
+                    "scheduler": sched.state_dict() if sched else None, "inputs": dict(inputs or {})}, tmp)
     return path
 
 
@@ -303,17 +305,38 @@ def _init_from(model: EventSegModel, path) -> None:
     model.load_state_dict(own)
 
 
-def _resume(ckpt_path: Path | None, cfg: TrainConfig, model, opt, sched) -> tuple[int, list]:
+def run_inputs(data, extra: dict | None = None) -> dict:
+    """What a run reads besides its config, as its checkpoint records it: the data's identity
+    (:func:`openess_lite.distill_data.data_identity`: the train split, the samples, the teachers, the
+    frame teacher, the superpixel count, the teacher cache; nothing for data put together by hand)
+    and ``extra`` (e.g. ``openess reproduce``'s test split)."""
+    identity = data.identity() if hasattr(data, "identity") else None
+    return {**(identity or {}), **(extra or {})}
+
+
+def check_resumable(ckpt: dict, ckpt_path, cfg: TrainConfig, inputs: dict) -> None:
+    """Refuse to resume a checkpoint of another run: its config (:meth:`TrainConfig.identity`) or one
+    of its recorded inputs (:func:`run_inputs`) differs. An input the checkpoint does not record (one
+    written before it was recorded) or this run does not know is not compared.
+
+    Raises a one-line ValueError naming the checkpoint, each differing field and the remedy."""
+    recorded = ckpt.get("inputs") or {}
+    diff = {k: (ckpt["config"].get(k), v) for k, v in cfg.identity().items() if ckpt["config"].get(k) != v}
+    diff.update({k: (recorded[k], v) for k, v in inputs.items() if k in recorded and recorded[k] != v})
+    if diff:
+        fields = "; ".join(f"{k}: {old} in the checkpoint, {new} now" for k, (old, new) in diff.items())
+        raise ValueError(f"checkpoint {ckpt_path} belongs to another run ({fields}); delete it or choose another "
+                         "checkpoint path (openess reproduce: another --out)")
+
+
+def _resume(ckpt_path: Path | None, cfg: TrainConfig, model, opt, sched, inputs: dict) -> tuple[int, list]:
     """``(step, history)`` of the run's checkpoint, loaded into ``model``, ``opt`` and ``sched``;
     ``(0, [])`` without one. An unreadable checkpoint is set aside as ``.corrupt`` with a warning and
-    the run starts afresh; one of another run is an error."""
+    the run starts afresh; one of another run is an error (:func:`check_resumable`)."""
     ckpt = load_or_set_aside(ckpt_path, load_checkpoint, "training run") if ckpt_path is not None else None
     if ckpt is None:
         return 0, []
-    if ckpt["config"] != cfg.identity():
-        diff = {k: (ckpt["config"].get(k), v) for k, v in cfg.identity().items() if ckpt["config"].get(k) != v}
-        raise ValueError(f"checkpoint {ckpt_path} belongs to another run (differs in {diff}); "
-                         "delete it or choose another checkpoint path")
+    check_resumable(ckpt, ckpt_path, cfg, inputs)
     model.load_state_dict(ckpt["model"])
     opt.load_state_dict(ckpt["optimizer"])
     sched.load_state_dict(ckpt["scheduler"])
@@ -346,7 +369,7 @@ class _Objective(torch.nn.Module):
 
 def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None, progress: bool = True,
           callback=None, device="cpu", amp: bool = False, workers: int = 0, monitor=None,
-          monitor_every: int = 0) -> TrainResult:
+          monitor_every: int = 0, inputs: dict | None = None) -> TrainResult:
     """Run (or resume) one training run. Taught in notebook 06.
 
     Parameters
@@ -375,6 +398,10 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
         (:func:`openess_lite.experiments.finetune.finetune`). It must not change the model: then
         the run is the one without it, step for step. In a torch.distributed job every process
         calls it and all must return the same answer.
+    inputs : dict, optional
+        More inputs the run depends on, recorded in its checkpoint beside the data's own identity
+        (:func:`run_inputs`; e.g. the test split of ``openess reproduce``). A resume must match the
+        config and every recorded input (:func:`check_resumable`).
 
     Inside a torch.distributed job (``torchrun``, see :mod:`openess_lite.distributed`) the model is
     wrapped in DistributedDataParallel, each process trains on its block of every global batch of
@@ -396,7 +423,8 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
     model = _model_to_train(cfg, data).to(device)
     opt, sched = make_optimizer(model, cfg)
     ckpt_path = Path(cfg.checkpoint) if cfg.checkpoint else None
-    start, history = _resume(ckpt_path, cfg, model, opt, sched)
+    inputs = run_inputs(data, inputs)
+    start, history = _resume(ckpt_path, cfg, model, opt, sched, inputs)
     supervised_mask = budget_mask(data.sequence, cfg.label_fraction) if cfg.method == "supervised" else None
     steps = 0 if cfg.method == "random" else cfg.steps
     end = steps if stop_after is None else min(steps, start + stop_after)
@@ -424,11 +452,12 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
         stop = monitor is not None and (done % monitor_every == 0 or done == end) and _monitored(
             monitor, model, done, cfg)
         if ckpt_path is not None and (done % cfg.checkpoint_every == 0 or done == end or stop):
-            on_rank0(save_checkpoint, ckpt_path, model, opt, sched, done, history, cfg, rank=rank, world=world)
+            on_rank0(save_checkpoint, ckpt_path, model, opt, sched, done, history, cfg, inputs, rank=rank,
+                     world=world)
         if stop:
             break
     if ckpt_path is not None and end == start and not ckpt_path.exists():
-        on_rank0(save_checkpoint, ckpt_path, model, opt, sched, start, history, cfg, rank=rank, world=world)
+        on_rank0(save_checkpoint, ckpt_path, model, opt, sched, start, history, cfg, inputs, rank=rank, world=world)
     model.eval()
     return TrainResult(model, history, cfg, resumed_from=start)
 
@@ -469,5 +498,6 @@ def _monitored(monitor, model: EventSegModel, done: int, cfg: TrainConfig) -> bo
 
 __all__ = ["model_config", "build_model", "batch_indices", "make_batch", "StepBatches", "batch_loader",
            "compute_losses", "loss_grid_features", "f2e_over_global_batch", "t2e_through_folded_head",
-           "schedule_factor", "make_optimizer", "save_checkpoint", "load_checkpoint", "train", "TrainResult"]
+           "schedule_factor", "make_optimizer", "save_checkpoint", "load_checkpoint", "run_inputs", "check_resumable",
+           "train", "TrainResult"]
 

@@ -22,6 +22,7 @@ from ..experiments.report import INITS, merge_studies
 from ..experiments.study import PARTS, pack_cells, run_efficient
 from ..models import SETTINGS
 from .options import add_device_args, device_kwargs
+from .validate import register_parser, validate_efficient_study
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
@@ -75,6 +76,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)   # --device, --amp, --workers: every pre-training, probe and fine-tuning
+    register_parser(parser)   # bad or conflicting options: one argparse-style line
 
 
 def config_overrides(args: argparse.Namespace) -> dict:
@@ -93,6 +95,7 @@ def config_overrides(args: argparse.Namespace) -> dict:
 
 
 def main(args) -> int:
+    validate_efficient_study(args)   # every option, output folder and input file checked before any work
     if args.threads:
         torch.set_num_threads(args.threads)
     over = config_overrides(args)

@@ -22,6 +22,7 @@ from ..experiments.study import run_efficient
 from ..models import SETTINGS
 from ..reproduce import run, run_frame_teachers
 from .options import add_device_args, device_kwargs
+from .validate import register_parser, validate_reproduce
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
@@ -34,16 +35,16 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="'synthetic' (the bundled split) or a sample FILE (e.g. a DSEC subsample)")
     parser.add_argument("--test", default=None,
                         help="test sample file for --data FILE (default: hold out the last sequences)")
-    parser.add_argument("--setting", default="frame2voxel", choices=SETTINGS)
+    parser.add_argument("--setting", default=None, choices=SETTINGS, help="event representation (default frame2voxel)")
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_STEPS} steps per method (a few minutes)")
     parser.add_argument("--steps", type=int, default=None,
                         help=f"training steps per method (default {DEFAULT_STEPS}, --quick {QUICK_STEPS})")
-    parser.add_argument("--superpixels", type=int, default=100, help="SLIC superpixels per frame (M)")
-    parser.add_argument("--seed", type=int, default=0, help="one seed (see --seeds)")
+    parser.add_argument("--superpixels", type=int, default=None, help="SLIC superpixels per frame (M, default 100)")
+    parser.add_argument("--seed", type=int, default=None, help="one seed (default 0; see --seeds)")
     parser.add_argument("--seeds", type=int, nargs="+", default=None,
                         help="train every method once per seed and report mean ± std and OpenESS minus each "
                              "baseline with a 95%% paired Student-t interval (e.g. --seeds 0 1 2)")
-    parser.add_argument("--frame-teacher", default="ssl", choices=sorted(FRAME_TEACHERS),
+    parser.add_argument("--frame-teacher", default=None, choices=sorted(FRAME_TEACHERS),
                         help="F2E frame teacher: 'ssl' (default, the self-supervised frame encoder, as in the "
                              "paper's experiments), 'dense' or 'vit' (a CLIP teacher's features)")
     parser.add_argument("--frame-teachers", nargs="+", default=None, choices=sorted(FRAME_TEACHERS),
@@ -69,10 +70,13 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)   # --device, --amp, --workers: every training run and evaluation of the job
+    register_parser(parser)   # bad or conflicting options: one argparse-style line
 
 
 def main(args) -> int:
     """Run the chosen protocol (and bundle its results with ``--bundle``)."""
+    validate_reproduce(args)   # every option, output folder and input file checked before any work
+    setting = args.setting or "frame2voxel"
     if args.threads:
         torch.set_num_threads(args.threads)
     devices = device_kwargs(args)   # an unavailable --device (or --amp off CUDA) fails here, before any work
@@ -81,15 +85,16 @@ def main(args) -> int:
                       teacher_dir=args.teacher_dir, e2vid_checkpoint=args.e2vid_checkpoint, **devices)
         return 0
     command = "openess reproduce " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 1 else None
-    common = dict(quick=args.quick, test=args.test, steps=args.steps, seed=args.seed, seeds=args.seeds,
-                  n_superpixels=args.superpixels, progress=not args.no_progress, command=command,
+    common = dict(quick=args.quick, test=args.test, steps=args.steps, seed=args.seed or 0, seeds=args.seeds,
+                  n_superpixels=100 if args.superpixels is None else args.superpixels,
+                  progress=not args.no_progress, command=command,
                   teacher_dir=args.teacher_dir, e2vid_checkpoint=args.e2vid_checkpoint, **devices)
     if args.frame_teachers:
         # the first frame teacher's run is the reference: it is exported and bundled, with the comparison
-        run_frame_teachers(args.frame_teachers, args.data, args.setting, out=args.out, export=args.export, **common)
+        run_frame_teachers(args.frame_teachers, args.data, setting, out=args.out, export=args.export, **common)
         bundled = Path(args.out) / "frame_teachers" / args.frame_teachers[0]
     else:
-        run(args.data, args.setting, out=args.out, export=args.export, frame_teacher=args.frame_teacher, **common)
+        run(args.data, setting, out=args.out, export=args.export, frame_teacher=args.frame_teacher or "ssl", **common)
         bundled = Path(args.out)
     if args.bundle:
         for path in bundle_run(bundled, args.bundle):

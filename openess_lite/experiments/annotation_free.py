@@ -47,7 +47,7 @@ from .. import train_config as TC
 from ..datasets.labels import class_names as dataset_class_names
 from ..datasets.splits import holdout_by_sequence, resolve_splits, split_size
 from ..models import load_model, save_model
-from ..safe_io import portable_command, portable_record
+from ..safe_io import CorruptFileError, portable_command, portable_record
 
 RESULT_METHODS = ("random", "maskclip", "dense_teacher", "openess")
 BASELINES = ("dense_teacher", "maskclip", "random")
@@ -125,6 +125,13 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
     variants = (C.real_teacher_tag(teachers),
                 f"e2vid-{reconstruction['sha256'][:8]}" if e2vid_checkpoint is not None else None)
     standin = any(t.standin for t in teachers.values())
+    # what every checkpoint must match besides its config; one of another run is refused before any work
+    test_input = {"test_split": C.split_fingerprint(test_path) if test_path is not None else "held out by sequence"}
+    run_configs = {s: {m: replace(c, checkpoint=str(out / "checkpoints" / checkpoint_name(setting, m, s, variants)))
+                       for m, c in method_configs(setting, steps, s, methods).items()} for s in seeds}
+    refuse_checkpoints_of_other_runs(run_configs, {
+        **test_input, "train_split": C.split_fingerprint(train_path), "frame_teacher": params.frame_teacher,
+        "superpixels": params.n_superpixels, "teachers": {r: str(t.weights_hash) for r, t in sorted(teachers.items())}})
     if standin:
         log("WARNING: bundled teachers missing; running with random STAND-IN teachers (numbers meaningless): "
             + ", ".join(r for r, t in sorted(teachers.items()) if t.standin))
@@ -151,12 +158,10 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
 
     per_seed, configs, first = {}, {}, {}
     for s in seeds:
-        per_seed[s], configs[s] = {}, method_configs(setting, steps, s, methods)
+        per_seed[s], configs[s] = {}, run_configs[s]
         for method, cfg in configs[s].items():
             t0 = time.time()
-            cfg = replace(cfg, checkpoint=str(out / "checkpoints" / checkpoint_name(setting, method, s, variants)))
-            configs[s][method] = cfg
-            r = T.train(cfg, train_data, progress=progress, **train_kw)
+            r = T.train(cfg, train_data, progress=progress, inputs=test_input, **train_kw)
             per_seed[s][method] = ev.evaluate_model(r.model, test_data, cfg, workers=train_kw["workers"])
             if s == seeds[0]:
                 first[method] = r
@@ -199,6 +204,22 @@ def run_annotation_free(data: str = "synthetic", setting: str = "frame2voxel", *
                      per_seed[seeds[0]]["openess"], run_info)
     log(f"wrote {out}/ in {timings['total_s']:.0f} s")
     return summary
+
+
+def refuse_checkpoints_of_other_runs(run_configs: dict, inputs: dict) -> None:
+    """Before any work: refuse (:func:`openess_lite.train.check_resumable`) when a checkpoint the job
+    would resume, ``run_configs[seed][method].checkpoint``, belongs to another run: another config,
+    or another train or test split, frame teacher, superpixel count or teachers (``inputs``, the part
+    of :func:`openess_lite.train.run_inputs` known before the caches are built). An unreadable
+    checkpoint is left to :func:`openess_lite.train.train`, which sets it aside."""
+    for cfg in (c for per_method in run_configs.values() for c in per_method.values()):
+        path = Path(cfg.checkpoint)
+        if path.exists():
+            try:
+                ckpt = T.load_checkpoint(path)
+            except CorruptFileError:
+                continue
+            T.check_resumable(ckpt, path, cfg, inputs)
 
 
 def _check_seeds(seeds) -> list:
@@ -462,5 +483,6 @@ def export_finished_run(out, path, seed: int | None = None) -> Path:
 
 __all__ = ["RESULT_METHODS", "BASELINES", "TEACHER_ROWS", "DEFAULT_STEPS", "QUICK_STEPS", "CONFIDENCE",
            "INTERVAL_METHOD", "ANNOTATION_FREE_DIR", "BUNDLE_FILES", "STUDY_FILES", "method_configs", "teacher_set", "run_annotation_free",
+           "refuse_checkpoints_of_other_runs",
            "summarize_seeds", "result_methods", "fmt_mean_std", "seed_table", "write_seed_tables", "run_frame_teacher_study",
            "compare_frame_teachers", "frame_teacher_table", "bundle_run", "export_model", "export_finished_run"]
