@@ -128,12 +128,17 @@ def data_identity(provenance: dict, sample_ids) -> dict:
     with ``weights_only=True``.
     """
     ids = np.asarray(sample_ids, np.int64)
-    params = provenance["params"]
-    return {"train_split": {k: provenance["split"][k] for k in ("name", "bytes", "sha256")},
-            "train_samples": {"count": int(len(ids)), "sha256": hashlib.sha256(ids.tobytes()).hexdigest()[:16]},
-            "teachers": {role: str(t["weights"]) for role, t in sorted(provenance["teachers"].items())},
-            "frame_teacher": str(params["frame_teacher"]), "superpixels": int(params["n_superpixels"]),
-            "teacher_cache": provenance_key(provenance)[:16]}
+    split, params, teachers = provenance["split"], provenance.get("params", {}), provenance.get("teachers")
+    identity = {"train_split": {k: split[k] for k in ("name", "bytes", "sha256") if k in split},
+                "train_samples": {"count": int(len(ids)), "sha256": hashlib.sha256(ids.tobytes()).hexdigest()[:16]}}
+    if isinstance(teachers, dict):   # a cache written by hand may record less: what it lacks is not compared
+        identity["teachers"] = {role: str(t.get("weights")) for role, t in sorted(teachers.items())}
+    if "frame_teacher" in params:
+        identity["frame_teacher"] = str(params["frame_teacher"])
+    if "n_superpixels" in params:
+        identity["superpixels"] = int(params["n_superpixels"])
+    identity["teacher_cache"] = provenance_key(provenance)[:16]
+    return identity
 
 
 def event_mask_of(x: torch.Tensor) -> torch.Tensor:
@@ -261,8 +266,10 @@ def check_cache_for_split(cache_path, split_path, n_split: int, n_rows: int | No
     idx = prov.get("indices")
     made_for, now = prov["split"], split_fingerprint(split_path)
     size_ok = n_rows == n_split if idx is None else (len(idx) == n_rows and max(idx) < n_split)
-    if made_for["name"] != now["name"] or made_for["sha256"] != now["sha256"] or not size_ok:
-        raise ValueError(f"teacher cache {cache_path} was made for {made_for['name']} (sha256 {made_for['sha256']}, "
+    other_data = made_for.get("sha256", now["sha256"]) != now["sha256"]   # a cache that records none: size only
+    if made_for["name"] != now["name"] or other_data or not size_ok:
+        raise ValueError(f"teacher cache {cache_path} was made for {made_for['name']} "
+                         f"(sha256 {made_for.get('sha256')}, "
                          f"{n_rows} rows), not for {split_path} (sha256 {now['sha256']}, {n_split} samples): give "
                          "this split's own cache, or leave the cache out to build it")
     return prov
@@ -354,5 +361,6 @@ class StreamingDistillData(Dataset):
             self._cache = None
 
 
-__all__ = ["DistillData", "data_identity", "check_cache_for_split", "event_mask_of", "SampleEncoder", "encode_split", "load_distill_data",
+__all__ = ["DistillData", "data_identity", "check_cache_for_split", "event_mask_of", "SampleEncoder", "encode_split",
+           "load_distill_data",
            "StreamingDistillData"]

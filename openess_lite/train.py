@@ -315,11 +315,10 @@ def run_inputs(data, extra: dict | None = None) -> dict:
 
 
 def check_resumable(ckpt: dict, ckpt_path, cfg: TrainConfig, inputs: dict) -> None:
-    """Refuse to resume a checkpoint of another run: its config (:meth:`TrainConfig.identity`) or one
-    of its recorded inputs (:func:`run_inputs`) differs. An input the checkpoint does not record (one
-    written before it was recorded) or this run does not know is not compared.
-
-    Raises a one-line ValueError naming the checkpoint, each differing field and the remedy."""
+    """Refuse to resume a checkpoint of another run: a one-line ValueError naming the checkpoint, each
+    field of its config (:meth:`TrainConfig.identity`) or recorded inputs (:func:`run_inputs`) that
+    differs, and the remedy. An input the checkpoint does not record (one written before inputs were
+    recorded) or this run does not know is not compared."""
     recorded = ckpt.get("inputs") or {}
     diff = {k: (ckpt["config"].get(k), v) for k, v in cfg.identity().items() if ckpt["config"].get(k) != v}
     diff.update({k: (recorded[k], v) for k, v in inputs.items() if k in recorded and recorded[k] != v})
@@ -399,9 +398,8 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
         the run is the one without it, step for step. In a torch.distributed job every process
         calls it and all must return the same answer.
     inputs : dict, optional
-        More inputs the run depends on, recorded in its checkpoint beside the data's own identity
-        (:func:`run_inputs`; e.g. the test split of ``openess reproduce``). A resume must match the
-        config and every recorded input (:func:`check_resumable`).
+        More inputs the run depends on (e.g. ``openess reproduce``'s test split), recorded in the
+        checkpoint beside the data's identity (:func:`run_inputs`); a resume must match them.
 
     Inside a torch.distributed job (``torchrun``, see :mod:`openess_lite.distributed`) the model is
     wrapped in DistributedDataParallel, each process trains on its block of every global batch of
@@ -452,8 +450,7 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
         stop = monitor is not None and (done % monitor_every == 0 or done == end) and _monitored(
             monitor, model, done, cfg)
         if ckpt_path is not None and (done % cfg.checkpoint_every == 0 or done == end or stop):
-            on_rank0(save_checkpoint, ckpt_path, model, opt, sched, done, history, cfg, inputs, rank=rank,
-                     world=world)
+            on_rank0(save_checkpoint, ckpt_path, model, opt, sched, done, history, cfg, inputs, rank=rank, world=world)
         if stop:
             break
     if ckpt_path is not None and end == start and not ckpt_path.exists():

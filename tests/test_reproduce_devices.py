@@ -86,8 +86,9 @@ def test_an_unavailable_device_fails_clearly_before_any_work(toy_splits, tmp_pat
     out = tmp_path / "results"
     with pytest.raises(ValueError, match=message):
         _reproduce(toy_splits, out, *extra)
-    with pytest.raises(ValueError, match=message):
-        _reproduce(toy_splits, out, "--protocol", "efficient", *extra)
+    with pytest.raises(ValueError, match=message):    # the study's own sizes: no --steps, --superpixels
+        cli.main(["reproduce", "--protocol", "efficient", "--data", str(toy_splits["train"]), "--test",
+                  str(toy_splits["test"]), "--out", str(out), "--no-progress", "--threads", "1", *extra])
     with pytest.raises(ValueError, match=message):
         ES.main(_parse(ES.configure_parser, ["--data", str(toy_splits["train"]), "--out", str(out), *extra]))
     assert not out.exists()                      # refused before a cache, checkpoint or result was written
