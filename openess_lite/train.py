@@ -307,9 +307,7 @@ def _init_from(model: EventSegModel, path) -> None:
 
 def run_inputs(data, extra: dict | None = None) -> dict:
     """What a run reads besides its config, as its checkpoint records it: the data's identity
-    (:func:`openess_lite.distill_data.data_identity`: the train split, the samples, the teachers, the
-    frame teacher, the superpixel count, the teacher cache; nothing for data put together by hand)
-    and ``extra`` (e.g. ``openess reproduce``'s test split)."""
+    (:func:`openess_lite.distill_data.data_identity`; none for data put together by hand) and ``extra``."""
     identity = data.identity() if hasattr(data, "identity") else None
     return {**(identity or {}), **(extra or {})}
 
@@ -319,8 +317,8 @@ def check_resumable(ckpt: dict, ckpt_path, cfg: TrainConfig, inputs: dict) -> No
     field of its config (:meth:`TrainConfig.identity`) or recorded inputs (:func:`run_inputs`) that
     differs, and the remedy. An input the checkpoint does not record (one written before inputs were
     recorded) or this run does not know is not compared."""
-    recorded = ckpt.get("inputs") or {}
-    diff = {k: (ckpt["config"].get(k), v) for k, v in cfg.identity().items() if ckpt["config"].get(k) != v}
+    recorded, own, now = ckpt.get("inputs") or {}, ckpt["config"], cfg.identity()
+    diff = {k: (own.get(k), now.get(k)) for k in {**own, **now} if own.get(k) != now.get(k)}
     diff.update({k: (recorded[k], v) for k, v in inputs.items() if k in recorded and recorded[k] != v})
     if diff:
         fields = "; ".join(f"{k}: {old} in the checkpoint, {new} now" for k, (old, new) in diff.items())
@@ -414,6 +412,8 @@ def train(cfg: TrainConfig, data: DistillData, *, stop_after: int | None = None,
     device = resolve_device(device)
     check_amp(device, amp)
     rank, world = process_group()
+    if stop_after is not None and stop_after < 1:
+        raise ValueError(f"stop_after must be >= 1 (steps of this call), got {stop_after}")
     if monitor is not None and monitor_every < 1:
         raise ValueError(f"monitor_every must be >= 1 with a monitor, got {monitor_every}")
     if cfg.batch_size % world:

@@ -10,6 +10,8 @@ import pytest
 
 from openess_lite import cache as C
 from openess_lite import cli
+from openess_lite import train as T
+from openess_lite import train_config as TC
 from openess_lite.commands import efficient_study, reproduce, validate
 from openess_lite.commands import train as train_command
 from openess_lite.datasets.checks import check_split_content
@@ -214,3 +216,11 @@ def test_windows_that_start_below_the_previous_ones_end_are_fine(tmp_path):
     assert (t[offsets[1:-1]] < t[offsets[1:-1] - 1]).any()
     assert check_split_content(path) == 4
     assert np.all(np.diff(offsets) >= 0)
+
+
+def test_the_library_refuses_a_zero_checkpoint_interval_and_a_no_op_stop():
+    """The same ranges hold for Python callers: no division by zero after step 1, no silent no-op."""
+    with pytest.raises(ValueError, match="checkpoint_every must be >= 1"):
+        TC.TrainConfig(checkpoint_every=0)
+    with pytest.raises(ValueError, match="stop_after must be >= 1"):
+        T.train(TC.TrainConfig(steps=2), None, stop_after=-1)
