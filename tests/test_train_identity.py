@@ -127,3 +127,20 @@ def test_reproduce_into_the_same_out_refuses_other_inputs_and_reuses_the_same(to
     assert reproduce(toy_splits["train"], toy_splits["test"], out, cache, monkeypatch) == 0   # the same inputs
     assert json.loads((out / "summary.json").read_text()) == before
     assert {p: p.read_bytes() for p in checkpoints} == stamps                # reused, not retrained
+
+
+def test_openess_train_resumes_only_its_own_data(toy_splits, tmp_path, monkeypatch):
+    """``openess train --checkpoint`` of a run on another split (same file name): refused, not resumed."""
+    monkeypatch.setenv("OPENESS_CACHE_DIR", str(tmp_path / "cache"))
+    ckpt = tmp_path / "run.pt"
+    other = make_toy_split(tmp_path / "other" / "train.h5", n=6, seed=11)
+
+    def train(data, *options):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return cli.main(["train", "--data", str(data), "--steps", "2", "--batch-size", "2", *options,
+                             "--checkpoint", str(ckpt), "--no-progress", "--threads", "1"])
+    assert train(toy_splits["train"], "--stop-after", "1") == 0 and T.load_checkpoint(ckpt)["step"] == 1
+    with pytest.raises(ValueError, match=rf"checkpoint {ckpt} belongs to another run \(train_split: "):
+        train(other)
+    assert train(toy_splits["train"]) == 0 and T.load_checkpoint(ckpt)["step"] == 2     # its own data: resumed
