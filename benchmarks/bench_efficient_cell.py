@@ -17,7 +17,7 @@ the ratio before / after and both results:
   its ``monitor``, the classifier's half-resolution scores).
 
 The same steps, hence the same weights, bitwise, for the fine-tune (its evaluations and the probe's
-head: float rounding; ``tests/test_fast_finetune.py``), so the results printed agree to rounding.
+head: float rounding; ``tests/experiments/test_finetune_fast_paths.py``), so the results printed agree to rounding.
 
 Run:  taskset -c 1 python benchmarks/bench_efficient_cell.py [--protocols LP 0.01 full] [--epoch-scale 0.4]
       [--init CHECKPOINT] [--threads 1]

@@ -7,7 +7,7 @@ A block is the text between ``<!-- BEGIN GENERATED: name -->`` and ``<!-- END GE
 (on their own lines, or inline within a paragraph); :data:`BLOCKS` maps each name to the function that
 writes it. The words live here and in ``docs/prose.py``; every number comes from a file under
 ``data/`` or ``benchmarks/``, so a regenerated result is one ``python docs/build.py`` away from the
-documents, and ``tests/test_docs_blocks.py`` fails when a committed block is stale.
+documents, and ``tests/docs/test_docs_blocks.py`` fails when a committed block is stale.
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 Not part of the library: the library computes results and writes result files; this module words
 them for the documents, and holds the kit's acceptance targets (what a result was hoped to reach).
-``docs/build.py`` puts each text between its markers; ``tests/test_docs_blocks.py`` fails when a
+``docs/build.py`` puts each text between its markers; ``tests/docs/test_docs_blocks.py`` fails when a
 committed block differs from what these functions write.
 """
 from __future__ import annotations

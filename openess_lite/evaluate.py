@@ -228,7 +228,7 @@ def iter_predictions(model: EventSegModel, data, text_embeddings: torch.Tensor |
     resolution, upsampled last; the same argmax as the full-resolution cosines up to float
     rounding), or through the linear classifier if ``classifier`` (:meth:`EventSegModel.classifier_scores`:
     the same fold, so the argmax of ``classifier(features(x))`` up to float rounding, without the
-    ``feat_dim``-wide full-resolution map; ``tests/test_fast_finetune.py``). Runs on the model's device.
+    ``feat_dim``-wide full-resolution map; ``tests/experiments/test_finetune_fast_paths.py``). Runs on the model's device.
     """
     model.eval()
     device = next(model.parameters()).device

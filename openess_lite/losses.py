@@ -283,7 +283,7 @@ def t2e_loss_from_logits(logits: torch.Tensor, pseudo_labels: torch.Tensor, *, v
     from the event network's own features through the folded text head
     (``model.text_head.cosine_scores(feats, text) / tau``,
     :meth:`openess_lite.models.heads.ProjectionHead.cosine_scores`): the same loss up to float
-    rounding, with CLIP's 512 channels never materialised (``tests/test_folded_t2e.py``).
+    rounding, with CLIP's 512 channels never materialised (``tests/test_train_t2e_head.py``).
     """
     check_t2e_options(variant, positives, denominator)
     if variant == "official":

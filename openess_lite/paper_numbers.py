@@ -1,6 +1,6 @@
 """The paper's numbers (Kong et al., CVPR 2024): Tables 1-4 and the per-class appendix tables.
 
-Copied from the paper's own tables (``../shared/PAPER_TABLES.md``; ``tests/test_paper_tables.py``
+Copied from the paper's own tables (``../shared/PAPER_TABLES.md``; ``tests/test_paper_numbers.py``
 reads every number back from there), all in percent, for display beside the kit's numbers:
 :mod:`openess_lite.evaluate` writes Table 1 and the annotation-free per-class table,
 :mod:`openess_lite.experiments` Tables 2-4 and the annotation-efficient per-class tables. They are

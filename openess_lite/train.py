@@ -238,7 +238,7 @@ def t2e_through_folded_head(model: EventSegModel, feats, text_embeddings, pseudo
 
     The same loss as ``losses.t2e_loss(model.text_head(feats), ...)`` up to float rounding, without
     its CLIP-wide (512-channel) map, which was most of a step's memory
-    (:meth:`~openess_lite.models.heads.ProjectionHead.cosine_scores`; ``tests/test_folded_t2e.py``).
+    (:meth:`~openess_lite.models.heads.ProjectionHead.cosine_scores`; ``tests/test_train_t2e_head.py``).
     """
     cosines = model.text_head.cosine_scores(feats, text_embeddings.to(feats.device))      # (B, C, h, w)
     return t2e_loss_from_logits(cosines / cfg.tau_t2e, pseudo_labels, variant=cfg.t2e_variant, event_mask=mask,

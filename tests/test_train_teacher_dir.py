@@ -1,5 +1,5 @@
 """``openess train --teacher-dir``: the streaming trainer builds its default caches from a teacher
-dir's backbones (the tiny random stand-ins of ``tests/test_real_teachers.py``), not the bundled ones."""
+dir's backbones (the tiny random stand-ins of ``tests/test_frozen_teachers_real.py``), not the bundled ones."""
 import json
 
 import pytest
@@ -8,7 +8,7 @@ from openess_lite import cache as C
 from openess_lite import cli
 from openess_lite.safe_io import file_sha256
 
-from test_real_teachers import patch_registry, teacher_dir, tiny_registry  # noqa: F401  (fixtures)
+from test_frozen_teachers_real import patch_registry, teacher_dir, tiny_registry  # noqa: F401  (fixtures)
 
 
 def test_train_builds_its_caches_from_the_teacher_dir(tiny_registry, toy_splits, tmp_path, monkeypatch):

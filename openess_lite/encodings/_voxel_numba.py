@@ -2,7 +2,7 @@
 
 It computes exactly the arithmetic of the numpy path ``voxel._scatter_numpy`` (same operations,
 float64 time, float32 weights), so both backends give the same grid up to the order of the
-float32 additions; ``tests/test_voxel.py`` checks both against a slow pure-Python loop over the
+float32 additions; ``tests/encodings/test_voxel.py`` checks both against a slow pure-Python loop over the
 paper's equation. Read ``voxel.py`` to learn the method; this file only makes it fast.
 
 Why two passes per chunk of events instead of one loop: the work per event is (1) arithmetic

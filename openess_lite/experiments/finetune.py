@@ -190,7 +190,7 @@ def _train_early_stopped(cfg: TrainConfig, data, holdout, eval_every: int, patie
     One uninterrupted :func:`~openess_lite.train.train` run whose ``monitor`` evaluates in place
     (formerly a run resumed from a temporary checkpoint every ``eval_every`` steps: the same steps
     and weights, bitwise, without rebuilding the model and writing and reading the checkpoint each
-    time; ``tests/test_fast_finetune.py``). ``train_kw``: ``device``, ``amp``, ``workers`` of
+    time; ``tests/experiments/test_finetune_fast_paths.py``). ``train_kw``: ``device``, ``amp``, ``workers`` of
     :func:`~openess_lite.train.train`. Returns (best model, record)."""
     train_kw = train_kw or {}
     if eval_every < 1 or patience < 1:

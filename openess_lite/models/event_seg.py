@@ -102,7 +102,7 @@ class EventSegModel(nn.Module):
         one ``C x F`` product per pixel on the trunk's ``F`` channels (16 for the voxel UNet)
         instead of ``feat_dim x F`` and then ``C x feat_dim``.
         Predictions equal ``argmax(cosine(forward(x), text))`` up to float rounding (a pixel whose
-        two best classes tie within rounding may flip; ``tests/test_fast_zero_shot.py``).
+        two best classes tie within rounding may flip; ``tests/models/test_event_seg_zero_shot.py``).
 
         A text head with a hidden layer is not linear: then this falls back to ``forward``'s cosines.
 

@@ -1,6 +1,6 @@
 """The annotation-efficient study takes ``openess reproduce``'s real-data options: ``--teacher-dir``
-(the tiny random stand-ins of the two real backbones from ``tests/test_real_teachers.py``) and
-``--e2vid-checkpoint`` (the tiny random E2VID of ``tests/test_e2vid_frame2recon.py``, checked against
+(the tiny random stand-ins of the two real backbones from ``tests/test_frozen_teachers_real.py``) and
+``--e2vid-checkpoint`` (the tiny random E2VID of ``tests/tiny_e2vid.py``, checked against
 the network called by hand). A default study keeps the bundled study's identity, so its cells stay valid."""
 import argparse
 import json
@@ -24,8 +24,8 @@ from openess_lite.experiments import study as S
 from openess_lite.experiments.report import BUNDLED_STUDY
 from openess_lite.safe_io import file_sha256
 
-from test_e2vid_frame2recon import e2vid, e2vid_by_hand  # noqa: F401  (fixture)
-from test_real_teachers import patch_registry, teacher_dir, tiny_registry  # noqa: F401  (fixtures)
+from tiny_e2vid import e2vid, e2vid_by_hand  # noqa: F401  (fixture)
+from test_frozen_teachers_real import patch_registry, teacher_dir, tiny_registry  # noqa: F401  (fixtures)
 
 torch.set_num_threads(1)
 ARCH = {"frame2voxel": dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2}),

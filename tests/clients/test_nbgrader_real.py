@@ -35,7 +35,7 @@ pytestmark = pytest.mark.clients   # drives a real client: pytest -m "not client
 
 pytest.importorskip("nbgrader", reason="nbgrader is not installed (pip install openess-lite[instructor])")
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 NOTEBOOK_STEM = "01_event_data"
 ASSIGNMENT = "ps01"
 CELL_TIMEOUT_S = 300

@@ -4,7 +4,7 @@ from pathlib import Path
 
 from bench_modules import load_bench_module
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "benchmarks" / "memory_results.json"
 
 

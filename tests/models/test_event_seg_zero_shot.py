@@ -9,24 +9,9 @@ import torch
 import torch.nn.functional as F
 
 from openess_lite.evaluate import predict_zero_shot
-from openess_lite.models import EventSegModel, ModelConfig
 from openess_lite.models.event_seg import PointwiseConv, channel_argmax, pointwise_weights
 
-INPUTS = {"frame2voxel": lambda b, h, w: torch.randn(b, 5, h, w),
-          "frame2recon": lambda b, h, w: torch.rand(b, 1, h, w),
-          "frame2spike": lambda b, h, w: (torch.rand(b, 3, 5, h, w) < 0.3).float()}
-CHANNELS = {"frame2voxel": 5, "frame2recon": 1, "frame2spike": 5}
-
-
-def model_and_text(setting, seed=0):
-    torch.manual_seed(seed)
-    model = EventSegModel(ModelConfig(setting, CHANNELS[setting], frame_dim=16, text_dim=32, num_classes=7,
-                                      feat_dim=24)).eval()
-    for m in model.modules():  # BatchNorm statistics that are not the identity
-        if isinstance(m, torch.nn.BatchNorm2d):
-            m.running_mean.uniform_(-0.5, 0.5)
-            m.running_var.uniform_(0.5, 2.0)
-    return model, torch.randn(7, 32) * torch.rand(7, 1) * 3  # text embeddings of unequal norms
+from tiny_event_seg import INPUTS, model_and_text
 
 
 @pytest.mark.parametrize("setting", sorted(INPUTS))

@@ -29,7 +29,7 @@ from openess_lite.superpixels import slic
 from bench_modules import load_docs_module
 
 ARCH = dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2})
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BUNDLED = R.BUNDLED_STUDY
 prose = load_docs_module("prose")
 

@@ -1,5 +1,5 @@
 """The bundled 3-seed annotation-free run (data/annotation_free/): its files agree with each other,
-and docs/build.py words them (tests/test_docs_blocks.py). Skipped, with the reason, until the run is bundled
+and docs/build.py words them (tests/docs/test_docs_blocks.py). Skipped, with the reason, until the run is bundled
 (`openess reproduce --seeds 0 1 2 --bundle`)."""
 import json
 

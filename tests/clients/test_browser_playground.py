@@ -36,7 +36,7 @@ import pytest
 
 pytestmark = pytest.mark.clients   # drives a real client: pytest -m "not clients" leaves it out
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 NOTEBOOK = REPO / "notebooks" / "09_open_vocabulary_playground.ipynb"
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync", "--no-first-run"]

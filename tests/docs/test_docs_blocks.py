@@ -1,5 +1,5 @@
 """The result blocks of README.md and docs/*.md are what ``docs/build.py`` writes from the bundled files
-(as tests/test_notebook_sources.py does for notebooks), and the words ``docs/prose.py`` gives a result
+(as tests/docs/test_notebook_sources.py does for notebooks), and the words ``docs/prose.py`` gives a result
 follow its numbers.
 
 After regenerating a result file, run ``python docs/build.py`` and commit the documents it rewrites.
@@ -10,6 +10,8 @@ import pytest
 
 from bench_modules import ROOT, load_docs_module
 from openess_lite.experiments import annotation_free as AF
+
+pytestmark = pytest.mark.docs   # a committed document against its source: pytest -m "not docs" leaves it out
 
 build = load_docs_module("build")
 prose = build.prose

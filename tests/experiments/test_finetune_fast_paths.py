@@ -23,7 +23,7 @@ from openess_lite.train import load_checkpoint, train
 from openess_lite.train_config import TrainConfig
 
 from bench_modules import load_bench_module
-from test_fast_zero_shot import INPUTS, model_and_text  # one copy of the models and inputs
+from tiny_event_seg import INPUTS, model_and_text  # one copy of the models and inputs
 
 ARCH = dict(feat_dim=8, network_kwargs={"base": 4, "levels": 2})
 

@@ -1,6 +1,6 @@
 """The DSEC and DDD17 loaders against files written from the published formats, by other code.
 
-tests/test_dsec.py and tests/test_ddd17.py read files written by ``openess_lite.datasets.fixtures``,
+tests/datasets/test_dsec.py and tests/datasets/test_ddd17.py read files written by ``openess_lite.datasets.fixtures``,
 which shares the loaders' assumptions. Here the files come from tests/published_formats.py
 (h5py / hdf5plugin / numpy / PIL straight from the formats' documentation), and every expected
 value is computed in this file by brute force (boolean masks over everything written, per-pixel
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from published_formats import (DAVIS_H, DAVIS_W, EVENT_H, EVENT_W, INTERVALS_MS, LABEL_H,  # noqa: E402
                                ms_to_idx_by_definition, write_ddd17, write_dsec)
 

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "benchmarks" / "quick_results.json"
 
 pytestmark = pytest.mark.skipif(not RESULTS.exists(), reason="benchmarks/quick_results.json not measured yet")
