@@ -130,6 +130,41 @@ def _flat_timings(t) -> dict:
     return out
 
 
+def study_targets(result: dict) -> dict:
+    """The study's checks on the measured numbers (means over seeds; interval bounds where a check
+    names them): OpenESS − random at LP (≥ 15) and 1 % (≥ 5), OpenESS against the pseudo-label and
+    single-loss initialisations, Full ≥ LP + 10. Each entry holds the measured values and ``met``.
+    Results files written before these checks moved here store them as ``targets``; the same
+    numbers give the same checks."""
+    out, diffs = {}, result.get("differences") or {}
+    for setting, per in diffs.items():
+        for p, target in (("LP", 15.0), ("0.01", 5.0)):
+            d = (per.get(p) or {}).get("openess - random")
+            if d:
+                out[f"{setting}_{column_label(p)}_openess_minus_random"] = {
+                    "mean": d["mean"], "low": d["low"], "target_mean": target,
+                    "met": bool(d["mean"] >= target and d["low"] > 0)}
+    summary = result.get("summary") or {}
+    for setting, inits in summary.items():
+        for p in ("LP", "0.01"):
+            own = cell_mean(result, setting, "openess", p)
+            others = {i: cell_mean(result, setting, i, p) for i in ("maskclip", "dense_teacher")}
+            others = {i: v for i, v in others.items() if v is not None}
+            if own is not None and others:
+                out[f"{setting}_{column_label(p)}_openess_ge_pseudo_labels"] = {
+                    "openess": own, **others, "met": bool(all(own >= v for v in others.values()))}
+        both = cell_mean(result, setting, "openess", "LP")
+        alone = {i: cell_mean(result, setting, i, "LP") for i in ("f2e_only", "dense_teacher")}
+        if both is not None and None not in alone.values():
+            out[f"{setting}_LP_f2e_t2e_ge_each_alone"] = {"both": both, **alone,
+                                                           "met": bool(all(both >= v for v in alone.values()))}
+        for init in inits:
+            full, lp = cell_mean(result, setting, init, "full"), cell_mean(result, setting, init, "LP")
+            if full is not None and lp is not None:
+                out[f"{setting}_{init}_full_ge_lp_plus_10"] = {"full": full, "lp": lp, "met": bool(full >= lp + 10)}
+    return out
+
+
 def _target_words(key: str, t: dict) -> str:
     """A target check in a few words with its measured numbers."""
     nums = ", ".join(f"{k} {v:.1f}" for k, v in t.items() if isinstance(v, float))
@@ -138,7 +173,7 @@ def _target_words(key: str, t: dict) -> str:
 
 def efficient_sentence(result: dict) -> str:
     """A study file in one paragraph: OpenESS minus random at LP and 1 %, Full against LP, the targets
-    missed (the file's ``targets``), the still-improving runs and the times."""
+    missed (:func:`study_targets`), the still-improving runs and the times."""
     cfg = next(iter(result["config"].values()))
     setting = cfg["settings"][0]
     n = len(cfg["seeds"])
@@ -158,10 +193,11 @@ def efficient_sentence(result: dict) -> str:
             "OpenESS pre-training minus random initialisation is " + " and ".join(parts) + "; full supervision "
             f"scores above linear probing for {len(above)} of {sum(v is not None for v in full.values())} "
             "initialisations.")
-    short = [k for k, t in (result.get("targets") or {}).items() if not t["met"]]
+    targets = study_targets(result)
+    short = [k for k, t in targets.items() if not t["met"]]
     if short:
-        text += f" Short of the kit's targets: {len(short)} of {len(result['targets'])} checks (" + \
-            "; ".join(_target_words(k, result["targets"][k]) for k in short) + ")."
+        text += f" Short of the kit's targets: {len(short)} of {len(targets)} checks (" + \
+            "; ".join(_target_words(k, targets[k]) for k in short) + ")."
     rising, runs = still_improving(result)
     if runs:
         text += (f" {rising} of {runs} fine-tuning runs scored their best hold-out mIoU at their last evaluation "

@@ -58,7 +58,7 @@ from .probe import fit_linear_head, linear_probe, random_model, sample_pixel_fea
 from .compare import (cell_mean, claim_sentence, column_label, gain_claims, plot_variant, schedule_comparison,
                       still_improving, variant_comparison)
 from .report import (ABLATION_INITS, BUNDLED_STUDY, INITS, load_efficient, merge_studies, per_class_markdown,
-                     plot_budgets, schedules_markdown, study_targets, summarize, superpixel_markdown, table3_markdown,
+                     plot_budgets, schedules_markdown, summarize, superpixel_markdown, table3_markdown,
                      table4_markdown, write_efficient)
 from .study import PARTS, SUPERPIXEL_COUNTS, EfficientConfig, run_efficient, study_cells
 
@@ -66,7 +66,7 @@ __all__ = ["BUDGETS", "INITS", "ABLATION_INITS", "PARTS", "SUPERPIXEL_COUNTS", "
            "sample_pixel_features", "fit_linear_head", "set_classifier", "linear_probe", "random_model", "pretrain",
            "model_from_checkpoint", "checkpoint_from_model", "openess_model", "finetune", "official_steps",
            "OFFICIAL_EPOCHS", "OFFICIAL_LR", "EfficientConfig", "run_efficient", "study_cells", "summarize",
-           "cell_mean", "study_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
+           "cell_mean", "table3_markdown", "table4_markdown", "per_class_markdown",
            "superpixel_markdown", "schedules_markdown", "schedule_comparison", "still_improving",
            "variant_comparison", "column_label",
            "plot_budgets", "plot_variant", "write_efficient", "merge_studies",

@@ -1,12 +1,10 @@
 """Tables, figures and files of the annotation-efficient study (the paper's Tables 3 and 4, its
 per-class appendix tables and its superpixel figure), from the study's per-seed cells.
 
-Why one file of 509 lines: every table and figure of the study is
-rendered from one results layout; keeping them together keeps the paper's columns and the kit's side
-by side (the comparisons of two studies are in :mod:`~openess_lite.experiments.compare`).
+Every table and figure of the study is rendered from one results layout; keeping them together
+keeps the paper's columns and the kit's side by side (the comparisons of two studies are in :mod:`~openess_lite.experiments.compare`).
 
-:func:`summarize` turns the cells into means ± std, paired differences and the checks of
-:func:`study_targets` (stored in ``efficient.json`` as ``targets``); :func:`write_efficient`
+:func:`summarize` turns the cells into means ± std and paired differences; :func:`write_efficient`
 writes ``table3_annotation_efficient.{md,json}``, ``table4_ablation.{md,json}``,
 ``per_class.md``, ``superpixels.{md,json}``, ``efficient.json`` and the figures; :func:`merge_studies`
 merges studies run in parts; :func:`load_efficient` reads one back. ``docs/build.py`` words the
@@ -92,42 +90,7 @@ def summarize(cells: list, config: dict, schedules: dict, *, class_names) -> dic
                     own["miou_seeds"], rows[p]["miou_seeds"], CONFIDENCE)
     result = {"cells": list(cells), "summary": summary, "differences": differences, "schedules": schedules,
               "config": config, "class_names": list(class_names)}
-    result["targets"] = study_targets(result)
     return json_safe(result)
-
-
-def study_targets(result: dict) -> dict:
-    """The study's checks on the measured numbers (means over seeds; interval bounds where a check
-    names them): OpenESS − random at LP (≥ 15) and 1 % (≥ 5), OpenESS against the pseudo-label and
-    single-loss initialisations, Full ≥ LP + 10. Each entry holds the measured values and ``met``;
-    :func:`summarize` stores them in the results file as ``targets``."""
-    out, diffs = {}, result.get("differences") or {}
-    for setting, per in diffs.items():
-        for p, target in (("LP", 15.0), ("0.01", 5.0)):
-            d = (per.get(p) or {}).get("openess - random")
-            if d:
-                out[f"{setting}_{column_label(p)}_openess_minus_random"] = {
-                    "mean": d["mean"], "low": d["low"], "target_mean": target,
-                    "met": bool(d["mean"] >= target and d["low"] > 0)}
-    summary = result.get("summary") or {}
-    for setting, inits in summary.items():
-        for p in ("LP", "0.01"):
-            own = cell_mean(result, setting, "openess", p)
-            others = {i: cell_mean(result, setting, i, p) for i in ("maskclip", "dense_teacher")}
-            others = {i: v for i, v in others.items() if v is not None}
-            if own is not None and others:
-                out[f"{setting}_{column_label(p)}_openess_ge_pseudo_labels"] = {
-                    "openess": own, **others, "met": bool(all(own >= v for v in others.values()))}
-        both = cell_mean(result, setting, "openess", "LP")
-        alone = {i: cell_mean(result, setting, i, "LP") for i in ("f2e_only", "dense_teacher")}
-        if both is not None and None not in alone.values():
-            out[f"{setting}_LP_f2e_t2e_ge_each_alone"] = {"both": both, **alone,
-                                                           "met": bool(all(both >= v for v in alone.values()))}
-        for init in inits:
-            full, lp = cell_mean(result, setting, init, "full"), cell_mean(result, setting, init, "LP")
-            if full is not None and lp is not None:
-                out[f"{setting}_{init}_full_ge_lp_plus_10"] = {"full": full, "lp": lp, "met": bool(full >= lp + 10)}
-    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -503,7 +466,7 @@ def from_legacy(old: dict) -> dict:
 
 
 __all__ = ["rounded", "INITS", "ABLATION_INITS", "INIT_LABELS", "ABLATION_ROWS", "PAPER_NOTE", "CONFIDENCE", "column_label",
-           "summarize", "cell_mean", "study_targets", "table3_markdown", "table4_markdown", "per_class_markdown",
+           "summarize", "cell_mean", "table3_markdown", "table4_markdown", "per_class_markdown",
            "part_protocols", "superpixel_rows", "superpixel_markdown", "schedules_markdown", "plot_budgets",
            "write_efficient", "merge_studies", "load_efficient", "from_legacy", "ANNOTATION_EFFICIENT_DIR",
            "BUNDLED_STUDY"]

@@ -121,15 +121,21 @@ def test_summarize_means_std_and_paired_intervals_by_hand():
     half = 4.302652729911275 * diffs.std(ddof=1) / math.sqrt(3)       # t(0.975, 2 dof)
     assert (d["low"], d["high"]) == pytest.approx((diffs.mean() - half, diffs.mean() + half))
     assert set(r["differences"]["frame2voxel"]["LP"]) == {"openess - random", "openess - maskclip"}
-    t = r["targets"]["frame2voxel_LP_openess_minus_random"]
+    t = prose.study_targets(r)["frame2voxel_LP_openess_minus_random"]
     assert t["met"] is True and t["low"] == pytest.approx(d["low"])   # +20.3 >= 15 and interval above 0
+
+
+def test_the_bundled_studys_stored_targets_are_the_documents_checks():
+    """The bundled file stores the checks it was written with; the documents compute them from the cells' summary."""
+    bundled = P.load_efficient(BUNDLED)
+    assert prose.study_targets(bundled) == bundled["targets"]
 
 
 def test_targets_follow_the_numbers():
     cells = [_cell("frame2voxel", i, p, k, v + k) for k in range(2)
              for i, p, v in (("random", "LP", 5.0), ("openess", "LP", 25.0), ("random", "full", 40.0),
                              ("openess", "full", 30.0), ("f2e_only", "LP", 26.0), ("dense_teacher", "LP", 20.0))]
-    t = R.summarize(cells, {}, {}, class_names=["a", "b"])["targets"]
+    t = prose.study_targets(R.summarize(cells, {}, {}, class_names=["a", "b"]))
     assert t["frame2voxel_random_full_ge_lp_plus_10"]["met"] is True
     assert t["frame2voxel_openess_full_ge_lp_plus_10"]["met"] is False       # 30.5 < 25.5 + 10
     assert t["frame2voxel_LP_f2e_t2e_ge_each_alone"]["met"] is False          # F2E only 26.5 > both 25.5
