@@ -25,7 +25,7 @@ twice and the second call is timed: it starts from the caches and allocator its 
 when one builds the grids of consecutive windows, not from the previous contender's. Reported:
 the best wall-clock time per contender and the best CPU time of the thread (``time.thread_time``,
 which leaves out time the thread waited for the core on a shared machine); ratios are the
-baseline's time over the contender's. Targets (issues 3 and 15): 100k events <= 2 ms, 1M <= 20 ms,
+baseline's time over the contender's. The kit's targets: 100k events <= 2 ms, 1M <= 20 ms,
 >= 5x faster than np.add.at at 1M; the verdicts use CPU time (on a time-shared core a longer call
 is preempted more often, so best-of wall-clock ratios flatter the faster contender).
 """

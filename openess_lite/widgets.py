@@ -43,7 +43,7 @@ PROMPT_PRESETS = {
 
 
 class PromptEncoder:
-    """Turn any prompt into a unit text embedding of a CLIP teacher, ``(D,)`` float32.
+    """Turn any prompt into a unit text embedding of a CLIP teacher, ``(D,)`` float32. Taught in notebook 09.
 
     The prompt goes through the same prompt ensemble as the class embeddings
     (:func:`openess_lite.clip.text_embeddings`: every template, mean, normalise), so a free prompt
@@ -133,7 +133,10 @@ def _sample_input(sample) -> torch.Tensor:
 
 @torch.no_grad()
 def event_text_features(model, sample) -> torch.Tensor:
-    """The event network's per-pixel features in CLIP's text space, ``(D, H, W)``, unit length."""
+    """The event network's per-pixel features in CLIP's text space, ``(D, H, W)``, unit length.
+
+    Taught in notebook 09.
+    """
     model.eval()
     return F.normalize(model(_sample_input(sample)[None]), dim=1)[0]
 
@@ -142,6 +145,7 @@ def event_text_features(model, sample) -> torch.Tensor:
 def similarity_map(model, sample, prompt, *, encoder: PromptEncoder | None = None,
                    features: torch.Tensor | None = None) -> np.ndarray:
     """Cosine similarity of every pixel's event feature with a prompt: ``(H, W)`` float32 in [-1, 1].
+    Taught in notebook 09.
 
     Parameters
     ----------
@@ -178,7 +182,7 @@ def similarity_map(model, sample, prompt, *, encoder: PromptEncoder | None = Non
 
 
 def mask_contrast(similarity, mask) -> float:
-    """Mean similarity inside ``mask`` minus mean outside (``nan`` if either side is empty)."""
+    """Mean similarity inside ``mask`` minus mean outside (``nan`` if either side is empty). Taught in notebook 09."""
     s, m = np.asarray(similarity, np.float64), np.asarray(mask, bool)
     if s.shape != m.shape:
         raise ValueError(f"similarity {s.shape} and mask {m.shape} differ in shape")
@@ -189,7 +193,7 @@ def mask_contrast(similarity, mask) -> float:
 
 def playground_view(model, sample, prompt, *, encoder: PromptEncoder | None = None, axes=None,
                     dataset: str = "dsec11") -> dict:
-    """Draw frame | events | similarity map (| ground truth if the sample has labels).
+    """Draw frame | events | similarity map (| ground truth if the sample has labels). Taught in notebook 09.
 
     Returns ``{'similarity': (H, W) array, 'axes': axes, 'prompt': prompt}``.
     """
@@ -217,6 +221,7 @@ def playground_view(model, sample, prompt, *, encoder: PromptEncoder | None = No
 
 def load_samples(split_path, setting: str = "frame2voxel", indices=(0, 1, 2, 3)) -> list:
     """Playground samples: dicts with ``input`` (encoded events), ``frame``, ``labels``, ``index``
+    Taught in notebook 09.
     and, where the split has them, ``colour`` / ``subtype`` attribute maps (synthetic world)."""
     idx = [int(i) for i in indices]
     with SampleFile(split_path) as sf:
@@ -286,7 +291,7 @@ class Playground:
 
 
 def make_playground(model, samples, encoder, presets=PROMPT_PRESETS, prompt: str = "car", dataset: str = "dsec11") -> Playground:
-    """Build the playground UI (sample picker, preset prompts, free prompt box, the view)."""
+    """Build the playground UI (sample picker, preset prompts, free prompt box, the view). Taught in notebook 09."""
     return Playground(model, samples, encoder, presets, prompt, dataset)
 
 
