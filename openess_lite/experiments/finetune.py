@@ -21,23 +21,30 @@ from ..datasets.synthetic_split import split_path
 from ..models import load_model
 from ..distill_data import load_distill_data
 from ..evaluate import evaluate_model
-from ..train import build_model, load_checkpoint, save_checkpoint, train
+from ..train import build_model, check_resumable, load_checkpoint, save_checkpoint, train
 from ..train_config import TrainConfig, config_from_dict
 from .annotation_free import method_configs
 
 
-def finished_checkpoint(path, cfg: TrainConfig) -> bool:
+def finished_checkpoint(path, cfg: TrainConfig, inputs: dict | None = None) -> bool:
     """True when ``path`` is a training checkpoint of exactly ``cfg`` that reached ``cfg.steps``
-    and records its model config (so :func:`openess_lite.models.load_model` can rebuild it)."""
+    and records its model config (so :func:`openess_lite.models.load_model` can rebuild it).
+
+    ``inputs`` (e.g. ``{"train_split": cache.split_fingerprint(split)}``): what the run must have read;
+    a finished checkpoint of ``cfg`` that records other inputs is refused with a ``ValueError``
+    naming it (:func:`openess_lite.train.check_resumable`), never reused."""
     if not Path(path).exists():
         return False
     ckpt = load_checkpoint(path)
-    return ckpt["config"] == cfg.identity() and ckpt["step"] >= cfg.steps and "model_config" in ckpt
+    if not (ckpt["config"] == cfg.identity() and ckpt["step"] >= cfg.steps and "model_config" in ckpt):
+        return False
+    check_resumable(ckpt, path, cfg, inputs or {})
+    return True
 
 
 def pretrain(method: str, setting: str, distill_data, *, steps: int, ckpt_dir, seed: int = 0,
              tag: str = "", progress: bool = True, log=print, device="cpu", amp: bool = False, workers: int = 0,
-             **overrides) -> Path:
+             inputs: dict | None = None, **overrides) -> Path:
     """Pre-train (or reuse, or resume) one run; returns the path of its training checkpoint.
 
     The config is :func:`~openess_lite.experiments.annotation_free.method_configs`' base with ``method`` swapped in.
@@ -47,14 +54,16 @@ def pretrain(method: str, setting: str, distill_data, *, steps: int, ckpt_dir, s
     None, or a function that makes the data, called only when training must run); an unfinished
     one resumes. Every method of a study gets the same steps, so
     comparisons between them are fair. ``device``, ``amp``, ``workers``: as :func:`openess_lite.train.train`
-    (not part of the config: a checkpoint made on one device is reused on another).
+    (not part of the config: a checkpoint made on one device is reused on another). ``inputs``: what
+    a reused checkpoint must have been trained on (:func:`finished_checkpoint`); a run that trains
+    records its data's identity itself, and a resume checks it.
     """
     base = method_configs(setting, steps, seed, **overrides)["openess"]
     cfg = replace(base, method=method)
     main_job = Path(ckpt_dir) / f"{setting}_{method}{tag}.pt"
     path = Path(ckpt_dir) / f"{setting}_{method}{tag}_s{steps}.pt"
     for candidate in (main_job, path):
-        if finished_checkpoint(candidate, cfg):
+        if finished_checkpoint(candidate, cfg, inputs):
             log(f"reusing finished checkpoint {candidate}")
             return candidate
     if distill_data is None:

@@ -315,8 +315,13 @@ class _Study:
         return pretrain(method, setting, functools.partial(self.distill_data, setting, m),
                         steps=self.cfg.pretrain_steps, ckpt_dir=self.ckpt_dir, seed=seed,
                         tag=f"{self.tag}{self.checkpoint_variant(setting)}{'' if m == DEFAULT_M else f'_M{m}'}"
-                            f"_seed{seed}", progress=False,
+                            f"_seed{seed}", progress=False, inputs={"train_split": self.train_fingerprint},
                         log=self.log, **self.train_kw, **self.cfg.train_overrides)
+
+    @functools.cached_property
+    def train_fingerprint(self) -> dict:
+        """The train split's name, size and sha256, as the pre-training checkpoints record it."""
+        return C.split_fingerprint(self.train_path)
 
     def max_steps(self, setting: str, protocol: str) -> int:
         n = int(budget_mask(self.splits(setting)["fit"].sequence, _fraction(protocol)).sum())
