@@ -8,11 +8,21 @@ function that does the work. Only the module of the command you type is imported
 Ctrl-C during a command prints one line, not a traceback: where it stopped (the kit's innermost
 function and the progress bar that was running), what was kept, and the exact command that resumes;
 the exit status is 130, as a shell gives a command killed by SIGINT.
+
+An error the kit raises on purpose (a ``ValueError`` such as a refused input or a corrupt file, a
+missing file, a folder it may not write) also prints one line, ``openess CMD: error: <cause>;
+<remedy>``, with exit status 2, the status argparse gives a wrong option: the command refused to
+do what was asked. ``openess --debug CMD ...`` or ``OPENESS_DEBUG=1`` shows the full traceback
+instead. Any other exception is a bug and keeps its traceback. Called from Python with an
+argument list (``main(["train", ...])``, as the tests do) the errors are raised, for the caller
+to catch, unless ``one_line_errors=True``.
 """
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import os
 import shlex
 import sys
 import traceback
@@ -64,12 +74,21 @@ def _top_parser() -> argparse.ArgumentParser:
         prog="openess", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="openess-lite: OpenESS on a laptop CPU.",
         epilog=f"commands:\n{lines}\n\nrun 'openess COMMAND --help' for a command's options")
+    p.add_argument("--debug", action="store_true",
+                   help="show the full traceback of an error instead of its one line (or set OPENESS_DEBUG=1)")
     p.add_argument("command", choices=sorted(COMMANDS), metavar="COMMAND")
     p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, *, one_line_errors: bool | None = None) -> int:
+    """Run ``openess ARGV``; returns the exit status.
+
+    ``one_line_errors``: print the kit's errors as one line (:func:`error_line`) and return 2; by
+    default only when run as the program (``argv`` None), so a Python caller catches them.
+    ``--debug`` or ``OPENESS_DEBUG=1`` raises them whatever it is.
+    """
+    one_line_errors = argv is None if one_line_errors is None else one_line_errors
     argv = sys.argv[1:] if argv is None else list(argv)
     top = _top_parser().parse_args(argv)
     module_name, helptext = COMMANDS[top.command]
@@ -82,7 +101,64 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as interrupt:
         print(interrupted_message(top.command, argv, interrupt), file=sys.stderr)
         return 130
+    except Exception as err:
+        if not one_line_errors or top.debug or debug_from_environment() or not is_kit_error(err):
+            raise
+        print(error_line(top.command, err), file=sys.stderr)
+        return ERROR_STATUS
     return int(result or 0)
+
+
+# the exit status of a refused command (argparse gives 2 for a wrong option too)
+ERROR_STATUS = 2
+# what to do about an operating-system error that carries no message of the kit's
+OS_REMEDIES = {
+    FileNotFoundError: "check the path (a relative one is read from the working directory)",
+    PermissionError: "check that you may read or write there, or choose another path",
+    IsADirectoryError: "give the path of a file, not a folder",
+    NotADirectoryError: "a part of the path is a file, not a folder: choose another path",
+    FileExistsError: "move the file away or choose another path",
+}
+DISK_FULL_REMEDY = "free some disk space and rerun the same command (finished work is kept)"
+
+
+def debug_from_environment() -> bool:
+    """``OPENESS_DEBUG`` set to anything but empty, ``0``, ``false`` or ``no``."""
+    return os.environ.get("OPENESS_DEBUG", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def is_kit_error(err: BaseException) -> bool:
+    """Whether ``err`` is a refusal or a file problem rather than a bug.
+
+    A ``ValueError`` (the kit's :class:`~openess_lite.safe_io.CorruptFileError` and friends
+    included) counts when the kit raised it (the innermost frame is in ``openess_lite``): one from
+    deep inside numpy or torch is a bug of the kit's and keeps its traceback. An operating-system
+    error about a path (missing, not permitted, a folder, the disk full) counts wherever it was
+    raised: the cause is outside the program.
+    """
+    if isinstance(err, OSError):
+        return isinstance(err, tuple(OS_REMEDIES)) or err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS)
+    if isinstance(err, ValueError):
+        frames = traceback.extract_tb(err.__traceback__)
+        return bool(frames) and "openess_lite" in Path(frames[-1].filename).parts
+    return False
+
+
+def error_line(command: str, err: BaseException) -> str:
+    """``openess COMMAND: error: <cause>; <remedy>`` on one line.
+
+    The kit's messages already name the file, the cause and the remedy; an operating-system error
+    (``[Errno 13] Permission denied: 'x'``) is worded as its file and cause plus the remedy for
+    its kind (:data:`OS_REMEDIES`).
+    """
+    if isinstance(err, OSError) and err.strerror and (err.filename is not None or len(err.args) == 2):
+        where = f"{err.filename}: " if err.filename is not None else ""
+        remedy = DISK_FULL_REMEDY if err.errno in (errno.ENOSPC, errno.EDQUOT) else next(
+            (r for kind, r in OS_REMEDIES.items() if isinstance(err, kind)), "check the path")
+        cause = f"{where}{err.strerror.lower()}; {remedy}"
+    else:
+        cause = str(err) or type(err).__name__
+    return f"openess {command}: error: {' '.join(cause.split())}"
 
 
 def interrupted_message(command: str, argv: list, interrupt: KeyboardInterrupt) -> str:

@@ -7,7 +7,16 @@ what to do. The functions here turn that into one :class:`CorruptFileError` (a `
 naming the file, what it was meant to be and the remedy; the callers decide whether that is fatal
 (a sample file, an exported model) or means "rebuild" (a cache, a training checkpoint).
 
-The second job is the run record: ``results/run.json`` must not store this machine's absolute
+A checkpoint, an exported model or a frame teacher from elsewhere is read with
+``torch.load(..., weights_only=True)``: it can hold tensors, dicts, lists, strings and numbers,
+never code. A pickle that would import or call anything else is refused with
+:class:`UnsafeFileError` before any of it runs. :func:`check_output_path` refuses, before any
+work, an output path that is a folder, a file the kit would overwrite that is not one of its
+checkpoints (a sample file, a text file), or a path inside the kit's bundled ``data/`` folder
+without ``--force``. :func:`atomic_save` removes the temporary files that killed writers of the
+same file left behind.
+
+The last job is the run record: ``results/run.json`` must not store this machine's absolute
 paths, so :func:`portable_path` writes a path relative to the working directory, or, for a file
 outside it, its name and a hash of its bytes.
 """
@@ -20,13 +29,17 @@ import hashlib
 import io
 import os
 import pickle
+import re
 import shlex
+import struct
 import warnings
 import zipfile
 from pathlib import Path
 
 import h5py
 import torch
+
+from . import DATA_DIR
 
 
 class CorruptFileError(ValueError):
@@ -36,18 +49,61 @@ class CorruptFileError(ValueError):
     """
 
 
+class ForeignFileError(ValueError):
+    """A path the kit would read or overwrite holds something that is not one of its files.
+
+    A folder, a sample file or a text file where a checkpoint should be, or a pickle that would run
+    code. Unlike a :class:`CorruptFileError` it is never set aside or rebuilt: it is not the kit's
+    to move. The message names the file, what it is and what to do.
+    """
+
+
+class ProtectedPathError(PermissionError):
+    """A command would write into the kit's bundled ``data/`` folder without the flag that allows it.
+
+    The message names the path and the flag (``--force``).
+    """
+
+
+class UnsafeFileError(ForeignFileError):
+    """A torch file whose pickle would import or call something besides tensors and plain values.
+
+    ``torch.load(..., weights_only=True)`` refused it before unpickling any object, so nothing in
+    it ran. The kit never writes such a file.
+    """
+
+
 # What torch.load raises on a truncated or garbage file: a cut zip archive (RuntimeError from
 # its zip reader, or OSError "Invalid argument"), a legacy pickle cut short (EOFError,
 # UnpicklingError) or random bytes. PermissionError (an OSError too) is not corruption: it passes.
 _TORCH_READ_ERRORS = (RuntimeError, OSError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError,
-                      IndexError, KeyError, AttributeError, ImportError, UnicodeDecodeError)
+                      IndexError, KeyError, AttributeError, ImportError, UnicodeDecodeError, struct.error)
 
 
 GZIP_MAGIC = b"\x1f\x8b"
+ZIP_MAGIC = b"PK\x03\x04"          # torch.save's default format is a zip archive holding data.pkl
+HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
+# torch's message when weights_only=True meets a global it does not allow, e.g. "GLOBAL posix.system"
+_WEIGHTS_ONLY_REFUSAL = "Weights only load failed"
+_REFUSED_GLOBAL = re.compile(r"GLOBAL ([\w.]+)")
 
 
-def load_torch_file(path, what: str, remedy: str, *, weights_only: bool = False):
-    """``torch.load(path)`` on CPU (a gzip-compressed file too), or a clear error naming the file and the remedy.
+def _unsafe_file_error(path, what: str, remedy: str, err: Exception) -> UnsafeFileError:
+    found = _REFUSED_GLOBAL.search(str(err))
+    calls = f"`{found.group(1)}`" if found else "objects other than tensors and plain values"
+    return UnsafeFileError(f"{what} {path} is a pickle that would import or call {calls} when loaded; it was "
+                           f"refused before anything in it ran. The kit never writes such a file, so it is not "
+                           f"one of the kit's: delete it or move it away (if you trust where it came from and "
+                           f"need its tensors, save them again with torch.save as plain dicts); {remedy}")
+
+
+def load_torch_file(path, what: str, remedy: str):
+    """``torch.load(path, weights_only=True)`` on CPU (a gzip-compressed file too), or a clear error
+    naming the file and the remedy.
+
+    ``weights_only=True``: the file may hold tensors, dicts, lists, tuples, strings, numbers, bools
+    and None (everything the kit saves), and a pickle that would import or call anything else is
+    refused before any object is built, so a checkpoint from elsewhere can never run code.
 
     Parameters
     ----------
@@ -56,13 +112,13 @@ def load_torch_file(path, what: str, remedy: str, *, weights_only: bool = False)
         What the file should be, for the message (``"training checkpoint"``).
     remedy : str
         What the user should do, for the message (``"delete it and rerun the training"``).
-    weights_only : bool
-        Passed to ``torch.load`` (the kit's own files hold configs and histories: False).
 
     Raises
     ------
     FileNotFoundError
         ``path`` does not exist.
+    UnsafeFileError
+        It is a pickle that would import or call code (nothing in it ran).
     CorruptFileError
         It exists but torch cannot read it (truncated, garbage).
     """
@@ -74,13 +130,44 @@ def load_torch_file(path, what: str, remedy: str, *, weights_only: bool = False)
             gzipped = f.read(2) == GZIP_MAGIC
         if gzipped:        # a bundled file compressed to fit data/synthetic/'s budget (``gzip -9 -n``)
             with gzip.open(path, "rb") as f:
-                return torch.load(io.BytesIO(f.read()), map_location="cpu", weights_only=weights_only)
-        return torch.load(path, map_location="cpu", weights_only=weights_only)
+                return torch.load(io.BytesIO(f.read()), map_location="cpu", weights_only=True)
+        return torch.load(path, map_location="cpu", weights_only=True)
     except PermissionError:
         raise
     except _TORCH_READ_ERRORS as err:
+        if isinstance(err, pickle.UnpicklingError) and _WEIGHTS_ONLY_REFUSAL in str(err):
+            raise _unsafe_file_error(path, what, remedy, err) from None
         raise CorruptFileError(f"{what} {path} is truncated or corrupt ({type(err).__name__}: "
                                f"{str(err).splitlines()[0][:160] if str(err) else 'no detail'}); {remedy}") from err
+
+
+def not_a_torch_file(path) -> str | None:
+    """What ``path`` is when it is plainly not a torch file (``"an HDF5 file"``), else None.
+
+    A torch file starts as a zip archive holding ``data.pkl`` (torch.save's format), a pickle
+    (the legacy format) or gzip (a compressed bundled model); an empty file, or one cut short, may
+    still be a checkpoint whose write was interrupted. Anything else (an HDF5 sample file or cache,
+    a text file, a zip of something else such as an ``.npz``) is not, and is never set aside or
+    overwritten as if it were. Only reads the first bytes (and a zip's table of contents).
+    """
+    with open(path, "rb") as f:
+        head = f.read(8)
+    if head == b"" or head.startswith((GZIP_MAGIC, b"\x80")):
+        return None
+    if head.startswith(HDF5_MAGIC):
+        return "an HDF5 file (a sample file or a teacher cache, not a checkpoint)"
+    if head.startswith(ZIP_MAGIC):
+        try:
+            with zipfile.ZipFile(path) as z:
+                names = z.namelist()
+        except (zipfile.BadZipFile, OSError):
+            return None                                # a zip cut short: perhaps a checkpoint's
+        return None if any(n.endswith("data.pkl") for n in names) else "a zip archive that is not a torch file"
+    try:
+        head.decode("utf-8")
+        return "a text file"
+    except UnicodeDecodeError:
+        return f"not a torch file (it starts with {head!r})"
 
 
 def open_h5(path, what: str, remedy: str) -> h5py.File:
@@ -123,6 +210,43 @@ def leftover_partials(path) -> list[Path]:
     return sorted(path.parent.glob(f"{glob.escape(path.name)}.*.partial*"))
 
 
+_PARTIAL_PID = re.compile(r"\.(\d+)\.partial")   # after the file name: ".<pid>.partial<suffix>"
+
+
+def _process_is_running(pid: int) -> bool:
+    """Whether a process with this id runs on this machine (signal 0 checks without sending anything)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:                 # it runs, as another user
+        return True
+    return True
+
+
+def remove_dead_partials(path) -> list[Path]:
+    """Remove the temporary files of ``path`` whose writer is no longer running; return them.
+
+    A process killed while it wrote (``kill -9``, SIGTERM, a power cut) cannot remove its
+    ``<name>.<pid>.partial`` file (:func:`partial_path`), which can be as large as the file itself
+    (a teacher cache: hundreds of MB). The next writer of the same file calls this first
+    (:func:`atomic_save` does). A file whose process id is still running is left alone: another
+    writer is at work (two shards, two ranks). Process ids are this machine's; a file system shared
+    by several machines could hold another machine's live writer, which this cannot see.
+    """
+    removed = []
+    for leftover in leftover_partials(path):
+        found = _PARTIAL_PID.match(leftover.name[len(Path(path).name):])
+        if found is None or _process_is_running(int(found.group(1))):
+            continue
+        try:
+            leftover.unlink()
+        except FileNotFoundError:           # another writer removed it first
+            continue
+        removed.append(leftover)
+    return removed
+
+
 @contextlib.contextmanager
 def atomic_save(path, suffix: str = ""):
     """Write ``path`` whole or not at all: the one atomic writer of the kit.
@@ -130,7 +254,9 @@ def atomic_save(path, suffix: str = ""):
     Yields the temporary path (:func:`partial_path`); write the file there. When the block ends
     normally the file is renamed onto ``path`` with ``os.replace`` (atomic on one file system), so
     a reader sees the old file or the new one, never half of one. When the block raises (an error,
-    Ctrl-C) the temporary file is removed and ``path`` is left as it was. Parent folders are made.
+    Ctrl-C) the temporary file is removed and ``path`` is left as it was. Parent folders are made,
+    and the temporary files of earlier writers of ``path`` that were killed are removed first
+    (:func:`remove_dead_partials`).
 
     Example
     -------
@@ -139,6 +265,7 @@ def atomic_save(path, suffix: str = ""):
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    remove_dead_partials(path)
     tmp = partial_path(path, suffix)
     try:
         yield tmp
@@ -164,12 +291,22 @@ def load_or_set_aside(path, load, what: str):
 
     Missing: ``None``. Unreadable (``load`` raises :class:`CorruptFileError`): the file is set aside
     as ``<name>.corrupt`` (:func:`set_aside`), a warning names both, and ``None`` is returned, so the
-    caller starts afresh instead of half-using it. Any other error (e.g. a readable file of another
-    kind) propagates: that file is not ours to move.
+    caller starts afresh instead of half-using it. A folder, or a file that is plainly not a torch
+    file (:func:`not_a_torch_file`: a sample file, a text file) is refused with
+    :class:`ForeignFileError`, and a pickle that would run code with :class:`UnsafeFileError`: those
+    files are left where they are. Any other error (e.g. a readable file of another kind) propagates:
+    that file is not ours to move.
     """
     path = Path(path)
     if not path.exists():
         return None
+    if path.is_dir():
+        raise ForeignFileError(f"the {what}'s checkpoint {path} is a folder; give the path of a file "
+                               f"(e.g. {path / 'run.pt'})")
+    kind = not_a_torch_file(path)
+    if kind is not None:
+        raise ForeignFileError(f"the {what}'s checkpoint {path} is {kind}; it was left as it is: choose "
+                               "another checkpoint path (the kit writes its checkpoint there)")
     try:
         return load(path)
     except CorruptFileError as err:
@@ -179,6 +316,68 @@ def load_or_set_aside(path, load, what: str):
             aside = path.with_name(path.name + ".corrupt")
         warnings.warn(f"{err}. Set aside as {aside} (nothing deleted); the {what} starts afresh", stacklevel=2)
         return None
+
+
+def kit_data_dir() -> Path:
+    """The kit's bundled ``data/`` folder (``data/synthetic/``, ``data/annotation_free/``, ...), resolved."""
+    return DATA_DIR.parent.resolve()
+
+
+def inside_kit_data(path) -> bool:
+    """Whether ``path`` is the kit's ``data/`` folder or anything under it (links resolved)."""
+    resolved = Path(path).resolve()
+    root = kit_data_dir()
+    return resolved == root or root in resolved.parents
+
+
+def check_output_path(path, *, what: str, force: bool = False, checkpoint: bool = False,
+                      folder: bool = False, flag: str = "--force") -> None:
+    """Refuse, before any work, an output path the kit must not write.
+
+    Parameters
+    ----------
+    path : str or Path or None
+        Where the command would write (None: nothing to check).
+    what : str
+        The option or role, for the message (``"--checkpoint"``, ``"--export"``).
+    force : bool
+        The user asked to write into the kit's ``data/`` folder on purpose.
+    checkpoint : bool
+        ``path`` is a torch file the kit writes and may read back (a checkpoint, an exported
+        model): an existing file there must be one (:func:`not_a_torch_file`), never a sample
+        file or a text file, which would be overwritten or set aside.
+    folder : bool
+        ``path`` is a folder (``--out``): an existing file there is refused; otherwise an existing
+        folder is.
+    flag : str
+        The option that allows writing into ``data/`` (named in the message).
+
+    Raises
+    ------
+    ForeignFileError
+        ``path`` is a folder where a file goes (or a file where a folder goes), or a checkpoint
+        path that holds something else. ``force`` does not lift this: that file is not the kit's.
+    ProtectedPathError
+        A ``PermissionError``: ``path`` is inside the kit's bundled ``data/`` folder and ``force`` is False; the message
+        says which flag allows it.
+    """
+    if path is None:
+        return
+    path = Path(path)
+    if folder and path.exists() and not path.is_dir():
+        raise ForeignFileError(f"{what} {path} is a file, not a folder; give a folder (it is made if missing)")
+    if not folder and path.is_dir():
+        raise ForeignFileError(f"{what} {path} is a folder; give the path of a file (e.g. {path / 'run.pt'})"
+                               if checkpoint else f"{what} {path} is a folder; give the path of a file")
+    if checkpoint and path.is_file():
+        kind = not_a_torch_file(path)
+        if kind is not None:
+            raise ForeignFileError(f"{what} {path} is {kind}, not a checkpoint or model file; it was left as it "
+                                   "is: choose another path (the kit would write its file there)")
+    if inside_kit_data(path) and not force:
+        raise ProtectedPathError(f"{what} {path} is inside the kit's bundled data folder {kit_data_dir()}, whose "
+                              f"files the README, docs and notebooks quote; add {flag} to replace them on purpose, "
+                              "or write somewhere else")
 
 
 def file_sha256(path, chunk_bytes: int = 1 << 20) -> str:
@@ -243,5 +442,6 @@ def portable_command(command: str | None, base=None) -> str | None:
     return shlex.join(words)
 
 
-__all__ = ["CorruptFileError", "load_torch_file", "open_h5", "partial_path", "atomic_save", "leftover_partials",
-           "set_aside", "load_or_set_aside", "file_sha256", "portable_path", "portable_record", "portable_command"]
+__all__ = ["CorruptFileError", "ForeignFileError", "UnsafeFileError", "ProtectedPathError", "load_torch_file", "not_a_torch_file",
+           "open_h5", "partial_path", "atomic_save", "leftover_partials", "remove_dead_partials", "set_aside",
+           "kit_data_dir", "inside_kit_data", "check_output_path", "load_or_set_aside", "file_sha256", "portable_path", "portable_record", "portable_command"]

@@ -46,7 +46,8 @@ def test_reproduce_protocol_efficient_runs_the_annotation_efficient_study(monkey
 
 def test_command_line_code_lives_in_the_command_layer():
     """Every ``configure_parser`` is in ``openess_lite/commands/`` and every command module there
-    is wired into ``COMMANDS`` (``subsample`` and ``options`` hold options several of them share)."""
+    is wired into ``COMMANDS`` (``subsample`` and ``options`` hold options several of them share,
+    ``guards`` the check of every command's outputs)."""
     package = Path(cli.__file__).parent
     outside = sorted(".".join(("openess_lite", *p.relative_to(package).with_suffix("").parts))
                      for p in package.rglob("*.py") if p.parent.name != "commands"
@@ -55,7 +56,7 @@ def test_command_line_code_lives_in_the_command_layer():
     assert outside == [], f"command-line code outside openess_lite/commands/: {outside}"
     wired = {module for module, _ in cli.COMMANDS.values()}
     commands = {f"openess_lite.commands.{p.stem}" for p in (package / "commands").glob("*.py")
-                if p.stem not in ("__init__", "subsample", "options")}
+                if p.stem not in ("__init__", "subsample", "options", "guards")}
     assert commands <= wired
 
 

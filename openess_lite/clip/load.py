@@ -51,7 +51,7 @@ def teacher_file_meta(path) -> dict:
     """The training record a kit teacher export stores beside its weights (steps, minutes, configs,
     history; :func:`openess_lite.recipes.teacher.export_teacher` writes it), ``{}`` for another checkpoint."""
     record = load_torch_file(path, "teacher weights", "restore the bundled file (git checkout data/synthetic/) "
-                             "or export it again with `openess train-teacher --export`", weights_only=True)
+                             "or export it again with `openess train-teacher --export`")
     meta = record.get("openess_teacher") if isinstance(record, dict) else None
     return json.loads(meta) if meta else {}
 

@@ -9,6 +9,7 @@ import argparse
 from pathlib import Path
 
 from ..assignments import write_assignments
+from .guards import add_force_option, guard_outputs
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
@@ -18,9 +19,11 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="folder of source notebooks (default: the kit's notebooks/)")
     parser.add_argument("--only", nargs="+", default=None, metavar="NOTEBOOK",
                         help="convert only these notebooks (stems like 03_voxel)")
+    add_force_option(parser)   # writing into the kit's data/ folder needs it
 
 
 def main(args) -> int:
+    guard_outputs("assignments", args)   # before any work: nothing bundled or foreign is overwritten
     manifest = write_assignments(args.out, args.notebooks, args.only)
     for entry in manifest["notebooks"]:
         names = ", ".join(e["name"] for e in entry["exercises"])

@@ -10,6 +10,7 @@ import argparse
 
 from ..datasets.ddd17 import EVENTS_PER_CHUNK
 from ..datasets.subsample_ddd17 import subsample_ddd17
+from .guards import add_force_option, guard_outputs
 from .subsample import add_input_options, add_parts_options, print_written
 
 
@@ -20,9 +21,11 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                       splits=("train", "valid", "test", "all"),
                       split_help="ESS's split of the sorted dir* folders (default: all)")
     add_parts_options(parser, unit="recording")
+    add_force_option(parser)   # writing into the kit's data/ folder needs it
 
 
 def main(args) -> int:
+    guard_outputs("ddd17-subsample", args)   # before any work: nothing bundled or foreign is overwritten
     out = subsample_ddd17(args.root, args.out, per_sequence=args.per_sequence, scale=args.scale,
                           num_events=args.events, split=args.split, work_dir=args.work_dir,
                           keep_parts=args.keep_parts)

@@ -10,6 +10,7 @@ import argparse
 
 from ..datasets.dsec import ESS_EVENTS_PER_SAMPLE
 from ..datasets.subsample import subsample_dsec
+from .guards import add_force_option, guard_outputs
 from .subsample import add_input_options, add_parts_options, print_written
 
 
@@ -20,9 +21,11 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sequences", nargs="+", help="only these official sequence names")
     parser.add_argument("--classes", type=int, choices=(11, 19), default=11)
     add_parts_options(parser, unit="sequence", keep_parts_help="keep the per-sequence parts after merging")
+    add_force_option(parser)   # writing into the kit's data/ folder needs it
 
 
 def main(args) -> int:
+    guard_outputs("dsec-subsample", args)   # before any work: nothing bundled or foreign is overwritten
     out = subsample_dsec(args.root, args.out, per_sequence=args.per_sequence, scale=args.scale,
                          num_events=args.events, split=args.split, sequences=args.sequences,
                          num_classes=args.classes, work_dir=args.work_dir, keep_parts=args.keep_parts)

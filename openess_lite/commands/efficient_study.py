@@ -21,6 +21,7 @@ import torch
 from ..experiments.report import INITS, merge_studies
 from ..experiments.study import PARTS, pack_cells, run_efficient
 from ..models import SETTINGS
+from .guards import add_force_option, guard_outputs
 from .options import add_device_args, device_kwargs
 
 
@@ -75,6 +76,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)   # --device, --amp, --workers: every pre-training, probe and fine-tuning
+    add_force_option(parser)   # writing into the kit's data/ folder needs it
 
 
 def config_overrides(args: argparse.Namespace) -> dict:
@@ -93,6 +95,7 @@ def config_overrides(args: argparse.Namespace) -> dict:
 
 
 def main(args) -> int:
+    guard_outputs("efficient-study", args)   # before any work: nothing bundled or foreign is overwritten
     if args.threads:
         torch.set_num_threads(args.threads)
     over = config_overrides(args)

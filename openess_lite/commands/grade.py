@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from ..grade import DEFAULT_TIMEOUT_S, grade_notebook
+from .guards import add_force_option, guard_outputs
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +30,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="also write every report to this JSON file")
     parser.add_argument("--executed", type=Path, default=None,
                         help="folder to write each graded notebook, with its outputs, into")
+    add_force_option(parser)   # writing into the kit's data/ folder needs it
 
 
 def main(args) -> int:
@@ -36,6 +38,7 @@ def main(args) -> int:
 
     Returns 0 when every submission was graded (whatever the scores), 1 otherwise.
     """
+    guard_outputs("grade", args)   # before any work: nothing bundled or foreign is overwritten
     reports, failed = [], 0
     for submission in args.submissions:
         executed = None

@@ -13,6 +13,7 @@ import torch
 
 from ..experiments.annotation_free import DEFAULT_STEPS
 from ..experiments.loss_balance import ALPHAS, run_study
+from .guards import add_force_option, guard_outputs
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
@@ -24,6 +25,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="I/N: run every N-th cell from the I-th (two processes: 0/2, 1/2)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--no-progress", action="store_true")
+    add_force_option(parser)   # writing into the kit's data/ folder needs it
 
 
 def shard(text: str) -> tuple[int, int]:
@@ -38,6 +40,7 @@ def shard(text: str) -> tuple[int, int]:
 
 
 def main(args) -> int:
+    guard_outputs("loss-balance", args)   # before any work: nothing bundled or foreign is overwritten
     torch.set_num_threads(args.threads)
     result = run_study(args.out, args.alphas, args.seeds, args.steps, args.shard, progress=not args.no_progress)
     if result is None:

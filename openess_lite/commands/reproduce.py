@@ -21,6 +21,7 @@ from ..experiments.annotation_free import ANNOTATION_FREE_DIR, DEFAULT_STEPS, QU
 from ..experiments.study import run_efficient
 from ..models import SETTINGS
 from ..reproduce import run, run_frame_teachers
+from .guards import add_force_option, guard_outputs
 from .options import add_device_args, device_kwargs
 
 
@@ -69,10 +70,12 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)   # --device, --amp, --workers: every training run and evaluation of the job
+    add_force_option(parser)   # writing into the kit's data/ folder needs it
 
 
 def main(args) -> int:
     """Run the chosen protocol (and bundle its results with ``--bundle``)."""
+    guard_outputs("reproduce", args)   # before any work: nothing bundled or foreign is overwritten
     if args.threads:
         torch.set_num_threads(args.threads)
     devices = device_kwargs(args)   # an unavailable --device (or --amp off CUDA) fails here, before any work

@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from ..synthetic.writer import BUNDLED_SPLIT, DEFAULT_OUT, build
+from .guards import add_force_option, guard_outputs
 
 # option -> BUNDLED_SPLIT key, in the order the manifest's command lists them
 RECORDED_OPTIONS = (("--out", "out"), ("--train-sequences", "train_sequences"), ("--test-sequences", "test_sequences"),
@@ -36,6 +37,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="event simulator threshold C (log intensity)")
     parser.add_argument("--seed", type=int, default=b["seed"], help="seeds sample times and the simulator")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_force_option(parser)   # writing into the kit's data/ folder needs it
 
 
 def recorded_command(args: argparse.Namespace) -> str:
@@ -49,6 +51,7 @@ def recorded_command(args: argparse.Namespace) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
+    guard_outputs("synth", args)   # before any work: nothing bundled or foreign is overwritten
     b = BUNDLED_SPLIT
     # the simulator settings without an option are the bundled split's
     sim = dict(window_ms=args.window_ms, step_ms=args.step_ms, warmup_ms=b["warmup_ms"],

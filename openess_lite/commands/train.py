@@ -22,6 +22,7 @@ from ..evaluate import evaluate_model
 from ..safe_io import atomic_save
 from ..train import train
 from ..train_config import METHODS, TrainConfig, paper_config, paper_superpixels
+from .guards import add_force_option, guard_outputs
 from .options import add_device_args
 
 
@@ -54,6 +55,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads per process")
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)
+    add_force_option(parser)   # writing into the kit's data/ folder needs it
 
 
 def config_from_args(args) -> TrainConfig:
@@ -83,6 +85,7 @@ def _cache_for(split, cache, n_superpixels: int, rank: int, world: int, teacher_
 def main(args) -> int:
     """Train (and evaluate once) from the command line; under ``torchrun`` one process per GPU / CPU
     worker, joined in a process group (NCCL on CUDA, gloo on the CPU)."""
+    guard_outputs("train", args)   # before any work: nothing bundled or foreign is overwritten
     if args.threads:
         torch.set_num_threads(args.threads)
     device = resolve_device(args.device)

@@ -18,6 +18,7 @@ import torch
 from ..models.frame_encoder import FRAME_TEACHER_FILE
 from ..recipes.frame_teacher import FrameTeacherConfig, build_bank, export_frame_teacher, train_frame_teacher
 from ..recipes.frame_teacher_card import CARD_FILE, measure_card, write_card
+from .guards import add_force_option, guard_outputs
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
@@ -40,9 +41,11 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--card", action="store_true",
                    help=f"do not train: probe the teacher (--dest or the bundled one) and write {CARD_FILE}")
     p.add_argument("--card-path", default=None, help=f"where --card writes (default data/synthetic/{CARD_FILE})")
+    add_force_option(p)   # writing into the kit's data/ folder needs it
 
 
 def main(args) -> int:
+    guard_outputs("train-frame-teacher", args)   # before any work: nothing bundled or foreign is overwritten
     torch.set_num_threads(args.threads)
     if args.card:
         res = measure_card(args.dest, seed=args.seed, log=lambda s: print(s, flush=True))

@@ -15,6 +15,7 @@ import torch
 from ..datasets.synthetic_split import split_path
 from ..models.recon_net import RECON_NET_PATH, evaluate_reconstructions
 from ..recipes.recon_net import train_recon_net
+from .guards import add_force_option, guard_outputs
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
@@ -31,9 +32,11 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
     parser.add_argument("--checkpoint", default=None, help="resumable training state (default: <out>.ckpt)")
     parser.add_argument("--no-resume", action="store_true", help="ignore an existing checkpoint")
+    add_force_option(parser)   # writing into the kit's data/ folder needs it
 
 
 def main(args) -> int:
+    guard_outputs("train-recon", args)   # before any work: nothing bundled or foreign is overwritten
     torch.set_num_threads(args.threads)
     train = args.train or split_path("train")
     model = train_recon_net(train, args.out, minutes=args.minutes, max_epochs=args.epochs, batch_size=args.batch_size,

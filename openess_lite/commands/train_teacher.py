@@ -14,6 +14,7 @@ import torch
 from .. import DATA_DIR
 from ..clip.teacher import BUNDLED_TEACHERS
 from ..recipes.teacher import CARD_FILE, TeacherTrainConfig, card_results, export_teacher, train_teacher, write_card
+from .guards import add_force_option, guard_outputs
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
@@ -32,9 +33,11 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--card", action="store_true",
                    help="do not train: choose each bundled teacher's readout on its held-out frames, measure it "
                         "on test.h5 and write teacher_card.json and TEACHER_CARD.md")
+    add_force_option(p)   # writing into the kit's data/ folder needs it
 
 
 def main(args) -> int:
+    guard_outputs("train-teacher", args)   # before any work: nothing bundled or foreign is overwritten
     if args.card:
         torch.set_num_threads(args.threads)
         card = DATA_DIR / CARD_FILE

@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..encodings.voxel import ess_voxel_chunks, normalize_nonzero
+from ..safe_io import CorruptFileError, load_torch_file
 
 
 class _NormActivation(nn.Module):
@@ -250,8 +251,11 @@ def save_e2vid_checkpoint(model: E2VIDRecurrent, path) -> Path:
     return path
 
 
-def load_e2vid(path, map_location="cpu", *, weights_only: bool = True) -> E2VIDRecurrent:
-    """Load an E2VID checkpoint in the official format, in eval mode.
+def load_e2vid(path, map_location="cpu") -> E2VIDRecurrent:
+    """Load an E2VID checkpoint in the official format, in eval mode, on ``map_location``.
+
+    Read with ``weights_only=True`` (:func:`openess_lite.safe_io.load_torch_file`): the released
+    files hold only tensors and plain values, and a file that would run code is refused.
 
     Taught in notebook 02.
 
@@ -259,6 +263,8 @@ def load_e2vid(path, map_location="cpu", *, weights_only: bool = True) -> E2VIDR
     ------
     FileNotFoundError
         ``path`` does not exist (the message says where to get the weights).
+    openess_lite.safe_io.UnsafeFileError
+        A ``ValueError``: the file's pickle would import or call code (nothing in it ran).
     ValueError
         The file is not a dict with ``'arch'``, ``'model'`` and ``'state_dict'``, names an
         architecture other than E2VIDRecurrent, or its weights do not fit the architecture its
@@ -267,10 +273,9 @@ def load_e2vid(path, map_location="cpu", *, weights_only: bool = True) -> E2VIDR
     if path is None or not Path(path).exists():
         raise FileNotFoundError(f"E2VID checkpoint {path} not found. {E2VID_HOWTO}")
     try:
-        raw = torch.load(path, map_location=map_location, weights_only=weights_only)
-    except Exception as err:  # unpickling errors come in many types
-        raise ValueError(f"could not read {path} as a torch checkpoint ({type(err).__name__}: {err}); "
-                         "if you trust the file and it holds pickled objects, pass weights_only=False") from err
+        raw = load_torch_file(path, "E2VID checkpoint", E2VID_HOWTO)
+    except CorruptFileError as err:
+        raise ValueError(f"could not read {path} as a torch checkpoint: {err}") from err
     if not isinstance(raw, dict):
         raise ValueError(f"{path} holds a {type(raw).__name__}, expected the E2VID checkpoint dict with keys "
                          "'arch', 'model', 'state_dict'")
@@ -294,7 +299,7 @@ def load_e2vid(path, map_location="cpu", *, weights_only: bool = True) -> E2VIDR
         raise ValueError(f"{path}: state_dict does not fit the architecture its config describes: "
                          f"missing {result.missing_keys[:5]}{'...' if len(result.missing_keys) > 5 else ''}, "
                          f"unexpected {result.unexpected_keys[:5]}{'...' if len(result.unexpected_keys) > 5 else ''}")
-    return model.eval()
+    return model.to(map_location).eval()
 
 
 class E2VIDReconstructor:

@@ -104,7 +104,7 @@ def load_recon_net(path=None) -> ReconNet:
     """
     path = Path(path) if path is not None else RECON_NET_PATH
     # missing: FileNotFoundError; truncated or garbage: CorruptFileError; both name the file and the remedy
-    raw = load_torch_file(path, "ReconNet weights", TRAIN_HOWTO, weights_only=True)
+    raw = load_torch_file(path, "ReconNet weights", TRAIN_HOWTO)
     if not isinstance(raw, dict) or raw.get("arch") != "ReconNet" or "state_dict" not in raw:
         raise ValueError(f"{path} is not a ReconNet checkpoint (expected a dict with arch='ReconNet', "
                          f"'config', 'state_dict')")

@@ -1,6 +1,6 @@
 """Training the kit's own CLIP teachers: two tiny open_clip models trained here, on the synthetic world.
 
-Why one file of 540 lines: one recipe read top to bottom (loss, evaluation, the training loop,
+Why one file of 538 lines: one recipe read top to bottom (loss, evaluation, the training loop,
 export, the model card and its targets; the command line is :mod:`openess_lite.commands.train_teacher`); the crops and captions are in
 :mod:`openess_lite.recipes.teacher_data`.
 
@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -55,7 +54,7 @@ from ..datasets.labels import DSEC11_NAMES
 from ..datasets.samples import SampleFile
 from ..datasets.synthetic_split import split_path
 from ..evaluate import confusion_matrix, json_safe, metrics_from_confusion
-from ..safe_io import load_or_set_aside, load_torch_file
+from ..safe_io import atomic_save, load_or_set_aside, load_torch_file
 from ..synthetic import world as synthetic_world
 from .frame_teacher import budget_lr_factor
 from .teacher_data import (NUM_CLASSES, CaptionWriter, FrameBank, bank_from_sample_file, load_or_render_bank,
@@ -189,9 +188,8 @@ def _param_groups(model, wd):
 
 
 def _save_atomic(obj, path: Path):
-    tmp = path.with_name(path.name + ".partial")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_save(path) as tmp:         # whole or not at all; a killed writer's leftover is removed
+        torch.save(obj, tmp)
 
 
 def split_heldout(bank: FrameBank, val_frames: int) -> tuple[FrameBank, FrameBank]:
