@@ -29,6 +29,7 @@ import hashlib
 import io
 import os
 import pickle
+import pickletools
 import re
 import shlex
 import struct
@@ -88,9 +89,41 @@ _WEIGHTS_ONLY_REFUSAL = "Weights only load failed"
 _REFUSED_GLOBAL = re.compile(r"GLOBAL ([\w.]+)")
 
 
-def _unsafe_file_error(path, what: str, remedy: str, err: Exception) -> UnsafeFileError:
-    found = _REFUSED_GLOBAL.search(str(err))
-    calls = f"`{found.group(1)}`" if found else "objects other than tensors and plain values"
+def _imports_in_pickle(path) -> list[str]:
+    """The ``module.name`` globals a plain pickle file would import, read without unpickling.
+
+    Only the opcodes are read (:func:`pickletools.genops` builds no object); a stream that breaks
+    off stops the scan with what was found so far.
+    """
+    found, strings = [], []
+    try:
+        with open(path, "rb") as f:
+            for op, arg, _ in pickletools.genops(f):
+                if op.name in ("GLOBAL", "INST"):
+                    found.append(str(arg).replace(" ", "."))
+                elif op.name == "STACK_GLOBAL" and len(strings) >= 2:
+                    found.append(f"{strings[-2]}.{strings[-1]}")
+                elif isinstance(arg, str):
+                    strings.append(arg)
+    except Exception:          # noqa: BLE001  (garbage or a stream cut short: what was read is enough)
+        pass
+    return found
+
+
+def _refused_globals(path, err: Exception) -> list[str] | None:
+    """What a pickle that ``weights_only`` refused would have imported, or None when the refusal
+    is about bytes that are no pickle of objects at all (garbage, a truncated file)."""
+    names = _REFUSED_GLOBAL.findall(str(err))
+    if names:
+        return names
+    with open(path, "rb") as f:
+        plain_pickle = f.read(1) == b"\x80"
+    names = _imports_in_pickle(path) if plain_pickle else []
+    return names or None
+
+
+def _unsafe_file_error(path, what: str, remedy: str, names: list[str]) -> UnsafeFileError:
+    calls = ", ".join(f"`{n}`" for n in dict.fromkeys(names))
     return UnsafeFileError(f"{what} {path} is a pickle that would import or call {calls} when loaded; it was "
                            f"refused before anything in it ran. The kit never writes such a file, so it is not "
                            f"one of the kit's: delete it or move it away (if you trust where it came from and "
@@ -135,10 +168,14 @@ def load_torch_file(path, what: str, remedy: str):
     except PermissionError:
         raise
     except _TORCH_READ_ERRORS as err:
-        if isinstance(err, pickle.UnpicklingError) and _WEIGHTS_ONLY_REFUSAL in str(err):
-            raise _unsafe_file_error(path, what, remedy, err) from None
-        raise CorruptFileError(f"{what} {path} is truncated or corrupt ({type(err).__name__}: "
-                               f"{str(err).splitlines()[0][:160] if str(err) else 'no detail'}); {remedy}") from err
+        refused = (_refused_globals(path, err) if isinstance(err, pickle.UnpicklingError)
+                   and _WEIGHTS_ONLY_REFUSAL in str(err) else None)
+        if refused:
+            raise _unsafe_file_error(path, what, remedy, refused) from None
+        detail = ("bytes that are no pickle of tensors and plain values" if _WEIGHTS_ONLY_REFUSAL in str(err)
+                  else str(err).splitlines()[0][:160] if str(err) else "no detail")
+        raise CorruptFileError(f"{what} {path} is truncated or corrupt ({type(err).__name__}: {detail}); "
+                               f"{remedy}") from err
 
 
 def not_a_torch_file(path) -> str | None:
