@@ -192,7 +192,7 @@ def not_a_torch_file(path) -> str | None:
     if head == b"" or head.startswith((GZIP_MAGIC, b"\x80")):
         return None
     if head.startswith(HDF5_MAGIC):
-        return "an HDF5 file (a sample file or a teacher cache, not a checkpoint)"
+        return "an HDF5 file (a sample file or a teacher cache)"
     if head.startswith(ZIP_MAGIC):
         try:
             with zipfile.ZipFile(path) as z:
@@ -342,8 +342,8 @@ def load_or_set_aside(path, load, what: str):
                                f"(e.g. {path / 'run.pt'})")
     kind = not_a_torch_file(path)
     if kind is not None:
-        raise ForeignFileError(f"the {what}'s checkpoint {path} is {kind}; it was left as it is: choose "
-                               "another checkpoint path (the kit writes its checkpoint there)")
+        raise ForeignFileError(f"the {what}'s checkpoint {path} is {kind}, not a checkpoint; it was left as it is: "
+                               "choose another checkpoint path (the kit writes its checkpoint there)")
     try:
         return load(path)
     except CorruptFileError as err:
