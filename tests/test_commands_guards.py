@@ -41,7 +41,7 @@ def refused(argv, match, error=ProtectedPathError):
 def test_synth_without_out_needs_force(monkeypatch, tmp_path):
     from openess_lite.commands import synth
     no_work(monkeypatch, synth, "build")
-    refused(["synth", "--quiet"], r"openess synth without --out .*data.* add --force")
+    refused(["synth", "--quiet"], r"without --out, the output folder .*data.* add --force")
     refused(["synth", "--out", str(DATA_DIR), "--quiet"], r"--out .*add --force")
 
     class Reached(Exception):

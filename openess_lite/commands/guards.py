@@ -83,7 +83,7 @@ def _train(args):
 
 
 def _synth(args):
-    return [("--out" if args.out is not None else "openess synth without --out", args.out or DATA_DIR, "folder")]
+    return [("--out" if args.out is not None else "without --out, the output folder", args.out or DATA_DIR, "folder")]
 
 
 def _train_teacher(args):
