@@ -168,14 +168,25 @@ def load_torch_file(path, what: str, remedy: str):
     except PermissionError:
         raise
     except _TORCH_READ_ERRORS as err:
-        refused = (_refused_globals(path, err) if isinstance(err, pickle.UnpicklingError)
-                   and _WEIGHTS_ONLY_REFUSAL in str(err) else None)
-        if refused:
-            raise _unsafe_file_error(path, what, remedy, refused) from None
-        detail = ("bytes that are no pickle of tensors and plain values" if _WEIGHTS_ONLY_REFUSAL in str(err)
-                  else str(err).splitlines()[0][:160] if str(err) else "no detail")
-        raise CorruptFileError(f"{what} {path} is truncated or corrupt ({type(err).__name__}: {detail}); "
-                               f"{remedy}") from err
+        refusal = torch_read_error(path, what, remedy, err)
+        # torch's own message for a refused pickle suggests weights_only=False: not shown
+        raise refusal from (None if isinstance(refusal, UnsafeFileError) else err)
+
+
+def torch_read_error(path, what: str, remedy: str, err: Exception) -> ValueError:
+    """The error to raise for ``err``, which ``torch.load(path, weights_only=True)`` raised.
+
+    :class:`UnsafeFileError` when ``weights_only`` refused a pickle that would import something
+    (nothing in it ran), else :class:`CorruptFileError` (truncated, garbage). For readers that call
+    a library's loader (open_clip's) rather than :func:`load_torch_file`.
+    """
+    refused = (_refused_globals(path, err) if isinstance(err, pickle.UnpicklingError)
+               and _WEIGHTS_ONLY_REFUSAL in str(err) else None)
+    if refused:
+        return _unsafe_file_error(path, what, remedy, refused)
+    detail = ("bytes that are no pickle of tensors and plain values" if _WEIGHTS_ONLY_REFUSAL in str(err)
+              else str(err).splitlines()[0][:160] if str(err) else "no detail")
+    return CorruptFileError(f"{what} {path} is truncated or corrupt ({type(err).__name__}: {detail}); {remedy}")
 
 
 def not_a_torch_file(path) -> str | None:
@@ -479,6 +490,6 @@ def portable_command(command: str | None, base=None) -> str | None:
     return shlex.join(words)
 
 
-__all__ = ["CorruptFileError", "ForeignFileError", "UnsafeFileError", "ProtectedPathError", "load_torch_file", "not_a_torch_file",
+__all__ = ["CorruptFileError", "ForeignFileError", "UnsafeFileError", "ProtectedPathError", "load_torch_file", "torch_read_error", "not_a_torch_file",
            "open_h5", "partial_path", "atomic_save", "leftover_partials", "remove_dead_partials", "set_aside",
            "kit_data_dir", "inside_kit_data", "check_output_path", "load_or_set_aside", "file_sha256", "portable_path", "portable_record", "portable_command"]

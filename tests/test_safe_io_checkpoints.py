@@ -193,3 +193,14 @@ def test_a_file_that_is_not_a_checkpoint_is_refused_and_left_in_place(toy_data, 
             T.train(cfg, toy_data["data"], progress=False)
     assert Path(toy_data["split"]).read_bytes() == split_bytes and notes.read_text() == "my notes\n"
     assert not list(tmp_path.glob("*.corrupt")) and not list(Path(toy_data["split"]).parent.glob("*.corrupt"))
+
+
+def test_clip_load_refuses_a_planted_weights_file(planted):
+    """Weights for an open_clip architecture go through open_clip's loader (weights_only=True too)."""
+    from openess_lite import clip
+    with pytest.raises(UnsafeFileError) as err:
+        clip.load("openess-synthetic-dense", pretrained=str(planted["path"]))      # the bundled teacher's check
+    assert_refused(err, planted)
+    with pytest.raises(UnsafeFileError) as err:
+        clip.load("RN50", pretrained=str(planted["path"]))
+    assert_refused(err, planted)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 from pathlib import Path
 
 import open_clip
@@ -23,7 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from .. import DATA_DIR
-from ..safe_io import CorruptFileError, load_torch_file
+from ..safe_io import CorruptFileError, load_torch_file, torch_read_error
 from .prompts import MASKCLIP_TEMPLATES, check_templates, normalize_vocabulary
 from .teacher import BUNDLED_TEACHERS, CONFIG_DIR, register_configs, teacher_config
 
@@ -146,6 +147,9 @@ def load(name: str, pretrained: str | os.PathLike | None = None, device: str = "
         if pretrained is not None and not Path(pretrained).is_file():
             raise RuntimeError(_offline_hint(name, pretrained, err)) from err
         raise
+    except pickle.UnpicklingError as err:         # open_clip reads with weights_only=True: nothing ran
+        raise torch_read_error(pretrained, "CLIP weights", "use the file open_clip downloads, or one saved as a "
+                               "plain state dict (torch.save(model.state_dict(), path))", err) from err
     model.eval()
     return model, preprocess, open_clip.get_tokenizer(name)
 

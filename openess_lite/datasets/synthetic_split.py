@@ -43,8 +43,9 @@ def split_path(name: str = "train") -> Path:
     if not path.exists():
         where = "OPENESS_DATA_DIR" if os.environ.get("OPENESS_DATA_DIR") else "the bundled data folder"
         raise FileNotFoundError(
-            f"synthetic split {path} not found (looked in {where}); run `openess synth` to generate it"
-            + (f" (or `openess synth --out {path.parent}`)" if os.environ.get("OPENESS_DATA_DIR") else ""))
+            f"synthetic split {path} not found (looked in {where}); generate it with "
+            + (f"`openess synth --out {path.parent}`" if os.environ.get("OPENESS_DATA_DIR") else
+               "`openess synth --force` (--force: it writes into the kit's data/ folder)"))
     return path
 
 
