@@ -118,8 +118,16 @@ def _refused_globals(path, err: Exception) -> list[str] | None:
         return names
     with open(path, "rb") as f:
         plain_pickle = f.read(1) == b"\x80"
-    names = _imports_in_pickle(path) if plain_pickle else []
+    allowed = _allowed_globals()
+    names = [n for n in _imports_in_pickle(path) if n not in allowed] if plain_pickle else []
     return names or None
+
+
+def _allowed_globals() -> set[str]:
+    """The globals ``weights_only`` allows (torch's tensor rebuilders, OrderedDict, ...): a plain
+    checkpoint names them, so they alone never make a file unsafe."""
+    allowed = getattr(getattr(torch, "_weights_only_unpickler", None), "_get_allowed_globals", None)
+    return set(allowed()) if allowed is not None else set()
 
 
 def _unsafe_file_error(path, what: str, remedy: str, names: list[str]) -> UnsafeFileError:
@@ -268,7 +276,7 @@ def _process_is_running(pid: int) -> bool:
     except ProcessLookupError:
         return False
     except PermissionError:                 # it runs, as another user
-        return True
+        pass
     return True
 
 
@@ -366,15 +374,10 @@ def load_or_set_aside(path, load, what: str):
         return None
 
 
-def kit_data_dir() -> Path:
-    """The kit's bundled ``data/`` folder (``data/synthetic/``, ``data/annotation_free/``, ...), resolved."""
-    return DATA_DIR.parent.resolve()
-
-
 def inside_kit_data(path) -> bool:
-    """Whether ``path`` is the kit's ``data/`` folder or anything under it (links resolved)."""
-    resolved = Path(path).resolve()
-    root = kit_data_dir()
+    """Whether ``path`` is the kit's bundled ``data/`` folder (``data/synthetic/``,
+    ``data/annotation_free/``, ...) or anything under it, links resolved."""
+    resolved, root = Path(path).resolve(), DATA_DIR.parent.resolve()
     return resolved == root or root in resolved.parents
 
 
@@ -406,8 +409,8 @@ def check_output_path(path, *, what: str, force: bool = False, checkpoint: bool 
         ``path`` is a folder where a file goes (or a file where a folder goes), or a checkpoint
         path that holds something else. ``force`` does not lift this: that file is not the kit's.
     ProtectedPathError
-        A ``PermissionError``: ``path`` is inside the kit's bundled ``data/`` folder and ``force`` is False; the message
-        says which flag allows it.
+        A ``PermissionError``: ``path`` is inside the kit's bundled ``data/`` folder and ``force``
+        is False; the message says which flag allows it.
     """
     if path is None:
         return
@@ -423,9 +426,9 @@ def check_output_path(path, *, what: str, force: bool = False, checkpoint: bool 
             raise ForeignFileError(f"{what} {path} is {kind}, not a checkpoint or model file; it was left as it "
                                    "is: choose another path (the kit would write its file there)")
     if inside_kit_data(path) and not force:
-        raise ProtectedPathError(f"{what} {path} is inside the kit's bundled data folder {kit_data_dir()}, whose "
-                              f"files the README, docs and notebooks quote; add {flag} to replace them on purpose, "
-                              "or write somewhere else")
+        raise ProtectedPathError(f"{what} {path} is inside the kit's bundled data folder {DATA_DIR.parent.resolve()}, whose "
+                                 f"files the README, docs and notebooks quote; add {flag} to replace them on "
+                                 "purpose, or write somewhere else")
 
 
 def file_sha256(path, chunk_bytes: int = 1 << 20) -> str:
@@ -490,6 +493,7 @@ def portable_command(command: str | None, base=None) -> str | None:
     return shlex.join(words)
 
 
-__all__ = ["CorruptFileError", "ForeignFileError", "UnsafeFileError", "ProtectedPathError", "load_torch_file", "torch_read_error", "not_a_torch_file",
-           "open_h5", "partial_path", "atomic_save", "leftover_partials", "remove_dead_partials", "set_aside",
-           "kit_data_dir", "inside_kit_data", "check_output_path", "load_or_set_aside", "file_sha256", "portable_path", "portable_record", "portable_command"]
+__all__ = ["CorruptFileError", "ForeignFileError", "UnsafeFileError", "ProtectedPathError", "load_torch_file",
+           "torch_read_error", "not_a_torch_file", "open_h5", "partial_path", "atomic_save", "leftover_partials",
+           "remove_dead_partials", "set_aside", "inside_kit_data", "check_output_path",
+           "load_or_set_aside", "file_sha256", "portable_path", "portable_record", "portable_command"]

@@ -98,17 +98,18 @@ def _train_teacher(args):
 def _train_frame_teacher(args):
     outputs = [("--out-dir", args.out_dir, "folder")]
     if args.export:
-        outputs.append(("--dest" if args.dest else "--export", args.dest or DATA_DIR / FRAME_TEACHER_FILE, "checkpoint"))
+        dest = args.dest or DATA_DIR / FRAME_TEACHER_FILE
+        outputs.append(("--dest" if args.dest else "--export", dest, "checkpoint"))
     if args.card:
-        outputs.append(("--card-path" if args.card_path else "--card", args.card_path or DATA_DIR / FRAME_TEACHER_CARD_FILE,
-                        "file"))
+        card = args.card_path or DATA_DIR / FRAME_TEACHER_CARD_FILE
+        outputs.append(("--card-path" if args.card_path else "--card", card, "file"))
     return outputs
 
 
 def _train_recon(args):
     out = Path(args.out)
-    return [("--out" if out != Path(RECON_NET_PATH) else "--out (default data/synthetic/recon_net.pt)", out, "checkpoint"),
-            ("--checkpoint", args.checkpoint or out.with_name(out.name + ".ckpt"), "checkpoint")]
+    what = "--out" if out != Path(RECON_NET_PATH) else "--out (default data/synthetic/recon_net.pt)"
+    return [(what, out, "checkpoint"), ("--checkpoint", args.checkpoint or out.with_name(out.name + ".ckpt"), "checkpoint")]
 
 
 def _efficient_study(args):
