@@ -12,10 +12,10 @@ the exit status is 130, as a shell gives a command killed by SIGINT.
 An error the kit raises on purpose (a ``ValueError`` such as a refused input or a corrupt file, a
 missing file, a folder it may not write) also prints one line, ``openess CMD: error: <cause>;
 <remedy>``, with exit status 2, the status argparse gives a wrong option: the command refused to
-do what was asked. ``openess --debug CMD ...`` or ``OPENESS_DEBUG=1`` shows the full traceback
-instead. Any other exception is a bug and keeps its traceback. Called from Python with an
-argument list (``main(["train", ...])``, as the tests do) the errors are raised, for the caller
-to catch, unless ``one_line_errors=True``.
+do what was asked. ``openess --debug CMD ...`` (``--debug`` may also follow the command) or
+``OPENESS_DEBUG=1`` shows the full traceback instead. Any other exception is a bug and keeps its
+traceback. Called from Python with an argument list (``main(["train", ...])``, as the tests do)
+the errors are raised, for the caller to catch, unless ``one_line_errors=True``.
 """
 from __future__ import annotations
 
@@ -92,17 +92,19 @@ def main(argv: list[str] | None = None, *, one_line_errors: bool | None = None) 
     argv = sys.argv[1:] if argv is None else list(argv)
     top = _top_parser().parse_args(argv)
     module_name, helptext = COMMANDS[top.command]
+    debug = top.debug or "--debug" in top.rest              # after the command name too
+    rest = [a for a in top.rest if a != "--debug"]
     try:
         module = importlib.import_module(module_name)
         parser = argparse.ArgumentParser(prog=f"openess {top.command}", description=helptext)
         module.configure_parser(parser)
-        args = parser.parse_args(top.rest)
+        args = parser.parse_args(rest)
         result = module.main(args)
     except KeyboardInterrupt as interrupt:
         print(interrupted_message(top.command, argv, interrupt), file=sys.stderr)
         return 130
     except Exception as err:
-        if not one_line_errors or top.debug or debug_from_environment() or not is_kit_error(err):
+        if not one_line_errors or debug or debug_from_environment() or not is_kit_error(err):
             raise
         print(error_line(top.command, err), file=sys.stderr)
         return ERROR_STATUS

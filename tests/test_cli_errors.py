@@ -34,7 +34,8 @@ def test_a_refused_command_prints_one_line_and_exits_2(tmp_path):
 
 
 def test_debug_shows_the_traceback(tmp_path):
-    for argv, env in ((["--debug", "synth", "--quiet"], None), (["synth", "--quiet"], {"OPENESS_DEBUG": "1"})):
+    for argv, env in ((["--debug", "synth", "--quiet"], None), (["synth", "--quiet", "--debug"], None),
+                      (["synth", "--quiet"], {"OPENESS_DEBUG": "1"})):
         code, err = openess(*argv, env=env)
         assert code == 1 and "Traceback (most recent call last)" in err and "ProtectedPathError" in err, err
 
