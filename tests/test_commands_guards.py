@@ -107,9 +107,8 @@ def test_checkpoint_or_export_that_is_not_a_checkpoint_is_refused_before_work(mo
                     rf"--checkpoint .*{target.name} is {kind}.*not a checkpoint", ForeignFileError)
             refused(["reproduce", "--quick", "--export", str(target), *force],
                     rf"--export .*{target.name} is {kind}", ForeignFileError)
-    refused(["train", "--data", str(split), "--checkpoint", str(tmp_path)], r"--checkpoint .* is a folder",
-            ForeignFileError)
-    refused(["reproduce", "--quick", "--export", str(tmp_path)], r"--export .* is a folder", ForeignFileError)
+    refused(["train", "--data", str(split), "--checkpoint", str(tmp_path)], r"--checkpoint .* is a folder", ValueError)
+    refused(["reproduce", "--quick", "--export", str(tmp_path)], r"--export .* is a folder", ValueError)
     assert split.read_bytes() == before and notes.read_text() == "mine\n"
     assert not list(tmp_path.glob("*.corrupt")) and not list(split.parent.glob("*.corrupt"))
 

@@ -23,6 +23,7 @@ from ..experiments.study import PARTS, pack_cells, run_efficient
 from ..models import SETTINGS
 from .guards import add_force_option, guard_outputs
 from .options import add_device_args, device_kwargs
+from .validate import register_parser, validate_efficient_study
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
@@ -77,6 +78,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)   # --device, --amp, --workers: every pre-training, probe and fine-tuning
     add_force_option(parser)   # writing into the kit's data/ folder needs it
+    register_parser(parser)   # bad or conflicting options: one argparse-style line
 
 
 def config_overrides(args: argparse.Namespace) -> dict:
@@ -95,6 +97,7 @@ def config_overrides(args: argparse.Namespace) -> dict:
 
 
 def main(args) -> int:
+    validate_efficient_study(args)   # every option, output folder and input file checked before any work
     guard_outputs("efficient-study", args)   # before any work: nothing bundled or foreign is overwritten
     if args.threads:
         torch.set_num_threads(args.threads)

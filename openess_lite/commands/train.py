@@ -24,6 +24,7 @@ from ..train import train
 from ..train_config import METHODS, TrainConfig, paper_config, paper_superpixels
 from .guards import add_force_option, guard_outputs
 from .options import add_device_args
+from .validate import register_parser, validate_train
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
@@ -56,6 +57,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)
     add_force_option(parser)   # writing into the kit's data/ folder needs it
+    register_parser(parser)   # bad or conflicting options: one argparse-style line
 
 
 def config_from_args(args) -> TrainConfig:
@@ -85,6 +87,7 @@ def _cache_for(split, cache, n_superpixels: int, rank: int, world: int, teacher_
 def main(args) -> int:
     """Train (and evaluate once) from the command line; under ``torchrun`` one process per GPU / CPU
     worker, joined in a process group (NCCL on CUDA, gloo on the CPU)."""
+    validate_train(args)   # every option, output path and input file checked before any work
     guard_outputs("train", args)   # before any work: nothing bundled or foreign is overwritten
     if args.threads:
         torch.set_num_threads(args.threads)
