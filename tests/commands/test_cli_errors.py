@@ -11,7 +11,7 @@ import pytest
 from openess_lite import cli
 from openess_lite.commands import synth
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def openess(*argv, env=None, cwd=None):
