@@ -21,6 +21,7 @@ from ..experiments.annotation_free import ANNOTATION_FREE_DIR, DEFAULT_STEPS, QU
 from ..experiments.study import run_efficient
 from ..models import SETTINGS
 from ..reproduce import run, run_frame_teachers
+from .guards import add_force_option, guard_outputs
 from .options import add_device_args, device_kwargs
 from .validate import register_parser, validate_reproduce
 
@@ -70,12 +71,14 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--no-progress", action="store_true")
     add_device_args(parser)   # --device, --amp, --workers: every training run and evaluation of the job
+    add_force_option(parser)   # writing into the kit's data/ folder needs it
     register_parser(parser)   # bad or conflicting options: one argparse-style line
 
 
 def main(args) -> int:
     """Run the chosen protocol (and bundle its results with ``--bundle``)."""
     validate_reproduce(args)   # every option, output folder and input file checked before any work
+    guard_outputs("reproduce", args)   # before any work: nothing bundled or foreign is overwritten
     setting = args.setting or "frame2voxel"
     if args.threads:
         torch.set_num_threads(args.threads)
