@@ -411,7 +411,7 @@ assert m_dense["miou"] > 1.5 * prior_miou
 # %% [markdown]
 # ## Appendix · how the bundled teachers were trained
 #
-# `openess train-teacher --teacher openess-synthetic-dense --minutes 70 --export` renders frames of
+# `openess train-teacher --teacher openess-synthetic-dense --minutes 70 --export --force` renders frames of
 # scenes reserved for the teacher (`world.TEACHER_SEEDS`, never the test scenes), cuts square crops
 # (half of them centred on a small class: fence, person, pole, wall, sign) and writes each crop a
 # caption from what it shows, in the vocabulary's words, sometimes with a colour or a sub-type. The
