@@ -279,3 +279,18 @@ def test_predict_zero_shot_refuses_duplicate_text_embeddings():
     assert predict_zero_shot(feats, text).shape == (1, 3, 3)
     with pytest.raises(ValueError, match="rows 0 and 2 are identical"):
         predict_zero_shot(feats, torch.stack([text[0], text[1], text[0]]))
+
+
+@pytest.mark.parametrize("edit, named", [({"feat_dim": 8, "colour": "red"}, "colour"),
+                                         ({"feat_dim": "wide"}, "feat_dim"),
+                                         ({"feat_dim": 16}, "feat_dim")])
+def test_load_model_names_an_edited_model_config(tmp_path, edit, named):
+    from openess_lite.models import EventSegModel, ModelConfig, load_model, save_model
+    cfg = ModelConfig(setting="frame2voxel", in_channels=5, frame_dim=8, text_dim=8, num_classes=3, feat_dim=8,
+                      f2e_dim=8, network_kwargs={"base": 4, "levels": 2})
+    path = save_model(tmp_path / "m.pt", EventSegModel(cfg))
+    record = torch.load(path, weights_only=True)
+    record["model_config"].update(edit)                        # an unknown field, a wrong type, a wrong size
+    torch.save(record, path)
+    with pytest.raises(ValueError, match=rf"m\.pt.*model_config.*{named}"):
+        load_model(path)

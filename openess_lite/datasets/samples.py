@@ -171,6 +171,9 @@ def check_sample_file(path) -> None:
         hint = (f" (an unfinished {partials[0].name} exists: the write was interrupted; rerun it)"
                 if partials else "")
         raise FileNotFoundError(f"sample file {path} does not exist{hint}")
+    if path.is_dir():
+        raise ValueError(f"{path} is a folder, not a sample file: give the .h5 file itself "
+                         "(e.g. data/synthetic/train.h5)")
     with open_h5(path, "sample file", SAMPLE_FILE_REMEDY) as f:
         if f.attrs.get("format") != FORMAT:
             raise ValueError(f"{path} is not an openess-lite sample file (format attr "
@@ -191,6 +194,30 @@ def check_sample_file(path) -> None:
             raise ValueError(f"sample file {path} is inconsistent ({n} samples by events_offsets, "
                              f"{lengths} per dataset, {n_events} events, last offset {last_offset}): "
                              f"it was cut short while written; {SAMPLE_FILE_REMEDY}")
+        _check_layout(path, f)
+
+
+def _check_layout(path: Path, f: h5py.File) -> None:
+    """The declared size against the stored arrays, and windows that never go backwards."""
+    size = {}
+    for attr in ("height", "width"):
+        value = f.attrs.get(attr)
+        if value is None or not np.issubdtype(np.asarray(value).dtype, np.integer) or int(value) < 1:
+            raise ValueError(f"sample file {path} has no valid {attr!r} attribute (got {value!r}): the sensor "
+                             f"size must be a positive integer; {SAMPLE_FILE_REMEDY}")
+        size[attr] = int(value)
+    H, W = size["height"], size["width"]
+    for name, tail in (("frames", (H, W, 3)), ("labels", (H, W))):
+        if tuple(f[name].shape[1:]) != tail:
+            raise ValueError(f"sample file {path}: {name} are {tuple(f[name].shape[1:])} per sample, but the file "
+                             f"declares height {H} and width {W} (expected {tail}); {SAMPLE_FILE_REMEDY}")
+    offsets = f["events_offsets"][:]
+    steps = np.diff(offsets)
+    if len(offsets) and (offsets[0] != 0 or (steps < 0).any()):
+        bad = int(np.argmax(steps < 0)) if (steps < 0).any() else None
+        where = f"first at window {bad}" if bad is not None else f"it starts at {int(offsets[0])}, not 0"
+        raise ValueError(f"sample file {path}: events_offsets decrease ({where}), so windows would overlap or run "
+                         f"backwards; {SAMPLE_FILE_REMEDY}")
 
 
 def check_same_layout(train_path, test_path) -> None:

@@ -7,7 +7,7 @@ As in nanoGPT, the config sits beside the model and travels with it: every train
 from __future__ import annotations
 
 import copy
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import torch
@@ -272,11 +272,32 @@ def load_model(path=None) -> tuple[EventSegModel, dict]:
     if config is None:
         raise ValueError(f"{path} records no model config (a training checkpoint from before configs were "
                          "stored): rerun the training that made it")
-    record["model_config"] = ModelConfig(**config)
     state = record["state_dict"] if fmt == EXPORT_FORMAT else record["model"]
-    model = EventSegModel(record["model_config"])
-    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state.items()})
+    record["model_config"], model = _model_of_config(path, config)
+    try:
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state.items()})
+    except RuntimeError as err:   # the config was edited: its sizes no longer fit the stored weights
+        sizes = sorted({line.split("for ", 1)[1].split(":")[0] for line in str(err).splitlines() if "size mismatch" in line})
+        raise ValueError(f"{path}: its model_config does not fit its weights (feat_dim, f2e_dim, in_channels, "
+                         f"frame_dim, text_dim, num_classes or network_kwargs edited?; tensors {sizes[:4]} differ); "
+                         "restore the file or retrain") from err
     return model.eval(), record
+
+
+def _model_of_config(path, config: dict) -> tuple[ModelConfig, EventSegModel]:
+    """The :class:`ModelConfig` and a fresh model of a file's ``model_config``, or a ``ValueError``
+    naming the file and the field that an edit broke."""
+    known = {f.name for f in fields(ModelConfig)}
+    unknown = sorted(set(config) - known)
+    if unknown:
+        raise ValueError(f"{path}: its model_config has unknown field(s) {unknown} (known: {sorted(known)}); "
+                         "restore the file or retrain")
+    try:
+        cfg = ModelConfig(**config)
+        return cfg, EventSegModel(cfg)
+    except (TypeError, ValueError, KeyError) as err:
+        raise ValueError(f"{path}: its model_config cannot build a model ({err}; fields "
+                         f"{ {k: config[k] for k in config if k != 'network_kwargs'} }); restore the file or retrain") from err
 
 
 __all__ = ["pointwise_weights", "ModelConfig", "EventSegModel", "save_model", "load_model", "channel_argmax", "BUNDLED_MODEL"]
