@@ -201,7 +201,9 @@ def normalize_nonzero(grid: torch.Tensor, *, backend: str = "auto") -> torch.Ten
 
     Taught in notebook 02.
 
-    Zero cells (no event) stay zero, so "nothing happened" keeps one meaning. The std is the
+    Zero cells (no event) stay zero, so "nothing happened" keeps one meaning. (A cell whose events
+    cancel exactly is zero only up to float32 rounding: the numpy and numba grids may leave it at 0
+    or at a few 1e-8, and only exact zeros stay zero.) The std is the
     unbiased (Bessel) one, as ``torch.std``; when it is 0 or undefined (fewer than two non-zero
     cells) only the mean is subtracted.
 

@@ -67,8 +67,11 @@ def test_voxel_mass_per_pixel_is_its_polarity_sum(window, bins):
 @given(event_windows(min_n=1, max_n=40), num_bins)
 def test_normalized_grid_keeps_zeros_and_centres_the_rest(window, bins):
     ev, h, w = window
-    raw = voxel_grid(ev, bins, h, w)
     for backend in BACKENDS:
+        # the same backend's raw grid: where events cancel exactly (a bin's +1 and -1 shares), float32
+        # rounding leaves 0 on one backend and a few 1e-8 on the other, and normalisation centres what
+        # is not exactly 0 (both backends agree to 1e-6 before normalising; test_voxel_kernel)
+        raw = voxel_grid(ev, bins, h, w, backend=backend)
         norm = voxel_grid(ev, bins, h, w, normalize=True, backend=backend)
         assert torch.all(norm[raw == 0] == 0)                    # "nothing happened" stays 0
         nonzero = raw != 0
