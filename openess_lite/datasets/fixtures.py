@@ -9,9 +9,9 @@ that a loader gives back *exactly* the events, labels and frames that went in. T
 real data uses the same writers when no real dataset is on disk.
 
 The scene is procedural: a street (road, sidewalk, buildings with windows, trees, poles with
-signs, a fence, a car and a person) seen by a camera panning sideways; a tiny ESIM-style
-simulator turns its log intensity into events. It is a stand-in for the data formats, not for
-the statistics of real driving.
+signs, a fence, a car and a person) seen by a camera panning sideways; the kit's simulator
+(:func:`openess_lite.simulate.frames_to_events`) turns its log intensity into events. It is a
+stand-in for the data formats, not for the statistics of real driving.
 
 DDD17's frames ship as ``video.mp4``; writing MP4 needs an encoder (PyAV / ffmpeg) the kit does
 not depend on, so the fixture stores the frames the way ESS's instructions unpack them:
@@ -28,6 +28,7 @@ import numpy as np
 from PIL import Image
 
 from .. import events as E
+from ..simulate import frames_to_events
 from . import align, ddd17, dsec
 from .labels import DSEC11_TO_DDD17, map_labels
 
@@ -99,32 +100,18 @@ def render_rgb(labels19: np.ndarray, intensity: np.ndarray) -> np.ndarray:
 
 def simulate_events(coords_u: np.ndarray, coords_v: np.ndarray, times_us: np.ndarray, *,
                     contrast: float = 0.3, seed: int = 0, pan_speed: float = 0.6):
-    """A tiny ESIM: per pixel, an event each time log intensity crosses another ``contrast`` level.
+    """The scene's events, made by the kit's simulator (:func:`openess_lite.simulate.frames_to_events`).
 
-    ``coords_u, coords_v`` (H, W) are where each sensor pixel looks in the scene. Returns the
-    flat pixel index, time (µs, uniformly spread inside each simulation step) and polarity ±1.
+    ``coords_u, coords_v`` (H, W) are where each sensor pixel looks in the scene; the scene's
+    intensity is rendered at every time of ``times_us`` and each pixel fires an event whenever its
+    log intensity crosses another ``contrast`` level. Returns the flat pixel index ``y * W + x``,
+    the time (µs) and the polarity ±1, sorted by time.
     """
-    rng = np.random.default_rng(seed)
-    _, i0 = street_scene(coords_u, coords_v, times_us[0] * 1e-6, pan_speed=pan_speed)
-    ref = np.log(i0.ravel() + 1e-3)
-    idx_all, t_all, p_all = [], [], []
-    for t_prev, t_cur in zip(times_us[:-1], times_us[1:]):
-        _, it = street_scene(coords_u, coords_v, t_cur * 1e-6, pan_speed=pan_speed)
-        log_i = np.log(it.ravel() + 1e-3)
-        levels = np.trunc((log_i - ref) / contrast).astype(np.int64)
-        fired = np.nonzero(levels)[0]
-        if len(fired):
-            n = np.minimum(np.abs(levels[fired]), 4)  # a few events per pixel and step at most
-            pix = np.repeat(fired, n)
-            idx_all.append(pix)
-            t_all.append(rng.integers(t_prev, t_cur, len(pix)))
-            p_all.append(np.repeat(np.sign(levels[fired]), n).astype(np.int8))
-            ref[fired] += levels[fired] * contrast
-    if not idx_all:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int8)
-    idx, t, p = (np.concatenate(a) for a in (idx_all, t_all, p_all))
-    order = np.lexsort((idx, t))  # sorted by time, ties by pixel: deterministic
-    return idx[order], t[order], p[order]
+    frames = np.stack([street_scene(coords_u, coords_v, t * 1e-6, pan_speed=pan_speed)[1] for t in times_us])
+    ev = frames_to_events(frames.astype(np.float32), np.asarray(times_us, np.int64), contrast_threshold=contrast,
+                          seed=seed)
+    width = coords_u.shape[1]
+    return ev["y"].astype(np.int64) * width + ev["x"], ev["t"].astype(np.int64), ev["p"].astype(np.int8)
 
 
 def _write_png(path: Path, array: np.ndarray) -> None:
