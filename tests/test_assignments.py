@@ -283,6 +283,7 @@ def test_deleted_test_cell_scores_zero_and_the_rest_is_still_graded(tmp_path):
     assert "test cell deleted" in _reasons(report)["count positives"]
 
 
+@pytest.mark.clients   # starts a real outside program (see docs/testing.md)
 def test_hanging_cell_is_stopped_and_later_exercises_still_count(tmp_path):
     nb = nbformat.read(TINY, as_version=4)
     i = _cell_index(nb, "# EXERCISE: mean of squares")
@@ -293,6 +294,7 @@ def test_hanging_cell_is_stopped_and_later_exercises_still_count(tmp_path):
     assert report.notes == []  # the interrupt was enough, no restart needed
 
 
+@pytest.mark.clients   # starts a real outside program (see docs/testing.md)
 def test_kernel_that_ignores_the_interrupt_is_restarted(tmp_path, monkeypatch):
     monkeypatch.setattr(G, "PROBE_TIMEOUT_S", 1)
     nb = nbformat.read(TINY, as_version=4)
@@ -376,6 +378,7 @@ def test_every_lesson_notebook_has_a_well_formed_exercise(path):
 FIRST_LESSON = NOTEBOOKS / "01_event_data.ipynb"
 
 
+@pytest.mark.clients   # starts a real outside program (see docs/testing.md)
 @pytest.mark.skipif(not FIRST_LESSON.exists(), reason="notebook 01 is not there")
 def test_real_notebook_with_one_exercise_answered_gets_partial_marks(tmp_path):
     """End to end on a kit notebook (about 15 s): hidden tests restored, one exercise answered."""
@@ -499,6 +502,7 @@ def test_written_answers_are_manual_exercises_in_student_version_and_manifest(tm
     assert "by hand" in (tmp_path / "out" / "README.md").read_text()
 
 
+@pytest.mark.clients   # starts a real outside program (see docs/testing.md)
 def test_answer_that_calls_the_library_scores_zero_with_a_clear_reason(tmp_path):
     solution = _library_notebook(tmp_path)
     report = _grade_against(solution, solution)
@@ -578,6 +582,7 @@ def test_instructor_page_lists_every_exercise_with_its_manifest_points(tmp_path)
     assert "contain the solutions" in page and "openess assignments" in page
 
 
+@pytest.mark.clients   # starts a real outside program (see docs/testing.md)
 @pytest.mark.skipif(not FIRST_LESSON.exists(), reason="notebook 01 is not there")
 def test_real_notebook_answer_that_calls_the_library_scores_zero(tmp_path):
     """Notebook 01 end to end: its count-slice exercise answered with ``E.slice_count`` itself."""

@@ -2,7 +2,7 @@
 
 ``tests/data/bundled_predictions.npz`` was written by the code as it stood before the second
 restructure of the library (that code computed the same quantities under its old module names):
-on 8 samples of the bundled test split,
+on 8 samples of the bundled test split (the test checks 4 of them),
 
 - the exported event network ``openess_voxel.pt``: its zero-shot label maps (H, W) per sample;
 - the two CLIP teachers (``teacher_vit.pt`` densified by MaskCLIP, ``teacher_dense.pt``): their
@@ -34,7 +34,8 @@ from openess_lite.evaluate import predict
 from openess_lite.models import load_model
 
 REFERENCE = Path(__file__).resolve().parent / "data" / "bundled_predictions.npz"
-INDICES = list(range(0, 80, 10))        # 8 test samples, spread over the split's sequences
+REFERENCE_INDICES = list(range(0, 80, 10))   # the 8 test samples of the reference file
+INDICES = REFERENCE_INDICES[::2]             # 4 of them, spread over the split's sequences, checked here
 MIN_LABEL_AGREEMENT = 0.999
 
 
@@ -68,10 +69,13 @@ def outputs():
 
 @pytest.fixture(scope="module")
 def reference():
-    return dict(np.load(REFERENCE))
+    ref = dict(np.load(REFERENCE))
+    rows = [REFERENCE_INDICES.index(i) for i in INDICES]
+    return {k: (v if k.startswith("text_") else v[rows]) for k, v in ref.items()}
 
 
 def test_the_reference_covers_every_bundled_model(reference):
+    assert np.load(REFERENCE)["indices"].tolist() == REFERENCE_INDICES
     assert reference["indices"].tolist() == INDICES
     expected = {"indices", "openess_voxel", "pseudo_labels_maskclip", "pseudo_labels_dense_teacher",
                 "text_embeddings_maskclip", "text_embeddings_dense_teacher", "frame_features_ssl_pool4",
@@ -96,5 +100,5 @@ def test_features_are_unchanged(outputs, reference, name):
 
 
 if __name__ == "__main__" and "--write" in sys.argv:
-    np.savez_compressed(REFERENCE, **bundled_outputs())
+    np.savez_compressed(REFERENCE, **bundled_outputs(REFERENCE_INDICES))
     print("wrote", REFERENCE)

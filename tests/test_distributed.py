@@ -23,6 +23,8 @@ from openess_lite import train_config as TC
 
 from toy_data import H, W, make_toy_split, toy_teachers
 
+pytestmark = pytest.mark.clients   # torchrun starts real processes (see docs/testing.md)
+
 TORCHRUN = shutil.which("torchrun") or os.path.join(os.path.dirname(sys.executable), "torchrun")
 
 

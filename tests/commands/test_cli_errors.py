@@ -23,6 +23,7 @@ def openess(*argv, env=None, cwd=None):
     return done.returncode, done.stderr
 
 
+@pytest.mark.clients   # starts a real outside program (see docs/testing.md)
 def test_a_refused_command_prints_one_line_and_exits_2(tmp_path):
     code, err = openess("reproduce", "--quick", "--data", str(tmp_path / "missing.h5"), "--out", str(tmp_path / "r"))
     lines = err.strip().splitlines()
@@ -33,6 +34,7 @@ def test_a_refused_command_prints_one_line_and_exits_2(tmp_path):
     assert "add --force" in err
 
 
+@pytest.mark.clients   # starts a real outside program (see docs/testing.md)
 def test_debug_shows_the_traceback(tmp_path):
     for argv, env in ((["--debug", "synth", "--quiet"], None), (["synth", "--quiet", "--debug"], None),
                       (["synth", "--quiet"], {"OPENESS_DEBUG": "1"})):
