@@ -177,7 +177,7 @@ def load_torch_file(path, what: str, remedy: str):
         raise
     except _TORCH_READ_ERRORS as err:
         refusal = torch_read_error(path, what, remedy, err)
-        # torch's own message for a refused pickle suggests weights_only=False: not shown
+        # torch's own message for a refused pickle suggests turning the safe loader off: not shown
         raise refusal from (None if isinstance(refusal, UnsafeFileError) else err)
 
 

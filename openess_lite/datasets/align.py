@@ -19,7 +19,7 @@ ESS evaluates this per event pixel and resamples the frame (bicubic), producing 
 (baseline b): with the DSEC rig, near objects (a car a few metres away) misalign by several
 pixels, while the road far ahead and the sky line up. The frame camera also sees less of the
 scene below the bonnet, so the bottom rows of the aligned frame can be empty (black); DSEC's
-maintainers point out both (ESS issue 10, DSEC issue 39).
+maintainers point out both in the public discussions of the ESS and DSEC repositories.
 """
 from __future__ import annotations
 
