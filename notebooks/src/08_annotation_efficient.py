@@ -241,6 +241,8 @@ seeds = study["config"]["table3"]["seeds"]
 print(f"bundled study: {len(study['cells'])} cells, seeds {seeds}, main setting {SETTING}")
 if study.get("legacy"):
     print("format:", study["config"]["table3"]["legacy"])
+again = P.summarize(study["cells"], study["config"], study["schedules"], class_names=study["class_names"])
+assert (again["summary"], again["differences"]) == (study["summary"], study["differences"])   # the stored summary follows from the cells
 # the pre-training budget named in "Why the kit's numbers differ": this study's steps vs the annotation-free run's
 annotation_free_steps = json.loads((openess_lite.DATA_DIR.parent / "annotation_free" / "run.json").read_text())["steps"]
 print("pre-training steps:", study["config"]["table3"]["pretrain_steps"], "| annotation-free run:", annotation_free_steps)
