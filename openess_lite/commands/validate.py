@@ -23,6 +23,7 @@ from pathlib import Path
 from .. import CACHE_DIR
 from ..datasets.checks import check_train_test_pair
 from ..datasets.synthetic_split import split_path
+from ..safe_io import check_output_path
 
 
 def register_parser(parser: argparse.ArgumentParser) -> None:
@@ -87,12 +88,11 @@ def writable_folder(path, what: str) -> None:
                          "choose a folder you can write to")
 
 
-def writable_file(path, what: str, example: str = "run.json") -> None:
-    """Refuse a file path that is a folder or whose folder cannot be written (:func:`writable_folder`);
-    ``example``: the file name the error suggests inside the folder given."""
+def writable_file(path, what: str) -> None:
+    """Refuse a file path that is a folder (:func:`openess_lite.safe_io.check_output_path`, the one copy
+    of that check) or whose folder cannot be written (:func:`writable_folder`)."""
     path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{what} {path} is a folder: give a file path (e.g. {path / example})")
+    check_output_path(path, what=what, force=True)   # force: data/ is the guards' business, not this check's
     writable_folder(path.parent if str(path.parent) else Path("."), f"the folder of {what} {path}")
 
 
@@ -135,7 +135,7 @@ def validate_reproduce(args) -> None:
     writable_folder(args.out, "output folder --out")
     writable_folder(cache_folder(), "teacher cache folder ($OPENESS_CACHE_DIR)")
     if args.export:
-        writable_file(args.export, "--export", "openess_voxel.pt")
+        writable_file(args.export, "--export")
     if args.bundle:
         writable_folder(args.bundle, "--bundle folder")
     check_train_test_pair(*data_files(args.data, args.test))
@@ -152,7 +152,7 @@ def validate_train(args) -> None:
     if args.out:
         writable_file(args.out, "--out")
     if args.checkpoint:
-        writable_file(args.checkpoint, "--checkpoint", "run.ckpt")
+        writable_file(args.checkpoint, "--checkpoint")
     if args.cache is None or (args.test and args.test_cache is None):
         writable_folder(cache_folder(), "teacher cache folder ($OPENESS_CACHE_DIR)")
     check_train_test_pair(args.data, args.test)

@@ -134,9 +134,9 @@ def test_unwritable_output_or_cache_folder_is_a_clear_error(tmp_path, monkeypatc
 
 
 def test_export_or_train_out_that_is_a_folder_is_refused(tmp_path, toy_splits, no_work):
-    with pytest.raises(ValueError, match=rf"--export {tmp_path} is a folder: give a file path"):
+    with pytest.raises(ValueError, match=rf"--export {tmp_path} is a folder; give the path of a file"):
         cli.main(["reproduce", "--out", str(tmp_path / "out"), "--export", str(tmp_path)])
-    with pytest.raises(ValueError, match=rf"--out {tmp_path} is a folder: give a file path"):
+    with pytest.raises(ValueError, match=rf"--out {tmp_path} is a folder; give the path of a file"):
         cli.main(["train", "--data", str(toy_splits["train"]), "--out", str(tmp_path)])
 
 
