@@ -283,7 +283,7 @@ def test_predict_zero_shot_refuses_duplicate_text_embeddings():
 
 @pytest.mark.parametrize("edit, named", [({"feat_dim": 8, "colour": "red"}, "colour"),
                                          ({"feat_dim": "wide"}, "feat_dim"),
-                                         ({"feat_dim": 16}, "feat_dim")])
+                                         ({"feat_dim": 16}, "does not fit its weights")])
 def test_load_model_names_an_edited_model_config(tmp_path, edit, named):
     from openess_lite.models import EventSegModel, ModelConfig, load_model, save_model
     cfg = ModelConfig(setting="frame2voxel", in_channels=5, frame_dim=8, text_dim=8, num_classes=3, feat_dim=8,
